@@ -276,8 +276,17 @@ class OCPResult:
 
     def as_dict(self) -> dict[str, Any]:
         """The public fields as a plain dict."""
-        keys = ("objective", "t_final", "X", "U", "status", "success", "iterations",
-                "solve_time_s", "kind")
+        keys = (
+            "objective",
+            "t_final",
+            "X",
+            "U",
+            "status",
+            "success",
+            "iterations",
+            "solve_time_s",
+            "kind",
+        )
         return {k: getattr(self, k) for k in keys}
 
 
@@ -430,19 +439,20 @@ class CasadiOCP:
         self.warm_solver = None
         if warm_start:
             wopts = dict(opts)
-            wopts.update({
-                "ipopt.warm_start_init_point": "yes",
-                "ipopt.warm_start_bound_push": 1e-9,
-                "ipopt.warm_start_bound_frac": 1e-9,
-                "ipopt.warm_start_slack_bound_push": 1e-9,
-                "ipopt.warm_start_slack_bound_frac": 1e-9,
-                "ipopt.warm_start_mult_bound_push": 1e-9,
-                "ipopt.mu_init": 1e-6,
-            })
+            wopts.update(
+                {
+                    "ipopt.warm_start_init_point": "yes",
+                    "ipopt.warm_start_bound_push": 1e-9,
+                    "ipopt.warm_start_bound_frac": 1e-9,
+                    "ipopt.warm_start_slack_bound_push": 1e-9,
+                    "ipopt.warm_start_slack_bound_frac": 1e-9,
+                    "ipopt.warm_start_mult_bound_push": 1e-9,
+                    "ipopt.mu_init": 1e-6,
+                }
+            )
             for key, val in (ipopt_options or {}).items():
                 wopts["ipopt." + key] = val
-            self.warm_solver = ca.nlpsol("peer_warm_" + kind.replace("-", "_"), "ipopt",
-                                         nlp, wopts)
+            self.warm_solver = ca.nlpsol("peer_warm_" + kind.replace("-", "_"), "ipopt", nlp, wopts)
 
     # index helpers ---------------------------------------------------------------------------
     def _ix(self, k: int) -> slice:
@@ -512,11 +522,16 @@ class CasadiOCP:
             X_init = np.asarray(X_init, dtype=float).reshape(self.N + 1, NX)
             U_init = np.clip(
                 [gravity_numpy(X_init[k, :2], self.params) for k in range(self.N)],
-                -self.u_max, self.u_max,
+                -self.u_max,
+                self.u_max,
             )
         w0 = self.pack(X_init, U_init, tf_init)
         args: dict[str, Any] = dict(
-            x0=w0, p=np.concatenate([x0, xg]), lbx=self.lbw, ubx=self.ubw, lbg=self.lbg,
+            x0=w0,
+            p=np.concatenate([x0, xg]),
+            lbx=self.lbw,
+            ubx=self.ubw,
+            lbg=self.lbg,
             ubg=self.ubg,
         )
         solver = self.solver
@@ -575,8 +590,21 @@ def solve_ocp(
     ``R=None`` means 0.1 I, except 1.0 I for ``'energy-time'`` (the report's OCP 22).
     """
     ocp = CasadiOCP(
-        kind, integrator=integrator, N=N, h=h, substeps=substeps, x_goal=x_goal, Q=Q, R=R, P=P,
-        w_T=w_T, v_max=v_max, u_max=u_max, tf_bounds=tf_bounds, params=params, tol=tol,
+        kind,
+        integrator=integrator,
+        N=N,
+        h=h,
+        substeps=substeps,
+        x_goal=x_goal,
+        Q=Q,
+        R=R,
+        P=P,
+        w_T=w_T,
+        v_max=v_max,
+        u_max=u_max,
+        tf_bounds=tf_bounds,
+        params=params,
+        tol=tol,
         max_iter=max_iter,
     )
     return ocp.solve(x0, X_init, U_init, tf_init)
@@ -610,7 +638,10 @@ class CasadiNMPC:
     N, h, substeps, integrator, Q, R, P, v_max, u_max, x_goal, params
         As in :class:`CasadiOCP` (``params`` is the controller's model).
     tol, max_iter : float, int
-        IPOPT options of every solve.
+        IPOPT options of every solve. With ``P = 1e8`` the attainable dual infeasibility is
+        about 1e-8 (rounding of ``2 P (x_N - x_g)``), so ``tol = 1e-8`` makes some steps end
+        at "Solved_To_Acceptable_Level" after ``acceptable_iter`` wasted iterations; the
+        default 1e-7 avoids that.
     warm_start_ipopt : bool
         Use IPOPT's ``warm_start_init_point`` with the shifted duals (otherwise only the primal
         guess is shifted and IPOPT starts its barrier from scratch).
@@ -630,14 +661,26 @@ class CasadiNMPC:
         u_max: float = 1000.0,
         x_goal: Sequence[float] = X_GOAL_DEFAULT,
         params: Mapping[str, float] = EXACT_PARAMS,
-        tol: float = 1e-8,
+        tol: float = 1e-7,
         max_iter: int = 1000,
         warm_start_ipopt: bool = True,
     ) -> None:
         self.ocp = CasadiOCP(
-            "terminal-penalty", integrator=integrator, N=N, h=h, substeps=substeps,
-            x_goal=x_goal, Q=Q, R=R, P=P, v_max=v_max, u_max=u_max, params=params, tol=tol,
-            max_iter=max_iter, warm_start=warm_start_ipopt,
+            "terminal-penalty",
+            integrator=integrator,
+            N=N,
+            h=h,
+            substeps=substeps,
+            x_goal=x_goal,
+            Q=Q,
+            R=R,
+            P=P,
+            v_max=v_max,
+            u_max=u_max,
+            params=params,
+            tol=tol,
+            max_iter=max_iter,
+            warm_start=warm_start_ipopt,
         )
         self.warm_start_ipopt = warm_start_ipopt
         self.last: OCPResult | None = None
@@ -683,8 +726,13 @@ class CasadiNMPC:
                 res = ocp.solve(x_measured, X, U)
         self.last = res
         info = dict(
-            solve_time_s=res.solve_time_s, iterations=res.iterations, status=res.status,
-            success=res.success, objective=res.objective, X=res.X, U=res.U,
+            solve_time_s=res.solve_time_s,
+            iterations=res.iterations,
+            status=res.status,
+            success=res.success,
+            objective=res.objective,
+            X=res.X,
+            U=res.U,
         )
         return res.U[0].copy(), info
 
@@ -743,7 +791,10 @@ def simulate_closed_loop(
         xs.append(x.copy())
         us.append(u)
     return ClosedLoopResult(
-        X=np.array(xs), U=np.array(us).reshape(-1, NU), step_times=times, iterations=iters,
+        X=np.array(xs),
+        U=np.array(us).reshape(-1, NU),
+        step_times=times,
+        iterations=iters,
         statuses=stats,
     )
 
@@ -757,21 +808,31 @@ def run_closed_loop(steps: int = 50, **kwargs: Any) -> list[float]:
 # Reference table
 # --------------------------------------------------------------------------------------------
 def _reference_cases() -> list[tuple[str, dict[str, Any]]]:
+    """The reference runs printed by :func:`main` (all from the default initial guess)."""
     cases: list[tuple[str, dict[str, Any]]] = []
     for kind in ("terminal-constraint", "terminal-penalty"):
         for integ in ("rk4", "heun"):
             for h, n in ((0.05, 60), (0.10, 30)):
                 cases.append((kind, dict(integrator=integ, N=n, h=h)))
-    cases.append(("terminal-penalty", dict(integrator="rk4", N=60, h=0.1, substeps=2)))
+    # The closed-loop OCP from x0. With P = 1e8 the dual infeasibility cannot go below about
+    # 3e-10 (scaled) in double precision (rounding of 2 P (x_N - x_g)), so IPOPT stops at
+    # "Solved_To_Acceptable_Level" with tol = 1e-10 (same objective to 1e-15); tol = 1e-9
+    # gives "Solve_Succeeded".
+    cases.append(("terminal-penalty", dict(integrator="rk4", N=60, h=0.1, substeps=2, tol=1e-9)))
     for kind in ("min-time", "energy-time"):
         cases.append((kind, dict(integrator="heun", N=100, tf_init=3.0)))
+    # Both free-time OCPs have several local minima; tf_init selects one of them.
+    for kind in ("min-time", "energy-time"):
+        cases.append((kind, dict(integrator="heun", N=100, tf_init=2.0)))
     return cases
 
 
 def main() -> None:
     """Print the reference table and a few NMPC step times."""
-    hdr = (f"{'OCP':<20} {'integ':<5} {'N':>4} {'h':>5} {'K':>2} {'objective':>22} "
-           f"{'t_f':>14} {'iter':>5} {'time[s]':>8}  status")
+    hdr = (
+        f"{'OCP':<20} {'integ':<5} {'N':>4} {'h':>5} {'K':>2} {'tf0':>4} {'tol':>6} "
+        f"{'objective':>22} {'t_f':>14} {'iter':>5} {'time[s]':>8}  status"
+    )
     print(hdr)
     print("-" * len(hdr))
     all_ok = True
@@ -779,20 +840,26 @@ def main() -> None:
         res = solve_ocp(kind, **kw)
         all_ok &= res.success
         h = f"{kw['h']:.2f}" if "h" in kw else "free"
-        print(f"{kind:<20} {kw['integrator']:<5} {kw['N']:>4} {h:>5} {kw.get('substeps', 1):>2} "
-              f"{res.objective:>22.12g} {res.t_final:>14.10f} {res.iterations:>5} "
-              f"{res.solve_time_s:>8.3f}  {res.status}")
+        tf0 = f"{kw['tf_init']:.1f}" if "tf_init" in kw else "-"
+        print(
+            f"{kind:<20} {kw['integrator']:<5} {kw['N']:>4} {h:>5} {kw.get('substeps', 1):>2} "
+            f"{tf0:>4} {kw.get('tol', 1e-10):>6.0e} {res.objective:>22.14g} "
+            f"{res.t_final:>14.10f} {res.iterations:>5} {res.solve_time_s:>8.3f}  {res.status}"
+        )
     print()
     cl = simulate_closed_loop(50)
     t = np.array(cl.step_times) * 1e3
     print("NMPC (OCP 16, RK4, N=60, h=0.1, 2 substeps), 50 closed-loop steps from x0:")
-    print("  first step [ms]: %.1f (%d it, cold)" % (t[0], cl.iterations[0]))
-    print("  warm steps [ms]: median %.1f, p99 %.1f, max %.1f; iterations median %d, max %d"
-          % (np.median(t[1:]), np.percentile(t[1:], 99), t[1:].max(),
-             int(np.median(cl.iterations[1:])), max(cl.iterations[1:])))
+    it = cl.iterations
+    print(f"  first step [ms]: {t[0]:.1f} ({it[0]} it, cold)")
+    print(
+        f"  warm steps [ms]: median {np.median(t[1:]):.1f}, p99 {np.percentile(t[1:], 99):.1f},"
+        f" max {t[1:].max():.1f}; iterations median {int(np.median(it[1:]))}, max {max(it[1:])}"
+    )
     print("  first 8 step times [ms]:", " ".join(f"{v:.1f}" for v in t[:8]))
     print("  statuses:", sorted(set(cl.statuses)))
-    print("  final ||x - x_goal||: %.3e" % np.linalg.norm(cl.X[-1] - np.array(X_GOAL_DEFAULT)))
+    err = np.linalg.norm(cl.X[-1] - np.array(X_GOAL_DEFAULT))
+    print(f"  final ||x - x_goal||: {err:.3e}")
     all_ok &= all(s == "Solve_Succeeded" for s in cl.statuses)
     print("\nALL SUCCEEDED" if all_ok else "\nSOME SOLVES FAILED")
 

@@ -1,0 +1,245 @@
+"""Optimal control problems as plain, validated data, and the report's four problems.
+
+An :class:`OCP` describes a rest-to-rest problem transcribed by direct multiple shooting with
+``N`` intervals and piecewise-constant inputs::
+
+    min   sum_{k<N} (x_k - x_g)' Q (x_k - x_g) + u_k' R u_k  +  (x_N - x_g)' P (x_N - x_g)
+          + w_T t_f
+    s.t.  x_0 = x0,   x_{k+1} = F(x_k, u_k, h),   x_N = x_g (if terminal_constraint),
+          x_lower <= x_k <= x_upper,  u_lower <= u_k <= u_upper,
+          h = t_f / N,  t_f fixed or free in [tf_min, tf_max].
+
+Stage sums are plain sums over k, as in the report (not multiplied by h).  Bounds default to
+the model's limits (URDF ``<limit>``: position, velocity, effort).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from .errors import InputError, ProblemError
+from .integrators import INTEGRATORS, Integrator
+from .model import ArmModel, as_vector
+
+REPORT_X0 = np.array([-5.0, -4.0, 0.0, 0.0])
+"""The report's start state (rad, rad, rad/s, rad/s)."""
+REPORT_GOAL = np.array([np.pi / 2, 0.0, 0.0, 0.0])
+"""The report's goal, the upper end position."""
+
+OCP_NAMES = ("terminal-constraint", "terminal-penalty", "min-time", "energy-time")
+"""Names of the report's problems (12), (16), (20), (22)."""
+
+
+def _weight(value, size: int, name: str) -> np.ndarray:
+    """Scalar -> scalar * I, vector -> diag, matrix -> itself; must be symmetric PSD."""
+    arr = np.asarray(value, dtype=float)
+    if arr.ndim == 0:
+        arr = float(arr) * np.eye(size)
+    elif arr.ndim == 1:
+        arr = np.diag(as_vector(arr, size, name))
+    if arr.shape != (size, size) or not np.all(np.isfinite(arr)):
+        raise InputError(f"weight {name} must be a scalar, ({size},) or ({size}, {size}) finite")
+    if not np.allclose(arr, arr.T) or np.linalg.eigvalsh(arr).min() < -1e-12 * (
+        1 + np.abs(arr).max()
+    ):
+        raise InputError(f"weight {name} must be symmetric positive semi-definite")
+    return arr
+
+
+@dataclass(frozen=True, eq=False)
+class OCP:
+    """A rest-to-rest optimal control problem (see the module docstring for the formulation).
+
+    Parameters
+    ----------
+    model : ArmModel
+        The arm (Pinocchio :class:`~arm_sqp.Arm` or closed-form :class:`~arm_sqp.LagrangianArm`).
+    x0, x_goal : array (nx,)
+        Start and goal state ``[q, dq]`` [rad, rad/s].
+    N : int
+        Number of shooting intervals.
+    integrator : {"euler", "heun", "rk4"}
+    substeps : int
+        Integrator steps per interval.
+    h : float
+        Interval length [s] for a fixed final time ``t_f = N h``; ignored when ``free_time``.
+    free_time : bool
+        Final time is a decision variable (dynamics on ``h = t_f / N``).
+    tf_bounds : (float, float)
+        Bounds on a free ``t_f`` [s].
+    tf_guess : float
+        Initial guess of a free ``t_f`` [s].
+    Q, R, P : scalar, vector or matrix
+        Stage state weight, stage input weight, terminal weight (``P = 0``: none).
+    terminal_constraint : bool
+        Impose ``x_N = x_goal``.
+    w_T : float
+        Weight of ``t_f`` in the objective [1/s].
+    x_lower, x_upper, u_lower, u_upper : array, optional
+        Bounds; default from the model's limits (``inf`` entries mean unbounded).
+    name : str
+        Label used in logs and figures.
+    """
+
+    model: ArmModel
+    x0: np.ndarray = field(default_factory=lambda: REPORT_X0.copy())
+    x_goal: np.ndarray = field(default_factory=lambda: REPORT_GOAL.copy())
+    N: int = 60
+    integrator: str = "rk4"
+    substeps: int = 1
+    h: float = 0.05
+    free_time: bool = False
+    tf_bounds: tuple[float, float] = (0.1, 10.0)
+    tf_guess: float = 3.0
+    Q: np.ndarray | float = 10.0
+    R: np.ndarray | float = 0.1
+    P: np.ndarray | float = 0.0
+    terminal_constraint: bool = False
+    w_T: float = 0.0
+    x_lower: np.ndarray | None = None
+    x_upper: np.ndarray | None = None
+    u_lower: np.ndarray | None = None
+    u_upper: np.ndarray | None = None
+    name: str = "ocp"
+
+    def __post_init__(self) -> None:
+        m = self.model
+        if not isinstance(m, ArmModel):
+            raise InputError(f"model must be an ArmModel (Arm or LagrangianArm), got {type(m)}")
+        nx, nu = m.nx, m.nu
+        setv = object.__setattr__
+        setv(self, "x0", as_vector(self.x0, nx, "x0"))
+        setv(self, "x_goal", as_vector(self.x_goal, nx, "x_goal"))
+        if int(self.N) != self.N or self.N < 1:
+            raise ProblemError(f"N (number of intervals) must be a positive integer, got {self.N}")
+        setv(self, "N", int(self.N))
+        if self.integrator not in INTEGRATORS:
+            raise InputError(f"unknown integrator {self.integrator!r}; choose from {INTEGRATORS}")
+        Integrator(self.integrator, self.substeps)  # validates substeps
+        if not self.free_time and not (np.isfinite(self.h) and self.h > 0):
+            raise ProblemError(f"interval length h must be positive and finite, got {self.h}")
+        lo_t, hi_t = (float(v) for v in self.tf_bounds)
+        if not (np.isfinite(lo_t) and np.isfinite(hi_t) and 0 < lo_t <= hi_t):
+            raise ProblemError(f"tf_bounds must satisfy 0 < tf_min <= tf_max, got {self.tf_bounds}")
+        setv(self, "tf_bounds", (lo_t, hi_t))
+        if self.free_time and not (lo_t <= self.tf_guess <= hi_t):
+            raise ProblemError(f"tf_guess {self.tf_guess} lies outside tf_bounds {self.tf_bounds}")
+        for key, size in (("Q", nx), ("R", nu), ("P", nx)):
+            setv(self, key, _weight(getattr(self, key), size, key))
+        if not (np.isfinite(self.w_T) and self.w_T >= 0):
+            raise InputError(f"w_T must be a non-negative number, got {self.w_T}")
+        defaults = {
+            "x_lower": np.concatenate([m.position_lower, -m.velocity_limit]),
+            "x_upper": np.concatenate([m.position_upper, m.velocity_limit]),
+            "u_lower": -np.asarray(m.effort_limit, dtype=float),
+            "u_upper": np.asarray(m.effort_limit, dtype=float),
+        }
+        for key, default in defaults.items():
+            value = default if getattr(self, key) is None else getattr(self, key)
+            arr = np.asarray(value, dtype=float).reshape(-1)
+            size = nx if key.startswith("x") else nu
+            if arr.shape != (size,) or np.any(np.isnan(arr)):
+                raise InputError(f"{key} must have shape ({size},) without NaN, got {arr}")
+            setv(self, key, arr)
+        for lo, hi, label in (
+            (self.x_lower, self.x_upper, "state"),
+            (self.u_lower, self.u_upper, "input"),
+        ):
+            bad = np.flatnonzero(lo > hi)
+            if bad.size:
+                i = int(bad[0])
+                raise ProblemError(
+                    f"{label} bounds have lower > upper at index {i}: {lo[i]} > {hi[i]}"
+                )
+        for vec, label in ((self.x0, "start x0"), (self.x_goal, "goal x_goal")):
+            out = np.flatnonzero((vec < self.x_lower - 1e-12) | (vec > self.x_upper + 1e-12))
+            if out.size:
+                i = int(out[0])
+                raise ProblemError(
+                    f"{label} is outside the state bounds at index {i}: {vec[i]} not in "
+                    f"[{self.x_lower[i]}, {self.x_upper[i]}]"
+                )
+
+    @property
+    def t_final(self) -> float | None:
+        """Final time [s] of a fixed-time problem (``None`` when it is free)."""
+        return None if self.free_time else self.N * self.h
+
+    def make_integrator(self) -> Integrator:
+        return Integrator(self.integrator, self.substeps)
+
+    def with_options(self, **changes) -> OCP:
+        """A copy with some fields changed (validated again)."""
+        return replace(self, **changes)
+
+
+def _model_or_default(model: ArmModel | None) -> ArmModel:
+    if model is not None:
+        return model
+    from .arm import Arm
+
+    return Arm.from_urdf()
+
+
+def terminal_constraint_ocp(model: ArmModel | None = None, **kw) -> OCP:
+    """Report's OCP (12): quadratic cost, ``x_N = x_g``, t_f = 3 s, h = 0.05 s, Q = 10, R = 0.1."""
+    opts = dict(N=60, h=0.05, Q=10.0, R=0.1, P=0.0, terminal_constraint=True,
+                name="terminal-constraint")
+    opts.update(kw)
+    return OCP(_model_or_default(model), **opts)
+
+
+def terminal_penalty_ocp(model: ArmModel | None = None, **kw) -> OCP:
+    """Report's OCP (16): OCP (12) with the terminal constraint replaced by P = 1e8 I."""
+    opts = dict(N=60, h=0.05, Q=10.0, R=0.1, P=1e8, terminal_constraint=False,
+                name="terminal-penalty")
+    opts.update(kw)
+    return OCP(_model_or_default(model), **opts)
+
+
+def min_time_ocp(model: ArmModel | None = None, **kw) -> OCP:
+    """Report's OCP (20): minimise t_f, ``x_N = x_g``, Heun, N = 100."""
+    opts = dict(N=100, integrator="heun", free_time=True, Q=0.0, R=0.0, P=0.0, w_T=1.0,
+                terminal_constraint=True, name="min-time")
+    opts.update(kw)
+    return OCP(_model_or_default(model), **opts)
+
+
+def energy_time_ocp(model: ArmModel | None = None, **kw) -> OCP:
+    """Report's OCP (22): ``sum u'Ru + w_T t_f`` with R = I, w_T = 1e6, ``x_N = x_g``, N = 100."""
+    opts = dict(N=100, integrator="heun", free_time=True, Q=0.0, R=1.0, P=0.0, w_T=1e6,
+                terminal_constraint=True, name="energy-time")
+    opts.update(kw)
+    return OCP(_model_or_default(model), **opts)
+
+
+_FACTORIES = {
+    "terminal-constraint": terminal_constraint_ocp,
+    "terminal-penalty": terminal_penalty_ocp,
+    "min-time": min_time_ocp,
+    "energy-time": energy_time_ocp,
+}
+
+
+def make_ocp(name: str, model: ArmModel | None = None, **kw) -> OCP:
+    """One of the report's problems by name (see :data:`OCP_NAMES`), with overrides ``kw``."""
+    try:
+        factory = _FACTORIES[name]
+    except KeyError:
+        raise InputError(f"unknown OCP {name!r}; choose one of {', '.join(OCP_NAMES)}") from None
+    return factory(model, **kw)
+
+
+__all__ = [
+    "OCP",
+    "OCP_NAMES",
+    "REPORT_GOAL",
+    "REPORT_X0",
+    "energy_time_ocp",
+    "make_ocp",
+    "min_time_ocp",
+    "terminal_constraint_ocp",
+    "terminal_penalty_ocp",
+]

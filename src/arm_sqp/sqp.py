@@ -1,0 +1,409 @@
+"""A sequential-QP solver for the multiple-shooting transcription of an OCP.
+
+Mathematical choices (the report leaves them open):
+
+* **Hessian.**  ``gauss-newton`` uses the objective's own Hessian (``2Q``, ``2R``, ``2P``): for
+  the least-squares problems (12) and (16) this is the Gauss-Newton matrix, positive
+  semi-definite and constant, so the QP's ``P`` never changes.  The free-time problems (20) and
+  (22) have no curvature in ``t_f`` or the states from the objective, so ``exact`` adds the
+  constraint curvature ``sum_k y_k' d^2 c_k`` (forward differences of the exact sensitivities)
+  and convexifies each stage block by clipping its eigenvalues at ``regularization``.  Blocks
+  stay small (``nx + 1 + nu``) because every node carries its own copy of ``t_f``.  ``auto``
+  picks Gauss-Newton for fixed time and the regularised Lagrangian Hessian for free time.
+* **Globalisation.**  Backtracking line search on the l1 merit function
+  ``phi = f + nu ||c||_1`` with the Armijo condition; ``nu`` grows to stay above
+  ``1.1 ||y||_inf`` so the QP step is a descent direction.  This keeps the default straight-line
+  guess from being thrown to a poor local minimum by a full first step.
+* **Termination** on the KKT residuals at the iterate, with the QP multipliers: primal
+  ``max |c|``; stationarity ``||grad f + J' y + y_box||_inf / max(1, ||grad f||_inf)``;
+  complementarity ``max_j |y_box_j| * (distance of z_j to the bound y_box_j pushes on)``.
+  Bound multipliers are projected first: one whose bound is farther than ``active_tol`` (in
+  the scaled variables) is dropped, so stray duals of interior-point backends and wrong signs
+  show up as stationarity error instead of being hidden in a complementarity product.
+* **Scaling.**  QP variables are ``z / D`` with ``D`` = half the input range for inputs (so
+  torques are O(1)) and 1 otherwise; this is what lets OSQP converge on problem (16).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .errors import InputError
+from .ocp import OCP
+from .qp import QPBackend, make_backend
+from .transcription import Linearization, MultipleShooting
+
+SQP_STATUSES = ("converged", "max_iter", "qp_failed", "infeasible", "line_search_failed")
+
+
+@dataclass(frozen=True)
+class SQPOptions:
+    """Settings of :class:`SQPSolver` (defaults reproduce the report to 1e-6).
+
+    Attributes
+    ----------
+    max_iter : int
+        SQP iterations at most.
+    tol_primal : float
+        Bound on ``max |c(z)|`` (continuity, initial and terminal constraints).
+    tol_stationarity : float
+        Bound on the relative stationarity residual.
+    tol_complementarity : float
+        Bound on the complementarity residual of the variable bounds.
+    hessian : {"auto", "gauss-newton", "exact"}
+        See the module docstring.
+    regularization : float
+        Smallest eigenvalue kept in each (scaled) stage block of the exact Hessian.
+    active_tol : float
+        Distance (scaled) within which a bound counts as active for the KKT residuals.
+    line_search : bool
+        Merit backtracking (``False``: full steps).
+    armijo, backtrack, min_step : float
+        Sufficient-decrease constant, step reduction factor, smallest step tried.
+    qp_solver : str
+        ``osqp`` or a qpsolvers name (see :func:`arm_sqp.qp.available_backends`).
+    qp_settings : dict
+        Passed to the backend.
+    scale_inputs : bool
+        Scale inputs by half their range in the QP.
+    verbose : bool
+        Print one line per iteration.
+    """
+
+    max_iter: int = 200
+    tol_primal: float = 1e-9
+    tol_stationarity: float = 1e-6
+    tol_complementarity: float = 1e-6
+    hessian: str = "auto"
+    regularization: float = 1e-6
+    active_tol: float = 1e-7
+    inexact_qp: bool = True
+    line_search: bool = True
+    armijo: float = 1e-4
+    backtrack: float = 0.5
+    min_step: float = 1e-10
+    qp_solver: str = "osqp"
+    qp_settings: dict = field(default_factory=dict)
+    scale_inputs: bool = True
+    verbose: bool = False
+
+    def __post_init__(self) -> None:
+        if self.hessian not in ("auto", "gauss-newton", "exact"):
+            raise InputError(f"hessian must be auto, gauss-newton or exact, got {self.hessian!r}")
+        if int(self.max_iter) != self.max_iter or self.max_iter < 1:
+            raise InputError(f"max_iter must be a positive integer, got {self.max_iter}")
+        for key in ("tol_primal", "tol_stationarity", "tol_complementarity", "regularization"):
+            v = getattr(self, key)
+            if not (np.isfinite(v) and v > 0):
+                raise InputError(f"{key} must be a positive number, got {v}")
+        if not (0 < self.backtrack < 1 and 0 < self.armijo < 0.5):
+            raise InputError("need 0 < backtrack < 1 and 0 < armijo < 0.5")
+
+
+@dataclass
+class IterationLog:
+    """One SQP iteration: residuals at the iterate, then the step taken from it."""
+
+    iteration: int
+    objective: float
+    primal: float
+    stationarity: float
+    complementarity: float
+    step: float = 0.0
+    alpha: float = 0.0
+    qp_iterations: int = 0
+    qp_status: str = ""
+
+    def line(self) -> str:
+        return (
+            f"{self.iteration:4d}  f={self.objective:14.8e}  pr={self.primal:8.2e}  "
+            f"st={self.stationarity:8.2e}  co={self.complementarity:8.2e}  "
+            f"|d|={self.step:8.2e}  a={self.alpha:6.4f}  qp={self.qp_status}/{self.qp_iterations}"
+        )
+
+
+@dataclass
+class SQPResult:
+    """How an SQP solve ended, with the trajectories and timings.
+
+    Attributes
+    ----------
+    status : str
+        ``converged``, ``max_iter``, ``qp_failed``, ``infeasible`` or ``line_search_failed``.
+    iterations : int
+        SQP iterations (QP solves).
+    objective : float
+    t_final : float
+        Final time [s].
+    X, U : arrays (N+1, nx), (N, nu)
+        Shooting nodes and inputs.
+    z, y_eq, y_box : arrays
+        Decision vector and multipliers.
+    residuals : dict
+        ``primal``, ``stationarity``, ``complementarity`` at the returned iterate.
+    max_constraint_violation : float
+        Largest violation of any equality constraint or bound.
+    timings : dict
+        Seconds per phase: ``linearize``, ``hessian``, ``qp_update``, ``qp_solve``,
+        ``line_search``, ``total``.
+    log : list of IterationLog
+    qp_iterations : int
+        Sum of the backend's iterations.
+    message : str
+    """
+
+    status: str
+    iterations: int
+    objective: float
+    t_final: float
+    X: np.ndarray
+    U: np.ndarray
+    z: np.ndarray
+    y_eq: np.ndarray
+    y_box: np.ndarray
+    residuals: dict
+    max_constraint_violation: float
+    timings: dict
+    log: list
+    qp_iterations: int
+    message: str = ""
+
+    @property
+    def converged(self) -> bool:
+        return self.status == "converged"
+
+    @property
+    def times(self) -> np.ndarray:
+        """Node times [s], shape (N+1,)."""
+        return np.linspace(0.0, self.t_final, self.X.shape[0])
+
+    def summary(self) -> dict:
+        """JSON-ready summary (what ``arm-sqp solve --json`` prints)."""
+        return {
+            "status": self.status,
+            "objective": self.objective,
+            "t_final": self.t_final,
+            "iterations": self.iterations,
+            "solve_time_s": self.timings["total"],
+            "x_final": self.X[-1].tolist(),
+            "max_constraint_violation": self.max_constraint_violation,
+            "residuals": dict(self.residuals),
+            "qp_iterations": self.qp_iterations,
+            "timings_s": dict(self.timings),
+            "message": self.message,
+        }
+
+
+class SQPSolver:
+    """Solve an :class:`~arm_sqp.ocp.OCP` by SQP; owns the transcription and the QP backend.
+
+    Parameters
+    ----------
+    ocp : OCP
+    options : SQPOptions, optional
+    backend : QPBackend, optional
+        An existing backend to use instead of ``options.qp_solver``.
+    """
+
+    def __init__(self, ocp: OCP, options: SQPOptions | None = None,
+                 backend: QPBackend | None = None) -> None:
+        self.ocp = ocp
+        self.options = options or SQPOptions()
+        self.ms = MultipleShooting(ocp)
+        opts = self.options
+        ms = self.ms
+        self.exact = opts.hessian == "exact" or (opts.hessian == "auto" and ocp.free_time)
+        self.D = np.ones(ms.nz)
+        if opts.scale_inputs:
+            half = 0.5 * (ocp.u_upper - ocp.u_lower)
+            scale = np.where(np.isfinite(half) & (half > 0), half, 1.0)
+            self.D[ms.iu] = scale
+        self.H_obj = ms.objective_hessian_blocks()
+        self.backend = backend or make_backend(opts.qp_solver, **opts.qp_settings)
+        self._P_scale = self.D[ms.P_rows] * self.D[ms.P_cols]
+        self._A_scale = self.D[ms.A_cols]
+        self._lb_s, self._ub_s = ms.lb / self.D, ms.ub / self.D
+        self._setup_done = False
+        self._nu = 0.0
+
+    # -- QP assembly ------------------------------------------------------------------------
+    def _hessian(self, z, lin: Linearization, y_eq) -> tuple[np.ndarray, np.ndarray]:
+        Hs, Hf = self.H_obj
+        if not self.exact:
+            return Hs, Hf
+        ms = self.ms
+        Hs = Hs + ms.constraint_hessian_blocks(z, ms.continuity_multipliers(y_eq), lin)
+        # convexify each stage block in the scaled variables
+        d = self.D[: ms.N * ms.nb].reshape(ms.N, ms.nb)
+        S = Hs * d[:, :, None] * d[:, None, :]
+        w, V = np.linalg.eigh(S)
+        w = np.maximum(w, self.options.regularization)
+        S = np.einsum("kij,kj,klj->kil", V, w, V)
+        Hs = S / (d[:, :, None] * d[:, None, :])
+        df = self.D[ms.N * ms.nb :]
+        Sf = Hf * df[:, None] * df[None, :]
+        wf, Vf = np.linalg.eigh(Sf)
+        Sf = (Vf * np.maximum(wf, self.options.regularization)) @ Vf.T
+        return Hs, Sf / (df[:, None] * df[None, :])
+
+    def _qp_values(self, z, lin: Linearization, Hs, Hf):
+        ms, D = self.ms, self.D
+        Px = ms.hessian_values(Hs, Hf) * self._P_scale
+        q = (lin.gradient - ms.hessian_matvec(Hs, Hf, z)) * D
+        Ax = lin.jac_values * self._A_scale
+        A = ms.A
+        A.data = lin.jac_values
+        b_eq = A @ z - lin.constraints
+        return Px, q, Ax, b_eq
+
+    def _load_qp(self, Px, q, Ax, b_eq) -> None:
+        ms = self.ms
+        if not self._setup_done:
+            P = ms.P.copy()
+            P.data = Px
+            A = ms.A.copy()
+            A.data = Ax
+            self.backend.setup(P, q, A, b_eq, self._lb_s, self._ub_s)
+            self._setup_done = True
+        else:
+            self.backend.update(Px=Px if self.exact else None, q=q, Ax=Ax, b_eq=b_eq)
+
+    # -- residuals --------------------------------------------------------------------------
+    def _residuals(self, z, lin: Linearization, y_eq, y_box) -> tuple[float, float, float]:
+        """KKT residuals at ``z``; bound multipliers are first projected (see module doc)."""
+        ms, D = self.ms, self.D
+        A = ms.A
+        A.data = lin.jac_values
+        primal = float(np.max(np.abs(lin.constraints))) if lin.constraints.size else 0.0
+        # distance (scaled) to the bound each multiplier pushes on; keep a multiplier only where
+        # that bound is active, so a wrong-signed or stray dual shows up in stationarity
+        dist = np.where(y_box > 0, ms.ub - z, z - ms.lb) / D
+        kept = np.where(dist <= self.options.active_tol, y_box, 0.0)
+        r = lin.gradient + A.T @ y_eq + kept
+        scale = max(1.0, float(np.max(np.abs(lin.gradient))))
+        stat = float(np.max(np.abs(r))) / scale
+        comp = float(np.max(np.abs(kept) * np.where(kept != 0, dist * D, 0.0), initial=0.0))
+        comp /= scale
+        return primal, stat, comp
+
+    # -- main loop --------------------------------------------------------------------------
+    def solve(self, z0: np.ndarray | None = None, y_eq0=None, y_box0=None) -> SQPResult:
+        """Run SQP from ``z0`` (default: :meth:`MultipleShooting.initial_guess`)."""
+        opts, ms = self.options, self.ms
+        t_start = time.perf_counter()
+        timings = dict(linearize=0.0, hessian=0.0, qp_update=0.0, qp_solve=0.0, line_search=0.0)
+        z = ms.initial_guess() if z0 is None else np.array(z0, dtype=float)
+        if z.shape != (ms.nz,) or not np.all(np.isfinite(z)):
+            raise InputError(f"initial guess must be a finite vector of length {ms.nz}")
+        z = np.clip(z, ms.lb, ms.ub)
+        y_eq = np.zeros(ms.neq) if y_eq0 is None else np.array(y_eq0, float)
+        y_box = np.zeros(ms.nz) if y_box0 is None else np.array(y_box0, float)
+        log: list[IterationLog] = []
+        status, message, qp_iters = "max_iter", "", 0
+        t0 = time.perf_counter()
+        lin = ms.linearize(z)
+        timings["linearize"] += time.perf_counter() - t0
+        it = 0
+        for it in range(opts.max_iter + 1):
+            primal, stat, comp = self._residuals(z, lin, y_eq, y_box)
+            entry = IterationLog(it, lin.objective, primal, stat, comp)
+            log.append(entry)
+            if (primal <= opts.tol_primal and stat <= opts.tol_stationarity
+                    and comp <= opts.tol_complementarity):
+                status = "converged"
+                break
+            if it == opts.max_iter:
+                message = f"no convergence in {opts.max_iter} iterations"
+                break
+            t0 = time.perf_counter()
+            Hs, Hf = self._hessian(z, lin, y_eq)
+            timings["hessian"] += time.perf_counter() - t0
+            t0 = time.perf_counter()
+            Px, q, Ax, b_eq = self._qp_values(z, lin, Hs, Hf)
+            self._load_qp(Px, q, Ax, b_eq)
+            timings["qp_update"] += time.perf_counter() - t0
+            # inexact SQP: loose QPs far from the solution, tight ones near it; a step the line
+            # search rejects is re-solved more accurately before giving up
+            eps = min(1e-3 * 0.1**it, 0.1 * max(primal, stat)) if opts.inexact_qp else 0.0
+            for attempt in range(4):
+                self.backend.set_tolerance(eps)
+                qp = self.backend.solve(z / self.D, y_eq, y_box * self.D)
+                timings["qp_solve"] += qp.solve_time_s
+                qp_iters += qp.iterations
+                entry.qp_iterations += qp.iterations
+                entry.qp_status = qp.status
+                if qp.x is None or not np.all(np.isfinite(qp.x)):
+                    break
+                d = qp.x * self.D - z
+                y_eq_qp, y_box_qp = qp.y_eq, qp.y_box / self.D
+                t0 = time.perf_counter()
+                alpha = self._line_search(z, d, lin, y_eq_qp)
+                timings["line_search"] += time.perf_counter() - t0
+                if alpha > 0.0 or not opts.inexact_qp:
+                    break
+                eps *= 1e-3
+            if qp.status == "infeasible":
+                status = "infeasible"
+                message = (f"the QP at iteration {it} is infeasible: the constraints cannot be "
+                           f"met under the bounds (constraint residual {primal:.3e})")
+                break
+            if qp.x is None or not np.all(np.isfinite(qp.x)):
+                status = "qp_failed"
+                message = f"QP backend {self.backend.name} failed at iteration {it}: {qp.status}"
+                break
+            entry.step, entry.alpha = float(np.max(np.abs(d))), alpha
+            if opts.verbose:
+                print(entry.line())
+            if alpha == 0.0:
+                status = "line_search_failed"
+                message = f"no sufficient decrease along the QP step at iteration {it}"
+                break
+            z = np.clip(z + alpha * d, ms.lb, ms.ub)
+            y_eq = y_eq + alpha * (y_eq_qp - y_eq)
+            y_box = y_box + alpha * (y_box_qp - y_box)
+            t0 = time.perf_counter()
+            lin = ms.linearize(z)
+            timings["linearize"] += time.perf_counter() - t0
+        if opts.verbose and log:
+            print(log[-1].line())
+        timings["total"] = time.perf_counter() - t_start
+        X, U, tf = ms.unpack(z)
+        bound_viol = float(max(np.max(ms.lb - z), np.max(z - ms.ub), 0.0))
+        primal, stat, comp = log[-1].primal, log[-1].stationarity, log[-1].complementarity
+        if status == "converged":
+            message = f"converged in {it} iterations"
+        return SQPResult(
+            status=status, iterations=it, objective=lin.objective, t_final=tf, X=X, U=U, z=z,
+            y_eq=y_eq, y_box=y_box,
+            residuals=dict(primal=primal, stationarity=stat, complementarity=comp),
+            max_constraint_violation=max(primal, bound_viol), timings=timings, log=log,
+            qp_iterations=qp_iters, message=message,
+        )
+
+    def _line_search(self, z, d, lin: Linearization, y_eq_qp) -> float:
+        opts, ms = self.options, self.ms
+        if not opts.line_search:
+            return 1.0
+        self._nu = max(self._nu, 1.1 * float(np.max(np.abs(y_eq_qp))) if y_eq_qp.size else 0.0)
+        nu = self._nu
+        c_norm = float(np.sum(np.abs(lin.constraints)))
+        phi0 = lin.objective + nu * c_norm
+        slope = float(lin.gradient @ d) - nu * c_norm
+        if slope >= 0:  # numerically flat: accept the full step if it does not increase phi
+            slope = 0.0
+        alpha = 1.0
+        while alpha >= opts.min_step:
+            f, c = ms.merit_terms(np.clip(z + alpha * d, ms.lb, ms.ub))
+            phi = f + nu * float(np.sum(np.abs(c)))
+            if np.isfinite(phi) and phi <= phi0 + opts.armijo * alpha * slope:
+                return alpha
+            alpha *= opts.backtrack
+        return 0.0
+
+
+def solve_ocp(ocp: OCP, options: SQPOptions | None = None, **kw) -> SQPResult:
+    """Convenience: ``SQPSolver(ocp, options).solve(**kw)``."""
+    return SQPSolver(ocp, options).solve(**kw)

@@ -1,0 +1,426 @@
+"""Meshcat display of an arm: live viewer, animations and self-contained HTML pages.
+
+All Meshcat code of arm_sqp lives in this module.  It wraps
+:class:`pinocchio.visualize.MeshcatVisualizer` (meshcat 0.3.2) and works around two details
+of that version: ``Visualizer.close()`` is broken, so the server subprocess is ended through
+``vis.window.server_proc``; and the camera is set through the ``/Cameras/default`` nodes,
+because ``Visualizer`` has no camera helpers.
+
+World coordinates are Pinocchio's: metres, z up.  The packaged two-link arm moves in the
+world x-z plane, which the default camera looks at from -y (x to the right, z up).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import subprocess
+from pathlib import Path
+from typing import Any
+
+import meshcat
+import meshcat.geometry as mg
+import numpy as np
+import pinocchio as pin
+import zmq
+from meshcat.animation import Animation
+from meshcat.visualizer import ViewerWindow
+from numpy.typing import ArrayLike
+from pinocchio.visualize import MeshcatVisualizer
+
+from arm_sqp.errors import InputError, ModelError
+
+__all__ = ["ArmViewer", "frame_positions", "visual_models", "write_html"]
+
+#: Direction from the camera target to the camera (world frame): mostly from -y, slightly
+#: from the right and from above, so that a planar x-z arm is seen face on with some depth.
+CAMERA_DIRECTION = np.array([0.15, -1.0, 0.25])
+EE_PATH_COLOR = 0x22AA44
+
+
+def visual_models(arm: Any) -> pin.GeometryModel:
+    """Build the visual geometry of ``arm``, reduced like ``arm.model`` when joints are locked.
+
+    Parameters
+    ----------
+    arm : arm_sqp.Arm
+        Uses ``urdf_path``, ``package_dirs`` (where meshes are found), ``model``,
+        ``locked_joints`` (joint names) and ``reference_configuration`` (q of the full model,
+        shape (nq_full,), [rad] or [m]).
+
+    Returns
+    -------
+    pin.GeometryModel
+        Visual geometry whose parent joints and frames refer to ``arm.model``.
+
+    Raises
+    ------
+    ModelError
+        When the URDF cannot be read, a locked joint is unknown, or the rebuilt model does not
+        match ``arm.model`` (different joints or frames).
+    """
+    try:
+        full, visual = pin.buildModelsFromUrdf(
+            str(arm.urdf_path), list(arm.package_dirs), geometry_types=pin.GeometryType.VISUAL
+        )
+    except (RuntimeError, ValueError) as exc:
+        raise ModelError(f"cannot read the visuals of {arm.urdf_path}: {exc}") from exc
+    model = full
+    locked = tuple(arm.locked_joints)
+    if locked:
+        unknown = [name for name in locked if not full.existJointName(name)]
+        if unknown:
+            raise ModelError(f"locked joints {unknown} are not joints of {arm.urdf_path}")
+        q_ref = np.asarray(arm.reference_configuration, dtype=float)
+        if q_ref.shape != (full.nq,):
+            raise ModelError(
+                f"reference_configuration has shape {q_ref.shape}, the full model of "
+                f"{arm.urdf_path} needs ({full.nq},)"
+            )
+        ids = [full.getJointId(name) for name in locked]
+        model, visual = pin.buildReducedModel(full, visual, ids, q_ref)
+    if list(model.names) != list(arm.model.names) or model.nframes != arm.model.nframes:
+        raise ModelError(
+            f"the visual model rebuilt from {arm.urdf_path} (joints {list(model.names)[1:]}) "
+            f"does not match arm.model (joints {list(arm.model.names)[1:]}); build the Arm "
+            "from this URDF with the same locked joints"
+        )
+    return visual
+
+
+def frame_positions(arm: Any, Q: ArrayLike, frame: str) -> np.ndarray:
+    """World positions of a frame of ``arm.model`` along a joint trajectory.
+
+    Parameters
+    ----------
+    arm : arm_sqp.Arm
+        The arm; ``arm.model`` must hold a frame called ``frame``.
+    Q : array_like, shape (n_samples, nq)
+        Joint positions [rad] (or [m] for prismatic joints).
+    frame : str
+        Frame name, e.g. ``"ee"`` for the packaged two-link arm.
+
+    Returns
+    -------
+    np.ndarray, shape (n_samples, 3)
+        Frame origin in the world frame [m].
+    """
+    Q = _check_Q(arm, Q)
+    if not arm.model.existFrame(frame):
+        names = [f.name for f in arm.model.frames]
+        raise InputError(f"arm.model has no frame {frame!r}; frames are {names}")
+    fid = arm.model.getFrameId(frame)
+    data = arm.model.createData()
+    out = np.empty((Q.shape[0], 3))
+    for k, q in enumerate(Q):
+        pin.framesForwardKinematics(arm.model, data, q)
+        out[k] = data.oMf[fid].translation
+    return out
+
+
+class ArmViewer:
+    """A Meshcat scene showing one arm, backed by a meshcat server.
+
+    Parameters
+    ----------
+    arm : arm_sqp.Arm
+        The arm to show (its visual geometry is read from ``arm.urdf_path``).
+    zmq_url : str, optional
+        ZeroMQ address of a running ``meshcat-server`` (e.g. ``"tcp://127.0.0.1:6000"``).
+        When None, a new server subprocess is started and :meth:`close` ends it.
+    open : bool
+        Open the page in the default web browser.
+    camera_position, camera_target : array_like, shape (3,), optional
+        Camera placement in the world frame [m]; by default the camera looks at the base from
+        -y (slightly from the right and above) at 1.85 times the arm's reach.
+
+    Notes
+    -----
+    The web page listens on all network interfaces (meshcat's choice); the ZeroMQ port only
+    on 127.0.0.1.  Use as a context manager, or call :meth:`close`, so that the server
+    subprocess does not outlive its use.
+    """
+
+    def __init__(
+        self,
+        arm: Any,
+        zmq_url: str | None = None,
+        open: bool = False,
+        *,
+        camera_position: ArrayLike | None = None,
+        camera_target: ArrayLike = (0.0, 0.0, 0.0),
+    ) -> None:
+        self.arm = arm
+        visual = visual_models(arm)
+        if zmq_url is None:
+            with contextlib.redirect_stdout(io.StringIO()):  # meshcat prints the URL itself
+                self.vis = meshcat.Visualizer()
+        else:
+            self.vis = meshcat.Visualizer(window=_connect(zmq_url))
+        self._closed = False
+        try:
+            self.viz = MeshcatVisualizer(arm.model, None, visual)
+            self.viz.initViewer(viewer=self.vis, open=open)
+            self.viz.loadViewerModel(rootNodeName="arm")
+            self.viz.setBackgroundColor("gray")  # neutral, unlike meshcat's blue default
+            self.vis["/Axes"].set_property("visible", False)  # its blue z axis looks like link 2
+            if camera_position is None:
+                reach = max(_reach(arm.model), 0.3)
+                camera_position = np.asarray(camera_target, float) + 1.85 * reach * (
+                    CAMERA_DIRECTION / np.linalg.norm(CAMERA_DIRECTION)
+                )
+            self.set_camera(camera_position, camera_target)
+            self.display(pin.neutral(arm.model))
+        except BaseException:
+            self.close()
+            raise
+
+    @property
+    def url(self) -> str:
+        """Address of the live page, e.g. ``http://127.0.0.1:7000/static/``."""
+        return self.vis.url()
+
+    @property
+    def server_proc(self) -> subprocess.Popen | None:
+        """The meshcat server subprocess this viewer started (None when it connected)."""
+        return self.vis.window.server_proc
+
+    def set_camera(self, position: ArrayLike, target: ArrayLike = (0.0, 0.0, 0.0)) -> None:
+        """Place the camera at ``position`` looking at ``target`` (world frame, [m])."""
+        position = np.asarray(position, dtype=float)
+        target = np.asarray(target, dtype=float)
+        if (
+            position.shape != (3,)
+            or target.shape != (3,)
+            or not (np.all(np.isfinite(position)) and np.all(np.isfinite(target)))
+        ):
+            raise InputError(
+                f"camera position and target must be finite 3-vectors, got {position} and {target}"
+            )
+        # The orbit target is the origin of /Cameras/default; the camera sits in its child
+        # "rotated", which turns three.js' y-up axes into z-up: world (x, y, z) = (x, -z, y).
+        offset = position - target
+        self.vis["/Cameras/default"].set_transform(
+            meshcat.transformations.translation_matrix(target)
+        )
+        self.vis["/Cameras/default/rotated/<object>"].set_property(
+            "position", [float(offset[0]), float(offset[2]), float(-offset[1])]
+        )
+
+    def display(self, q: ArrayLike) -> None:
+        """Show the arm at joint positions ``q``, shape (nq,) [rad] (or [m])."""
+        q = np.asarray(q, dtype=float)
+        if q.shape != (self.arm.model.nq,) or not np.all(np.isfinite(q)):
+            raise InputError(
+                f"q must be a finite array of shape ({self.arm.model.nq},), got shape "
+                f"{q.shape}: {q}"
+            )
+        self.viz.display(q)
+
+    def animate(self, times: ArrayLike, Q: ArrayLike, *, repeat: int = 1) -> None:
+        """Play a joint trajectory as a Meshcat animation, one key frame per sample.
+
+        Parameters
+        ----------
+        times : array_like, shape (n_samples,)
+            Sample times [s], finite and strictly increasing; samples may be unevenly spaced.
+        Q : array_like, shape (n_samples, nq)
+            Joint positions [rad] (or [m]) at those times.
+        repeat : int
+            Number of times the animation is played (it then stays at the last sample).
+        """
+        times, Q = _check_trajectory(self.arm, times, Q)
+        if int(repeat) < 1:
+            raise InputError(f"repeat must be a positive integer, got {repeat}")
+        # Key frames sit at (t - t0) * fps, so that they play at the sample times.
+        fps = (len(times) - 1) / (times[-1] - times[0])
+        animation = Animation(default_framerate=fps)
+        self.display(Q[0])
+        viewer = self.viz.viewer
+        try:
+            for t, q in zip(times, Q, strict=True):
+                with animation.at_frame(viewer, (t - times[0]) * fps) as frame:
+                    self.viz.viewer = frame  # pinocchio writes the placements into the frame
+                    self.viz.display(q)
+        finally:
+            self.viz.viewer = viewer
+        self.vis.set_animation(animation, play=True, repetitions=int(repeat))
+
+    def show_path(
+        self, points: ArrayLike, *, name: str = "ee_path", color: int = EE_PATH_COLOR
+    ) -> None:
+        """Draw a polyline, e.g. the end-effector path of a closed-loop run.
+
+        Parameters
+        ----------
+        points : array_like, shape (n_points, 3)
+            Vertices in the world frame [m] (see :func:`frame_positions`).
+        name : str
+            Scene node; drawing again under the same name replaces the line.
+        color : int
+            Colour as 0xRRGGBB.
+        """
+        points = np.asarray(points, dtype=float)
+        if points.ndim != 2 or points.shape[1] != 3 or len(points) < 2:
+            raise InputError(f"points must have shape (n_points >= 2, 3), got {points.shape}")
+        if not np.all(np.isfinite(points)):
+            raise InputError("points must be finite")
+        self.vis[name].set_object(
+            mg.Line(
+                mg.PointsGeometry(points.T.astype(np.float32)),
+                mg.LineBasicMaterial(color=color, linewidth=2.0),
+            )
+        )
+
+    def static_html(self) -> str:
+        """Self-contained HTML page (about 1 MB) of the current scene and animation.
+
+        The page embeds meshcat's viewer script, so it opens offline.
+        """
+        return self.vis.static_html()
+
+    def close(self) -> None:
+        """Close the connection and end the server subprocess, if this viewer started one."""
+        if getattr(self, "_closed", True):
+            return
+        self._closed = True
+        window = self.vis.window
+        window.zmq_socket.close(linger=0)
+        proc = window.server_proc
+        if proc is not None and proc.poll() is None:
+            proc.terminate()
+            try:
+                proc.wait(timeout=5.0)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+        if proc is not None:
+            for pipe in (proc.stdout, proc.stderr):
+                if pipe is not None:
+                    pipe.close()
+
+    def __enter__(self) -> ArmViewer:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def write_html(
+    arm: Any,
+    times: ArrayLike,
+    Q: ArrayLike,
+    path: str | Path,
+    *,
+    ee_path: ArrayLike | str | None = None,
+    repeat: int = 1,
+) -> Path:
+    """Write a self-contained HTML page animating a joint trajectory.
+
+    A temporary meshcat server is started and ended before returning.
+
+    Parameters
+    ----------
+    arm : arm_sqp.Arm
+        The arm.
+    times : array_like, shape (n_samples,)
+        Sample times [s], finite and strictly increasing.
+    Q : array_like, shape (n_samples, nq)
+        Joint positions [rad] (or [m]).
+    path : str or pathlib.Path
+        Output file; parent directories are created.
+    ee_path : array_like of shape (n_points, 3), str, or None
+        Polyline to draw [m], or the name of a frame of ``arm.model`` whose path along ``Q``
+        is drawn (e.g. ``"ee"``).
+    repeat : int
+        Number of times the animation plays when the page opens.
+
+    Returns
+    -------
+    pathlib.Path
+        The written file.
+    """
+    times, Q = _check_trajectory(arm, times, Q)
+    if isinstance(ee_path, str):
+        ee_path = frame_positions(arm, Q, ee_path)
+    path = Path(path)
+    with ArmViewer(arm) as viewer:
+        if ee_path is not None:
+            viewer.show_path(ee_path)
+        viewer.animate(times, Q, repeat=repeat)
+        html = viewer.static_html()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(html, encoding="utf-8")
+    return path
+
+
+def _check_Q(arm: Any, Q: ArrayLike) -> np.ndarray:
+    Q = np.asarray(Q, dtype=float)
+    nq = arm.model.nq
+    if Q.ndim != 2 or Q.shape[1] != nq or Q.shape[0] < 1:
+        raise InputError(
+            f"Q must have shape (n_samples, nq) = (n, {nq}) for arm {arm.name!r}, got "
+            f"{Q.shape}; pass one row of joint positions per sample"
+        )
+    if not np.all(np.isfinite(Q)):
+        raise InputError(
+            f"Q holds non-finite values in rows {np.unique(np.where(~np.isfinite(Q))[0])}"
+        )
+    return Q
+
+
+def _check_trajectory(arm: Any, times: ArrayLike, Q: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
+    Q = _check_Q(arm, Q)
+    times = np.asarray(times, dtype=float)
+    if times.shape != (Q.shape[0],):
+        raise InputError(
+            f"times must have shape (n_samples,) = ({Q.shape[0]},) to match Q, got {times.shape}"
+        )
+    if len(times) < 2:
+        raise InputError("an animation needs at least 2 samples; use ArmViewer.display for one")
+    if not np.all(np.isfinite(times)):
+        raise InputError("times must be finite")
+    steps = np.diff(times)
+    if np.any(steps <= 0.0):
+        k = int(np.argmax(steps <= 0.0))
+        raise InputError(
+            f"times must be strictly increasing, but times[{k + 1}] = {times[k + 1]} <= "
+            f"times[{k}] = {times[k]}"
+        )
+    return times, Q
+
+
+def _reach(model: pin.Model) -> float:
+    """Upper bound [m] of the distance from the base to any frame, from the kinematic tree."""
+    bound = np.zeros(model.njoints)
+    for j in range(1, model.njoints):
+        bound[j] = bound[model.parents[j]] + np.linalg.norm(model.jointPlacements[j].translation)
+    return float(
+        max(bound[f.parentJoint] + np.linalg.norm(f.placement.translation) for f in model.frames)
+    )
+
+
+def _connect(zmq_url: str, timeout: float = 3.0) -> ViewerWindow:
+    """Window on a running server; fails clearly, instead of blocking, when none answers.
+
+    ``ViewerWindow(zmq_url, start_server=False, ...)`` would block forever without a server,
+    and leaks the first of the two sockets it opens.
+    """
+    socket = zmq.Context.instance().socket(zmq.REQ)
+    socket.setsockopt(zmq.LINGER, 0)
+    socket.setsockopt(zmq.RCVTIMEO, int(timeout * 1000))
+    try:
+        socket.connect(zmq_url)
+        socket.send(b"url")
+        web_url = socket.recv().decode("utf-8")
+    except zmq.ZMQError as exc:
+        raise InputError(
+            f"no meshcat server answered at zmq_url={zmq_url!r} within {timeout} s ({exc}); "
+            "start one with `meshcat-server` or pass zmq_url=None to start one here"
+        ) from exc
+    finally:
+        socket.close()
+    window = ViewerWindow.__new__(ViewerWindow)
+    window.server_proc, window.zmq_url, window.web_url = None, zmq_url, web_url
+    window.connect_zmq()
+    return window

@@ -5,7 +5,9 @@ URDF has no tag for it, so arm_sqp reads an ``<armature value="..."/>`` child of
 ``<joint>`` (other parsers ignore it); ``Arm.from_urdf(..., armature=...)`` overrides it.
 
 Supported joints are 1-DoF (revolute, prismatic).  Continuous joints are loaded as revolute
-joints with unbounded angle (the angle is not wrapped, so a goal of ``2 pi`` is not ``0``).
+joints with unbounded angle (the angle is not wrapped, so a goal of ``2 pi`` is not ``0``);
+position limits with ``lower == upper`` (CAD exporters write ``0 0`` when none is set) count as
+unbounded too.
 Floating and planar joints are refused; mimic joints and extra joints (grippers) must be
 locked with ``locked_joints=[...]`` at a reference configuration.
 """
@@ -60,12 +62,15 @@ def _first_error_line(text: str) -> str:
     return text.strip().splitlines()[0] if text.strip() else ""
 
 
-def _prepare_urdf(path: Path) -> tuple[str, dict[str, float]]:
+def _prepare_urdf(path: Path, locked: Iterable[str] = ()) -> tuple[str, dict[str, float]]:
     """Read ``path``; return URDF text ready for Pinocchio and the armature per joint name.
 
     Raises ModelError for a missing or malformed file, a floating/planar joint or a mimic
-    joint.  Continuous joints are rewritten as revolute joints with unbounded limits.
+    joint that is not in ``locked``.  A locked mimic joint loses its ``<mimic>`` element (it is
+    then an ordinary joint, removed when locked).  Continuous joints are rewritten as revolute
+    joints with unbounded limits.
     """
+    locked = set(locked)
     if not path.is_file():
         raise ModelError(f"URDF file not found: {path}")
     try:
@@ -83,7 +88,10 @@ def _prepare_urdf(path: Path) -> tuple[str, dict[str, float]]:
                 f"URDF {path} has a {jtype} joint '{name}': arm_sqp handles fixed-base arms "
                 "with 1-DoF joints only"
             )
-        if joint.find("mimic") is not None:
+        mimic = joint.find("mimic")
+        if mimic is not None and name in locked:
+            joint.remove(mimic)
+        elif mimic is not None:
             raise ModelError(
                 f"URDF {path}: joint '{name}' is a mimic joint; lock it with "
                 f"locked_joints=['{name}'] (Pinocchio's dynamics derivatives refuse mimic joints)"
@@ -159,8 +167,10 @@ class Arm(ArmModel):
         self.nq = model.nq
         self.joint_names = tuple(model.names[1:])
         lo, hi = model.lowerPositionLimit.copy(), model.upperPositionLimit.copy()
-        lo[lo <= -_UNBOUNDED] = -np.inf
-        hi[hi >= _UNBOUNDED] = np.inf
+        # lower == upper (exporters write 0/0 when no limit is set) means "no limit"
+        unset = lo == hi
+        lo[(lo <= -_UNBOUNDED) | unset] = -np.inf
+        hi[(hi >= _UNBOUNDED) | unset] = np.inf
         self.position_lower, self.position_upper = lo, hi
         vel, eff = model.velocityLimit.copy(), model.effortLimit.copy()
         vel[vel <= 0] = np.inf  # URDF 0 = not given
@@ -170,7 +180,10 @@ class Arm(ArmModel):
         if not model.existFrame(self.ee_frame):
             names = [f.name for f in model.frames]
             raise ModelError(f"no frame named {self.ee_frame!r} in {self.name}; frames: {names}")
-        self.ee_frame_id = model.getFrameId(self.ee_frame)
+        # a fixed joint and its child link may share a name: prefer the link (BODY) frame
+        ids = [i for i, f in enumerate(model.frames) if f.name == self.ee_frame]
+        bodies = [i for i in ids if model.frames[i].type == pin.BODY]
+        self.ee_frame_id = (bodies or ids)[0]
 
     # -- construction ----------------------------------------------------------------------
     @classmethod
@@ -203,7 +216,8 @@ class Arm(ArmModel):
             Folders to resolve ``package://`` URIs of meshes.
         """
         urdf_path = PACKAGED_URDF if path is None else Path(path)
-        text, urdf_armature = _prepare_urdf(urdf_path)
+        locked = list(dict.fromkeys(locked_joints))
+        text, urdf_armature = _prepare_urdf(urdf_path, locked)
         with _captured_stderr() as err:
             try:
                 full = pin.buildModelFromXML(text)
@@ -220,7 +234,6 @@ class Arm(ArmModel):
                 arm_full[full.joints[jid].idx_v] = value
         full.armature = arm_full
 
-        locked = list(dict.fromkeys(locked_joints))
         unknown = [j for j in locked if j not in names]
         if unknown:
             raise ModelError(f"cannot lock {unknown}: joints of {full.name} are {names}")

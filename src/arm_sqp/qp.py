@@ -12,10 +12,14 @@ upper bound is active, ``< 0`` at a lower bound).
 Backends (:func:`make_backend`):
 
 * ``"osqp"`` (default) -- one persistent ``osqp.OSQP`` object: ``setup`` once, then
-  ``update(Px=, Ax=, q=, l=, u=)`` and a primal-dual warm start per solve, with solution
-  polishing so that the ADMM answer is refined to the accuracy of a direct KKT solve.
+  ``update(Px=, Ax=, q=, l=, u=)`` and a primal-dual warm start per solve.  ADMM runs in growing
+  chunks (50, 100, 200, ... iterations); after each chunk the active set it suggests is polished
+  exactly (:mod:`arm_sqp.active_set`), and the solve ends as soon as that succeeds.  This is what
+  makes OSQP reliable on problem (16) with ``P = 1e8``, where plain ADMM needs tens of thousands
+  of iterations to reach 1e-8.
 * any solver of ``qpsolvers`` by name (``piqp``, ``proxqp``, ``clarabel``, ``daqp``, ...) --
-  the problem is passed whole at each solve; the box is passed as ``lb/ub``.
+  the whole problem is handed over per solve (these solvers have no update interface through
+  qpsolvers), with tight default tolerances, then polished the same way.
 """
 
 from __future__ import annotations
@@ -27,9 +31,20 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.sparse as sp
 
+from .active_set import ActiveSetRefiner
 from .errors import SolverError
 
 QP_STATUSES = ("solved", "inaccurate", "infeasible", "max_iter", "failed")
+
+_OSQP_STATUS = {1: "solved", 2: "inaccurate", 3: "infeasible", 4: "infeasible", 7: "max_iter"}
+
+# tolerances that let interior-point backends reach the SQP's 1e-8 feasibility
+_QPSOLVERS_DEFAULTS = {
+    "piqp": dict(eps_abs=1e-10, eps_rel=1e-10),
+    "proxqp": dict(eps_abs=1e-10, eps_rel=0.0),
+    "clarabel": dict(tol_gap_abs=1e-10, tol_gap_rel=1e-10, tol_feas=1e-10),
+    "osqp": dict(eps_abs=1e-9, eps_rel=1e-9, max_iter=100000, polishing=True),
+}
 
 
 @dataclass
@@ -43,9 +58,11 @@ class QPResult:
     x, y_eq, y_box : arrays
         Primal solution and multipliers (``None`` when the backend returned none).
     iterations : int
-        Backend iterations (ADMM or interior-point), 0 when unknown.
+        Backend iterations (ADMM or interior-point), 0 when the backend does not say.
     solve_time_s : float
-        Wall time of the backend call [s].
+        Wall time of the solve, polishing included [s].
+    info : dict
+        Backend details (``refined``: polished to an exact KKT point).
     """
 
     status: str
@@ -62,9 +79,18 @@ class QPResult:
 
 
 class QPBackend(ABC):
-    """A QP solver kept alive across solves with a fixed sparsity pattern."""
+    """A QP solver kept alive across solves with a fixed sparsity pattern.
+
+    Parameters
+    ----------
+    refine : bool
+        Polish every solution on its active set (exact KKT solve).
+    """
 
     name = "abstract"
+
+    def __init__(self, refine: bool = True) -> None:
+        self.refine = refine
 
     def setup(self, P: sp.csc_matrix, q, A_eq: sp.csc_matrix, b_eq, lb, ub) -> None:
         """Fix the pattern (``P`` upper triangle, ``A_eq``) and set the first values."""
@@ -72,33 +98,30 @@ class QPBackend(ABC):
         self.P, self.A_eq = P.copy(), A_eq.copy()
         self.q, self.b_eq = np.array(q, float), np.array(b_eq, float)
         self.lb, self.ub = np.array(lb, float), np.array(ub, float)
+        self._refiner = ActiveSetRefiner(self.P, self.A_eq) if self.refine else None
         self._setup()
 
     def update(self, *, Px=None, q=None, Ax=None, b_eq=None, lb=None, ub=None) -> None:
         """Refresh values; ``Px``/``Ax`` are the ``.data`` arrays in the setup pattern."""
-        if Px is not None:
-            self.P.data[:] = Px
-        if Ax is not None:
-            self.A_eq.data[:] = Ax
-        if q is not None:
-            self.q[:] = q
-        if b_eq is not None:
-            self.b_eq[:] = b_eq
-        if lb is not None:
-            self.lb[:] = lb
-        if ub is not None:
-            self.ub[:] = ub
-        self._update(Px is not None, Ax is not None, q is not None, b_eq is not None,
-                     lb is not None or ub is not None)
+        for new, old in ((Px, self.P.data), (Ax, self.A_eq.data), (q, self.q),
+                         (b_eq, self.b_eq), (lb, self.lb), (ub, self.ub)):
+            if new is not None:
+                old[:] = new
+        self._update(Px is not None, Ax is not None, q is not None,
+                     b_eq is not None or lb is not None or ub is not None)
+
+    def _polish(self, x, y_box):
+        """Exact KKT point on the active set suggested by ``(x, y_box)``, or ``None``."""
+        if self._refiner is None or x is None:
+            return None
+        return self._refiner.refine(self.P.data, self.q, self.A_eq.data, self.b_eq, self.lb,
+                                    self.ub, x, y_box)
 
     @abstractmethod
     def _setup(self) -> None: ...
 
-    def _update(self, Px: bool, Ax: bool, q: bool, beq: bool, box: bool) -> None:
+    def _update(self, Px: bool, Ax: bool, q: bool, bounds: bool) -> None:
         """Push changed values to the solver (default: nothing, data is read at solve)."""
-
-    def set_tolerance(self, eps: float) -> None:
-        """Ask for accuracy ``eps`` in the next solves (inexact SQP); default: ignored."""
 
     @abstractmethod
     def solve(self, x0: np.ndarray | None = None, y_eq0=None, y_box0=None) -> QPResult:
@@ -111,21 +134,25 @@ class OSQPBackend(QPBackend):
     Parameters
     ----------
     eps_abs, eps_rel : float
-        ADMM tolerances; polishing then refines the solution on the detected active set.
+        ADMM tolerances (the polish, not ADMM, provides the final accuracy).
     max_iter : int
-    polish : bool
-    rho, sigma, alpha, scaling, adaptive_rho_interval : OSQP settings
+        ADMM iterations per solve at most, over all chunks.
+    first_chunk : int
+        ADMM iterations before the first polish attempt; chunks then double.
+    refine : bool
+        Polish on the active set (``False``: plain OSQP with its own polishing).
+    **settings
+        Any other OSQP setting (``rho``, ``sigma``, ``alpha``, ``scaling``, ...).
     """
 
     name = "osqp"
 
-    def __init__(self, eps_abs: float = 1e-6, eps_rel: float = 1e-6, max_iter: int = 20000,
-                 polish: bool = True, eps_min: float = 1e-9, eps_max: float = 1e-3,
-                 **settings) -> None:
-        self.eps_min, self.eps_max = eps_min, eps_max
-        self._eps = eps_abs
+    def __init__(self, eps_abs: float = 1e-6, eps_rel: float = 1e-6, max_iter: int = 10000,
+                 first_chunk: int = 50, refine: bool = True, **settings) -> None:
+        super().__init__(refine)
+        self.max_iter, self.first_chunk = max_iter, first_chunk
         self.settings = dict(
-            eps_abs=eps_abs, eps_rel=eps_rel, max_iter=max_iter, polishing=polish,
+            eps_abs=eps_abs, eps_rel=eps_rel, max_iter=max_iter, polishing=not refine,
             polish_refine_iter=10, verbose=False, warm_starting=True, check_termination=10,
             eps_prim_inf=1e-7, eps_dual_inf=1e-7,
         )
@@ -137,14 +164,13 @@ class OSQPBackend(QPBackend):
         n, m = self.n, self.m
         A_ids = self.A_eq.copy()
         A_ids.data = np.arange(1, A_ids.nnz + 1, dtype=float)
-        eye = sp.identity(n, format="csc") * 0.0
+        eye = sp.identity(n, format="csc")
         eye.data = np.arange(A_ids.nnz + 1, A_ids.nnz + n + 1, dtype=float)
         full = sp.vstack([A_ids, eye], format="csc")
         full.sort_indices()
         self._perm = full.data.astype(np.int64) - 1
         self._Avals = np.concatenate([self.A_eq.data, np.ones(n)])
         full.data = self._Avals[self._perm]
-        self._A_full = full
         self._l = np.concatenate([self.b_eq, self.lb])
         self._u = np.concatenate([self.b_eq, self.ub])
         self.solver = osqp.OSQP()
@@ -152,15 +178,9 @@ class OSQPBackend(QPBackend):
             self.solver.setup(self.P, self.q, full, self._l, self._u, **self.settings)
         except Exception as exc:  # OSQP raises ValueError/OSQPException on bad data
             raise SolverError(f"OSQP setup failed: {exc}") from None
-        self._m_full = m + n
+        self._chunk = None
 
-    def set_tolerance(self, eps: float) -> None:
-        eps = float(min(max(eps, self.eps_min), self.eps_max))
-        if eps != self._eps:
-            self.solver.update_settings(eps_abs=eps, eps_rel=eps)
-            self._eps = eps
-
-    def _update(self, Px, Ax, q, beq, box) -> None:
+    def _update(self, Px, Ax, q, bounds) -> None:
         kw = {}
         if Px:
             kw["Px"] = self.P.data
@@ -169,91 +189,113 @@ class OSQPBackend(QPBackend):
             kw["Ax"] = self._Avals[self._perm]
         if q:
             kw["q"] = self.q
-        if beq or box:
+        if bounds:
             self._l[: self.m], self._u[: self.m] = self.b_eq, self.b_eq
             self._l[self.m :], self._u[self.m :] = self.lb, self.ub
             kw["l"], kw["u"] = self._l, self._u
         if kw:
             self.solver.update(**kw)
 
+    def _set_max_iter(self, k: int) -> None:
+        if k != self._chunk:
+            self.solver.update_settings(max_iter=k)
+            self._chunk = k
+
     def solve(self, x0=None, y_eq0=None, y_box0=None) -> QPResult:
         if x0 is not None:
-            y = None
-            if y_eq0 is not None and y_box0 is not None:
-                y = np.concatenate([y_eq0, y_box0])
+            y = None if y_eq0 is None or y_box0 is None else np.concatenate([y_eq0, y_box0])
             self.solver.warm_start(x=x0, y=y)
         t0 = time.perf_counter()
-        res = self.solver.solve(raise_error=False)
+        # ADMM in growing chunks; OSQP resumes from its own iterate when solve() is called again
+        iters, polished = 0, None
+        chunk = self.first_chunk if self.refine else self.max_iter
+        while True:
+            self._set_max_iter(max(1, min(chunk, self.max_iter - iters)))
+            res = self.solver.solve(raise_error=False)
+            iters += int(res.info.iter)
+            status = _OSQP_STATUS.get(res.info.status_val, "failed")
+            if status in ("infeasible", "failed") or res.x is None:
+                break
+            polished = self._polish(res.x, res.y[self.m :])
+            if polished is not None or iters >= self.max_iter or status == "solved":
+                break
+            chunk *= 2
         dt = time.perf_counter() - t0
-        info = res.info
-        code = info.status_val
-        status = {1: "solved", 2: "inaccurate", 3: "infeasible", 4: "infeasible",
-                  7: "max_iter"}.get(code, "failed")
-        if status == "inaccurate" and info.status_polish == 1:
+        info = {"osqp_status": res.info.status, "admm_iterations": iters,
+                "refined": polished is not None}
+        if polished is not None:
+            x, y_eq, y_box, steps = polished
+            info["active_set_steps"] = steps
+            self.solver.warm_start(x=x, y=np.concatenate([y_eq, y_box]))
+            return QPResult("solved", x, y_eq, y_box, iters, dt, info)
+        if status == "inaccurate" and res.info.status_polish == 1:
             status = "solved"
-        x = res.x if status in ("solved", "inaccurate", "max_iter") else None
-        y = res.y
-        return QPResult(
-            status=status,
-            x=None if x is None else np.array(x),
-            y_eq=None if x is None else np.array(y[: self.m]),
-            y_box=None if x is None else np.array(y[self.m :]),
-            iterations=int(info.iter),
-            solve_time_s=dt,
-            info={"osqp_status": info.status, "polish": int(info.status_polish),
-                  "prim_res": float(info.prim_res), "dual_res": float(info.dual_res)},
-        )
+        if status in ("infeasible", "failed") or res.x is None:
+            return QPResult(status, None, None, None, iters, dt, info)
+        return QPResult(status, np.array(res.x), np.array(res.y[: self.m]),
+                        np.array(res.y[self.m :]), iters, dt, info)
 
 
 class QpsolversBackend(QPBackend):
-    """Any solver of ``qpsolvers`` by name; the whole problem is handed over per solve."""
+    """Any solver of ``qpsolvers`` by name; the whole problem is handed over per solve.
 
-    def __init__(self, solver: str, **settings) -> None:
+    Parameters
+    ----------
+    solver : str
+        A name in ``qpsolvers.available_solvers``.
+    refine : bool
+        Polish the solution on its active set.
+    **settings
+        Passed to the solver (defaults: tight tolerances, see ``_QPSOLVERS_DEFAULTS``).
+    """
+
+    def __init__(self, solver: str, refine: bool = True, **settings) -> None:
         import qpsolvers
 
+        super().__init__(refine)
         if solver not in qpsolvers.available_solvers:
             raise SolverError(
                 f"QP solver {solver!r} is not installed; available here: "
                 f"{', '.join(available_backends())}"
             )
         self.name = solver
-        self.settings = settings
+        self.settings = {**_QPSOLVERS_DEFAULTS.get(solver, {}), **settings}
 
     def _setup(self) -> None:
-        # qpsolvers wants the full symmetric P
-        self._diag = None
+        pass
 
     def solve(self, x0=None, y_eq0=None, y_box0=None) -> QPResult:
         from qpsolvers import Problem, solve_problem
 
-        Pu = self.P
-        Pfull = (Pu + sp.triu(Pu, 1).T).tocsc()
-        problem = Problem(P=Pfull, q=self.q, A=self.A_eq, b=self.b_eq, lb=self.lb, ub=self.ub)
         t0 = time.perf_counter()
+        Pfull = (self.P + sp.triu(self.P, 1).T).tocsc()
+        problem = Problem(P=Pfull, q=self.q, A=self.A_eq, b=self.b_eq, lb=self.lb, ub=self.ub)
         try:
             sol = solve_problem(problem, solver=self.name, initvals=x0, **self.settings)
         except Exception as exc:  # a backend error is a failed solve, not a crash
             return QPResult("failed", None, None, None, 0, time.perf_counter() - t0,
                             {"error": f"{type(exc).__name__}: {exc}"})
-        dt = time.perf_counter() - t0
         if not sol.found or sol.x is None or not np.all(np.isfinite(sol.x)):
-            return QPResult("failed", None, None, None, 0, dt, {"found": bool(sol.found)})
+            return QPResult("failed", None, None, None, 0, time.perf_counter() - t0,
+                            {"found": bool(sol.found)})
+        x = np.asarray(sol.x, float)
         y_eq = np.zeros(self.m) if sol.y is None else np.asarray(sol.y, float)
         y_box = np.zeros(self.n) if sol.z_box is None else np.asarray(sol.z_box, float)
-        iters = 0
+        info = {"refined": False}
+        polished = self._polish(x, y_box)
+        if polished is not None:
+            x, y_eq, y_box, steps = polished
+            info.update(refined=True, active_set_steps=steps)
         extras = getattr(sol, "extras", {}) or {}
-        for key in ("iter", "iterations", "iter_count"):
-            if key in extras:
-                iters = int(extras[key])
-        return QPResult("solved", np.asarray(sol.x, float), y_eq, y_box, iters, dt)
+        iters = next((int(extras[k]) for k in ("iter", "iterations") if k in extras), 0)
+        return QPResult("solved", x, y_eq, y_box, iters, time.perf_counter() - t0, info)
 
 
 def available_backends() -> list[str]:
     """Names accepted by :func:`make_backend` on this machine."""
     import qpsolvers
 
-    names = ["osqp"] + [s for s in qpsolvers.available_solvers if s != "osqp"]
-    return names
+    return ["osqp"] + [s for s in qpsolvers.available_solvers if s != "osqp"]
 
 
 def make_backend(name: str = "osqp", **settings) -> QPBackend:

@@ -61,6 +61,8 @@ class SQPOptions:
         Distance (scaled) within which a bound counts as active for the KKT residuals.
     line_search : bool
         Merit backtracking (``False``: full steps).
+    second_order_correction : bool
+        Try one second-order correction before backtracking a rejected full step.
     armijo, backtrack, min_step : float
         Sufficient-decrease constant, step reduction factor, smallest step tried.
     qp_solver : str
@@ -80,8 +82,8 @@ class SQPOptions:
     hessian: str = "auto"
     regularization: float = 1e-6
     active_tol: float = 1e-7
-    inexact_qp: bool = True
     line_search: bool = True
+    second_order_correction: bool = True
     armijo: float = 1e-4
     backtrack: float = 0.5
     min_step: float = 1e-10
@@ -325,26 +327,10 @@ class SQPSolver:
             Px, q, Ax, b_eq = self._qp_values(z, lin, Hs, Hf)
             self._load_qp(Px, q, Ax, b_eq)
             timings["qp_update"] += time.perf_counter() - t0
-            # inexact SQP: loose QPs far from the solution, tight ones near it; a step the line
-            # search rejects is re-solved more accurately before giving up
-            eps = min(1e-3 * 0.1**it, 0.1 * max(primal, stat)) if opts.inexact_qp else 0.0
-            for attempt in range(4):
-                self.backend.set_tolerance(eps)
-                qp = self.backend.solve(z / self.D, y_eq, y_box * self.D)
-                timings["qp_solve"] += qp.solve_time_s
-                qp_iters += qp.iterations
-                entry.qp_iterations += qp.iterations
-                entry.qp_status = qp.status
-                if qp.x is None or not np.all(np.isfinite(qp.x)):
-                    break
-                d = qp.x * self.D - z
-                y_eq_qp, y_box_qp = qp.y_eq, qp.y_box / self.D
-                t0 = time.perf_counter()
-                alpha = self._line_search(z, d, lin, y_eq_qp)
-                timings["line_search"] += time.perf_counter() - t0
-                if alpha > 0.0 or not opts.inexact_qp:
-                    break
-                eps *= 1e-3
+            qp = self.backend.solve(z / self.D, y_eq, y_box * self.D)
+            timings["qp_solve"] += qp.solve_time_s
+            qp_iters += qp.iterations
+            entry.qp_iterations, entry.qp_status = qp.iterations, qp.status
             if qp.status == "infeasible":
                 status = "infeasible"
                 message = (f"the QP at iteration {it} is infeasible: the constraints cannot be "
@@ -354,6 +340,21 @@ class SQPSolver:
                 status = "qp_failed"
                 message = f"QP backend {self.backend.name} failed at iteration {it}: {qp.status}"
                 break
+            d = qp.x * self.D - z
+            y_eq_qp, y_box_qp = qp.y_eq, qp.y_box / self.D
+            # the QP's multipliers are the better estimate at z itself when the step is small;
+            # test them before stepping (interpolated multipliers of a short step can hold
+            # stationarity far above tolerance while the merit function is at rounding level)
+            res_qp = self._residuals(z, lin, y_eq_qp, y_box_qp)
+            if (primal <= opts.tol_primal and res_qp[1] <= opts.tol_stationarity
+                    and res_qp[2] <= opts.tol_complementarity):
+                y_eq, y_box = y_eq_qp, y_box_qp
+                entry.stationarity, entry.complementarity = res_qp[1], res_qp[2]
+                status = "converged"
+                break
+            t0 = time.perf_counter()
+            alpha, d = self._line_search(z, d, lin, y_eq_qp, b_eq)
+            timings["line_search"] += time.perf_counter() - t0
             entry.step, entry.alpha = float(np.max(np.abs(d))), alpha
             if opts.verbose:
                 print(entry.line())
@@ -383,25 +384,52 @@ class SQPSolver:
             qp_iterations=qp_iters, message=message,
         )
 
-    def _line_search(self, z, d, lin: Linearization, y_eq_qp) -> float:
+    def _line_search(self, z, d, lin: Linearization, y_eq_qp, b_eq) -> tuple[float, np.ndarray]:
+        """Step length along ``d`` (and possibly a corrected ``d``) by l1-merit backtracking.
+
+        When the full step is rejected, one second-order correction is tried first: the same
+        QP re-solved with its constraint right-hand side moved by the constraint curvature seen
+        at ``z + d`` (``b_eq = J (z + d) - c(z + d)``), which avoids the Maratos effect that
+        otherwise stalls the last iterations at tiny step lengths.
+        """
         opts, ms = self.options, self.ms
         if not opts.line_search:
-            return 1.0
-        self._nu = max(self._nu, 1.1 * float(np.max(np.abs(y_eq_qp))) if y_eq_qp.size else 0.0)
+            return 1.0, d
+        self._nu = max(self._nu, 1.1 * float(np.max(np.abs(y_eq_qp), initial=0.0)))
         nu = self._nu
         c_norm = float(np.sum(np.abs(lin.constraints)))
         phi0 = lin.objective + nu * c_norm
         slope = float(lin.gradient @ d) - nu * c_norm
-        if slope >= 0:  # numerically flat: accept the full step if it does not increase phi
-            slope = 0.0
-        alpha = 1.0
+        if slope >= -64 * np.finfo(float).eps * max(1.0, abs(phi0)):
+            # the predicted decrease is below rounding of phi: the iterate is as good as the
+            # merit function can tell; take the full step, which only refines the KKT point
+            return 1.0, d
+
+        def merit(step):
+            f, c = ms.merit_terms(np.clip(z + step, ms.lb, ms.ub))
+            return f + nu * float(np.sum(np.abs(c))), c
+
+        phi, c_full = merit(d)
+        if np.isfinite(phi) and phi <= phi0 + opts.armijo * slope:
+            return 1.0, d
+        if opts.second_order_correction and np.all(np.isfinite(c_full)):
+            A = ms.A
+            A.data = lin.jac_values
+            self.backend.update(b_eq=A @ (z + d) - c_full)
+            qp = self.backend.solve(z / self.D + d / self.D)
+            self.backend.update(b_eq=b_eq)
+            if qp.x is not None and np.all(np.isfinite(qp.x)):
+                d_soc = qp.x * self.D - z
+                phi_soc, _ = merit(d_soc)
+                if np.isfinite(phi_soc) and phi_soc <= phi0 + opts.armijo * slope:
+                    return 1.0, d_soc
+        alpha = opts.backtrack
         while alpha >= opts.min_step:
-            f, c = ms.merit_terms(np.clip(z + alpha * d, ms.lb, ms.ub))
-            phi = f + nu * float(np.sum(np.abs(c)))
+            phi, _ = merit(alpha * d)
             if np.isfinite(phi) and phi <= phi0 + opts.armijo * alpha * slope:
-                return alpha
+                return alpha, d
             alpha *= opts.backtrack
-        return 0.0
+        return 0.0, d
 
 
 def solve_ocp(ocp: OCP, options: SQPOptions | None = None, **kw) -> SQPResult:

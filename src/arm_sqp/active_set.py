@@ -1,0 +1,119 @@
+"""Active-set refinement ("polish") of an approximate QP solution, on a fixed KKT pattern.
+
+ADMM (OSQP) finds the active bounds of the SQP subproblems long before it reaches a tight
+tolerance: on the report's problems it identifies them, or all but one or two, within a few
+hundred iterations but needs thousands more (or never gets there, with ``P = 1e8``) to reach
+1e-8; interior-point backends stop with duals that are only approximately complementary.  Given
+the bounds believed active, one sparse LU solve of the equality-constrained KKT system gives the
+exact solution for that active set.  The set is then corrected one bound at a time (release
+the bound whose multiplier has the wrong sign most clearly, else add the most violated bound):
+a primal-dual active-set method made conservative, because switching every wrong index at once
+(Hintermueller-Ito-Kunisch) diverges on these problems.  When nothing is left to correct, the
+point satisfies the QP's KKT conditions to rounding error -- OSQP's "polish" carried to its fixed
+point instead of tried once.
+
+A fixed variable's row and column of ``K = [[P, A'], [A, 0]]`` become the identity, so the
+pattern (built once, with the whole diagonal stored) and the symmetry never change.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+
+class ActiveSetRefiner:
+    """Polish QP solutions for one QP pattern.
+
+    Parameters
+    ----------
+    P_upper : csc_matrix (n, n)
+        Pattern of the upper triangle of P (values ignored).
+    A : csc_matrix (m, n)
+        Pattern of the equality constraints.
+    max_steps : int
+        Active-set corrections tried before giving up.
+    tol : float
+        Tolerance on bound violation (relative to the bound's width) and multiplier sign.
+    """
+
+    def __init__(self, P_upper: sp.csc_matrix, A: sp.csc_matrix, max_steps: int = 8,
+                 tol: float = 1e-9) -> None:
+        self.max_steps, self.tol = max_steps, tol
+        n, m = P_upper.shape[0], A.shape[0]
+        self.n, self.m = n, m
+        Pc, Ac = P_upper.tocoo(), A.tocoo()
+        off = Pc.row != Pc.col
+        # sources of K's entries: P upper, P mirrored (off-diagonal), A (lower), A' (upper),
+        # and a zero on every diagonal entry of the top block
+        self._nP, self._nA = Pc.nnz, Ac.nnz
+        self._off = off
+        rows = np.concatenate([Pc.row, Pc.col[off], n + Ac.row, Ac.col, np.arange(n)])
+        cols = np.concatenate([Pc.col, Pc.row[off], Ac.col, n + Ac.row, np.arange(n)])
+        ids = np.arange(1, len(rows) + 1, dtype=float)
+        K = sp.csc_matrix((ids, (rows, cols)), shape=(n + m, n + m))
+        K.sort_indices()
+        # entries may coincide (a stored diagonal of P and the added zero): sum them by id lists
+        coo = sp.coo_matrix((ids, (rows, cols)), shape=K.shape)
+        order = np.lexsort((coo.row, coo.col))
+        r_sorted, c_sorted = coo.row[order], coo.col[order]
+        first = np.ones(len(order), dtype=bool)
+        first[1:] = (r_sorted[1:] != r_sorted[:-1]) | (c_sorted[1:] != c_sorted[:-1])
+        self._slot = np.cumsum(first) - 1  # slot in K.data of each sorted source entry
+        self._order = order
+        self._K = K
+        self._K.data = np.zeros(K.nnz)
+        self._k_rows = K.indices
+        self._k_cols = np.repeat(np.arange(n + m), np.diff(K.indptr))
+        self._diag = self._k_rows == self._k_cols
+
+    def refine(self, P_data, q, A_data, b, lb, ub, x, y_box):
+        """Polish ``(x, y_box)`` to an exact KKT point of the QP, or return ``None``.
+
+        ``P_data``/``A_data`` are the ``.data`` of P's upper triangle and A in the patterns
+        given at construction.  Returns ``(x, y_eq, y_box, steps)`` with
+        ``P x + q + A' y_eq + y_box = 0``, or ``None`` when the corrections do not settle
+        within ``max_steps`` or a KKT system is singular.
+        """
+        n, m, tol = self.n, self.m, self.tol
+        src = np.concatenate([P_data, P_data[self._off], A_data, A_data, np.zeros(n)])
+        data = np.zeros(self._K.nnz)
+        np.add.at(data, self._slot, src[self._order])
+        K = self._K
+        K.data = data
+        upper = (x + y_box > ub - tol) & np.isfinite(ub)
+        lower = (x + y_box < lb + tol) & np.isfinite(lb) & ~upper
+        width = np.where(np.isfinite(ub - lb), np.maximum(ub - lb, 1e-12), 1.0)
+        rhs0 = np.concatenate([-q, b])
+        Kd = K.copy()
+        for step in range(1, self.max_steps + 1):
+            active = upper | lower
+            keep = np.concatenate([~active, np.ones(m, dtype=bool)])
+            fixed = np.concatenate([np.where(upper, ub, np.where(lower, lb, 0.0)), np.zeros(m)])
+            # fixed variables: move their columns to the right-hand side, identity rows/cols
+            rhs = np.where(keep, rhs0 - K @ fixed, fixed)
+            Kd.data = np.where(keep[self._k_rows] & keep[self._k_cols], data, 0.0)
+            Kd.data[self._diag & ~keep[self._k_rows]] = 1.0
+            try:
+                sol = spla.splu(Kd).solve(rhs)
+            except RuntimeError:  # singular for this active set
+                return None
+            if not np.all(np.isfinite(sol)):
+                return None
+            x_new, y_eq = sol[:n], sol[n:]
+            grad = (K @ np.concatenate([x_new, y_eq]))[:n] + q  # P x + q + A' y
+            y_new = np.where(active, -grad, 0.0)
+            scale = 1.0 + np.max(np.abs(y_new), initial=0.0)
+            wrong_sign = np.where(upper, -y_new, 0.0) + np.where(lower, y_new, 0.0)
+            violation = np.where(active, 0.0, np.maximum(x_new - ub, lb - x_new) / width)
+            if wrong_sign.max(initial=0.0) > tol * scale:
+                j = int(np.argmax(wrong_sign))
+                upper[j] = lower[j] = False
+            elif violation.max(initial=0.0) > tol:
+                j = int(np.argmax(violation))
+                upper[j] = x_new[j] > ub[j]
+                lower[j] = not upper[j]
+            else:
+                return x_new, y_eq, y_new, step
+        return None

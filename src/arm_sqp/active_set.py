@@ -67,6 +67,96 @@ class ActiveSetRefiner:
         self._k_rows = K.indices
         self._k_cols = np.repeat(np.arange(n + m), np.diff(K.indptr))
         self._diag = self._k_rows == self._k_cols
+        self._prepared = None
+
+    # -- pieces ---------------------------------------------------------------------------
+    def load(self, P_data, A_data) -> None:
+        """Assemble the KKT matrix values for P (upper triangle data) and A."""
+        src = np.concatenate([P_data, P_data[self._off], A_data, A_data, np.zeros(self.n)])
+        data = np.zeros(self._K.nnz)
+        np.add.at(data, self._slot, src[self._order])
+        self._K.data = data
+        self._prepared = None
+
+    def _guess(self, x, y_box, lb, ub):
+        tol = self.tol
+        upper = (x + y_box > ub - tol) & np.isfinite(ub)
+        lower = (x + y_box < lb + tol) & np.isfinite(lb) & ~upper
+        return upper, lower
+
+    def _factor(self, upper, lower):
+        """LU of the KKT matrix with the active variables fixed, or None if singular."""
+        keep = np.concatenate([~(upper | lower), np.ones(self.m, dtype=bool)])
+        Kd = self._K.copy()
+        Kd.data = np.where(keep[self._k_rows] & keep[self._k_cols], self._K.data, 0.0)
+        Kd.data[self._diag & ~keep[self._k_rows]] = 1.0
+        try:
+            return spla.splu(Kd), keep
+        except RuntimeError:
+            return None
+
+    def _step(self, factor, upper, lower, q, b, lb, ub):
+        """Solve for one active set; ``(x, y_eq, y_box, settled)`` and the sets corrected in
+        place by one bound when not settled.  None when the solution is not finite."""
+        n, m, tol = self.n, self.m, self.tol
+        lu, keep = factor
+        active = ~keep[:n]
+        fixed = np.concatenate([np.where(upper, ub, np.where(lower, lb, 0.0)), np.zeros(m)])
+        # fixed variables: their columns go to the right-hand side, identity rows/cols
+        rhs = np.where(keep, np.concatenate([-q, b]) - self._K @ fixed, fixed)
+        sol = lu.solve(rhs)
+        if not np.all(np.isfinite(sol)):
+            return None
+        x_new, y_eq = sol[:n], sol[n:]
+        grad = (self._K @ sol)[:n] + q  # P x + q + A' y
+        y_new = np.where(active, -grad, 0.0)
+        scale = 1.0 + np.max(np.abs(y_new), initial=0.0)
+        wrong_sign = np.where(upper, -y_new, 0.0) + np.where(lower, y_new, 0.0)
+        width = np.where(np.isfinite(ub - lb), np.maximum(ub - lb, 1e-12), 1.0)
+        violation = np.where(active, 0.0, np.maximum(x_new - ub, lb - x_new) / width)
+        if wrong_sign.max(initial=0.0) > tol * scale:
+            j = int(np.argmax(wrong_sign))
+            upper[j] = lower[j] = False
+            return x_new, y_eq, y_new, False
+        if violation.max(initial=0.0) > tol:
+            j = int(np.argmax(violation))
+            upper[j] = x_new[j] > ub[j]
+            lower[j] = not upper[j]
+            return x_new, y_eq, y_new, False
+        return x_new, y_eq, y_new, True
+
+    def _iterate(self, upper, lower, q, b, lb, ub, factor=None):
+        for step in range(1, self.max_steps + 1):
+            factor = factor or self._factor(upper, lower)
+            if factor is None:
+                return None
+            out = self._step(factor, upper, lower, q, b, lb, ub)
+            if out is None:
+                return None
+            if out[3]:
+                return out[0], out[1], out[2], step
+            factor = None
+        return None
+
+    # -- public -----------------------------------------------------------------------------
+    def prepare(self, P_data, A_data, x, y_box, lb, ub) -> bool:
+        """Factorise ahead of time for the active set predicted by ``(x, y_box)``.
+
+        Used by the RTI preparation phase: the feedback phase then needs one back-substitution
+        when the prediction holds.  Returns False when the predicted system is singular.
+        """
+        self.load(P_data, A_data)
+        upper, lower = self._guess(x, y_box, lb, ub)
+        factor = self._factor(upper, lower)
+        self._prepared = None if factor is None else (factor, upper, lower)
+        return factor is not None
+
+    def solve_prepared(self, q, b, lb, ub):
+        """Solve with the prepared factorisation (corrected if needed), or None."""
+        if self._prepared is None:
+            return None
+        factor, upper, lower = self._prepared
+        return self._iterate(upper.copy(), lower.copy(), q, b, lb, ub, factor=factor)
 
     def refine(self, P_data, q, A_data, b, lb, ub, x, y_box):
         """Polish ``(x, y_box)`` to an exact KKT point of the QP, or return ``None``.
@@ -76,44 +166,6 @@ class ActiveSetRefiner:
         ``P x + q + A' y_eq + y_box = 0``, or ``None`` when the corrections do not settle
         within ``max_steps`` or a KKT system is singular.
         """
-        n, m, tol = self.n, self.m, self.tol
-        src = np.concatenate([P_data, P_data[self._off], A_data, A_data, np.zeros(n)])
-        data = np.zeros(self._K.nnz)
-        np.add.at(data, self._slot, src[self._order])
-        K = self._K
-        K.data = data
-        upper = (x + y_box > ub - tol) & np.isfinite(ub)
-        lower = (x + y_box < lb + tol) & np.isfinite(lb) & ~upper
-        width = np.where(np.isfinite(ub - lb), np.maximum(ub - lb, 1e-12), 1.0)
-        rhs0 = np.concatenate([-q, b])
-        Kd = K.copy()
-        for step in range(1, self.max_steps + 1):
-            active = upper | lower
-            keep = np.concatenate([~active, np.ones(m, dtype=bool)])
-            fixed = np.concatenate([np.where(upper, ub, np.where(lower, lb, 0.0)), np.zeros(m)])
-            # fixed variables: move their columns to the right-hand side, identity rows/cols
-            rhs = np.where(keep, rhs0 - K @ fixed, fixed)
-            Kd.data = np.where(keep[self._k_rows] & keep[self._k_cols], data, 0.0)
-            Kd.data[self._diag & ~keep[self._k_rows]] = 1.0
-            try:
-                sol = spla.splu(Kd).solve(rhs)
-            except RuntimeError:  # singular for this active set
-                return None
-            if not np.all(np.isfinite(sol)):
-                return None
-            x_new, y_eq = sol[:n], sol[n:]
-            grad = (K @ np.concatenate([x_new, y_eq]))[:n] + q  # P x + q + A' y
-            y_new = np.where(active, -grad, 0.0)
-            scale = 1.0 + np.max(np.abs(y_new), initial=0.0)
-            wrong_sign = np.where(upper, -y_new, 0.0) + np.where(lower, y_new, 0.0)
-            violation = np.where(active, 0.0, np.maximum(x_new - ub, lb - x_new) / width)
-            if wrong_sign.max(initial=0.0) > tol * scale:
-                j = int(np.argmax(wrong_sign))
-                upper[j] = lower[j] = False
-            elif violation.max(initial=0.0) > tol:
-                j = int(np.argmax(violation))
-                upper[j] = x_new[j] > ub[j]
-                lower[j] = not upper[j]
-            else:
-                return x_new, y_eq, y_new, step
-        return None
+        self.load(P_data, A_data)
+        upper, lower = self._guess(x, y_box, lb, ub)
+        return self._iterate(upper, lower, q, b, lb, ub)

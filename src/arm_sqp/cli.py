@@ -27,6 +27,7 @@ from collections.abc import Callable, Sequence
 import numpy as np
 
 from . import __version__
+from .commands import compare, solve
 from .errors import ArmSQPError, InputError
 
 PROG = "arm-sqp"
@@ -309,7 +310,7 @@ def _cmd_model(args: argparse.Namespace) -> int:
 
 
 # -- registry and main ------------------------------------------------------------------------
-COMMANDS: list[Callable] = [_add_model_parser]
+COMMANDS: list[Callable] = [_add_model_parser, solve.add_parser, compare.add_parser]
 """Sub-parser builders, one per command, in the order ``--help`` lists them."""
 
 
@@ -359,4 +360,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    # run the package module, where the commands of arm_sqp.commands register their options
+    from arm_sqp.cli import main as _main
+
+    sys.exit(_main())

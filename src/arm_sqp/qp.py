@@ -107,6 +107,8 @@ class QPBackend(ABC):
                          (b_eq, self.b_eq), (lb, self.lb), (ub, self.ub)):
             if new is not None:
                 old[:] = new
+        if Px is not None or Ax is not None:
+            self._prepared_ok = False
         self._update(Px is not None, Ax is not None, q is not None,
                      b_eq is not None or lb is not None or ub is not None)
 
@@ -116,6 +118,39 @@ class QPBackend(ABC):
             return None
         return self._refiner.refine(self.P.data, self.q, self.A_eq.data, self.b_eq, self.lb,
                                     self.ub, x, y_box)
+
+    def prepare_active_set(self, x, y_box) -> bool:
+        """Factorise now, for the active set predicted by ``(x, y_box)``, so that the next
+        :meth:`solve` (after only ``q``, ``b_eq`` or the box changed) can finish with one
+        back-substitution.  Any change of P or A cancels it.  Returns whether it worked."""
+        if self._refiner is None:
+            return False
+        ok = self._refiner.prepare(self.P.data, self.A_eq.data, x, y_box, self.lb, self.ub)
+        self._prepared_ok = ok
+        return ok
+
+    def _solve_prepared(self, t0: float) -> QPResult | None:
+        if not getattr(self, "_prepared_ok", False):
+            return None
+        self._prepared_ok = False
+        out = self._refiner.solve_prepared(self.q, self.b_eq, self.lb, self.ub)
+        if out is None:
+            return None
+        x, y_eq, y_box, steps = out
+        return QPResult("solved", x, y_eq, y_box, 0, time.perf_counter() - t0,
+                        {"prepared": True, "refined": True, "active_set_steps": steps})
+
+    def polish_with(self, P_data, q, x, y_box):
+        """Exact KKT point of the QP with Hessian ``P_data`` and gradient ``q`` instead of the
+        loaded ones (same constraints), on the active set suggested by ``(x, y_box)``.
+
+        The SQP uses it to take the Newton step of an indefinite Lagrangian Hessian on the
+        active set that the convexified QP found.  Returns ``(x, y_eq, y_box, steps)`` or None.
+        """
+        if self._refiner is None:
+            return None
+        return self._refiner.refine(P_data, q, self.A_eq.data, self.b_eq, self.lb, self.ub,
+                                    x, y_box)
 
     @abstractmethod
     def _setup(self) -> None: ...
@@ -179,8 +214,17 @@ class OSQPBackend(QPBackend):
         except Exception as exc:  # OSQP raises ValueError/OSQPException on bad data
             raise SolverError(f"OSQP setup failed: {exc}") from None
         self._chunk = None
+        self._dirty = (False, False, False, False)
 
     def _update(self, Px, Ax, q, bounds) -> None:
+        # values reach OSQP lazily, at the next ADMM run: a feedback that finishes on the
+        # prepared factorisation never pays for OSQP's own refactorisation
+        self._dirty = tuple(a or b for a, b in zip(self._dirty, (Px, Ax, q, bounds),
+                                                      strict=True))
+
+    def _push(self) -> None:
+        Px, Ax, q, bounds = self._dirty
+        self._dirty = (False, False, False, False)
         kw = {}
         if Px:
             kw["Px"] = self.P.data
@@ -202,10 +246,14 @@ class OSQPBackend(QPBackend):
             self._chunk = k
 
     def solve(self, x0=None, y_eq0=None, y_box0=None) -> QPResult:
+        t0 = time.perf_counter()
+        prepared = self._solve_prepared(t0)
+        if prepared is not None:
+            return prepared
+        self._push()
         if x0 is not None:
             y = None if y_eq0 is None or y_box0 is None else np.concatenate([y_eq0, y_box0])
             self.solver.warm_start(x=x0, y=y)
-        t0 = time.perf_counter()
         # ADMM in growing chunks; OSQP resumes from its own iterate when solve() is called again
         iters, polished = 0, None
         chunk = self.first_chunk if self.refine else self.max_iter
@@ -226,7 +274,6 @@ class OSQPBackend(QPBackend):
         if polished is not None:
             x, y_eq, y_box, steps = polished
             info["active_set_steps"] = steps
-            self.solver.warm_start(x=x, y=np.concatenate([y_eq, y_box]))
             return QPResult("solved", x, y_eq, y_box, iters, dt, info)
         if status == "inaccurate" and res.info.status_polish == 1:
             status = "solved"
@@ -268,6 +315,9 @@ class QpsolversBackend(QPBackend):
         from qpsolvers import Problem, solve_problem
 
         t0 = time.perf_counter()
+        prepared = self._solve_prepared(t0)
+        if prepared is not None:
+            return prepared
         Pfull = (self.P + sp.triu(self.P, 1).T).tocsc()
         problem = Problem(P=Pfull, q=self.q, A=self.A_eq, b=self.b_eq, lb=self.lb, ub=self.ub)
         try:

@@ -232,24 +232,28 @@ class SQPSolver:
         self._nu = 0.0
 
     # -- QP assembly ------------------------------------------------------------------------
-    def _hessian(self, z, lin: Linearization, y_eq) -> tuple[np.ndarray, np.ndarray]:
+    def _hessian(self, z, lin: Linearization, y_eq):
+        """``(H_stage, H_final)`` for the QP and, with the exact Hessian, the unconvexified
+        Lagrangian Hessian as a second pair (``None`` otherwise)."""
         Hs, Hf = self.H_obj
         if not self.exact:
-            return Hs, Hf
+            return (Hs, Hf), None
         ms = self.ms
         Hs = Hs + ms.constraint_hessian_blocks(z, ms.continuity_multipliers(y_eq), lin)
-        # convexify each stage block in the scaled variables
-        d = self.D[: ms.N * ms.nb].reshape(ms.N, ms.nb)
-        S = Hs * d[:, :, None] * d[:, None, :]
-        w, V = np.linalg.eigh(S)
+        return (self._convexify(Hs), self._convexify(Hf[None])[0]), (Hs, Hf)
+
+    def _convexify(self, H: np.ndarray) -> np.ndarray:
+        """Clip the eigenvalues of each block (in the scaled variables) at ``regularization``."""
+        ms = self.ms
+        n = H.shape[0]
+        if n == ms.N:
+            d = self.D[: ms.N * ms.nb].reshape(ms.N, ms.nb)
+        else:
+            d = self.D[ms.N * ms.nb :][None]
+        dd = d[:, :, None] * d[:, None, :]
+        w, V = np.linalg.eigh(H * dd)
         w = np.maximum(w, self.options.regularization)
-        S = np.einsum("kij,kj,klj->kil", V, w, V)
-        Hs = S / (d[:, :, None] * d[:, None, :])
-        df = self.D[ms.N * ms.nb :]
-        Sf = Hf * df[:, None] * df[None, :]
-        wf, Vf = np.linalg.eigh(Sf)
-        Sf = (Vf * np.maximum(wf, self.options.regularization)) @ Vf.T
-        return Hs, Sf / (df[:, None] * df[None, :])
+        return np.einsum("kij,kj,klj->kil", V, w, V) / dd
 
     def _qp_values(self, z, lin: Linearization, Hs, Hf):
         ms, D = self.ms, self.D
@@ -272,6 +276,16 @@ class SQPSolver:
             self._setup_done = True
         else:
             self.backend.update(Px=Px if self.exact else None, q=q, Ax=Ax, b_eq=b_eq)
+
+    def _newton_on_active_set(self, z, lin: Linearization, H_exact, qp):
+        """``(d, y_eq, y_box)`` of the exact-Hessian KKT system on ``qp``'s active set."""
+        Hs, Hf = H_exact
+        Px, q, _, _ = self._qp_values(z, lin, Hs, Hf)
+        out = self.backend.polish_with(Px, q, qp.x, qp.y_box)
+        if out is None:
+            return None
+        x, y_eq, y_box, _ = out
+        return x * self.D - z, y_eq, y_box / self.D
 
     # -- residuals --------------------------------------------------------------------------
     def _residuals(self, z, lin: Linearization, y_eq, y_box) -> tuple[float, float, float]:
@@ -321,7 +335,7 @@ class SQPSolver:
                 message = f"no convergence in {opts.max_iter} iterations"
                 break
             t0 = time.perf_counter()
-            Hs, Hf = self._hessian(z, lin, y_eq)
+            (Hs, Hf), H_exact = self._hessian(z, lin, y_eq)
             timings["hessian"] += time.perf_counter() - t0
             t0 = time.perf_counter()
             Px, q, Ax, b_eq = self._qp_values(z, lin, Hs, Hf)
@@ -353,7 +367,17 @@ class SQPSolver:
                 status = "converged"
                 break
             t0 = time.perf_counter()
-            alpha, d = self._line_search(z, d, lin, y_eq_qp, b_eq)
+            alpha = 0.0
+            if H_exact is not None:
+                # Newton step of the true (indefinite) Lagrangian Hessian on the active set the
+                # convexified QP found; block convexification alone converges only linearly
+                newton = self._newton_on_active_set(z, lin, H_exact, qp)
+                if newton is not None:
+                    alpha, d_n = self._line_search(z, newton[0], lin, newton[1], b_eq)
+                    if alpha > 0:
+                        d, (y_eq_qp, y_box_qp) = d_n, newton[1:]
+            if alpha == 0.0:
+                alpha, d = self._line_search(z, d, lin, y_eq_qp, b_eq)
             timings["line_search"] += time.perf_counter() - t0
             entry.step, entry.alpha = float(np.max(np.abs(d))), alpha
             if opts.verbose:

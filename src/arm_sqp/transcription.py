@@ -76,6 +76,11 @@ class MultipleShooting:
         self._build_patterns()
         self._build_bounds()
         self._hx = np.empty(N)  # interval lengths, refreshed per call
+        self.x0 = ocp.x0.copy()  # the initial-state constraint; moved by an MPC every sample
+
+    def set_initial_state(self, x0: np.ndarray) -> None:
+        """Change the right-hand side of ``x_0 = x0`` (the measured state in MPC)."""
+        self.x0[:] = x0
 
     # -- patterns ---------------------------------------------------------------------------
     def _build_patterns(self) -> None:
@@ -174,7 +179,7 @@ class MultipleShooting:
         """
         ocp = self.ocp
         s = np.linspace(0.0, 1.0, self.N + 1)[:, None]
-        X = (1 - s) * ocp.x0 + s * ocp.x_goal
+        X = (1 - s) * self.x0 + s * ocp.x_goal
         X = np.clip(X, ocp.x_lower, ocp.x_upper)
         nq = self.model.nq
         U = np.array([self.model.gravity(q) for q in X[:-1, :nq]])
@@ -209,7 +214,7 @@ class MultipleShooting:
         ocp, N, nx, na = self.ocp, self.N, self.nx, self.na
         c = np.empty(self.neq)
         X = z[self.ix]
-        c[:nx] = X[0] - ocp.x0
+        c[:nx] = X[0] - self.x0
         cont = c[nx : nx + self.n_cont].reshape(N, na)
         cont[:, :nx] = X[1:] - F
         if self.free_time:

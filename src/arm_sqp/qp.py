@@ -85,12 +85,16 @@ class QPBackend(ABC):
     ----------
     refine : bool
         Polish every solution on its active set (exact KKT solve).
+    warm_polish_steps : int
+        Active-set corrections tried from the warm start's active set before running the
+        solver at all (0: always run the solver).
     """
 
     name = "abstract"
 
-    def __init__(self, refine: bool = True) -> None:
+    def __init__(self, refine: bool = True, warm_polish_steps: int = 6) -> None:
         self.refine = refine
+        self.warm_polish_steps = warm_polish_steps if refine else 0
 
     def setup(self, P: sp.csc_matrix, q, A_eq: sp.csc_matrix, b_eq, lb, ub) -> None:
         """Fix the pattern (``P`` upper triangle, ``A_eq``) and set the first values."""
@@ -112,12 +116,24 @@ class QPBackend(ABC):
         self._update(Px is not None, Ax is not None, q is not None,
                      b_eq is not None or lb is not None or ub is not None)
 
-    def _polish(self, x, y_box):
+    def _polish(self, x, y_box, max_steps: int | None = None):
         """Exact KKT point on the active set suggested by ``(x, y_box)``, or ``None``."""
         if self._refiner is None or x is None:
             return None
         return self._refiner.refine(self.P.data, self.q, self.A_eq.data, self.b_eq, self.lb,
-                                    self.ub, x, y_box)
+                                    self.ub, x, y_box, max_steps)
+
+    def _warm_polish(self, x0, y_box0, t0: float) -> QPResult | None:
+        """Try the warm start's active set first: in SQP the active set of one subproblem is
+        mostly that of the last, and a successful polish is the exact QP solution."""
+        if self._refiner is None or x0 is None or y_box0 is None or self.warm_polish_steps < 1:
+            return None
+        out = self._polish(x0, y_box0, self.warm_polish_steps)
+        if out is None:
+            return None
+        x, y_eq, y_box, steps = out
+        return QPResult("solved", x, y_eq, y_box, 0, time.perf_counter() - t0,
+                        {"warm_polish": True, "refined": True, "active_set_steps": steps})
 
     def prepare_active_set(self, x, y_box) -> bool:
         """Factorise now, for the active set predicted by ``(x, y_box)``, so that the next
@@ -176,6 +192,8 @@ class OSQPBackend(QPBackend):
         ADMM iterations before the first polish attempt; chunks then double.
     refine : bool
         Polish on the active set (``False``: plain OSQP with its own polishing).
+    warm_polish_steps : int
+        See :class:`QPBackend`.
     **settings
         Any other OSQP setting (``rho``, ``sigma``, ``alpha``, ``scaling``, ...).
     """
@@ -183,8 +201,9 @@ class OSQPBackend(QPBackend):
     name = "osqp"
 
     def __init__(self, eps_abs: float = 1e-6, eps_rel: float = 1e-6, max_iter: int = 10000,
-                 first_chunk: int = 50, refine: bool = True, **settings) -> None:
-        super().__init__(refine)
+                 first_chunk: int = 50, refine: bool = True, warm_polish_steps: int = 6,
+                 **settings) -> None:
+        super().__init__(refine, warm_polish_steps)
         self.max_iter, self.first_chunk = max_iter, first_chunk
         self.settings = dict(
             eps_abs=eps_abs, eps_rel=eps_rel, max_iter=max_iter, polishing=not refine,
@@ -247,7 +266,7 @@ class OSQPBackend(QPBackend):
 
     def solve(self, x0=None, y_eq0=None, y_box0=None) -> QPResult:
         t0 = time.perf_counter()
-        prepared = self._solve_prepared(t0)
+        prepared = self._solve_prepared(t0) or self._warm_polish(x0, y_box0, t0)
         if prepared is not None:
             return prepared
         self._push()
@@ -296,10 +315,11 @@ class QpsolversBackend(QPBackend):
         Passed to the solver (defaults: tight tolerances, see ``_QPSOLVERS_DEFAULTS``).
     """
 
-    def __init__(self, solver: str, refine: bool = True, **settings) -> None:
+    def __init__(self, solver: str, refine: bool = True, warm_polish_steps: int = 6,
+                 **settings) -> None:
         import qpsolvers
 
-        super().__init__(refine)
+        super().__init__(refine, warm_polish_steps)
         if solver not in qpsolvers.available_solvers:
             raise SolverError(
                 f"QP solver {solver!r} is not installed; available here: "
@@ -315,7 +335,7 @@ class QpsolversBackend(QPBackend):
         from qpsolvers import Problem, solve_problem
 
         t0 = time.perf_counter()
-        prepared = self._solve_prepared(t0)
+        prepared = self._solve_prepared(t0) or self._warm_polish(x0, y_box0, t0)
         if prepared is not None:
             return prepared
         Pfull = (self.P + sp.triu(self.P, 1).T).tocsc()

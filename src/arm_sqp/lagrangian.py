@@ -154,7 +154,8 @@ class LagrangianArm(ArmModel):
         return float(0.5 * v @ M @ v + self.g1 * np.sin(q[0]) + self.g2 * np.sin(q[0] + q[1]))
 
     # -- batched state derivative ----------------------------------------------------------
-    def _terms(self, x: np.ndarray, u: np.ndarray):
+    def _terms(self, x: np.ndarray, u: np.ndarray) -> dict:
+        """Shared sub-expressions of ddq and its Jacobians (batched over rows of x)."""
         q1, q2, v1, v2 = x[:, 0], x[:, 1], x[:, 2], x[:, 3]
         s2, c2 = np.sin(q2), np.cos(q2)
         s1, c1_ = np.sin(q1), np.cos(q1)
@@ -172,7 +173,7 @@ class LagrangianArm(ArmModel):
         r2 = u[:, 1] - h2 - self.g2 * c12
         a1 = i11 * r1 + i12 * r2
         a2 = i12 * r1 + i22 * r2
-        return locals()
+        return dict(s1=s1, s2=s2, c2=c2, s12=s12, i11=i11, i12=i12, i22=i22, w=w, a1=a1, a2=a2)
 
     def _f(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
         t = self._terms(x, u)

@@ -171,7 +171,7 @@ class QPBackend(ABC):
     @abstractmethod
     def _setup(self) -> None: ...
 
-    def _update(self, Px: bool, Ax: bool, q: bool, bounds: bool) -> None:
+    def _update(self, Px: bool, Ax: bool, q: bool, bounds: bool) -> None:  # noqa: B027
         """Push changed values to the solver (default: nothing, data is read at solve)."""
 
     @abstractmethod
@@ -215,7 +215,7 @@ class OSQPBackend(QPBackend):
     def _setup(self) -> None:
         import osqp
 
-        n, m = self.n, self.m
+        n = self.n
         A_ids = self.A_eq.copy()
         A_ids.data = np.arange(1, A_ids.nnz + 1, dtype=float)
         eye = sp.identity(n, format="csc")

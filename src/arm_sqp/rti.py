@@ -60,7 +60,9 @@ class RTIOptions:
 
     def __post_init__(self) -> None:
         if int(self.sqp_iterations) != self.sqp_iterations or self.sqp_iterations < 1:
-            raise InputError(f"sqp_iterations must be a positive integer, got {self.sqp_iterations}")
+            raise InputError(
+                f"sqp_iterations must be a positive integer, got {self.sqp_iterations}"
+            )
         if self.shift not in SHIFT_STRATEGIES:
             raise InputError(f"shift must be one of {SHIFT_STRATEGIES}, got {self.shift!r}")
 

@@ -240,16 +240,14 @@ class SQPSolver:
             return (Hs, Hf), None
         ms = self.ms
         Hs = Hs + ms.constraint_hessian_blocks(z, ms.continuity_multipliers(y_eq), lin)
-        return (self._convexify(Hs), self._convexify(Hf[None])[0]), (Hs, Hf)
+        d_stage = self.D[: ms.N * ms.nb].reshape(ms.N, ms.nb)
+        d_final = self.D[ms.N * ms.nb :][None]
+        convex = (self._convexify(Hs, d_stage), self._convexify(Hf[None], d_final)[0])
+        return convex, (Hs, Hf)
 
-    def _convexify(self, H: np.ndarray) -> np.ndarray:
-        """Clip the eigenvalues of each block (in the scaled variables) at ``regularization``."""
-        ms = self.ms
-        n = H.shape[0]
-        if n == ms.N:
-            d = self.D[: ms.N * ms.nb].reshape(ms.N, ms.nb)
-        else:
-            d = self.D[ms.N * ms.nb :][None]
+    def _convexify(self, H: np.ndarray, d: np.ndarray) -> np.ndarray:
+        """Clip the eigenvalues of each block ``H[k]`` in the scaled variables (``d[k]`` the
+        scale of its variables) at ``regularization``."""
         dd = d[:, :, None] * d[:, None, :]
         w, V = np.linalg.eigh(H * dd)
         w = np.maximum(w, self.options.regularization)

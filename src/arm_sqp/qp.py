@@ -25,6 +25,7 @@ Backends (:func:`make_backend`):
 from __future__ import annotations
 
 import time
+import warnings
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
 
@@ -41,7 +42,7 @@ _OSQP_STATUS = {1: "solved", 2: "inaccurate", 3: "infeasible", 4: "infeasible", 
 # tolerances that let interior-point backends reach the SQP's 1e-8 feasibility
 _QPSOLVERS_DEFAULTS = {
     "piqp": dict(eps_abs=1e-10, eps_rel=1e-10),
-    "proxqp": dict(eps_abs=1e-10, eps_rel=0.0),
+    "proxqp": dict(eps_abs=1e-7),  # tighter makes proxqp report "not found" on problem (16)
     "clarabel": dict(tol_gap_abs=1e-10, tol_gap_rel=1e-10, tol_feas=1e-10),
     "osqp": dict(eps_abs=1e-9, eps_rel=1e-9, max_iter=100000, polishing=True),
 }
@@ -340,14 +341,18 @@ class QpsolversBackend(QPBackend):
             return prepared
         Pfull = (self.P + sp.triu(self.P, 1).T).tocsc()
         problem = Problem(P=Pfull, q=self.q, A=self.A_eq, b=self.b_eq, lb=self.lb, ub=self.ub)
-        try:
-            sol = solve_problem(problem, solver=self.name, initvals=x0, **self.settings)
-        except Exception as exc:  # a backend error is a failed solve, not a crash
-            return QPResult("failed", None, None, None, 0, time.perf_counter() - t0,
-                            {"error": f"{type(exc).__name__}: {exc}"})
+        with warnings.catch_warnings(record=True) as caught:  # backends warn on failures
+            warnings.simplefilter("always")
+            try:
+                sol = solve_problem(problem, solver=self.name, initvals=x0, **self.settings)
+            except Exception as exc:  # a backend error is a failed solve, not a crash
+                return QPResult("failed", None, None, None, 0, time.perf_counter() - t0,
+                                {"error": f"{type(exc).__name__}: {exc}"})
+        notes = [str(w.message) for w in caught]
         if not sol.found or sol.x is None or not np.all(np.isfinite(sol.x)):
-            return QPResult("failed", None, None, None, 0, time.perf_counter() - t0,
-                            {"found": bool(sol.found)})
+            status = "infeasible" if _says_infeasible(sol, notes) else "failed"
+            return QPResult(status, None, None, None, 0, time.perf_counter() - t0,
+                            {"found": bool(sol.found), "warnings": notes})
         x = np.asarray(sol.x, float)
         y_eq = np.zeros(self.m) if sol.y is None else np.asarray(sol.y, float)
         y_box = np.zeros(self.n) if sol.z_box is None else np.asarray(sol.z_box, float)
@@ -359,6 +364,16 @@ class QpsolversBackend(QPBackend):
         extras = getattr(sol, "extras", {}) or {}
         iters = next((int(extras[k]) for k in ("iter", "iterations") if k in extras), 0)
         return QPResult("solved", x, y_eq, y_box, iters, time.perf_counter() - t0, info)
+
+
+def _says_infeasible(sol, notes: list[str]) -> bool:
+    """Whether a qpsolvers result (status in ``extras``, or a warning) reports infeasibility."""
+    extras = getattr(sol, "extras", {}) or {}
+    texts = [str(extras.get("status", ""))] + notes
+    info = extras.get("info")
+    if info is not None:
+        texts.append(str(getattr(info, "status", "")))
+    return any("infeasible" in t.lower() for t in texts)
 
 
 def available_backends() -> list[str]:

@@ -27,7 +27,7 @@ from collections.abc import Callable, Sequence
 import numpy as np
 
 from . import __version__
-from .commands import compare, solve
+from .commands import closed_loop, compare, demo, solve
 from .errors import ArmSQPError, InputError
 
 PROG = "arm-sqp"
@@ -310,7 +310,13 @@ def _cmd_model(args: argparse.Namespace) -> int:
 
 
 # -- registry and main ------------------------------------------------------------------------
-COMMANDS: list[Callable] = [_add_model_parser, solve.add_parser, compare.add_parser]
+COMMANDS: list[Callable] = [
+    _add_model_parser,
+    solve.add_parser,
+    compare.add_parser,
+    closed_loop.add_parser,
+    demo.add_parser,
+]
 """Sub-parser builders, one per command, in the order ``--help`` lists them."""
 
 
@@ -322,7 +328,7 @@ def build_parser() -> argparse.ArgumentParser:
         prog=PROG,
         description=(
             "Nonlinear MPC for fixed-base robot arms (Pinocchio model, SQP, real-time "
-            "iteration).  Commands coming: solve, closed-loop, demo."
+            "iteration).  Start with 'arm-sqp demo'."
         ),
         epilog=f"Run '{PROG} <command> --help' for the options of a command.",
     )

@@ -686,14 +686,240 @@ def save(fig: Figure, path: str | Path, dpi: int = DPI) -> Path:
     return path
 
 
+# -- closed loop ------------------------------------------------------------------------------
+PREDICTION_LABEL = "open-loop prediction"
+"""Legend label of the open-loop prediction in the closed-loop figures."""
+
+
+def closed_loop_prediction(res) -> Trajectory:
+    """The open-loop prediction of a closed-loop run's first solve as a :class:`Trajectory`.
+
+    Parameters
+    ----------
+    res : arm_sqp.closed_loop.ClosedLoopResult
+        Uses ``res.prediction = (X (N+1, nx), U (N, nu))`` and ``res.config.dt`` [s]: the
+        prediction's nodes are ``dt`` apart, starting at 0 s like the closed loop.
+    """
+    X, U = (np.asarray(a, dtype=float) for a in res.prediction)
+    return Trajectory(np.arange(X.shape[0]) * float(res.config.dt), X, U, PREDICTION_LABEL)
+
+
+def _closed_loop_label(res) -> str:
+    return f"closed loop ({res.config.scenario})"
+
+
+def _closed_loop_title(res) -> str:
+    cfg = res.config
+    outcome = (
+        f"converged in {res.steps * cfg.dt:.1f} s ({res.steps} samples)"
+        if res.converged
+        else f"not converged after {res.steps} samples"
+    )
+    noise = f", noise std {cfg.noise_std:g}" if cfg.has_noise else ""
+    return (
+        f"Closed-loop NMPC (RTI), scenario {cfg.scenario}{noise}: {outcome}, "
+        f"final $\\|x - x_g\\|$ = {res.final_error:.1e}"
+    )
+
+
+def _check_closed_loop(res, what: str) -> None:
+    if res.steps < 1:
+        raise InputError(
+            f"{what}: the {res.config.scenario} run has no samples (it started within "
+            f"{res.config.tol:g} of the goal), so there is no trajectory to draw"
+        )
+
+
+def plot_closed_loop(
+    res,
+    model,
+    title: str | None = None,
+    *,
+    plane: str = "auto",
+    joints: tuple[int, int] = (0, 1),
+) -> Figure:
+    """One closed-loop run against its open-loop prediction: joint plane and end-effector plane.
+
+    The report's closed-loop figure for one scenario: the trajectory of the true plant state
+    (solid) and the prediction of the controller's first solve from ``x0`` (black, dashed)
+    in the ``q1``-``q2`` plane (left) and in the end-effector plane (right, the arm drawn at
+    the start and at the goal).
+
+    Parameters
+    ----------
+    res : arm_sqp.closed_loop.ClosedLoopResult
+        The run (``times`` [s], ``X`` true states, ``U`` inputs, ``prediction``, ``x_goal``).
+    model : ArmModel
+        Kinematics for the end-effector panel (the plant's model).
+    title : str, optional
+        Default: scenario, convergence time and final error.
+    plane : {"auto", "xz", "xy", "yz"}
+        World plane of the end-effector panel (see :func:`plot_ee_plane`).
+    joints : (int, int)
+        Joints of the joint-plane panel.
+    """
+    _check_closed_loop(res, "plot_closed_loop")
+    runs = _runs({_closed_loop_label(res): res})
+    preds = _runs({PREDICTION_LABEL: closed_loop_prediction(res)})
+    fig = _new_figure((13.0, 6.2))
+    ax_q, ax_ee = fig.subplots(1, 2)
+    _draw_joint_plane(ax_q, runs, preds, model, res.x_goal, joints)
+    _draw_ee_plane(ax_ee, runs, preds, model, plane, res.x_goal, True)
+    handles, seen = [], []
+    for ax in (ax_q, ax_ee):
+        for h, lab in zip(*ax.get_legend_handles_labels(), strict=True):
+            if lab not in seen:
+                seen.append(lab)
+                handles.append(h)
+    fig.legend(handles, seen, loc="outside lower center", ncols=min(len(seen), 5), fontsize=9,
+               frameon=False)  # fmt: skip
+    fig.suptitle(title or _closed_loop_title(res), fontsize=12)
+    return fig
+
+
+def plot_scenarios(
+    results: Mapping[str, object],
+    model,
+    title: str | None = None,
+    *,
+    prediction: bool = True,
+) -> Figure:
+    """States and inputs over time of several closed-loop runs (e.g. the four scenarios).
+
+    Parameters
+    ----------
+    results : {name: ClosedLoopResult}
+        Runs to overlay, labelled by ``name`` (usually the scenario).
+    model : ArmModel
+        Joint names, units and velocity limits [rad/s] (drawn dashed).
+    title : str, optional
+    prediction : bool
+        Also draw the first run's open-loop prediction (black, dashed).
+
+    Returns
+    -------
+    Figure
+        ``nq x 3`` axes: positions, velocities (with their bounds, dashed), torques with the
+        input bounds [Nm] of the first run's OCP, dashed -- unless the bounds lie far outside
+        every torque, when the axis is fitted to the torques and the bounds are named in its
+        corner.
+    """
+    if not results:
+        raise InputError("plot_scenarios needs at least one closed-loop run")
+    for res in results.values():
+        _check_closed_loop(res, "plot_scenarios")
+    first = next(iter(results.values()))
+    preds = None
+    if prediction:
+        name = next(iter(results))
+        preds = {f"{PREDICTION_LABEL} ({name})": closed_loop_prediction(first)}
+    vmax = np.asarray(model.velocity_limit, dtype=float)
+    if title is None:
+        parts = [
+            f"{name}: {res.steps * res.config.dt:.1f} s" if res.converged else f"{name}: -"
+            for name, res in results.items()
+        ]
+        title = "Closed-loop NMPC (RTI), time to converge: " + ", ".join(parts)
+    fig = plot_states_inputs(
+        dict(results), model, title, prediction=preds,
+        u_bounds=(first.u_lower, first.u_upper), dq_bounds=(-vmax, vmax),
+    )  # fmt: skip
+    runs = [*results.values(), *(preds or {}).values()]
+    torque_axes = [ax for ax in fig.axes if ax.get_subplotspec().colspan.start == 2]
+    for i, ax in enumerate(torque_axes[: first.U.shape[1]]):
+        _zoom_to_data(ax, np.concatenate([np.asarray(r.U)[:, i] for r in runs]),
+                      first.u_lower[i], first.u_upper[i], "Nm")  # fmt: skip
+    return fig
+
+
+def _zoom_to_data(ax: Axes, values: np.ndarray, lower: float, upper: float, unit: str) -> None:
+    """Fit the vertical axis to ``values`` when the bounds lie far outside them.
+
+    Bounds of 1000 Nm against torques of a hundred would flatten every curve; the bounds are
+    then named in the corner instead of drawn (they stay drawn when the data come near them).
+    """
+    lo, hi = float(np.min(values)), float(np.max(values))
+    span = max(hi - lo, 1e-9 * max(abs(lo), abs(hi), 1.0))
+    far = (not np.isfinite(upper) or upper > hi + span) and (
+        not np.isfinite(lower) or lower < lo - span
+    )
+    if not far or not (np.isfinite(lower) or np.isfinite(upper)):
+        return
+    pad = 0.08 * span
+    ax.set_ylim(lo - pad, hi + pad)
+    text = (
+        f"bounds $\\pm${upper:g} {unit} (off scale)"
+        if np.isfinite(lower) and np.isfinite(upper) and lower == -upper
+        else f"bounds [{lower:g}, {upper:g}] {unit} (off scale)"
+    )
+    ax.text(0.98, 0.95, text, transform=ax.transAxes, ha="right", va="top", fontsize=8,
+            color="0.3", bbox=dict(facecolor="white", edgecolor="0.75", alpha=0.85, pad=2.0),
+            zorder=8)  # fmt: skip
+
+
+def plot_convergence(results: Mapping[str, object], title: str | None = None) -> Figure:
+    """Distance to the goal and RTI time per sample of several closed-loop runs.
+
+    Parameters
+    ----------
+    results : {name: ClosedLoopResult}
+    title : str, optional
+
+    Returns
+    -------
+    Figure
+        Left: ``||x - x_goal||`` of the true state over time (log scale), the stopping
+        tolerance dashed.  Right: preparation + feedback time of each sample [ms] (log scale,
+        solid) and the feedback phase alone (dotted), in the runs' colours.
+    """
+    if not results:
+        raise InputError("plot_convergence needs at least one closed-loop run")
+    fig = _new_figure((13.0, 4.8))
+    ax_e, ax_t = fig.subplots(1, 2)
+    colors = [_COLORS[i % len(_COLORS)] for i in range(len(results))]
+    styles = _line_styles(len(results))
+    for (name, res), color, (ls, lw) in zip(results.items(), colors, styles, strict=True):
+        ax_e.semilogy(res.times, np.maximum(res.errors, 1e-16), color=color, ls=ls,
+                      lw=min(lw, 2.2), label=name)  # fmt: skip
+        if res.steps:
+            k = np.arange(res.steps)
+            ax_t.semilogy(k, 1e3 * (res.prepare_s + res.feedback_s), color=color, lw=1.1,
+                          alpha=0.9)  # fmt: skip
+            ax_t.semilogy(k, 1e3 * res.feedback_s, color=color, lw=1.0, ls=":", alpha=0.9)
+    tols = sorted({float(res.config.tol) for res in results.values()})
+    for i, tol in enumerate(tols):
+        ax_e.axhline(tol, label="tolerance" if i == 0 else None, **_BOUND_STYLE)
+    ax_e.set_xlabel("time [s]")
+    ax_e.set_ylabel(r"$\|x - x_g\|$ (true state)")
+    ax_e.set_title("Distance to the goal", fontsize=11)
+    ax_e.legend(fontsize=9, loc="upper right")
+    ax_t.set_xlabel("sample")
+    ax_t.set_ylabel("computation time per sample [ms]")
+    ax_t.set_title("RTI time per sample (colours as on the left)", fontsize=11)
+    phase = [
+        ax_t.plot([], [], color="0.2", lw=1.1, label="preparation + feedback")[0],
+        ax_t.plot([], [], color="0.2", lw=1.0, ls=":", label="feedback (measurement to input)")[0],
+    ]
+    ax_t.legend(handles=phase, fontsize=9, loc="upper right")
+    for ax in (ax_e, ax_t):
+        _style(ax)
+    if title:
+        fig.suptitle(title, fontsize=12)
+    return fig
+
+
 __all__ = [
     "DPI",
     "Trajectory",
     "TrajectoryLike",
+    "closed_loop_prediction",
     "link_points",
+    "plot_closed_loop",
     "plot_comparison",
+    "plot_convergence",
     "plot_ee_plane",
     "plot_joint_plane",
+    "plot_scenarios",
     "plot_states_inputs",
     "save",
 ]

@@ -1,0 +1,197 @@
+"""RTI step timings per phase on the nominal closed loop, against a warm-started IPOPT NMPC.
+
+Run ``python benchmarks/bench_rti.py`` (``--quick`` for N = 60 only and two QP backends,
+``--json FILE`` to save the numbers).
+
+For N = 30, 60, 120 intervals (sampling time 0.1 s, two RK4 substeps, OCP (16) weights, so
+the horizon is 3, 6 and 12 s), both models (Pinocchio on the packaged URDF, closed form
+``LagrangianArm.exact()``) and every QP backend of :func:`arm_sqp.qp.available_backends`, the
+report's nominal closed loop runs from x0 = (-5, -4, 0, 0) until ``||x - x_goal|| < 1e-3`` or
+150 samples.  Per sample it times the preparation (shift, linearise, load the QP, factorise
+for the predicted active set), the feedback (embed the measurement, solve the QP, return u0)
+and their sum, the RTI step; the table gives the median and the 99th percentile over the
+samples.  The initial solve (to convergence, before the loop) is not part of these times.
+
+In the same run, the independent CasADi + IPOPT peer (``tests/casadi_peer.py``,
+:class:`CasadiNMPC`: closed form with the exact parameters, ``nlpsol`` built once, primal and
+dual solution shifted as IPOPT's warm start) runs the same closed loop for each N; its step is
+a *converged* NMPC solve.  Its first, cold, step is left out of the statistics, as the initial
+solve is for RTI.  The ratio ``ours / IPOPT`` compares median steps; ``ours / acados`` divides
+our median RTI step by the 0.25-0.4 ms that acados' RTI needs on this problem (N = 60; quoted in
+the issue, not measured here).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+
+import casadi  # noqa: E402
+
+import arm_sqp  # noqa: E402
+import casadi_peer  # noqa: E402
+from arm_sqp import Arm, LagrangianArm  # noqa: E402
+from arm_sqp.closed_loop import ClosedLoopConfig, run_closed_loop  # noqa: E402
+from arm_sqp.qp import available_backends  # noqa: E402
+from arm_sqp.rti import RTIOptions  # noqa: E402
+
+ACADOS_MS = (0.25, 0.4)
+"""acados RTI step on this problem [ms] (quoted in the issue, not measured here)."""
+SAMPLES = 150
+TOL = 1e-3
+
+
+def stats_ms(seconds: np.ndarray) -> dict[str, float]:
+    """Median and 99th percentile [ms] of per-sample times given in [s]."""
+    ms = 1e3 * np.asarray(seconds, dtype=float)
+    if ms.size == 0:
+        return {"median": float("nan"), "p99": float("nan")}
+    return {"median": float(np.median(ms)), "p99": float(np.percentile(ms, 99))}
+
+
+def bench_rti(model, N: int, qp_solver: str) -> dict:
+    """One nominal closed loop; per-phase statistics of its RTI steps."""
+    config = ClosedLoopConfig(
+        scenario="nominal", N=N, samples=SAMPLES, tol=TOL, rti=RTIOptions(qp_solver=qp_solver)
+    )
+    t0 = time.perf_counter()
+    res = run_closed_loop(config, model)
+    wall = time.perf_counter() - t0
+    return {
+        "converged": res.converged,
+        "steps": res.steps,
+        "final_error": res.final_error,
+        "prepare": stats_ms(res.prepare_s),
+        "feedback": stats_ms(res.feedback_s),
+        "total": stats_ms(res.prepare_s + res.feedback_s),
+        "fallbacks": int(sum(1 for f in res.fallback if f)),
+        "wall_s": wall,
+    }
+
+
+def bench_ipopt(N: int) -> dict:
+    """The peer's warm-started NMPC closed loop; statistics of its steps after the first."""
+    ctrl = casadi_peer.CasadiNMPC(N=N, h=0.1, substeps=2)
+    t0 = time.perf_counter()
+    run = casadi_peer.simulate_closed_loop(SAMPLES, nmpc=ctrl, stop_tol=TOL)
+    wall = time.perf_counter() - t0
+    err = float(np.linalg.norm(run.X[-1] - np.asarray(casadi_peer.X_GOAL_DEFAULT)))
+    steps = np.asarray(run.step_times[1:])
+    return {
+        "converged": err < TOL,
+        "steps": len(run.step_times),
+        "final_error": err,
+        "step": stats_ms(steps),
+        "first_step_ms": 1e3 * run.step_times[0],
+        "iterations_median": float(np.median(run.iterations[1:])),
+        "statuses": sorted(set(run.statuses)),
+        "wall_s": wall,
+    }
+
+
+def table(rows: list[list[str]], header: list[str]) -> str:
+    widths = [max(len(r[i]) for r in [header, *rows]) for i in range(len(header))]
+
+    def line(r):
+        cells = zip(r, widths, strict=True)
+        return "  ".join(c.ljust(w) if i < 3 else c.rjust(w) for i, (c, w) in enumerate(cells))
+
+    return "\n".join([line(header), "  ".join("-" * w for w in widths), *map(line, rows)])
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="N = 60 only, osqp and piqp")
+    parser.add_argument("--N", default=None, help="comma-separated horizons (30,60,120)")
+    parser.add_argument("--qp", default=None, help="comma-separated QP backends (all here)")
+    parser.add_argument("--json", metavar="FILE", help="also write the numbers as JSON")
+    args = parser.parse_args()
+    horizons = [60] if args.quick else [30, 60, 120]
+    if args.N:
+        horizons = [int(n) for n in args.N.split(",")]
+    backends = available_backends()
+    if args.quick:
+        backends = [b for b in backends if b in ("osqp", "piqp")]
+    if args.qp:
+        backends = args.qp.split(",")
+    models = {"pinocchio": Arm.from_urdf(), "closed-form": LagrangianArm.exact()}
+
+    print(
+        f"arm_sqp {arm_sqp.__version__}, casadi {casadi.__version__}, numpy {np.__version__}, "
+        f"python {platform.python_version()}, {platform.machine()}"
+    )
+    print(
+        f"nominal closed loop, OCP (16) RK4 x 2, dt = 0.1 s, until ||x - x_g|| < {TOL:g} or "
+        f"{SAMPLES} samples; times in ms (median / p99 over the samples)\n"
+    )
+    ipopt = {}
+    for N in horizons:
+        ipopt[N] = bench_ipopt(N)
+        r = ipopt[N]
+        print(
+            f"IPOPT NMPC N = {N:3d}: {r['steps']} steps, converged {r['converged']}, step "
+            f"median {r['step']['median']:.2f} ms, p99 {r['step']['p99']:.2f} ms, first (cold) "
+            f"{r['first_step_ms']:.0f} ms, {r['iterations_median']:.0f} iterations (median), "
+            f"{', '.join(r['statuses'])}",
+            flush=True,
+        )
+    results = []
+    for N in horizons:
+        for model_name, model in models.items():
+            for qp in backends:
+                r = bench_rti(model, N, qp)
+                r.update(N=N, model=model_name, qp_solver=qp)
+                results.append(r)
+                print(
+                    f"RTI N = {N:3d} {model_name:11s} {qp:8s}: {r['steps']} samples, "
+                    f"converged {r['converged']}, step median {r['total']['median']:.2f} ms "
+                    f"({r['wall_s']:.1f} s)",
+                    flush=True,
+                )
+    header = [
+        "model", "N", "QP", "samples", "prepare", "feedback", "RTI step", "IPOPT step",
+        "ours/IPOPT", "ours/acados",
+    ]  # fmt: skip
+    rows = []
+    for r in results:
+        ip = ipopt[r["N"]]
+        med = r["total"]["median"]
+        conv = f"{r['steps']}" + ("" if r["converged"] else " (not conv.)")
+        if r["fallbacks"]:
+            conv += f" {r['fallbacks']} fb"
+        rows.append(
+            [
+                r["model"],
+                str(r["N"]),
+                r["qp_solver"],
+                conv,
+                f"{r['prepare']['median']:.2f} / {r['prepare']['p99']:.2f}",
+                f"{r['feedback']['median']:.3f} / {r['feedback']['p99']:.2f}",
+                f"{med:.2f} / {r['total']['p99']:.2f}",
+                f"{ip['step']['median']:.2f} / {ip['step']['p99']:.2f}",
+                f"{med / ip['step']['median']:.3f}",
+                f"{med / ACADOS_MS[1]:.1f}-{med / ACADOS_MS[0]:.1f}",
+            ]
+        )
+    print()
+    print(table(rows, header))
+    print(
+        "\nprepare, feedback, RTI step = prepare + feedback, IPOPT step: median / p99 [ms];\n"
+        "ours/IPOPT = median RTI step / median IPOPT step (closed form in CasADi, converged\n"
+        "NMPC, warm-started); ours/acados = median RTI step / (0.4 ... 0.25 ms), acados' RTI\n"
+        "step on this problem at N = 60 as quoted in the issue (not measured here)."
+    )
+    if args.json:
+        Path(args.json).write_text(json.dumps({"ipopt": ipopt, "rti": results}, indent=1))
+
+
+if __name__ == "__main__":
+    main()

@@ -90,7 +90,8 @@ def test_version_and_help(capsys):
     assert capsys.readouterr().out.strip().startswith(f"arm-sqp {__version__}")
     assert cli.main(["--help"]) == 0
     text = capsys.readouterr().out
-    assert "model" in text and "coming" in text and "closed-loop" in text
+    for command in ("model", "solve", "compare", "closed-loop", "demo"):
+        assert command in text
     assert cli.main(["model", "--help"]) == 0
     assert "--robot" in capsys.readouterr().out
 

@@ -3,7 +3,8 @@
 An :class:`OCP` describes a rest-to-rest problem transcribed by direct multiple shooting with
 ``N`` intervals and piecewise-constant inputs::
 
-    min   sum_{k<N} (x_k - x_g)' Q (x_k - x_g) + u_k' R u_k  +  (x_N - x_g)' P (x_N - x_g)
+    min   sum_{k<N} (x_k - x_g)' Q (x_k - x_g) + (u_k - u_r)' R (u_k - u_r)
+          + (x_N - x_g)' P (x_N - x_g)
           + w_T t_f
     s.t.  x_0 = x0,   x_{k+1} = F(x_k, u_k, h),   x_N = x_g (if terminal_constraint),
           x_lower <= x_k <= x_upper,  u_lower <= u_k <= u_upper,
@@ -11,6 +12,12 @@ An :class:`OCP` describes a rest-to-rest problem transcribed by direct multiple 
 
 Stage sums are plain sums over k, as in the report (not multiplied by h).  Bounds default to
 the model's limits (URDF ``<limit>``: position, velocity, effort).
+
+The input reference ``u_r`` is zero in the report.  The tracking problems (12) and (16) use
+``u_r = G(q_goal)``, the torque that holds the goal at rest: for the report's upright goal
+``G = 0`` (to 1e-13 Nm, so nothing changes), but for a goal held against gravity a zero
+reference would make the closed loop settle where the torque and state penalties balance,
+off the goal.  The energy problem (22) keeps ``u_r = 0`` (its ``u'Ru`` is the effort).
 """
 
 from __future__ import annotations
@@ -35,16 +42,22 @@ OCP_NAMES = ("terminal-constraint", "terminal-penalty", "min-time", "energy-time
 def _weight(value, size: int, name: str) -> np.ndarray:
     """Scalar -> scalar * I, vector -> diag, matrix -> itself; must be symmetric PSD."""
     arr = np.asarray(value, dtype=float)
-    if arr.ndim == 0:
+    if arr.ndim == 0 and np.isfinite(arr):
         arr = float(arr) * np.eye(size)
     elif arr.ndim == 1:
         arr = np.diag(as_vector(arr, size, name))
     if arr.shape != (size, size) or not np.all(np.isfinite(arr)):
-        raise InputError(f"weight {name} must be a scalar, ({size},) or ({size}, {size}) finite")
-    if not np.allclose(arr, arr.T) or np.linalg.eigvalsh(arr).min() < -1e-12 * (
-        1 + np.abs(arr).max()
-    ):
-        raise InputError(f"weight {name} must be symmetric positive semi-definite")
+        shown = arr.tolist() if arr.size <= 16 else f"an array of shape {arr.shape}"
+        raise InputError(
+            f"weight {name} must be a finite scalar, ({size},) or ({size}, {size}), got {shown}"
+        )
+    if not np.allclose(arr, arr.T):
+        raise InputError(f"weight {name} must be symmetric, got {arr.tolist()}")
+    low = float(np.linalg.eigvalsh(arr).min())
+    if low < -1e-12 * (1 + np.abs(arr).max()):
+        raise InputError(
+            f"weight {name} must be positive semi-definite, got smallest eigenvalue {low:g}"
+        )
     return arr
 
 
@@ -73,6 +86,8 @@ class OCP:
         Initial guess of a free ``t_f`` [s].
     Q, R, P : scalar, vector or matrix
         Stage state weight, stage input weight, terminal weight (``P = 0``: none).
+    u_ref : array (nu,), "gravity" or None
+        Input reference of the ``R`` term [Nm]; ``"gravity"`` is ``G(q_goal)``; None is 0.
     terminal_constraint : bool
         Impose ``x_N = x_goal``.
     w_T : float
@@ -96,6 +111,7 @@ class OCP:
     Q: np.ndarray | float = 10.0
     R: np.ndarray | float = 0.1
     P: np.ndarray | float = 0.0
+    u_ref: np.ndarray | str | None = None
     terminal_constraint: bool = False
     w_T: float = 0.0
     x_lower: np.ndarray | None = None
@@ -112,7 +128,11 @@ class OCP:
         setv = object.__setattr__
         setv(self, "x0", as_vector(self.x0, nx, "x0"))
         setv(self, "x_goal", as_vector(self.x_goal, nx, "x_goal"))
-        if int(self.N) != self.N or self.N < 1:
+        try:
+            n_ok = int(self.N) == self.N and self.N >= 1
+        except (TypeError, ValueError, OverflowError):  # NaN, inf, None, text
+            n_ok = False
+        if not n_ok:
             raise ProblemError(f"N (number of intervals) must be a positive integer, got {self.N}")
         setv(self, "N", int(self.N))
         if self.integrator not in INTEGRATORS:
@@ -120,7 +140,12 @@ class OCP:
         Integrator(self.integrator, self.substeps)  # validates substeps
         if not self.free_time and not (np.isfinite(self.h) and self.h > 0):
             raise ProblemError(f"interval length h must be positive and finite, got {self.h}")
-        lo_t, hi_t = (float(v) for v in self.tf_bounds)
+        try:
+            lo_t, hi_t = (float(v) for v in self.tf_bounds)
+        except (TypeError, ValueError):
+            raise ProblemError(
+                f"tf_bounds must be two numbers (tf_min, tf_max) [s], got {self.tf_bounds!r}"
+            ) from None
         if not (np.isfinite(lo_t) and np.isfinite(hi_t) and 0 < lo_t <= hi_t):
             raise ProblemError(f"tf_bounds must satisfy 0 < tf_min <= tf_max, got {self.tf_bounds}")
         setv(self, "tf_bounds", (lo_t, hi_t))
@@ -128,6 +153,14 @@ class OCP:
             raise ProblemError(f"tf_guess {self.tf_guess} lies outside tf_bounds {self.tf_bounds}")
         for key, size in (("Q", nx), ("R", nu), ("P", nx)):
             setv(self, key, _weight(getattr(self, key), size, key))
+        if self.u_ref is None:
+            setv(self, "u_ref", np.zeros(nu))
+        elif isinstance(self.u_ref, str):
+            if self.u_ref != "gravity":
+                raise InputError(f"u_ref must be an array, 'gravity' or None, got {self.u_ref!r}")
+            setv(self, "u_ref", np.asarray(m.gravity(self.x_goal[: m.nq]), dtype=float))
+        else:
+            setv(self, "u_ref", as_vector(self.u_ref, nu, "u_ref"))
         if not (np.isfinite(self.w_T) and self.w_T >= 0):
             raise InputError(f"w_T must be a non-negative number, got {self.w_T}")
         defaults = {
@@ -144,15 +177,13 @@ class OCP:
                 raise InputError(f"{key} must have shape ({size},) without NaN, got {arr}")
             setv(self, key, arr)
         for lo, hi, label in (
-            (self.x_lower, self.x_upper, "state"),
-            (self.u_lower, self.u_upper, "input"),
+            (self.x_lower, self.x_upper, "state bounds x_lower > x_upper"),
+            (self.u_lower, self.u_upper, "input bounds u_lower > u_upper"),
         ):
             bad = np.flatnonzero(lo > hi)
             if bad.size:
                 i = int(bad[0])
-                raise ProblemError(
-                    f"{label} bounds have lower > upper at index {i}: {lo[i]} > {hi[i]}"
-                )
+                raise ProblemError(f"{label} at index {i}: {lo[i]} > {hi[i]}")
         for vec, label in ((self.x0, "start x0"), (self.x_goal, "goal x_goal")):
             out = np.flatnonzero((vec < self.x_lower - 1e-12) | (vec > self.x_upper + 1e-12))
             if out.size:
@@ -186,7 +217,7 @@ def _model_or_default(model: ArmModel | None) -> ArmModel:
 def terminal_constraint_ocp(model: ArmModel | None = None, **kw) -> OCP:
     """Report's OCP (12): quadratic cost, ``x_N = x_g``, t_f = 3 s, h = 0.05 s, Q = 10, R = 0.1."""
     opts = dict(N=60, h=0.05, Q=10.0, R=0.1, P=0.0, terminal_constraint=True,
-                name="terminal-constraint")
+                u_ref="gravity", name="terminal-constraint")
     opts.update(kw)
     return OCP(_model_or_default(model), **opts)
 
@@ -194,7 +225,7 @@ def terminal_constraint_ocp(model: ArmModel | None = None, **kw) -> OCP:
 def terminal_penalty_ocp(model: ArmModel | None = None, **kw) -> OCP:
     """Report's OCP (16): OCP (12) with the terminal constraint replaced by P = 1e8 I."""
     opts = dict(N=60, h=0.05, Q=10.0, R=0.1, P=1e8, terminal_constraint=False,
-                name="terminal-penalty")
+                u_ref="gravity", name="terminal-penalty")
     opts.update(kw)
     return OCP(_model_or_default(model), **opts)
 

@@ -108,12 +108,15 @@ class RTIController:
         self.ocp = ocp
         self.options = options or RTIOptions()
         o = self.options
-        # the initial solve uses the exact Lagrangian Hessian: from the straight-line guess a
-        # Gauss-Newton SQP crawls on this problem (the P = 1e8 terminal multipliers make the
-        # neglected curvature large); the RTI steps themselves use Gauss-Newton, as RTI does
+        # the initial solve uses the exact Lagrangian Hessian and a continuation on the
+        # terminal weight: from the straight-line guess a Gauss-Newton SQP crawls on this
+        # problem (the P = 1e8 terminal multipliers make the neglected curvature large) and a
+        # direct exact-Hessian solve can land in a poor local minimum (483934 instead of
+        # IPOPT's 28403.9 with the mismatched model).  The RTI steps use Gauss-Newton.
         self.solver = SQPSolver(
             ocp, SQPOptions(qp_solver=o.qp_solver, qp_settings=o.qp_settings,
-                            hessian="exact", max_iter=o.init_iterations)
+                            hessian="exact", max_iter=o.init_iterations,
+                            terminal_continuation=1e4)
         )
         self.ms = self.solver.ms
         ms = self.ms

@@ -65,6 +65,13 @@ class SQPOptions:
         Try one second-order correction before backtracking a rejected full step.
     armijo, backtrack, min_step : float
         Sufficient-decrease constant, step reduction factor, smallest step tried.
+    terminal_continuation : float or None
+        Terminal weights above this are approached by continuation from this value (see
+        :meth:`SQPSolver.solve`); ``None`` (default) disables it.  Off by default because the
+        report's 3 s problems reach IPOPT's minimum directly; the RTI controller's initial
+        solve (6 s horizon) turns it on with 1e4.
+    continuation_iterations : int
+        Iterations of the softened first stage.
     qp_solver : str
         ``osqp`` or a qpsolvers name (see :func:`arm_sqp.qp.available_backends`).
     qp_settings : dict
@@ -87,6 +94,8 @@ class SQPOptions:
     armijo: float = 1e-4
     backtrack: float = 0.5
     min_step: float = 1e-10
+    terminal_continuation: float | None = None
+    continuation_iterations: int = 2
     qp_solver: str = "osqp"
     qp_settings: dict = field(default_factory=dict)
     scale_inputs: bool = True
@@ -275,6 +284,21 @@ class SQPSolver:
         else:
             self.backend.update(Px=Px if self.exact else None, q=q, Ax=Ax, b_eq=b_eq)
 
+    def _continuation_stage(self, p_max: float) -> SQPResult:
+        """Solve with the terminal weight scaled to ``terminal_continuation`` (a warm start).
+
+        With ``P = 1e8`` the first QP steps from the straight-line guess chase the terminal
+        state with extreme torques and land in poor local minima (objective 483934 instead of
+        IPOPT's 28403.9 on the mismatched closed-loop problem); a softer terminal weight first
+        keeps the iterates in the basin that IPOPT's interior-point path finds.
+        """
+        opts = self.options
+        scale = opts.terminal_continuation / p_max
+        soft = self.ocp.with_options(P=self.ocp.P * scale)
+        stage = SQPOptions(**{**opts.__dict__, "terminal_continuation": None, "hessian": "exact",
+                              "max_iter": opts.continuation_iterations, "verbose": False})
+        return SQPSolver(soft, stage).solve()
+
     def _newton_on_active_set(self, z, lin: Linearization, H_exact, qp):
         """``(d, y_eq, y_box)`` of the exact-Hessian KKT system on ``qp``'s active set."""
         Hs, Hf = H_exact
@@ -305,10 +329,23 @@ class SQPSolver:
 
     # -- main loop --------------------------------------------------------------------------
     def solve(self, z0: np.ndarray | None = None, y_eq0=None, y_box0=None) -> SQPResult:
-        """Run SQP from ``z0`` (default: :meth:`MultipleShooting.initial_guess`)."""
+        """Run SQP from ``z0`` (default: :meth:`MultipleShooting.initial_guess`).
+
+        From the default guess, a problem whose terminal weight exceeds
+        ``options.terminal_continuation`` is first solved (at most ``continuation_iterations``
+        iterations, exact Hessian) with the terminal weight scaled down to that value; the full
+        problem then starts from there.  Iterations and timings include both stages.
+        """
         opts, ms = self.options, self.ms
         t_start = time.perf_counter()
         timings = dict(linearize=0.0, hessian=0.0, qp_update=0.0, qp_solve=0.0, line_search=0.0)
+        pre = None
+        p_max = float(np.max(np.abs(self.ocp.P)))
+        if z0 is None and opts.terminal_continuation and p_max > opts.terminal_continuation:
+            pre = self._continuation_stage(p_max)
+            z0, y_box0 = pre.z, pre.y_box
+            for key in timings:
+                timings[key] += pre.timings[key]
         z = ms.initial_guess() if z0 is None else np.array(z0, dtype=float)
         if z.shape != (ms.nz,) or not np.all(np.isfinite(z)):
             raise InputError(f"initial guess must be a finite vector of length {ms.nz}")
@@ -396,6 +433,12 @@ class SQPSolver:
         X, U, tf = ms.unpack(z)
         bound_viol = float(max(np.max(ms.lb - z), np.max(z - ms.ub), 0.0))
         primal, stat, comp = log[-1].primal, log[-1].stationarity, log[-1].complementarity
+        if pre is not None:  # one log: the softened stage's steps, then this stage's
+            for entry in log:
+                entry.iteration += pre.iterations
+            log = pre.log[:-1] + log
+            it += pre.iterations
+            qp_iters += pre.qp_iterations
         if status == "converged":
             message = f"converged in {it} iterations"
         return SQPResult(

@@ -191,8 +191,9 @@ class MultipleShooting:
         ocp = self.ocp
         X, U = z[self.ix], z[self.iu]
         E = X - ocp.x_goal
+        V = U - ocp.u_ref
         val = np.einsum("ki,ij,kj->", E[:-1], ocp.Q, E[:-1]) + np.einsum(
-            "ki,ij,kj->", U, ocp.R, U
+            "ki,ij,kj->", V, ocp.R, V
         )
         val += E[-1] @ ocp.P @ E[-1]
         if self.free_time:
@@ -205,7 +206,7 @@ class MultipleShooting:
         E = z[self.ix] - ocp.x_goal
         g[self.ix[:-1]] = 2.0 * E[:-1] @ ocp.Q
         g[self.ix[-1]] = 2.0 * ocp.P @ E[-1]
-        g[self.iu] = 2.0 * z[self.iu] @ ocp.R
+        g[self.iu] = 2.0 * (z[self.iu] - ocp.u_ref) @ ocp.R
         if self.free_time:
             g[self.iT[0]] = ocp.w_T
         return g

@@ -89,6 +89,20 @@ def add_solver_options(parser: argparse.ArgumentParser) -> None:
         help="tolerance on the relative stationarity and complementarity residuals "
         "(default 1e-6; the constraint residual tolerance stays 1e-9)",
     )
+    group.add_argument(
+        "--hessian",
+        choices=("auto", "gauss-newton", "exact"),
+        default="auto",
+        help="SQP Hessian: auto = Gauss-Newton for fixed time, regularised Lagrangian for "
+        "free time (default auto)",
+    )
+    group.add_argument(
+        "--continuation",
+        type=number,
+        metavar="P",
+        help="approach a terminal weight above P from P first (e.g. 1e4; robust for long "
+        "horizons from the straight-line guess; default off)",
+    )
 
 
 def solver_options(args: argparse.Namespace):
@@ -106,6 +120,12 @@ def solver_options(args: argparse.Namespace):
         if not args.tol > 0:
             raise InputError(f"--tol must be positive, got {args.tol}")
         kw["tol_stationarity"] = kw["tol_complementarity"] = args.tol
+    kw["hessian"] = getattr(args, "hessian", "auto")
+    continuation = getattr(args, "continuation", None)
+    if continuation is not None:
+        if not continuation > 0:
+            raise InputError(f"--continuation must be positive, got {continuation}")
+        kw["terminal_continuation"] = continuation
     return SQPOptions(**kw)
 
 

@@ -94,7 +94,8 @@ def _prepare_urdf(path: Path, locked: Iterable[str] = ()) -> tuple[str, dict[str
         elif mimic is not None:
             raise ModelError(
                 f"URDF {path}: joint '{name}' is a mimic joint; lock it with "
-                f"locked_joints=['{name}'] (Pinocchio's dynamics derivatives refuse mimic joints)"
+                f"locked_joints=['{name}'] (command line: --lock {name}); Pinocchio's dynamics "
+                "derivatives refuse mimic joints"
             )
         if jtype == "continuous":
             joint.set("type", "revolute")

@@ -192,7 +192,7 @@ def robot_urdf(name: str) -> Path:
     return path
 
 
-def load_robot(name: str, **kwargs) -> Arm:
+def load_robot(name: str, /, **kwargs) -> Arm:
     """Load robot ``name`` of :data:`ROBOTS` as an :class:`arm_sqp.Arm`.
 
     Parameters

@@ -184,6 +184,15 @@ class OCP:
             if bad.size:
                 i = int(bad[0])
                 raise ProblemError(f"{label} at index {i}: {lo[i]} > {hi[i]}")
+        if not np.any(self.x_goal[m.nq :]):  # a rest goal must be holdable within the bounds
+            hold = np.asarray(m.gravity(self.x_goal[: m.nq]), dtype=float)
+            bad = np.flatnonzero((hold < self.u_lower - 1e-9) | (hold > self.u_upper + 1e-9))
+            if bad.size:
+                i = int(bad[0])
+                raise ProblemError(
+                    f"the goal cannot be held at rest: joint {i} needs {hold[i]:.6g} against "
+                    f"gravity, outside the input bounds [{self.u_lower[i]}, {self.u_upper[i]}]"
+                )
         for vec, label in ((self.x0, "start x0"), (self.x_goal, "goal x_goal")):
             out = np.flatnonzero((vec < self.x_lower - 1e-12) | (vec > self.x_upper + 1e-12))
             if out.size:

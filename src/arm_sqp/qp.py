@@ -267,6 +267,10 @@ class OSQPBackend(QPBackend):
 
     def solve(self, x0=None, y_eq0=None, y_box0=None) -> QPResult:
         t0 = time.perf_counter()
+        if not (np.all(np.isfinite(self.q)) and np.all(np.isfinite(self.b_eq))
+                and np.all(np.isfinite(self.P.data)) and np.all(np.isfinite(self.A_eq.data))):
+            return QPResult("failed", None, None, None, 0, time.perf_counter() - t0,
+                            {"error": "non-finite QP data"})
         prepared = self._solve_prepared(t0) or self._warm_polish(x0, y_box0, t0)
         if prepared is not None:
             return prepared

@@ -163,6 +163,9 @@ class SQPResult:
     log : list of IterationLog
     qp_iterations : int
         Sum of the backend's iterations.
+    x_final_simulated : array (nx,)
+        Final state of the inputs ``U`` simulated from ``x0`` (differs from ``X[-1]`` when the
+        solve did not converge: an infeasible result's nodes need not follow the dynamics).
     message : str
     """
 
@@ -181,6 +184,7 @@ class SQPResult:
     log: list
     qp_iterations: int
     message: str = ""
+    x_final_simulated: np.ndarray | None = None
 
     @property
     def converged(self) -> bool:
@@ -200,6 +204,8 @@ class SQPResult:
             "iterations": self.iterations,
             "solve_time_s": self.timings["total"],
             "x_final": self.X[-1].tolist(),
+            "x_final_simulated": None if self.x_final_simulated is None
+            else self.x_final_simulated.tolist(),
             "max_constraint_violation": self.max_constraint_violation,
             "residuals": dict(self.residuals),
             "qp_iterations": self.qp_iterations,
@@ -368,6 +374,8 @@ class SQPSolver:
                 break
             if it == opts.max_iter:
                 message = f"no convergence in {opts.max_iter} iterations"
+                if pre is not None:
+                    message += f" (after {pre.iterations} of the softened first stage)"
                 break
             t0 = time.perf_counter()
             (Hs, Hf), H_exact = self._hessian(z, lin, y_eq)
@@ -431,6 +439,8 @@ class SQPSolver:
             print(log[-1].line())
         timings["total"] = time.perf_counter() - t_start
         X, U, tf = ms.unpack(z)
+        # where the inputs really take the arm (equals X[-1] when the constraints hold)
+        x_sim = ms.integrator.simulate(ms.model, ms.x0, U, ms.interval_lengths(z).copy())[-1]
         bound_viol = float(max(np.max(ms.lb - z), np.max(z - ms.ub), 0.0))
         primal, stat, comp = log[-1].primal, log[-1].stationarity, log[-1].complementarity
         if pre is not None:  # one log: the softened stage's steps, then this stage's
@@ -446,7 +456,7 @@ class SQPSolver:
             y_eq=y_eq, y_box=y_box,
             residuals=dict(primal=primal, stationarity=stat, complementarity=comp),
             max_constraint_violation=max(primal, bound_viol), timings=timings, log=log,
-            qp_iterations=qp_iters, message=message,
+            qp_iterations=qp_iters, message=message, x_final_simulated=x_sim,
         )
 
     def _line_search(self, z, d, lin: Linearization, y_eq_qp, b_eq) -> tuple[float, np.ndarray]:
@@ -477,7 +487,10 @@ class SQPSolver:
         phi, c_full = merit(d)
         if np.isfinite(phi) and phi <= phi0 + opts.armijo * slope:
             return 1.0, d
-        if opts.second_order_correction and np.all(np.isfinite(c_full)):
+        c_scale = max(1.0, float(np.max(np.abs(lin.constraints), initial=0.0)))
+        if (opts.second_order_correction and np.all(np.isfinite(c_full))
+                and float(np.max(np.abs(c_full), initial=0.0)) < 1e6 * c_scale):
+            # (a trial point that blew up is no basis for a correction)
             A = ms.A
             A.data = lin.jac_values
             self.backend.update(b_eq=A @ (z + d) - c_full)

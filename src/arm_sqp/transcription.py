@@ -139,14 +139,17 @@ class MultipleShooting:
         self._triu_final = (ia, ja)
 
     def _build_bounds(self) -> None:
-        ocp, N = self.ocp, self.N
+        ocp = self.ocp
         lb, ub = np.empty(self.nz), np.empty(self.nz)
         lb[self.ix], ub[self.ix] = ocp.x_lower, ocp.x_upper
         lb[self.iu], ub[self.iu] = ocp.u_lower, ocp.u_upper
         if self.free_time:
             lb[self.iT], ub[self.iT] = ocp.tf_bounds
+        # x_0 is fixed by its equality constraint; a box on it as well would make the KKT
+        # system singular when x0 sits on a bound, and a noisy measurement just outside a
+        # bound infeasible (acados leaves x_0 unbounded for the same reason)
+        lb[self.ix[0]], ub[self.ix[0]] = -np.inf, np.inf
         self.lb, self.ub = lb, ub
-        del N
 
     # -- packing ----------------------------------------------------------------------------
     def pack(self, X: np.ndarray, U: np.ndarray, T: float | None = None) -> np.ndarray:

@@ -458,7 +458,8 @@ def ocp_summary(ocp, res, qp_solver: str) -> dict:
         model=ocp.model.name,
         x0=ocp.x0,
         x_goal=ocp.x_goal,
-        terminal_error=float(np.linalg.norm(res.X[-1] - ocp.x_goal)),
+        # from the simulated inputs: an unconverged iterate's last node proves nothing
+        terminal_error=float(np.linalg.norm(res.x_final_simulated - ocp.x_goal)),
     )
     return out
 

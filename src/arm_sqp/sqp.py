@@ -7,9 +7,13 @@ Mathematical choices (the report leaves them open):
   semi-definite and constant, so the QP's ``P`` never changes.  The free-time problems (20) and
   (22) have no curvature in ``t_f`` or the states from the objective, so ``exact`` adds the
   constraint curvature ``sum_k y_k' d^2 c_k`` (forward differences of the exact sensitivities)
-  and convexifies each stage block by clipping its eigenvalues at ``regularization``.  Blocks
-  stay small (``nx + 1 + nu``) because every node carries its own copy of ``t_f``.  ``auto``
-  picks Gauss-Newton for fixed time and the regularised Lagrangian Hessian for free time.
+  and convexifies each stage block by clipping its eigenvalues at ``regularization``; the
+  Newton step of the unconvexified Hessian is then taken on the active set the convex QP
+  found.  Blocks stay small (``nx + 1 + nu``) because every node carries its own copy of
+  ``t_f``.  ``auto`` picks Gauss-Newton for fixed time and the Lagrangian Hessian for free
+  time, and switches a fixed-time solve to the Lagrangian Hessian when Gauss-Newton has not
+  converged after ``auto_switch`` iterations (large terminal multipliers make the curvature
+  it neglects matter, e.g. long moves with P = 1e8).
 * **Globalisation.**  Backtracking line search on the l1 merit function
   ``phi = f + nu ||c||_1`` with the Armijo condition; ``nu`` grows to stay above
   ``1.1 ||y||_inf`` so the QP step is a descent direction.  This keeps the default straight-line
@@ -55,6 +59,9 @@ class SQPOptions:
         Bound on the complementarity residual of the variable bounds.
     hessian : {"auto", "gauss-newton", "exact"}
         See the module docstring.
+    auto_switch : int
+        With ``hessian="auto"``, switch from Gauss-Newton to the exact Hessian after this many
+        iterations without convergence.
     regularization : float
         Smallest eigenvalue kept in each (scaled) stage block of the exact Hessian.
     active_tol : float
@@ -87,6 +94,7 @@ class SQPOptions:
     tol_stationarity: float = 1e-6
     tol_complementarity: float = 1e-6
     hessian: str = "auto"
+    auto_switch: int = 20
     regularization: float = 1e-6
     active_tol: float = 1e-7
     line_search: bool = True
@@ -232,7 +240,8 @@ class SQPSolver:
         self.ms = MultipleShooting(ocp)
         opts = self.options
         ms = self.ms
-        self.exact = opts.hessian == "exact" or (opts.hessian == "auto" and ocp.free_time)
+        self._exact0 = opts.hessian == "exact" or (opts.hessian == "auto" and ocp.free_time)
+        self.exact = self._exact0
         self.D = np.ones(ms.nz)
         if opts.scale_inputs:
             half = 0.5 * (ocp.u_upper - ocp.u_lower)
@@ -345,6 +354,7 @@ class SQPSolver:
         opts, ms = self.options, self.ms
         t_start = time.perf_counter()
         timings = dict(linearize=0.0, hessian=0.0, qp_update=0.0, qp_solve=0.0, line_search=0.0)
+        self.exact = self._exact0 or opts.hessian == "exact"
         pre = None
         p_max = float(np.max(np.abs(self.ocp.P)))
         if z0 is None and opts.terminal_continuation and p_max > opts.terminal_continuation:
@@ -377,6 +387,10 @@ class SQPSolver:
                 if pre is not None:
                     message += f" (after {pre.iterations} of the softened first stage)"
                 break
+            if opts.hessian == "auto" and not self.exact and it == opts.auto_switch:
+                # Gauss-Newton has not converged in auto_switch iterations: its neglected
+                # constraint curvature matters here (large multipliers), so go exact
+                self.exact = True
             t0 = time.perf_counter()
             (Hs, Hf), H_exact = self._hessian(z, lin, y_eq)
             timings["hessian"] += time.perf_counter() - t0

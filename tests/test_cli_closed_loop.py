@@ -12,6 +12,7 @@ import pytest
 
 from arm_sqp import cli
 from arm_sqp.ocp import REPORT_GOAL, REPORT_X0
+from cli_helpers import last_json, run_main
 from test_viewer import link_pixels, meshcat_servers, needs_chromium, screenshot
 
 CF = ["closed-loop", "--model", "closed-form"]
@@ -20,18 +21,6 @@ SUMMARY_KEYS = {
     "prepare_ms", "qp_iterations", "max_input_violation", "fallback_samples", "scenario",
     "model", "N", "dt",
 }  # fmt: skip
-
-
-def last_json(stdout: str) -> dict:
-    import json
-
-    return json.loads(stdout.strip().splitlines()[-1])
-
-
-def run_main(capsys, *argv: str) -> tuple[int, str, str]:
-    code = cli.main(list(argv))
-    out, err = capsys.readouterr()
-    return code, out, err
 
 
 def test_json_fields_and_exit_code_of_a_converged_run(capsys):

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import subprocess
 import sys
 
@@ -10,16 +9,13 @@ import numpy as np
 import pytest
 
 from arm_sqp import LagrangianArm, __version__, cli
+from cli_helpers import last_json
 
 
 def run_cli(*argv: str) -> subprocess.CompletedProcess:
     return subprocess.run(
         [sys.executable, "-m", "arm_sqp.cli", *argv], capture_output=True, text=True, timeout=60
     )
-
-
-def last_json(stdout: str) -> dict:
-    return json.loads(stdout.strip().splitlines()[-1])
 
 
 def test_model_json_matches_closed_form():

@@ -7,7 +7,6 @@ faster than OSQP on those problems today).
 
 from __future__ import annotations
 
-import json
 import subprocess
 import sys
 
@@ -17,18 +16,9 @@ import pytest
 from arm_sqp import cli
 from arm_sqp.commands import solve as solve_cmd
 from arm_sqp.ocp import REPORT_GOAL
+from cli_helpers import last_json, run_main
 
 FAST = ["solve", "--ocp", "terminal-penalty", "--integrator", "heun", "--dt", "0.1"]
-
-
-def last_json(stdout: str) -> dict:
-    return json.loads(stdout.strip().splitlines()[-1])
-
-
-def run_main(capsys, *argv: str) -> tuple[int, str, str]:
-    code = cli.main(list(argv))
-    out, err = capsys.readouterr()
-    return code, out, err
 
 
 def test_solve_json_terminal_penalty_heun(capsys):

@@ -133,8 +133,9 @@ class ActiveSetRefiner:
         return x + dx
 
     def _step(self, factor, upper, lower, q, b, lb, ub):
-        """Solve for one active set; ``(x, y_eq, y_box, settled)`` and the sets corrected in
-        place by one bound when not settled.  None when the solution is not finite."""
+        """Solve for one active set: ``(x, y_eq, y_box, n_wrong)`` with ``n_wrong`` the number
+        of wrong-signed multipliers and violated bounds (0: a KKT point); the sets are corrected
+        in place by one bound when ``n_wrong > 0``.  None when the solution is not finite."""
         n, m, tol = self.n, self.m, self.tol
         fac, keep = factor
         active = ~keep[:n]
@@ -151,27 +152,33 @@ class ActiveSetRefiner:
         wrong_sign = np.where(upper, -y_new, 0.0) + np.where(lower, y_new, 0.0)
         width = np.where(np.isfinite(ub - lb), np.maximum(ub - lb, 1e-12), 1.0)
         violation = np.where(active, 0.0, np.maximum(x_new - ub, lb - x_new) / width)
-        if wrong_sign.max(initial=0.0) > tol * scale:
+        wrong = wrong_sign > tol * scale
+        violated = violation > tol
+        n_bad = int(np.count_nonzero(wrong) + np.count_nonzero(violated))
+        if wrong.any():
             j = int(np.argmax(wrong_sign))
             upper[j] = lower[j] = False
-            return x_new, y_eq, y_new, False
-        if violation.max(initial=0.0) > tol:
+        elif violated.any():
             j = int(np.argmax(violation))
             upper[j] = x_new[j] > ub[j]
             lower[j] = not upper[j]
-            return x_new, y_eq, y_new, False
-        return x_new, y_eq, y_new, True
+        return x_new, y_eq, y_new, n_bad
 
     def _iterate(self, upper, lower, q, b, lb, ub, factor=None, steps=None):
-        for step in range(1, (steps or self.max_steps) + 1):
+        steps = steps or self.max_steps
+        for step in range(1, steps + 1):
             factor = factor or self._factor(upper, lower)
             if factor is None:
                 return None
             out = self._step(factor, upper, lower, q, b, lb, ub)
             if out is None:
                 return None
-            if out[3]:
+            if out[3] == 0:
                 return out[0], out[1], out[2], step
+            if out[3] > 2 * (steps - step) + 1:
+                # far more wrong bounds than corrections left (one per step; a correction
+                # often settles a neighbour too, hence the factor 2): give up early
+                return None
             factor = None
         return None
 

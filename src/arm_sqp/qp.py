@@ -202,7 +202,7 @@ class OSQPBackend(QPBackend):
     name = "osqp"
 
     def __init__(self, eps_abs: float = 1e-6, eps_rel: float = 1e-6, max_iter: int = 10000,
-                 first_chunk: int = 50, refine: bool = True, warm_polish_steps: int = 6,
+                 first_chunk: int = 100, refine: bool = True, warm_polish_steps: int = 6,
                  **settings) -> None:
         super().__init__(refine, warm_polish_steps)
         self.max_iter, self.first_chunk = max_iter, first_chunk
@@ -214,7 +214,7 @@ class OSQPBackend(QPBackend):
         self.settings.update(settings)
 
     def _setup(self) -> None:
-        import osqp
+        import osqp  # noqa: F401  (fail at setup, not mid-solve, if OSQP is missing)
 
         n = self.n
         A_ids = self.A_eq.copy()
@@ -228,9 +228,23 @@ class OSQPBackend(QPBackend):
         full.data = self._Avals[self._perm]
         self._l = np.concatenate([self.b_eq, self.lb])
         self._u = np.concatenate([self.b_eq, self.ub])
+        self._A_full = full
+        # the OSQP object (and its KKT factorisation) is made at the first ADMM run: solves
+        # that finish on the polish alone never pay for it
+        self.solver = None
+        self._chunk = None
+        self._dirty = (False, False, False, False)
+
+    def _create(self) -> None:
+        import osqp
+
+        self._l[: self.m], self._u[: self.m] = self.b_eq, self.b_eq
+        self._l[self.m :], self._u[self.m :] = self.lb, self.ub
+        self._Avals[: self.A_eq.nnz] = self.A_eq.data
+        self._A_full.data = self._Avals[self._perm]
         self.solver = osqp.OSQP()
         try:
-            self.solver.setup(self.P, self.q, full, self._l, self._u, **self.settings)
+            self.solver.setup(self.P, self.q, self._A_full, self._l, self._u, **self.settings)
         except Exception as exc:  # OSQP raises ValueError/OSQPException on bad data
             raise SolverError(f"OSQP setup failed: {exc}") from None
         self._chunk = None
@@ -243,6 +257,9 @@ class OSQPBackend(QPBackend):
                                                       strict=True))
 
     def _push(self) -> None:
+        if self.solver is None:
+            self._create()
+            return
         Px, Ax, q, bounds = self._dirty
         self._dirty = (False, False, False, False)
         kw = {}

@@ -8,9 +8,11 @@ the numbers).  Two parts:
    default guess (straight line + gravity compensation, ``t_f = 3`` s) with ``SQPSolver`` for
    every backend of :func:`arm_sqp.qp.available_backends` (Pinocchio model of the packaged
    URDF) and with the independent peer ``tests/casadi_peer.py`` (closed form with the exact
-   parameters, ``nlpsol`` built once with ``expand=True``).  Times are medians over the
-   repeats: SQP ``res.timings["total"]`` (a fresh solver per run, so the QP setup counts);
-   IPOPT the ``solver(...)`` call only.  The ratio and the objective difference are taken
+   parameters, ``nlpsol`` built once with ``expand=True``); the row ``sqp-cf/osqp`` is the SQP
+   on that same closed-form model (the like-for-like comparison).  Runs are interleaved (each
+   repeat runs IPOPT and every SQP once) so that load on the shared machine hits all alike.
+   Times are medians over the repeats: SQP ``res.timings["total"]`` (a fresh solver per run,
+   so the QP setup counts); IPOPT the ``solver(...)`` call only.  The ratio and the objective difference are taken
    against IPOPT from the same default guess.  For (22) IPOPT from ``t_f = 3`` s ends in a
    worse local minimum, so a second IPOPT row starts from ``t_f = 2`` s.
 2. SQP time per iteration on OCP (16) RK4 for N = 30 ... 480 (h = 3 / N) with OSQP and one
@@ -36,7 +38,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 import casadi  # noqa: E402
 
 import arm_sqp  # noqa: E402
-from arm_sqp import Arm  # noqa: E402
+from arm_sqp import Arm, LagrangianArm  # noqa: E402
 from arm_sqp.ocp import REPORT_GOAL, REPORT_X0, make_ocp  # noqa: E402
 from arm_sqp.qp import available_backends  # noqa: E402
 from arm_sqp.sqp import SQPOptions, SQPSolver  # noqa: E402
@@ -73,15 +75,9 @@ def sqp_options(backend: str) -> SQPOptions:
     return SQPOptions(qp_solver=backend, qp_settings=QP_SETTINGS.get(backend, {}))
 
 
-def run_sqp(ocp, backend: str, repeats: int) -> dict:
-    times, res = [], None
-    while len(times) < repeats:
-        res = SQPSolver(ocp, sqp_options(backend)).solve()
-        times.append(res.timings["total"])
-        if times[0] > SLOW_S:  # slow case: two runs are enough, one if very slow
-            repeats = min(repeats, 1 if times[0] > 10 * SLOW_S else 2)
+def _sqp_row(label: str, ocp, res, times: list[float]) -> dict:
     return dict(
-        solver=f"sqp/{backend}",
+        solver=label,
         iterations=res.iterations,
         time_ms=1e3 * float(np.median(times)),
         runs=len(times),
@@ -92,12 +88,7 @@ def run_sqp(ocp, backend: str, repeats: int) -> dict:
     )
 
 
-def run_ipopt(peer: CasadiOCP, kind: str, repeats: int, tf_init: float = 3.0) -> dict:
-    times, res = [], None
-    for _ in range(repeats):
-        res = peer.solve(REPORT_X0, tf_init=tf_init)
-        times.append(res.solve_time_s)
-    label = "ipopt" if tf_init == 3.0 else f"ipopt tf0={tf_init:g}"
+def _ipopt_row(label: str, kind: str, res, times: list[float]) -> dict:
     return dict(
         solver=label,
         iterations=res.iterations,
@@ -108,7 +99,40 @@ def run_ipopt(peer: CasadiOCP, kind: str, repeats: int, tf_init: float = 3.0) ->
     )
 
 
-def part_comparison(arm, backends: list[str], repeats: int) -> list[dict]:
+def run_case(
+    peer: CasadiOCP,
+    kind: str,
+    solvers: list[tuple[str, object, str]],
+    repeats: int,
+    ipopt_starts: tuple[float, ...],
+) -> list[dict]:
+    """Round-robin timing: each repeat runs IPOPT (every start) and every SQP solver once, so
+    that load on this shared machine hits all of them alike.  Slow solvers stop early."""
+    runs = {label: [] for label, _, _ in solvers}
+    runs.update({f"ipopt@{tf}": [] for tf in ipopt_starts})
+    last = {}
+    for r in range(repeats):
+        for tf in ipopt_starts:
+            res = peer.solve(REPORT_X0, tf_init=tf)
+            runs[f"ipopt@{tf}"].append(res.solve_time_s)
+            last[f"ipopt@{tf}"] = res
+        for label, ocp, backend in solvers:
+            t = runs[label]
+            if r >= 1 and (t[0] > 10 * SLOW_S or (r >= 2 and t[0] > SLOW_S)):
+                continue  # slow case: two runs are enough, one if very slow
+            res = SQPSolver(ocp, sqp_options(backend)).solve()
+            t.append(res.timings["total"])
+            last[label] = res
+    rows = []
+    for tf in ipopt_starts:
+        label = "ipopt" if tf == 3.0 else f"ipopt tf0={tf:g}"
+        rows.append(_ipopt_row(label, kind, last[f"ipopt@{tf}"], runs[f"ipopt@{tf}"]))
+    for label, ocp, _ in solvers:
+        rows.append(_sqp_row(label, ocp, last[label], runs[label]))
+    return rows
+
+
+def part_comparison(arm, closed_form, backends: list[str], repeats: int) -> list[dict]:
     rows = []
     header = (
         f"{'ocp':<16}{'solver':<17}{'iter':>5}{'median [ms]':>13}{'runs':>5}{'/ ipopt':>9}"
@@ -126,13 +150,13 @@ def part_comparison(arm, backends: list[str], repeats: int) -> list[dict]:
             x_goal=REPORT_GOAL,
             ipopt_options={"bound_relax_factor": 0.0},
         )
-        ref = run_ipopt(peer, kind, repeats)
-        case_rows = [ref]
-        if kind == "energy-time":
-            case_rows.append(run_ipopt(peer, kind, repeats, tf_init=2.0))
         ocp = build_ocp(arm, kind, integ, N, h)
-        for backend in backends:
-            case_rows.append(run_sqp(ocp, backend, repeats))
+        solvers = [(f"sqp/{b}", ocp, b) for b in backends]
+        # the same closed-form model as inside CasADi: the like-for-like comparison
+        solvers.append(("sqp-cf/osqp", build_ocp(closed_form, kind, integ, N, h), "osqp"))
+        starts = (3.0, 2.0) if kind == "energy-time" else (3.0,)
+        case_rows = run_case(peer, kind, solvers, repeats, starts)
+        ref = case_rows[0]
         for row in case_rows:
             row["ocp"] = label
             row["ratio_to_ipopt"] = row["time_ms"] / ref["time_ms"]
@@ -216,7 +240,7 @@ def main() -> None:
     print()
     arm = Arm.from_urdf()
     t0 = time.perf_counter()
-    comparison = part_comparison(arm, backends, repeats)
+    comparison = part_comparison(arm, LagrangianArm.exact(), backends, repeats)
     scaling = part_scaling(arm, ["osqp"] + ([ip] if ip else []), scale_repeats)
     print(f"\nbenchmark wall time {time.perf_counter() - t0:.1f} s")
     if args.json:

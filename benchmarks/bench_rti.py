@@ -77,9 +77,13 @@ def bench_rti(model, N: int, qp_solver: str) -> dict:
     }
 
 
-def bench_ipopt(N: int) -> dict:
-    """The peer's warm-started NMPC closed loop; statistics of its steps after the first."""
-    ctrl = casadi_peer.CasadiNMPC(N=N, h=0.1, substeps=2)
+def bench_ipopt(N: int, dual_warm_start: bool = True) -> dict:
+    """The peer's warm-started NMPC closed loop; statistics of its steps after the first.
+
+    ``dual_warm_start=False`` shifts only the primal solution (the setup behind the issue's
+    "23 ms"); with it, IPOPT also restarts from the shifted multipliers and is much faster.
+    """
+    ctrl = casadi_peer.CasadiNMPC(N=N, h=0.1, substeps=2, warm_start_ipopt=dual_warm_start)
     t0 = time.perf_counter()
     run = casadi_peer.simulate_closed_loop(SAMPLES, nmpc=ctrl, stop_tol=TOL)
     wall = time.perf_counter() - t0
@@ -143,6 +147,13 @@ def main() -> None:
             f"{', '.join(r['statuses'])}",
             flush=True,
         )
+    primal_only = bench_ipopt(60, dual_warm_start=False) if 60 in horizons else None
+    if primal_only:
+        print(
+            f"IPOPT NMPC N =  60, primal warm start only: step median "
+            f"{primal_only['step']['median']:.2f} ms, p99 {primal_only['step']['p99']:.2f} ms",
+            flush=True,
+        )
     results = []
     for N in horizons:
         for model_name, model in models.items():
@@ -183,6 +194,14 @@ def main() -> None:
         )
     print()
     print(table(rows, header))
+    if primal_only:
+        for r in results:
+            if r["N"] == 60 and r["qp_solver"] == "osqp":
+                print(
+                    f"N = 60 {r['model']}/osqp against IPOPT with a primal-only warm start "
+                    f"({primal_only['step']['median']:.2f} ms): ratio "
+                    f"{r['total']['median'] / primal_only['step']['median']:.3f}"
+                )
     print(
         "\nprepare, feedback, RTI step = prepare + feedback, IPOPT step: median / p99 [ms];\n"
         "ours/IPOPT = median RTI step / median IPOPT step (closed form in CasADi, converged\n"

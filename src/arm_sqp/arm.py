@@ -353,7 +353,8 @@ class Arm(ArmModel):
         for lo in range(0, n, _POOL):
             hi = min(n, lo + _POOL)
             pool = self._data_pool(hi - lo)
-            J = np.array([derivs(model, pool[k - lo], Q[k], V[k], u[k]) for k in range(lo, hi)])
+            rows = zip(pool, Q[lo:hi], V[lo:hi], u[lo:hi], strict=False)
+            J = np.array([derivs(model, d, q, v, t) for d, q, v, t in rows])
             f[lo:hi, nq:] = [d.ddq for d in pool[: hi - lo]]
             A[lo:hi, nq:, :nq] = J[:, 0]
             A[lo:hi, nq:, nq:] = J[:, 1]

@@ -13,8 +13,8 @@ the numbers).  Two parts:
    repeat runs IPOPT and every SQP once) so that load on the shared machine hits all alike.
    Times are medians over the repeats: SQP ``res.timings["total"]`` (a fresh solver per run,
    so the QP setup counts); IPOPT the ``solver(...)`` call only.  The ratio and the objective
-   difference are taken against IPOPT from the same default guess.  For (22) IPOPT from ``t_f = 3`` s ends in a
-   worse local minimum, so a second IPOPT row starts from ``t_f = 2`` s.
+   difference are taken against IPOPT from the same default guess.  For (22) IPOPT from
+   ``t_f = 3`` s ends in a worse local minimum, so a second IPOPT row starts from ``t_f = 2`` s.
 2. SQP time per iteration on OCP (16) RK4 for N = 30 ... 480 (h = 3 / N) with OSQP and one
    interior-point backend, and the fitted slope of log(time / iteration) against log(N).
 

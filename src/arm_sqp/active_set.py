@@ -43,8 +43,9 @@ class ActiveSetRefiner:
         Tolerance on bound violation (relative to the bound's width) and multiplier sign.
     """
 
-    def __init__(self, P_upper: sp.csc_matrix, A: sp.csc_matrix, max_steps: int = 8,
-                 tol: float = 1e-9) -> None:
+    def __init__(
+        self, P_upper: sp.csc_matrix, A: sp.csc_matrix, max_steps: int = 8, tol: float = 1e-9
+    ) -> None:
         self.max_steps, self.tol = max_steps, tol
         n, m = P_upper.shape[0], A.shape[0]
         self.n, self.m = n, m

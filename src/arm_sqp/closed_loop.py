@@ -104,10 +104,13 @@ def scenario_models(config: ClosedLoopConfig, plant_model: ArmModel) -> ArmModel
         path = scale_inertia(plant_model.urdf_path, config.mismatch_scale)
         try:
             return Arm.from_urdf(
-                path, locked_joints=plant_model.locked_joints,
+                path,
+                locked_joints=plant_model.locked_joints,
                 reference_configuration=plant_model.reference_configuration
-                if plant_model.locked_joints else None,
-                end_effector=plant_model.ee_frame, package_dirs=plant_model.package_dirs,
+                if plant_model.locked_joints
+                else None,
+                end_effector=plant_model.ee_frame,
+                package_dirs=plant_model.package_dirs,
                 armature=plant_model.armature * config.mismatch_scale,
                 name=f"{plant_model.name} (inertia x{config.mismatch_scale:g})",
             )
@@ -182,8 +185,11 @@ class ClosedLoopResult:
         def stats(a):
             if a.size == 0:
                 return {"median": None, "p99": None, "max": None}
-            return {"median": float(np.median(a)), "p99": float(np.percentile(a, 99)),
-                    "max": float(np.max(a))}
+            return {
+                "median": float(np.median(a)),
+                "p99": float(np.percentile(a, 99)),
+                "max": float(np.max(a)),
+            }
 
         return {
             "scenario": self.config.scenario,
@@ -209,22 +215,40 @@ class ClosedLoopResult:
 
 def controller_ocp(config: ClosedLoopConfig, model: ArmModel, **overrides) -> OCP:
     """OCP (16) as the closed loop uses it (RK4, N, dt, substeps from ``config``)."""
-    opts = dict(x0=np.asarray(config.x0, float), x_goal=np.asarray(config.x_goal, float),
-                N=config.N, h=config.dt, integrator="rk4", substeps=config.substeps,
-                Q=config.Q, R=config.R, P=config.P, name="closed-loop")
+    opts = dict(
+        x0=np.asarray(config.x0, float),
+        x_goal=np.asarray(config.x_goal, float),
+        N=config.N,
+        h=config.dt,
+        integrator="rk4",
+        substeps=config.substeps,
+        Q=config.Q,
+        R=config.R,
+        P=config.P,
+        name="closed-loop",
+    )
     opts.update(overrides)
     return terminal_penalty_ocp(model, **opts)
 
 
-def run_closed_loop(config: ClosedLoopConfig, plant_model: ArmModel,
-                    controller_model: ArmModel | None = None,
-                    ocp_overrides: dict | None = None) -> ClosedLoopResult:
+def run_closed_loop(
+    config: ClosedLoopConfig,
+    plant_model: ArmModel,
+    controller_model: ArmModel | None = None,
+    ocp_overrides: dict | None = None,
+) -> ClosedLoopResult:
     """Run the closed loop of ``config`` against a plant simulated with ``plant_model``."""
     ctrl_model = controller_model or scenario_models(config, plant_model)
     ocp = controller_ocp(config, ctrl_model, **(ocp_overrides or {}))
-    plant = Plant(plant_model, ocp.x0, dt=config.dt, substeps=config.plant_substeps,
-                  method=config.plant_method,
-                  noise_std=config.noise_std if config.has_noise else 0.0, seed=config.seed)
+    plant = Plant(
+        plant_model,
+        ocp.x0,
+        dt=config.dt,
+        substeps=config.plant_substeps,
+        method=config.plant_method,
+        noise_std=config.noise_std if config.has_noise else 0.0,
+        seed=config.seed,
+    )
     ctrl = RTIController(ocp, config.rti)
     nx, nu, K = ocp.model.nx, ocp.model.nu, config.samples
     X = np.empty((K + 1, nx))
@@ -254,8 +278,19 @@ def run_closed_loop(config: ClosedLoopConfig, plant_model: ArmModel,
     if not converged and np.linalg.norm(plant.x - goal) < config.tol:
         converged = True
     return ClosedLoopResult(
-        config=config, times=np.arange(k + 1) * config.dt, X=X[: k + 1], Y=Y[:k], U=U[:k],
-        prepare_s=prep[:k], feedback_s=fb[:k], qp_iterations=qpi[:k], fallback=fallback,
-        converged=converged, prediction=prediction, u_lower=ocp.u_lower, u_upper=ocp.u_upper,
-        x_goal=goal, init_status=init.status,
+        config=config,
+        times=np.arange(k + 1) * config.dt,
+        X=X[: k + 1],
+        Y=Y[:k],
+        U=U[:k],
+        prepare_s=prep[:k],
+        feedback_s=fb[:k],
+        qp_iterations=qpi[:k],
+        fallback=fallback,
+        converged=converged,
+        prediction=prediction,
+        u_lower=ocp.u_lower,
+        u_upper=ocp.u_upper,
+        x_goal=goal,
+        init_status=init.status,
     )

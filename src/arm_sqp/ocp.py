@@ -225,32 +225,66 @@ def _model_or_default(model: ArmModel | None) -> ArmModel:
 
 def terminal_constraint_ocp(model: ArmModel | None = None, **kw) -> OCP:
     """Report's OCP (12): quadratic cost, ``x_N = x_g``, t_f = 3 s, h = 0.05 s, Q = 10, R = 0.1."""
-    opts = dict(N=60, h=0.05, Q=10.0, R=0.1, P=0.0, terminal_constraint=True,
-                u_ref="gravity", name="terminal-constraint")
+    opts = dict(
+        N=60,
+        h=0.05,
+        Q=10.0,
+        R=0.1,
+        P=0.0,
+        terminal_constraint=True,
+        u_ref="gravity",
+        name="terminal-constraint",
+    )
     opts.update(kw)
     return OCP(_model_or_default(model), **opts)
 
 
 def terminal_penalty_ocp(model: ArmModel | None = None, **kw) -> OCP:
     """Report's OCP (16): OCP (12) with the terminal constraint replaced by P = 1e8 I."""
-    opts = dict(N=60, h=0.05, Q=10.0, R=0.1, P=1e8, terminal_constraint=False,
-                u_ref="gravity", name="terminal-penalty")
+    opts = dict(
+        N=60,
+        h=0.05,
+        Q=10.0,
+        R=0.1,
+        P=1e8,
+        terminal_constraint=False,
+        u_ref="gravity",
+        name="terminal-penalty",
+    )
     opts.update(kw)
     return OCP(_model_or_default(model), **opts)
 
 
 def min_time_ocp(model: ArmModel | None = None, **kw) -> OCP:
     """Report's OCP (20): minimise t_f, ``x_N = x_g``, Heun, N = 100."""
-    opts = dict(N=100, integrator="heun", free_time=True, Q=0.0, R=0.0, P=0.0, w_T=1.0,
-                terminal_constraint=True, name="min-time")
+    opts = dict(
+        N=100,
+        integrator="heun",
+        free_time=True,
+        Q=0.0,
+        R=0.0,
+        P=0.0,
+        w_T=1.0,
+        terminal_constraint=True,
+        name="min-time",
+    )
     opts.update(kw)
     return OCP(_model_or_default(model), **opts)
 
 
 def energy_time_ocp(model: ArmModel | None = None, **kw) -> OCP:
     """Report's OCP (22): ``sum u'Ru + w_T t_f`` with R = I, w_T = 1e6, ``x_N = x_g``, N = 100."""
-    opts = dict(N=100, integrator="heun", free_time=True, Q=0.0, R=1.0, P=0.0, w_T=1e6,
-                terminal_constraint=True, name="energy-time")
+    opts = dict(
+        N=100,
+        integrator="heun",
+        free_time=True,
+        Q=0.0,
+        R=1.0,
+        P=0.0,
+        w_T=1e6,
+        terminal_constraint=True,
+        name="energy-time",
+    )
     opts.update(kw)
     return OCP(_model_or_default(model), **opts)
 

@@ -82,7 +82,13 @@ class Plant:
         else:
             from scipy.integrate import solve_ivp
 
-            sol = solve_ivp(lambda _t, x: m._f(x[None], u)[0], (0.0, self.dt), self.x,
-                            method="DOP853", rtol=1e-10, atol=1e-12)
+            sol = solve_ivp(
+                lambda _t, x: m._f(x[None], u)[0],
+                (0.0, self.dt),
+                self.x,
+                method="DOP853",
+                rtol=1e-10,
+                atol=1e-12,
+            )
             self.x = sol.y[:, -1]
         return self.x.copy()

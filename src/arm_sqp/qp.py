@@ -108,21 +108,32 @@ class QPBackend(ABC):
 
     def update(self, *, Px=None, q=None, Ax=None, b_eq=None, lb=None, ub=None) -> None:
         """Refresh values; ``Px``/``Ax`` are the ``.data`` arrays in the setup pattern."""
-        for new, old in ((Px, self.P.data), (Ax, self.A_eq.data), (q, self.q),
-                         (b_eq, self.b_eq), (lb, self.lb), (ub, self.ub)):
+        for new, old in (
+            (Px, self.P.data),
+            (Ax, self.A_eq.data),
+            (q, self.q),
+            (b_eq, self.b_eq),
+            (lb, self.lb),
+            (ub, self.ub),
+        ):
             if new is not None:
                 old[:] = new
         if Px is not None or Ax is not None:
             self._prepared_ok = False
-        self._update(Px is not None, Ax is not None, q is not None,
-                     b_eq is not None or lb is not None or ub is not None)
+        self._update(
+            Px is not None,
+            Ax is not None,
+            q is not None,
+            b_eq is not None or lb is not None or ub is not None,
+        )
 
     def _polish(self, x, y_box, max_steps: int | None = None):
         """Exact KKT point on the active set suggested by ``(x, y_box)``, or ``None``."""
         if self._refiner is None or x is None:
             return None
-        return self._refiner.refine(self.P.data, self.q, self.A_eq.data, self.b_eq, self.lb,
-                                    self.ub, x, y_box, max_steps)
+        return self._refiner.refine(
+            self.P.data, self.q, self.A_eq.data, self.b_eq, self.lb, self.ub, x, y_box, max_steps
+        )
 
     def _warm_polish(self, x0, y_box0, t0: float) -> QPResult | None:
         """Try the warm start's active set first: in SQP the active set of one subproblem is
@@ -133,8 +144,15 @@ class QPBackend(ABC):
         if out is None:
             return None
         x, y_eq, y_box, steps = out
-        return QPResult("solved", x, y_eq, y_box, 0, time.perf_counter() - t0,
-                        {"warm_polish": True, "refined": True, "active_set_steps": steps})
+        return QPResult(
+            "solved",
+            x,
+            y_eq,
+            y_box,
+            0,
+            time.perf_counter() - t0,
+            {"warm_polish": True, "refined": True, "active_set_steps": steps},
+        )
 
     def prepare_active_set(self, x, y_box) -> bool:
         """Factorise now, for the active set predicted by ``(x, y_box)``, so that the next
@@ -154,8 +172,15 @@ class QPBackend(ABC):
         if out is None:
             return None
         x, y_eq, y_box, steps = out
-        return QPResult("solved", x, y_eq, y_box, 0, time.perf_counter() - t0,
-                        {"prepared": True, "refined": True, "active_set_steps": steps})
+        return QPResult(
+            "solved",
+            x,
+            y_eq,
+            y_box,
+            0,
+            time.perf_counter() - t0,
+            {"prepared": True, "refined": True, "active_set_steps": steps},
+        )
 
     def polish_with(self, P_data, q, x, y_box):
         """Exact KKT point of the QP with Hessian ``P_data`` and gradient ``q`` instead of the
@@ -166,8 +191,9 @@ class QPBackend(ABC):
         """
         if self._refiner is None:
             return None
-        return self._refiner.refine(P_data, q, self.A_eq.data, self.b_eq, self.lb, self.ub,
-                                    x, y_box)
+        return self._refiner.refine(
+            P_data, q, self.A_eq.data, self.b_eq, self.lb, self.ub, x, y_box
+        )
 
     @abstractmethod
     def _setup(self) -> None: ...
@@ -201,15 +227,29 @@ class OSQPBackend(QPBackend):
 
     name = "osqp"
 
-    def __init__(self, eps_abs: float = 1e-6, eps_rel: float = 1e-6, max_iter: int = 10000,
-                 first_chunk: int = 100, refine: bool = True, warm_polish_steps: int = 6,
-                 **settings) -> None:
+    def __init__(
+        self,
+        eps_abs: float = 1e-6,
+        eps_rel: float = 1e-6,
+        max_iter: int = 10000,
+        first_chunk: int = 100,
+        refine: bool = True,
+        warm_polish_steps: int = 6,
+        **settings,
+    ) -> None:
         super().__init__(refine, warm_polish_steps)
         self.max_iter, self.first_chunk = max_iter, first_chunk
         self.settings = dict(
-            eps_abs=eps_abs, eps_rel=eps_rel, max_iter=max_iter, polishing=not refine,
-            polish_refine_iter=10, verbose=False, warm_starting=True, check_termination=10,
-            eps_prim_inf=1e-7, eps_dual_inf=1e-7,
+            eps_abs=eps_abs,
+            eps_rel=eps_rel,
+            max_iter=max_iter,
+            polishing=not refine,
+            polish_refine_iter=10,
+            verbose=False,
+            warm_starting=True,
+            check_termination=10,
+            eps_prim_inf=1e-7,
+            eps_dual_inf=1e-7,
         )
         self.settings.update(settings)
 
@@ -253,8 +293,7 @@ class OSQPBackend(QPBackend):
     def _update(self, Px, Ax, q, bounds) -> None:
         # values reach OSQP lazily, at the next ADMM run: a feedback that finishes on the
         # prepared factorisation never pays for OSQP's own refactorisation
-        self._dirty = tuple(a or b for a, b in zip(self._dirty, (Px, Ax, q, bounds),
-                                                      strict=True))
+        self._dirty = tuple(a or b for a, b in zip(self._dirty, (Px, Ax, q, bounds), strict=True))
 
     def _push(self) -> None:
         if self.solver is None:
@@ -284,10 +323,21 @@ class OSQPBackend(QPBackend):
 
     def solve(self, x0=None, y_eq0=None, y_box0=None) -> QPResult:
         t0 = time.perf_counter()
-        if not (np.all(np.isfinite(self.q)) and np.all(np.isfinite(self.b_eq))
-                and np.all(np.isfinite(self.P.data)) and np.all(np.isfinite(self.A_eq.data))):
-            return QPResult("failed", None, None, None, 0, time.perf_counter() - t0,
-                            {"error": "non-finite QP data"})
+        if not (
+            np.all(np.isfinite(self.q))
+            and np.all(np.isfinite(self.b_eq))
+            and np.all(np.isfinite(self.P.data))
+            and np.all(np.isfinite(self.A_eq.data))
+        ):
+            return QPResult(
+                "failed",
+                None,
+                None,
+                None,
+                0,
+                time.perf_counter() - t0,
+                {"error": "non-finite QP data"},
+            )
         prepared = self._solve_prepared(t0) or self._warm_polish(x0, y_box0, t0)
         if prepared is not None:
             return prepared
@@ -310,8 +360,11 @@ class OSQPBackend(QPBackend):
                 break
             chunk *= 2
         dt = time.perf_counter() - t0
-        info = {"osqp_status": res.info.status, "admm_iterations": iters,
-                "refined": polished is not None}
+        info = {
+            "osqp_status": res.info.status,
+            "admm_iterations": iters,
+            "refined": polished is not None,
+        }
         if polished is not None:
             x, y_eq, y_box, steps = polished
             info["active_set_steps"] = steps
@@ -320,8 +373,15 @@ class OSQPBackend(QPBackend):
             status = "solved"
         if status in ("infeasible", "failed") or res.x is None:
             return QPResult(status, None, None, None, iters, dt, info)
-        return QPResult(status, np.array(res.x), np.array(res.y[: self.m]),
-                        np.array(res.y[self.m :]), iters, dt, info)
+        return QPResult(
+            status,
+            np.array(res.x),
+            np.array(res.y[: self.m]),
+            np.array(res.y[self.m :]),
+            iters,
+            dt,
+            info,
+        )
 
 
 class QpsolversBackend(QPBackend):
@@ -337,8 +397,9 @@ class QpsolversBackend(QPBackend):
         Passed to the solver (defaults: tight tolerances, see ``_QPSOLVERS_DEFAULTS``).
     """
 
-    def __init__(self, solver: str, refine: bool = True, warm_polish_steps: int = 6,
-                 **settings) -> None:
+    def __init__(
+        self, solver: str, refine: bool = True, warm_polish_steps: int = 6, **settings
+    ) -> None:
         import qpsolvers
 
         super().__init__(refine, warm_polish_steps)
@@ -367,13 +428,27 @@ class QpsolversBackend(QPBackend):
             try:
                 sol = solve_problem(problem, solver=self.name, initvals=x0, **self.settings)
             except Exception as exc:  # a backend error is a failed solve, not a crash
-                return QPResult("failed", None, None, None, 0, time.perf_counter() - t0,
-                                {"error": f"{type(exc).__name__}: {exc}"})
+                return QPResult(
+                    "failed",
+                    None,
+                    None,
+                    None,
+                    0,
+                    time.perf_counter() - t0,
+                    {"error": f"{type(exc).__name__}: {exc}"},
+                )
         notes = [str(w.message) for w in caught]
         if not sol.found or sol.x is None or not np.all(np.isfinite(sol.x)):
             status = "infeasible" if _says_infeasible(sol, notes) else "failed"
-            return QPResult(status, None, None, None, 0, time.perf_counter() - t0,
-                            {"found": bool(sol.found), "warnings": notes})
+            return QPResult(
+                status,
+                None,
+                None,
+                None,
+                0,
+                time.perf_counter() - t0,
+                {"found": bool(sol.found), "warnings": notes},
+            )
         x = np.asarray(sol.x, float)
         y_eq = np.zeros(self.m) if sol.y is None else np.asarray(sol.y, float)
         y_box = np.zeros(self.n) if sol.z_box is None else np.asarray(sol.z_box, float)

@@ -114,9 +114,14 @@ class RTIController:
         # direct exact-Hessian solve can land in a poor local minimum (483934 instead of
         # IPOPT's 28403.9 with the mismatched model).  The RTI steps use Gauss-Newton.
         self.solver = SQPSolver(
-            ocp, SQPOptions(qp_solver=o.qp_solver, qp_settings=o.qp_settings,
-                            hessian="exact", max_iter=o.init_iterations,
-                            terminal_continuation=1e4)
+            ocp,
+            SQPOptions(
+                qp_solver=o.qp_solver,
+                qp_settings=o.qp_settings,
+                hessian="exact",
+                max_iter=o.init_iterations,
+                terminal_continuation=1e4,
+            ),
         )
         self.ms = self.solver.ms
         ms = self.ms

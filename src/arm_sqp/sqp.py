@@ -212,7 +212,8 @@ class SQPResult:
             "iterations": self.iterations,
             "solve_time_s": self.timings["total"],
             "x_final": self.X[-1].tolist(),
-            "x_final_simulated": None if self.x_final_simulated is None
+            "x_final_simulated": None
+            if self.x_final_simulated is None
             else self.x_final_simulated.tolist(),
             "max_constraint_violation": self.max_constraint_violation,
             "residuals": dict(self.residuals),
@@ -233,8 +234,9 @@ class SQPSolver:
         An existing backend to use instead of ``options.qp_solver``.
     """
 
-    def __init__(self, ocp: OCP, options: SQPOptions | None = None,
-                 backend: QPBackend | None = None) -> None:
+    def __init__(
+        self, ocp: OCP, options: SQPOptions | None = None, backend: QPBackend | None = None
+    ) -> None:
         self.ocp = ocp
         self.options = options or SQPOptions()
         self.ms = MultipleShooting(ocp)
@@ -310,8 +312,15 @@ class SQPSolver:
         opts = self.options
         scale = opts.terminal_continuation / p_max
         soft = self.ocp.with_options(P=self.ocp.P * scale)
-        stage = SQPOptions(**{**opts.__dict__, "terminal_continuation": None, "hessian": "exact",
-                              "max_iter": opts.continuation_iterations, "verbose": False})
+        stage = SQPOptions(
+            **{
+                **opts.__dict__,
+                "terminal_continuation": None,
+                "hessian": "exact",
+                "max_iter": opts.continuation_iterations,
+                "verbose": False,
+            }
+        )
         return SQPSolver(soft, stage).solve()
 
     def _newton_on_active_set(self, z, lin: Linearization, H_exact, qp):
@@ -378,8 +387,11 @@ class SQPSolver:
             primal, stat, comp = self._residuals(z, lin, y_eq, y_box)
             entry = IterationLog(it, lin.objective, primal, stat, comp)
             log.append(entry)
-            if (primal <= opts.tol_primal and stat <= opts.tol_stationarity
-                    and comp <= opts.tol_complementarity):
+            if (
+                primal <= opts.tol_primal
+                and stat <= opts.tol_stationarity
+                and comp <= opts.tol_complementarity
+            ):
                 status = "converged"
                 break
             if it == opts.max_iter:
@@ -404,8 +416,10 @@ class SQPSolver:
             entry.qp_iterations, entry.qp_status = qp.iterations, qp.status
             if qp.status == "infeasible":
                 status = "infeasible"
-                message = (f"the QP at iteration {it} is infeasible: the constraints cannot be "
-                           f"met under the bounds (constraint residual {primal:.3e})")
+                message = (
+                    f"the QP at iteration {it} is infeasible: the constraints cannot be "
+                    f"met under the bounds (constraint residual {primal:.3e})"
+                )
                 break
             if qp.x is None or not np.all(np.isfinite(qp.x)):
                 status = "qp_failed"
@@ -417,8 +431,11 @@ class SQPSolver:
             # test them before stepping (interpolated multipliers of a short step can hold
             # stationarity far above tolerance while the merit function is at rounding level)
             res_qp = self._residuals(z, lin, y_eq_qp, y_box_qp)
-            if (primal <= opts.tol_primal and res_qp[1] <= opts.tol_stationarity
-                    and res_qp[2] <= opts.tol_complementarity):
+            if (
+                primal <= opts.tol_primal
+                and res_qp[1] <= opts.tol_stationarity
+                and res_qp[2] <= opts.tol_complementarity
+            ):
                 y_eq, y_box = y_eq_qp, y_box_qp
                 entry.stationarity, entry.complementarity = res_qp[1], res_qp[2]
                 status = "converged"
@@ -466,11 +483,22 @@ class SQPSolver:
         if status == "converged":
             message = f"converged in {it} iterations"
         return SQPResult(
-            status=status, iterations=it, objective=lin.objective, t_final=tf, X=X, U=U, z=z,
-            y_eq=y_eq, y_box=y_box,
+            status=status,
+            iterations=it,
+            objective=lin.objective,
+            t_final=tf,
+            X=X,
+            U=U,
+            z=z,
+            y_eq=y_eq,
+            y_box=y_box,
             residuals=dict(primal=primal, stationarity=stat, complementarity=comp),
-            max_constraint_violation=max(primal, bound_viol), timings=timings, log=log,
-            qp_iterations=qp_iters, message=message, x_final_simulated=x_sim,
+            max_constraint_violation=max(primal, bound_viol),
+            timings=timings,
+            log=log,
+            qp_iterations=qp_iters,
+            message=message,
+            x_final_simulated=x_sim,
         )
 
     def _line_search(self, z, d, lin: Linearization, y_eq_qp, b_eq) -> tuple[float, np.ndarray]:
@@ -502,8 +530,11 @@ class SQPSolver:
         if np.isfinite(phi) and phi <= phi0 + opts.armijo * slope:
             return 1.0, d
         c_scale = max(1.0, float(np.max(np.abs(lin.constraints), initial=0.0)))
-        if (opts.second_order_correction and np.all(np.isfinite(c_full))
-                and float(np.max(np.abs(c_full), initial=0.0)) < 1e6 * c_scale):
+        if (
+            opts.second_order_correction
+            and np.all(np.isfinite(c_full))
+            and float(np.max(np.abs(c_full), initial=0.0)) < 1e6 * c_scale
+        ):
             # (a trial point that blew up is no basis for a correction)
             A = ms.A
             A.data = lin.jac_values

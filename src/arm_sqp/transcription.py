@@ -98,6 +98,7 @@ class MultipleShooting:
                 rows.append(r)
                 cols.append(np.full(nx, self.iT[k]))
         self.n_var_entries = int(sum(len(r) for r in rows))
+
         # constant entries: identity on x_0, +I on x_{k+1}, T rows, terminal identity
         def add_const(r, c, v):
             rows.append(np.asarray(r))
@@ -195,9 +196,7 @@ class MultipleShooting:
         X, U = z[self.ix], z[self.iu]
         E = X - ocp.x_goal
         V = U - ocp.u_ref
-        val = np.einsum("ki,ij,kj->", E[:-1], ocp.Q, E[:-1]) + np.einsum(
-            "ki,ij,kj->", V, ocp.R, V
-        )
+        val = np.einsum("ki,ij,kj->", E[:-1], ocp.Q, E[:-1]) + np.einsum("ki,ij,kj->", V, ocp.R, V)
         val += E[-1] @ ocp.P @ E[-1]
         if self.free_time:
             val += ocp.w_T * z[self.iT[0]]

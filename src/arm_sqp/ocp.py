@@ -223,93 +223,70 @@ def _model_or_default(model: ArmModel | None) -> ArmModel:
     return Arm.from_urdf()
 
 
-def terminal_constraint_ocp(model: ArmModel | None = None, **kw) -> OCP:
-    """Report's OCP (12): quadratic cost, ``x_N = x_g``, t_f = 3 s, h = 0.05 s, Q = 10, R = 0.1."""
-    opts = dict(
-        N=60,
-        h=0.05,
-        Q=10.0,
-        R=0.1,
-        P=0.0,
+REPORT_PROBLEMS: dict[str, dict] = {
+    # (12): quadratic cost, x_N = x_g, t_f = 3 s
+    "terminal-constraint": dict(
+        N=60, h=0.05, Q=10.0, R=0.1, P=0.0, terminal_constraint=True, u_ref="gravity"
+    ),
+    # (16): (12) with the terminal constraint replaced by P = 1e8 I
+    "terminal-penalty": dict(
+        N=60, h=0.05, Q=10.0, R=0.1, P=1e8, terminal_constraint=False, u_ref="gravity"
+    ),
+    # (20): minimise t_f, x_N = x_g, Heun, N = 100
+    "min-time": dict(
+        N=100, integrator="heun", free_time=True, Q=0.0, R=0.0, P=0.0, w_T=1.0,
         terminal_constraint=True,
-        u_ref="gravity",
-        name="terminal-constraint",
-    )
+    ),
+    # (22): sum u'Ru + w_T t_f with R = I, w_T = 1e6, x_N = x_g, Heun, N = 100
+    "energy-time": dict(
+        N=100, integrator="heun", free_time=True, Q=0.0, R=1.0, P=0.0, w_T=1e6,
+        terminal_constraint=True,
+    ),
+}  # fmt: skip
+"""The report's settings of each problem (fields of :class:`OCP`); see :data:`OCP_NAMES`."""
+
+
+def make_ocp(problem: str, model: ArmModel | None = None, /, **kw) -> OCP:
+    """One of the report's problems (see :data:`OCP_NAMES`), with overrides ``kw``.
+
+    ``model`` defaults to the packaged two-link arm through Pinocchio; the OCP's ``name`` is
+    the problem's unless ``kw`` gives another.
+    """
+    try:
+        opts = dict(REPORT_PROBLEMS[problem])
+    except KeyError:
+        known = ", ".join(OCP_NAMES)
+        raise InputError(f"unknown OCP {problem!r}; choose one of {known}") from None
+    opts["name"] = problem
     opts.update(kw)
     return OCP(_model_or_default(model), **opts)
+
+
+def terminal_constraint_ocp(model: ArmModel | None = None, **kw) -> OCP:
+    """Report's OCP (12): quadratic cost, ``x_N = x_g``, t_f = 3 s, h = 0.05 s, Q = 10, R = 0.1."""
+    return make_ocp("terminal-constraint", model, **kw)
 
 
 def terminal_penalty_ocp(model: ArmModel | None = None, **kw) -> OCP:
     """Report's OCP (16): OCP (12) with the terminal constraint replaced by P = 1e8 I."""
-    opts = dict(
-        N=60,
-        h=0.05,
-        Q=10.0,
-        R=0.1,
-        P=1e8,
-        terminal_constraint=False,
-        u_ref="gravity",
-        name="terminal-penalty",
-    )
-    opts.update(kw)
-    return OCP(_model_or_default(model), **opts)
+    return make_ocp("terminal-penalty", model, **kw)
 
 
 def min_time_ocp(model: ArmModel | None = None, **kw) -> OCP:
     """Report's OCP (20): minimise t_f, ``x_N = x_g``, Heun, N = 100."""
-    opts = dict(
-        N=100,
-        integrator="heun",
-        free_time=True,
-        Q=0.0,
-        R=0.0,
-        P=0.0,
-        w_T=1.0,
-        terminal_constraint=True,
-        name="min-time",
-    )
-    opts.update(kw)
-    return OCP(_model_or_default(model), **opts)
+    return make_ocp("min-time", model, **kw)
 
 
 def energy_time_ocp(model: ArmModel | None = None, **kw) -> OCP:
     """Report's OCP (22): ``sum u'Ru + w_T t_f`` with R = I, w_T = 1e6, ``x_N = x_g``, N = 100."""
-    opts = dict(
-        N=100,
-        integrator="heun",
-        free_time=True,
-        Q=0.0,
-        R=1.0,
-        P=0.0,
-        w_T=1e6,
-        terminal_constraint=True,
-        name="energy-time",
-    )
-    opts.update(kw)
-    return OCP(_model_or_default(model), **opts)
-
-
-_FACTORIES = {
-    "terminal-constraint": terminal_constraint_ocp,
-    "terminal-penalty": terminal_penalty_ocp,
-    "min-time": min_time_ocp,
-    "energy-time": energy_time_ocp,
-}
-
-
-def make_ocp(name: str, model: ArmModel | None = None, **kw) -> OCP:
-    """One of the report's problems by name (see :data:`OCP_NAMES`), with overrides ``kw``."""
-    try:
-        factory = _FACTORIES[name]
-    except KeyError:
-        raise InputError(f"unknown OCP {name!r}; choose one of {', '.join(OCP_NAMES)}") from None
-    return factory(model, **kw)
+    return make_ocp("energy-time", model, **kw)
 
 
 __all__ = [
     "OCP",
     "OCP_NAMES",
     "REPORT_GOAL",
+    "REPORT_PROBLEMS",
     "REPORT_X0",
     "energy_time_ocp",
     "make_ocp",

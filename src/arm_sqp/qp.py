@@ -79,6 +79,15 @@ class QPResult:
         return self.status == "solved" and self.x is not None and bool(np.all(np.isfinite(self.x)))
 
 
+def _polished(out, t0: float, how: str) -> QPResult | None:
+    """The result of a polish that settled without the solver (``None`` passes through)."""
+    if out is None:
+        return None
+    x, y_eq, y_box, steps = out
+    info = {how: True, "refined": True, "active_set_steps": steps}
+    return QPResult("solved", x, y_eq, y_box, 0, time.perf_counter() - t0, info)
+
+
 class QPBackend(ABC):
     """A QP solver kept alive across solves with a fixed sparsity pattern.
 
@@ -140,19 +149,7 @@ class QPBackend(ABC):
         mostly that of the last, and a successful polish is the exact QP solution."""
         if self._refiner is None or x0 is None or y_box0 is None or self.warm_polish_steps < 1:
             return None
-        out = self._polish(x0, y_box0, self.warm_polish_steps)
-        if out is None:
-            return None
-        x, y_eq, y_box, steps = out
-        return QPResult(
-            "solved",
-            x,
-            y_eq,
-            y_box,
-            0,
-            time.perf_counter() - t0,
-            {"warm_polish": True, "refined": True, "active_set_steps": steps},
-        )
+        return _polished(self._polish(x0, y_box0, self.warm_polish_steps), t0, "warm_polish")
 
     def prepare_active_set(self, x, y_box) -> bool:
         """Factorise now, for the active set predicted by ``(x, y_box)``, so that the next
@@ -169,18 +166,7 @@ class QPBackend(ABC):
             return None
         self._prepared_ok = False
         out = self._refiner.solve_prepared(self.q, self.b_eq, self.lb, self.ub)
-        if out is None:
-            return None
-        x, y_eq, y_box, steps = out
-        return QPResult(
-            "solved",
-            x,
-            y_eq,
-            y_box,
-            0,
-            time.perf_counter() - t0,
-            {"prepared": True, "refined": True, "active_set_steps": steps},
-        )
+        return _polished(out, t0, "prepared")
 
     def polish_with(self, P_data, q, x, y_box):
         """Exact KKT point of the QP with Hessian ``P_data`` and gradient ``q`` instead of the

@@ -7,6 +7,7 @@ import pytest
 
 from arm_sqp import Arm, InputError, LagrangianArm
 from arm_sqp.integrators import INTEGRATORS, Integrator, get_integrator
+from fd import central_difference
 
 SCHEMES = [(name, substeps) for name in ("euler", "heun", "rk4") for substeps in (1, 3)]
 ORDERS = {"euler": 1, "heun": 2, "rk4": 4}
@@ -22,16 +23,6 @@ def random_xu(n: int, seed: int):
     x = np.hstack([rng.uniform(-np.pi, np.pi, (n, 2)), rng.uniform(-3, 3, (n, 2))])
     u = rng.uniform(-1000, 1000, (n, 2))
     return x, u
-
-
-def central_difference(fun, x: np.ndarray, eps: float) -> np.ndarray:
-    x = np.atleast_1d(np.asarray(x, dtype=float))
-    cols = []
-    for i in range(x.size):
-        dx = np.zeros_like(x)
-        dx[i] = eps
-        cols.append((fun(x + dx) - fun(x - dx)) / (2 * eps))
-    return np.stack(cols, axis=-1)
 
 
 def test_names():

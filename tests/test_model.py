@@ -18,6 +18,7 @@ from hypothesis import strategies as st
 
 from arm_sqp import PACKAGED_URDF, Arm, LagrangianArm
 from arm_sqp.integrators import Integrator
+from fd import central_difference
 
 QMAX, VMAX, UMAX = 2 * np.pi, 1.5 * np.pi, 1000.0  # documented ranges of the states
 REPO = Path(__file__).resolve().parents[1]
@@ -44,16 +45,6 @@ def random_states(n: int, seed: int = 0):
 def rel_err(a, b) -> float:
     a, b = np.asarray(a), np.asarray(b)
     return float(np.linalg.norm(a - b) / max(np.linalg.norm(b), 1.0))
-
-
-def central_difference(fun, x: np.ndarray, eps: float = 1e-6) -> np.ndarray:
-    """Jacobian of ``fun`` at ``x`` (1-D), columns by central differences."""
-    cols = []
-    for i in range(x.size):
-        dx = np.zeros_like(x)
-        dx[i] = eps
-        cols.append((fun(x + dx) - fun(x - dx)) / (2 * eps))
-    return np.stack(cols, axis=-1)
 
 
 # -- Pinocchio == closed form ----------------------------------------------------------------

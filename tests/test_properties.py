@@ -22,6 +22,7 @@ from hypothesis import strategies as st
 from arm_sqp import Arm, LagrangianArm
 from arm_sqp.integrators import INTEGRATORS, Integrator
 from arm_sqp.robots import load_robot
+from fd import central_difference
 
 QMAX, VMAX, UMAX = 2 * np.pi, 1.5 * np.pi, 1000.0
 HMIN, HMAX = 1e-3, 0.1
@@ -61,16 +62,6 @@ def arm_state(arm) -> st.SearchStrategy[tuple[np.ndarray, np.ndarray]]:
 steps = st.floats(HMIN, HMAX, allow_nan=False)
 substeps = st.integers(1, 4)
 schemes = st.sampled_from(INTEGRATORS)
-
-
-def central_difference(fun, x: np.ndarray, eps: float) -> np.ndarray:
-    x = np.atleast_1d(np.asarray(x, dtype=float))
-    cols = []
-    for i in range(x.size):
-        dx = np.zeros_like(x)
-        dx[i] = eps
-        cols.append((fun(x + dx) - fun(x - dx)) / (2 * eps))
-    return np.stack(cols, axis=-1)
 
 
 # -- Pinocchio == closed form: the derivatives -------------------------------------------------

@@ -32,6 +32,7 @@ from arm_sqp.qp import available_backends  # noqa: E402
 from arm_sqp.sqp import SQP_STATUSES, SQPOptions, SQPSolver  # noqa: E402
 from arm_sqp.transcription import MultipleShooting  # noqa: E402
 from casadi_peer import EXACT_PARAMS, CasadiOCP  # noqa: E402
+from fd import central_difference  # noqa: E402
 
 REL_TOL = 1e-6  # objective agreement with IPOPT (relative)
 VIOLATION_TOL = 1e-8  # largest equality or bound violation of a converged SQP solution
@@ -222,15 +223,6 @@ def random_z(ms: MultipleShooting, seed: int) -> np.ndarray:
     return z
 
 
-def fd_jacobian(fun, z: np.ndarray, rel_step: float = 1e-6) -> np.ndarray:
-    cols = []
-    for j in range(z.size):
-        e = np.zeros_like(z)
-        e[j] = rel_step * max(1.0, abs(z[j]))
-        cols.append((fun(z + e) - fun(z - e)) / (2 * e[j]))
-    return np.array(cols).T
-
-
 def jacobian_matrix(ms: MultipleShooting, z: np.ndarray) -> np.ndarray:
     A = ms.A.copy()
     A.data = ms.linearize(z).jac_values
@@ -248,7 +240,7 @@ def test_constraint_jacobian_matches_finite_differences(model, kind, integrator,
     ms = small_ms(model, kind, integrator, substeps)
     z = random_z(ms, seed=1)
     J = jacobian_matrix(ms, z)
-    J_fd = fd_jacobian(ms.constraints, z)
+    J_fd = central_difference(ms.constraints, z, relative=True)
     assert J.shape == (ms.neq, ms.nz)
     # the pattern holds every non-zero (entries outside it would show up as a mismatch)
     np.testing.assert_allclose(J, J_fd, rtol=0, atol=1e-6 * max(1.0, np.abs(J_fd).max()))
@@ -266,7 +258,7 @@ def test_gradient_matches_finite_differences(arm, kind) -> None:
     z = random_z(ms, seed=2)
     g = ms.gradient(z)
     # the objective is quadratic: central differences are exact up to rounding
-    g_fd = fd_jacobian(lambda v: np.array([ms.objective(v)]), z, rel_step=1e-4)[0]
+    g_fd = central_difference(lambda v: np.array([ms.objective(v)]), z, 1e-4, relative=True)[0]
     np.testing.assert_allclose(g, g_fd, rtol=1e-7, atol=1e-7 * np.abs(g_fd).max())
     lin = ms.linearize(z)
     np.testing.assert_array_equal(lin.gradient, g)
@@ -289,7 +281,7 @@ def test_constraint_hessian_blocks_match_finite_differences(model, kind, integra
         A.data = ms.linearize(v).jac_values
         return A.T @ y
 
-    H_fd = fd_jacobian(jty, z, rel_step=1e-5)
+    H_fd = central_difference(jty, z, 1e-5, relative=True)
     H_fd = 0.5 * (H_fd + H_fd.T)
     scale = np.abs(H_fd).max()
     H = np.zeros((ms.nz, ms.nz))

@@ -20,7 +20,7 @@ on; :attr:`FeedbackResult.fallback` says why.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -197,7 +197,7 @@ class RTIController:
         """Further SQP iterations on the current measurement (converged-NMPC mode)."""
         s = self.solver
         opts = s.options
-        s.options = SQPOptions(**{**opts.__dict__, "max_iter": self.options.sqp_iterations - 1})
+        s.options = replace(opts, max_iter=self.options.sqp_iterations - 1)
         try:
             res = s.solve(self.z, self.y_eq, self.y_box)
         finally:

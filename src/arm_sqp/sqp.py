@@ -31,7 +31,7 @@ Mathematical choices (the report leaves them open):
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -312,14 +312,12 @@ class SQPSolver:
         opts = self.options
         scale = opts.terminal_continuation / p_max
         soft = self.ocp.with_options(P=self.ocp.P * scale)
-        stage = SQPOptions(
-            **{
-                **opts.__dict__,
-                "terminal_continuation": None,
-                "hessian": "exact",
-                "max_iter": opts.continuation_iterations,
-                "verbose": False,
-            }
+        stage = replace(
+            opts,
+            terminal_continuation=None,
+            hessian="exact",
+            max_iter=opts.continuation_iterations,
+            verbose=False,
         )
         return SQPSolver(soft, stage).solve()
 
@@ -471,7 +469,7 @@ class SQPSolver:
         timings["total"] = time.perf_counter() - t_start
         X, U, tf = ms.unpack(z)
         # where the inputs really take the arm (equals X[-1] when the constraints hold)
-        x_sim = ms.integrator.simulate(ms.model, ms.x0, U, ms.interval_lengths(z).copy())[-1]
+        x_sim = ms.integrator.simulate(ms.model, ms.x0, U, ms.interval_lengths(z))[-1]
         bound_viol = float(max(np.max(ms.lb - z), np.max(z - ms.ub), 0.0))
         primal, stat, comp = log[-1].primal, log[-1].stationarity, log[-1].complementarity
         if pre is not None:  # one log: the softened stage's steps, then this stage's

@@ -75,7 +75,6 @@ class MultipleShooting:
         self.neq = nx + self.n_cont + (nx if ocp.terminal_constraint else 0)
         self._build_patterns()
         self._build_bounds()
-        self._hx = np.empty(N)  # interval lengths, refreshed per call
         self.x0 = ocp.x0.copy()  # the initial-state constraint; moved by an MPC every sample
 
     def set_initial_state(self, x0: np.ndarray) -> None:
@@ -168,11 +167,10 @@ class MultipleShooting:
         return z[self.ix].copy(), z[self.iu].copy(), tf
 
     def interval_lengths(self, z: np.ndarray) -> np.ndarray:
+        """Interval lengths ``h_k`` [s], shape (N,): ``T_k / N`` for free time, else ``h``."""
         if self.free_time:
-            self._hx[:] = z[self.iT[: self.N]] / self.N
-        else:
-            self._hx[:] = self.ocp.h
-        return self._hx
+            return z[self.iT[: self.N]] / self.N
+        return np.full(self.N, self.ocp.h)
 
     def initial_guess(self) -> np.ndarray:
         """Straight line in state space from x0 to x_goal; inputs compensate gravity.
@@ -287,7 +285,7 @@ class MultipleShooting:
         """
         N, nx, nu, nb = self.N, self.nx, self.nu, self.nb
         X, U = z[self.ix[:-1]], z[self.iu]
-        h = self.interval_lengths(z).copy()
+        h = self.interval_lengths(z)
         # stage variables (x, T, u) and their steps
         W = np.concatenate([X, (h * N)[:, None], U] if self.free_time else [X, U], axis=1)
         step = rel_step * np.maximum(1.0, np.abs(W))  # (N, nb)

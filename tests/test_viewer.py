@@ -25,7 +25,7 @@ from PIL import Image
 from arm_sqp.errors import InputError, ModelError
 from arm_sqp.viewer import ArmViewer, frame_positions, visual_models, write_html
 
-URDF = Path(__file__).resolve().parents[1] / "src" / "arm_sqp" / "data" / "two_link.urdf"
+URDF = Path(__file__).resolve().parents[1] / "urdf" / "two_link.urdf"
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 # Flags measured to render meshcat's WebGL headless (SPEC section 6); the virtual time budget
 # lets the animation finish, so the arm ends at the last sample.

@@ -1,1 +1,1 @@
-../src/arm_sqp/data/two_link.urdf
+../arm_sqp/data/two_link.urdf

@@ -20,6 +20,20 @@ Backends (:func:`make_backend`):
 * any solver of ``qpsolvers`` by name (``piqp``, ``proxqp``, ``clarabel``, ``daqp``, ...) --
   the whole problem is handed over per solve (these solvers have no update interface through
   qpsolvers), with tight default tolerances, then polished the same way.
+
+Two paths (``QPResult.path`` says which one solved each QP, ``fallback_reason`` why the
+stage-wise path did not):
+
+* **stage-wise** (``"riccati"``): when :meth:`QPBackend.setup` gets a
+  :class:`~arm_sqp.riccati.StageLayout` (fixed-time multiple shooting) and a C compiler is
+  there, the polish is the compiled Riccati recursion of :mod:`arm_sqp.riccati`; a prepared
+  factorisation or the warm start's active set then solves the QP without the backend at all.
+* **general** (the backend's name, e.g. ``"osqp+riccati"`` when ADMM ran and the Riccati
+  polished its active set, ``"osqp+band-lu"`` with the band-LU polish of
+  :mod:`arm_sqp.active_set`): any QP, and the fallback when the stage-wise path cannot be
+  built (no compiler, free final time) or fails (reduced Hessian not positive definite,
+  predicted active set wrong).  A numerical failure of the Riccati polish falls back to the
+  band LU on the same active set.
 """
 
 from __future__ import annotations
@@ -34,6 +48,7 @@ import scipy.sparse as sp
 
 from .active_set import ActiveSetRefiner
 from .errors import SolverError
+from .riccati import RiccatiSolver, StageLayout
 
 QP_STATUSES = ("solved", "inaccurate", "infeasible", "max_iter", "failed")
 
@@ -64,6 +79,12 @@ class QPResult:
         Wall time of the solve, polishing included [s].
     info : dict
         Backend details (``refined``: polished to an exact KKT point).
+    path : str
+        What solved it: ``"riccati"`` (the stage-wise path alone), ``"band-lu"`` (the band-LU
+        polish alone), or the backend's name with the polish that finished its iterate
+        (``"osqp+riccati"``, ``"piqp+band-lu"``, plain ``"osqp"``).
+    fallback_reason : str
+        Why the stage-wise path did not solve it alone (``""`` when it did).
     """
 
     status: str
@@ -73,19 +94,21 @@ class QPResult:
     iterations: int = 0
     solve_time_s: float = 0.0
     info: dict = field(default_factory=dict)
+    path: str = ""
+    fallback_reason: str = ""
 
     @property
     def ok(self) -> bool:
         return self.status == "solved" and self.x is not None and bool(np.all(np.isfinite(self.x)))
 
 
-def _polished(out, t0: float, how: str) -> QPResult | None:
+def _polished(out, t0: float, how: str, path: str, reason: str) -> QPResult | None:
     """The result of a polish that settled without the solver (``None`` passes through)."""
     if out is None:
         return None
     x, y_eq, y_box, steps = out
     info = {how: True, "refined": True, "active_set_steps": steps}
-    return QPResult("solved", x, y_eq, y_box, 0, time.perf_counter() - t0, info)
+    return QPResult("solved", x, y_eq, y_box, 0, time.perf_counter() - t0, info, path, reason)
 
 
 class QPBackend(ABC):
@@ -98,21 +121,48 @@ class QPBackend(ABC):
     warm_polish_steps : int
         Active-set corrections tried from the warm start's active set before running the
         solver at all (0: always run the solver).
+    stage_path : bool
+        Use the compiled stage-wise (Riccati) polish when :meth:`setup` gets a stage layout.
     """
 
     name = "abstract"
 
-    def __init__(self, refine: bool = True, warm_polish_steps: int = 6) -> None:
+    def __init__(self, refine: bool = True, warm_polish_steps: int = 6, stage_path=True) -> None:
         self.refine = refine
         self.warm_polish_steps = warm_polish_steps if refine else 0
+        self.stage_path = bool(stage_path)
 
-    def setup(self, P: sp.csc_matrix, q, A_eq: sp.csc_matrix, b_eq, lb, ub) -> None:
-        """Fix the pattern (``P`` upper triangle, ``A_eq``) and set the first values."""
+    def setup(
+        self,
+        P: sp.csc_matrix,
+        q,
+        A_eq: sp.csc_matrix,
+        b_eq,
+        lb,
+        ub,
+        stages: StageLayout | str | None = None,
+    ) -> None:
+        """Fix the pattern (``P`` upper triangle, ``A_eq``) and set the first values.
+
+        ``stages`` is the block structure of a fixed-time multiple-shooting QP (enables the
+        stage-wise path), or a sentence saying why the QP has none.
+        """
         self.n, self.m = P.shape[0], A_eq.shape[0]
         self.P, self.A_eq = P.copy(), A_eq.copy()
         self.q, self.b_eq = np.array(q, float), np.array(b_eq, float)
         self.lb, self.ub = np.array(lb, float), np.array(ub, float)
         self._refiner = ActiveSetRefiner(self.P, self.A_eq) if self.refine else None
+        self._stage = None
+        if not self.refine:
+            self.stage_reason = "no polish (refine=False)"
+        elif not self.stage_path:
+            self.stage_reason = "stage-wise path switched off (stage_path=False)"
+        elif isinstance(stages, StageLayout):
+            self._stage, self.stage_reason = RiccatiSolver.create(self.P, self.A_eq, stages)
+        else:
+            self.stage_reason = stages or "a general QP (no stage layout given)"
+        self._why = self.stage_reason
+        self._prepared_ok = False
         self._setup()
 
     def update(self, *, Px=None, q=None, Ax=None, b_eq=None, lb=None, ub=None) -> None:
@@ -136,20 +186,47 @@ class QPBackend(ABC):
             b_eq is not None or lb is not None or ub is not None,
         )
 
+    def update_rows(self, rows: slice, values) -> None:
+        """Change a slice of ``b_eq`` only (the RTI feedback's ``x_0 = x`` rows); a prepared
+        factorisation stays valid."""
+        self.b_eq[rows] = values
+        self._update(False, False, False, True)
+
+    def _either(self, call):
+        """``(call(polisher), polish)``: the Riccati first, the band LU when there is no stage
+        path or the Riccati failed numerically (an active set that does not settle would not
+        settle with the band LU either).  Records the Riccati's failure in ``self._why``."""
+        if self._stage is not None:
+            out = call(self._stage)
+            if out is not None:
+                return out, "riccati"
+            self._why = self._stage.last_failure
+            if not self._stage.numerical_failure:
+                return None, ""
+        out = call(self._refiner)
+        return out, ("band-lu" if out is not None else "")
+
     def _polish(self, x, y_box, max_steps: int | None = None):
-        """Exact KKT point on the active set suggested by ``(x, y_box)``, or ``None``."""
+        """``(x, y_eq, y_box, steps)`` exact on the active set suggested by ``(x, y_box)`` and
+        the polish that found it, or ``(None, "")``."""
         if self._refiner is None or x is None:
-            return None
-        return self._refiner.refine(
-            self.P.data, self.q, self.A_eq.data, self.b_eq, self.lb, self.ub, x, y_box, max_steps
-        )
+            return None, ""
+        args = (self.P.data, self.q, self.A_eq.data, self.b_eq, self.lb, self.ub, x, y_box)
+        return self._either(lambda r: r.refine(*args, max_steps))
 
     def _warm_polish(self, x0, y_box0, t0: float) -> QPResult | None:
         """Try the warm start's active set first: in SQP the active set of one subproblem is
         mostly that of the last, and a successful polish is the exact QP solution."""
-        if self._refiner is None or x0 is None or y_box0 is None or self.warm_polish_steps < 1:
+        if self._refiner is None or self.warm_polish_steps < 1:
             return None
-        return _polished(self._polish(x0, y_box0, self.warm_polish_steps), t0, "warm_polish")
+        if x0 is None or y_box0 is None:
+            self._why = self._why or "no warm start to take an active set from"
+            return None
+        out, how = self._polish(x0, y_box0, self.warm_polish_steps)
+        return _polished(out, t0, "warm_polish", how, self._reason(how))
+
+    def _reason(self, how: str) -> str:
+        return "" if how == "riccati" else self._why
 
     def prepare_active_set(self, x, y_box) -> bool:
         """Factorise now, for the active set predicted by ``(x, y_box)``, so that the next
@@ -157,16 +234,23 @@ class QPBackend(ABC):
         back-substitution.  Any change of P or A cancels it.  Returns whether it worked."""
         if self._refiner is None:
             return False
-        ok = self._refiner.prepare(self.P.data, self.A_eq.data, x, y_box, self.lb, self.ub)
-        self._prepared_ok = ok
-        return ok
+        args = (self.P.data, self.A_eq.data, x, y_box, self.lb, self.ub)
+        ok, how = self._either(lambda r: r.prepare(*args) or None)
+        self._prepared_ok, self._prepared_by = bool(ok), how
+        return self._prepared_ok
 
     def _solve_prepared(self, t0: float) -> QPResult | None:
-        if not getattr(self, "_prepared_ok", False):
+        if not self._prepared_ok:
             return None
         self._prepared_ok = False
-        out = self._refiner.solve_prepared(self.q, self.b_eq, self.lb, self.ub)
-        return _polished(out, t0, "prepared")
+        args = (self.q, self.b_eq, self.lb, self.ub)
+        if self._prepared_by == "riccati":
+            out = self._stage.solve_prepared(*args)
+            if out is None:
+                self._why = self._stage.last_failure
+            return _polished(out, t0, "prepared", "riccati", "")
+        out = self._refiner.solve_prepared(*args)
+        return _polished(out, t0, "prepared", "band-lu", self._why)
 
     def polish_with(self, P_data, q, x, y_box):
         """Exact KKT point of the QP with Hessian ``P_data`` and gradient ``q`` instead of the
@@ -177,9 +261,18 @@ class QPBackend(ABC):
         """
         if self._refiner is None:
             return None
-        return self._refiner.refine(
-            P_data, q, self.A_eq.data, self.b_eq, self.lb, self.ub, x, y_box
-        )
+        self._prepared_ok = False
+        args = (P_data, q, self.A_eq.data, self.b_eq, self.lb, self.ub, x, y_box)
+        return self._either(lambda r: r.refine(*args))[0]
+
+    def _general(self, res: QPResult, polish: str) -> QPResult:
+        """Label a result the general solver produced."""
+        res.path = self.name + (f"+{polish}" if polish else "")
+        res.fallback_reason = self._why or "the stage-wise path did not solve this QP"
+        return res
+
+    def _begin(self) -> None:
+        self._why = self.stage_reason
 
     @abstractmethod
     def _setup(self) -> None: ...
@@ -221,9 +314,10 @@ class OSQPBackend(QPBackend):
         first_chunk: int = 100,
         refine: bool = True,
         warm_polish_steps: int = 6,
+        stage_path: bool = True,
         **settings,
     ) -> None:
-        super().__init__(refine, warm_polish_steps)
+        super().__init__(refine, warm_polish_steps, stage_path)
         self.max_iter, self.first_chunk = max_iter, first_chunk
         self.settings = dict(
             eps_abs=eps_abs,
@@ -309,6 +403,10 @@ class OSQPBackend(QPBackend):
 
     def solve(self, x0=None, y_eq0=None, y_box0=None) -> QPResult:
         t0 = time.perf_counter()
+        self._begin()
+        prepared = self._solve_prepared(t0)  # first: the RTI feedback's one back-substitution
+        if prepared is not None:
+            return prepared
         if not (
             np.all(np.isfinite(self.q))
             and np.all(np.isfinite(self.b_eq))
@@ -323,8 +421,10 @@ class OSQPBackend(QPBackend):
                 0,
                 time.perf_counter() - t0,
                 {"error": "non-finite QP data"},
+                path=self.name,
+                fallback_reason="non-finite QP data",
             )
-        prepared = self._solve_prepared(t0) or self._warm_polish(x0, y_box0, t0)
+        prepared = self._warm_polish(x0, y_box0, t0)
         if prepared is not None:
             return prepared
         self._push()
@@ -341,7 +441,7 @@ class OSQPBackend(QPBackend):
             status = _OSQP_STATUS.get(res.info.status_val, "failed")
             if status in ("infeasible", "failed") or res.x is None:
                 break
-            polished = self._polish(res.x, res.y[self.m :])
+            polished, how = self._polish(res.x, res.y[self.m :])
             if polished is not None or iters >= self.max_iter or status == "solved":
                 break
             chunk *= 2
@@ -354,19 +454,22 @@ class OSQPBackend(QPBackend):
         if polished is not None:
             x, y_eq, y_box, steps = polished
             info["active_set_steps"] = steps
-            return QPResult("solved", x, y_eq, y_box, iters, dt, info)
+            return self._general(QPResult("solved", x, y_eq, y_box, iters, dt, info), how)
         if status == "inaccurate" and res.info.status_polish == 1:
             status = "solved"
         if status in ("infeasible", "failed") or res.x is None:
-            return QPResult(status, None, None, None, iters, dt, info)
-        return QPResult(
-            status,
-            np.array(res.x),
-            np.array(res.y[: self.m]),
-            np.array(res.y[self.m :]),
-            iters,
-            dt,
-            info,
+            return self._general(QPResult(status, None, None, None, iters, dt, info), "")
+        return self._general(
+            QPResult(
+                status,
+                np.array(res.x),
+                np.array(res.y[: self.m]),
+                np.array(res.y[self.m :]),
+                iters,
+                dt,
+                info,
+            ),
+            "",
         )
 
 
@@ -384,11 +487,16 @@ class QpsolversBackend(QPBackend):
     """
 
     def __init__(
-        self, solver: str, refine: bool = True, warm_polish_steps: int = 6, **settings
+        self,
+        solver: str,
+        refine: bool = True,
+        warm_polish_steps: int = 6,
+        stage_path: bool = True,
+        **settings,
     ) -> None:
         import qpsolvers
 
-        super().__init__(refine, warm_polish_steps)
+        super().__init__(refine, warm_polish_steps, stage_path)
         if solver not in qpsolvers.available_solvers:
             raise SolverError(
                 f"QP solver {solver!r} is not installed; available here: "
@@ -404,6 +512,7 @@ class QpsolversBackend(QPBackend):
         from qpsolvers import Problem, solve_problem
 
         t0 = time.perf_counter()
+        self._begin()
         prepared = self._solve_prepared(t0) or self._warm_polish(x0, y_box0, t0)
         if prepared is not None:
             return prepared
@@ -414,38 +523,45 @@ class QpsolversBackend(QPBackend):
             try:
                 sol = solve_problem(problem, solver=self.name, initvals=x0, **self.settings)
             except Exception as exc:  # a backend error is a failed solve, not a crash
-                return QPResult(
-                    "failed",
+                return self._general(
+                    QPResult(
+                        "failed",
+                        None,
+                        None,
+                        None,
+                        0,
+                        time.perf_counter() - t0,
+                        {"error": f"{type(exc).__name__}: {exc}"},
+                    ),
+                    "",
+                )
+        notes = [str(w.message) for w in caught]
+        if not sol.found or sol.x is None or not np.all(np.isfinite(sol.x)):
+            status = "infeasible" if _says_infeasible(sol, notes) else "failed"
+            return self._general(
+                QPResult(
+                    status,
                     None,
                     None,
                     None,
                     0,
                     time.perf_counter() - t0,
-                    {"error": f"{type(exc).__name__}: {exc}"},
-                )
-        notes = [str(w.message) for w in caught]
-        if not sol.found or sol.x is None or not np.all(np.isfinite(sol.x)):
-            status = "infeasible" if _says_infeasible(sol, notes) else "failed"
-            return QPResult(
-                status,
-                None,
-                None,
-                None,
-                0,
-                time.perf_counter() - t0,
-                {"found": bool(sol.found), "warnings": notes},
+                    {"found": bool(sol.found), "warnings": notes},
+                ),
+                "",
             )
         x = np.asarray(sol.x, float)
         y_eq = np.zeros(self.m) if sol.y is None else np.asarray(sol.y, float)
         y_box = np.zeros(self.n) if sol.z_box is None else np.asarray(sol.z_box, float)
         info = {"refined": False}
-        polished = self._polish(x, y_box)
+        polished, how = self._polish(x, y_box)
         if polished is not None:
             x, y_eq, y_box, steps = polished
             info.update(refined=True, active_set_steps=steps)
         extras = getattr(sol, "extras", {}) or {}
         iters = next((int(extras[k]) for k in ("iter", "iterations") if k in extras), 0)
-        return QPResult("solved", x, y_eq, y_box, iters, time.perf_counter() - t0, info)
+        res = QPResult("solved", x, y_eq, y_box, iters, time.perf_counter() - t0, info)
+        return self._general(res, how)
 
 
 def _says_infeasible(sol, notes: list[str]) -> bool:

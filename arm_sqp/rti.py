@@ -83,6 +83,9 @@ class FeedbackResult:
         Wall time of the feedback phase [s].
     fallback : str
         ``""`` normally; ``"nan_measurement"`` or ``"qp_failed"`` when the previous plan was used.
+    qp_path : str
+        Which path solved the QP (:attr:`arm_sqp.qp.QPResult.path`; ``"riccati"`` for the
+        compiled prepared back-substitution).
     """
 
     u: np.ndarray
@@ -90,6 +93,7 @@ class FeedbackResult:
     qp_iterations: int
     feedback_s: float
     fallback: str = ""
+    qp_path: str = ""
 
 
 class RTIController:
@@ -124,14 +128,13 @@ class RTIController:
             ),
         )
         self.ms = self.solver.ms
+        self.subproblem = self.solver.subproblem
         ms = self.ms
         self.z = ms.initial_guess()
         self.y_eq = np.zeros(ms.neq)
         self.y_box = np.zeros(ms.nz)
         self._lin = None
-        self._b_eq = None
         self.prepare_s = 0.0
-        self._x0_rows = np.arange(ms.nx)
         self.initial_result: SQPResult | None = None
 
     # -- set-up -----------------------------------------------------------------------------
@@ -157,41 +160,39 @@ class RTIController:
     def prepare(self) -> float:
         """Linearise at the current (shifted) guess and load the QP; returns its time [s]."""
         t0 = time.perf_counter()
-        s, ms = self.solver, self.ms
-        lin = ms.linearize(self.z)
-        Hs, Hf = s.H_obj
-        Px, q, Ax, b_eq = s._qp_values(self.z, lin, Hs, Hf)
-        s._load_qp(Px, q, Ax, b_eq)
+        sub = self.subproblem
+        lin = self.ms.linearize(self.z)
+        # Gauss-Newton Hessian: assumed constant (the objective's own 2Q, 2R, 2P), so it is
+        # pushed once and the factorisation below only sees new dynamics blocks
+        sub.load(self.z, lin)
         # factorise for the active set of the shifted plan: the feedback then usually needs
         # one back-substitution (the QP only changes in the initial-state rows)
-        s.backend.prepare_active_set(self.z / s.D, self.y_box * s.D)
-        self._lin, self._b_eq = lin, b_eq
+        sub.prepare(self.z, self.y_box)
+        self._lin = lin
         self.prepare_s = time.perf_counter() - t0
         return self.prepare_s
 
     def feedback(self, x_measured) -> FeedbackResult:
         """Embed the measured state, solve the prepared QP, return the input to apply."""
         t0 = time.perf_counter()
-        s, ms = self.solver, self.ms
+        ms = self.ms
         x = np.asarray(x_measured, dtype=float)
         if x.shape != (ms.nx,):
             raise InputError(f"measured state must have shape ({ms.nx},), got {x.shape}")
         if not np.all(np.isfinite(x)):
             return self._fallback("nan_measurement", t0)
-        ms.set_initial_state(x)
-        b = self._b_eq
-        b[self._x0_rows] = x  # the initial-state rows: x_0 = x (linear, so the RHS is x)
-        s.backend.update(b_eq=b)
-        qp = s.backend.solve(self.z / s.D, self.y_eq, self.y_box * s.D)
+        sub = self.subproblem
+        sub.set_initial_state(x)
+        qp, z, y_eq, y_box = sub.solve(self.z, self.y_eq, self.y_box)
         iters = qp.iterations
-        if qp.x is None or not np.all(np.isfinite(qp.x)):
-            return self._fallback("qp_failed", t0, qp.status, iters)
-        self.z = np.clip(qp.x * s.D, ms.lb, ms.ub)
-        self.y_eq, self.y_box = qp.y_eq, qp.y_box / s.D
+        if z is None:
+            return self._fallback("qp_failed", t0, qp.status, iters, qp.path)
+        self.z = np.clip(z, ms.lb, ms.ub)
+        self.y_eq, self.y_box = y_eq, y_box
         if self.options.sqp_iterations > 1:
             iters += self._more_iterations()
         u = np.clip(self.z[ms.iu[0]], self.ocp.u_lower, self.ocp.u_upper)
-        return FeedbackResult(u, qp.status, iters, time.perf_counter() - t0)
+        return FeedbackResult(u, qp.status, iters, time.perf_counter() - t0, qp_path=qp.path)
 
     def _more_iterations(self) -> int:
         """Further SQP iterations on the current measurement (converged-NMPC mode)."""
@@ -205,10 +206,11 @@ class RTIController:
         self.z, self.y_eq, self.y_box = res.z.copy(), res.y_eq.copy(), res.y_box.copy()
         return res.qp_iterations
 
-    def _fallback(self, why: str, t0: float, status: str = "", iters: int = 0):
+    def _fallback(self, why: str, t0: float, status: str = "", iters: int = 0, path: str = ""):
         # the warm start already holds the previous plan shifted by one interval
         u = np.clip(self.z[self.ms.iu[0]], self.ocp.u_lower, self.ocp.u_upper)
-        return FeedbackResult(u, status or why, iters, time.perf_counter() - t0, fallback=why)
+        dt = time.perf_counter() - t0
+        return FeedbackResult(u, status or why, iters, dt, fallback=why, qp_path=path)
 
     def shift(self) -> None:
         """Warm start for the next sample: move the plan (and multipliers) one interval."""

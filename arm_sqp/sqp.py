@@ -38,6 +38,7 @@ import numpy as np
 from .errors import InputError
 from .ocp import OCP
 from .qp import QPBackend, make_backend
+from .subproblem import Subproblem
 from .transcription import Linearization, MultipleShooting
 
 SQP_STATUSES = ("converged", "max_iter", "qp_failed", "infeasible", "line_search_failed")
@@ -244,17 +245,11 @@ class SQPSolver:
         ms = self.ms
         self._exact0 = opts.hessian == "exact" or (opts.hessian == "auto" and ocp.free_time)
         self.exact = self._exact0
-        self.D = np.ones(ms.nz)
-        if opts.scale_inputs:
-            half = 0.5 * (ocp.u_upper - ocp.u_lower)
-            scale = np.where(np.isfinite(half) & (half > 0), half, 1.0)
-            self.D[ms.iu] = scale
-        self.H_obj = ms.objective_hessian_blocks()
         self.backend = backend or make_backend(opts.qp_solver, **opts.qp_settings)
-        self._P_scale = self.D[ms.P_rows] * self.D[ms.P_cols]
-        self._A_scale = self.D[ms.A_cols]
-        self._lb_s, self._ub_s = ms.lb / self.D, ms.ub / self.D
-        self._setup_done = False
+        self.subproblem = Subproblem(ms, self.backend, opts.scale_inputs)
+        self.D = self.subproblem.D
+        self.H_obj = self.subproblem.gauss_newton
+        self._lb_s, self._ub_s = self.subproblem.lb, self.subproblem.ub
         self._nu = 0.0
 
     # -- QP assembly ------------------------------------------------------------------------
@@ -280,26 +275,11 @@ class SQPSolver:
         return np.einsum("kij,kj,klj->kil", V, w, V) / dd
 
     def _qp_values(self, z, lin: Linearization, Hs, Hf):
-        ms, D = self.ms, self.D
-        Px = ms.hessian_values(Hs, Hf) * self._P_scale
-        q = (lin.gradient - ms.hessian_matvec(Hs, Hf, z)) * D
-        Ax = lin.jac_values * self._A_scale
-        A = ms.A
-        A.data = lin.jac_values
-        b_eq = A @ z - lin.constraints
-        return Px, q, Ax, b_eq
+        return self.subproblem.values(z, lin, (Hs, Hf))
 
     def _load_qp(self, Px, q, Ax, b_eq) -> None:
-        ms = self.ms
-        if not self._setup_done:
-            P = ms.P.copy()
-            P.data = Px
-            A = ms.A.copy()
-            A.data = Ax
-            self.backend.setup(P, q, A, b_eq, self._lb_s, self._ub_s)
-            self._setup_done = True
-        else:
-            self.backend.update(Px=Px if self.exact else None, q=q, Ax=Ax, b_eq=b_eq)
+        # the Gauss-Newton Hessian is constant and pushed once (see Subproblem.push)
+        self.subproblem.push(Px, q, Ax, b_eq, gauss_newton=not self.exact)
 
     def _continuation_stage(self, p_max: float) -> SQPResult:
         """Solve with the terminal weight scaled to ``terminal_continuation`` (a warm start).

@@ -1,0 +1,464 @@
+/* Riccati recursion for the multiple-shooting QP of arm_sqp, with fixed (active) bounds.
+ *
+ * The QP, in arm_sqp's sparse layout (see arm_sqp/riccati.py):
+ *   min 0.5 w'P w + q'w   s.t.  A w = b,  lb <= w <= ub,
+ *   w = [x_0, u_0, x_1, u_1, ..., x_{N-1}, u_{N-1}, x_N],
+ *   rows of A: x_0 = xbar;  x_{k+1} - A_k x_k - B_k u_k = c_k;  (x_N = t, if nterm > 0).
+ * P is block diagonal (stage blocks H_k over (x_k, u_k), final block H_N over x_N).
+ *
+ * Bounds believed active are fixed: a fixed input is eliminated from its stage (the recursion
+ * runs over the free inputs only); fixed states and the terminal rows are stage-crossing
+ * equality constraints E w = e, handled by a Schur complement S = E K^-1 E' on top of the
+ * recursion (one vector pass per constraint in the factorisation, two per solve).
+ * Multipliers follow arm_sqp's convention P w + q + A'y + y_box = 0.
+ *
+ * factor(): matrix recursion for the current fixed set (and S);  solve(): vector passes for the
+ * current data, one step of iterative refinement, then the KKT check of the active set with a
+ * one-bound correction, exactly as arm_sqp.active_set.ActiveSetRefiner._step does it.
+ * Hand-written for arm_sqp; no dependencies beyond libm. */
+#include <math.h>
+#include <string.h>
+
+typedef struct {
+    int N, nx, nu, nz, m, nterm, nP, nA, nsmax;
+    /* QP data in the sparse layout (owned by the caller) */
+    double *Pd, *Ad, *q, *b, *lb, *ub;
+    const int *pmap1, *pmap2, *amap;
+    /* stage data */
+    double *H, *AB;
+    /* factorisation */
+    double *Pk, *K, *L;
+    int *fix, *free_idx, *nfree;
+    int *sidx, *sterm;
+    double *S;
+    int *spiv;
+    int ns;
+    /* vector pass */
+    double *vq, *vc, *vx0, *vfix, *sval;
+    double *p, *kff, *w, *lam, *mu;
+    double *tmp;
+    /* outputs */
+    double *x, *y, *ybox, *grad, *dy, *mu0;
+    double tol;
+    int refine;
+    int n_bad;
+} ws_t;
+
+#define NB (ws->nx + ws->nu)
+
+static void gather(ws_t *ws) {
+    int nb = NB, N = ws->N, nx = ws->nx;
+    memset(ws->H, 0, sizeof(double) * ((size_t)N * nb * nb + (size_t)nx * nx));
+    for (int i = 0; i < ws->nP; i++) {
+        ws->H[ws->pmap1[i]] = ws->Pd[i];
+        if (ws->pmap2[i] >= 0) ws->H[ws->pmap2[i]] = ws->Pd[i];
+    }
+    for (int i = 0; i < ws->nA; i++)
+        if (ws->amap[i] >= 0) ws->AB[ws->amap[i]] = -ws->Ad[i];
+}
+
+/* lower Cholesky of the n x n matrix in a (row-major, leading dim n) in place; 0 if PD */
+static int chol(double *a, int n) {
+    for (int j = 0; j < n; j++) {
+        double d = a[j * n + j];
+        for (int k = 0; k < j; k++) d -= a[j * n + k] * a[j * n + k];
+        if (!(d > 0.0)) return 1;
+        d = sqrt(d);
+        a[j * n + j] = d;
+        for (int i = j + 1; i < n; i++) {
+            double s = a[i * n + j];
+            for (int k = 0; k < j; k++) s -= a[i * n + k] * a[j * n + k];
+            a[i * n + j] = s / d;
+        }
+        for (int i = 0; i < j; i++) a[i * n + j] = 0.0;
+    }
+    return 0;
+}
+
+/* solve L L' x = r in place (L lower n x n, leading dim n) */
+static void chol_solve(const double *l, int n, double *r) {
+    for (int i = 0; i < n; i++) {
+        double s = r[i];
+        for (int k = 0; k < i; k++) s -= l[i * n + k] * r[k];
+        r[i] = s / l[i * n + i];
+    }
+    for (int i = n - 1; i >= 0; i--) {
+        double s = r[i];
+        for (int k = i + 1; k < n; k++) s -= l[k * n + i] * r[k];
+        r[i] = s / l[i * n + i];
+    }
+}
+
+/* matrix recursion for the current fix[]; returns 0, or 1 + k when the reduced input
+ * Hessian of stage k is not positive definite */
+static int riccati_matrices(ws_t *ws) {
+    int N = ws->N, nx = ws->nx, nu = ws->nu, nb = NB;
+    const double *HN = ws->H + (size_t)N * nb * nb;
+    memcpy(ws->Pk + (size_t)N * nx * nx, HN, sizeof(double) * nx * nx);
+    double *PA = ws->tmp, *PB = PA + nx * nx, *Qux = PB + nx * nu, *Quu = Qux + nu * nx;
+    for (int k = N - 1; k >= 0; k--) {
+        const double *Hk = ws->H + (size_t)k * nb * nb, *AB = ws->AB + (size_t)k * nx * nb;
+        const double *Pn = ws->Pk + (size_t)(k + 1) * nx * nx;
+        double *Pc = ws->Pk + (size_t)k * nx * nx;
+        int *fi = ws->free_idx + k * nu, nf = 0;
+        for (int i = 0; i < nu; i++)
+            if (ws->fix[k * nb + nx + i] == 0) fi[nf++] = i;
+        ws->nfree[k] = nf;
+        /* PA = Pn A, PB = Pn B_f */
+        for (int i = 0; i < nx; i++) {
+            for (int j = 0; j < nx; j++) {
+                double s = 0.0;
+                for (int l = 0; l < nx; l++) s += Pn[i * nx + l] * AB[l * nb + j];
+                PA[i * nx + j] = s;
+            }
+            for (int j = 0; j < nf; j++) {
+                double s = 0.0;
+                for (int l = 0; l < nx; l++) s += Pn[i * nx + l] * AB[l * nb + nx + fi[j]];
+                PB[i * nu + j] = s;
+            }
+        }
+        /* Qxx = Hxx + A'PA (into Pc) */
+        for (int i = 0; i < nx; i++)
+            for (int j = 0; j < nx; j++) {
+                double s = Hk[i * nb + j];
+                for (int l = 0; l < nx; l++) s += AB[l * nb + i] * PA[l * nx + j];
+                Pc[i * nx + j] = s;
+            }
+        /* Qux = Hux + B_f'PA, Quu = Huu + B_f'PB */
+        for (int a = 0; a < nf; a++) {
+            int ia = nx + fi[a];
+            for (int j = 0; j < nx; j++) {
+                double s = Hk[ia * nb + j];
+                for (int l = 0; l < nx; l++) s += AB[l * nb + ia] * PA[l * nx + j];
+                Qux[a * nx + j] = s;
+            }
+            for (int c = 0; c < nf; c++) {
+                double s = Hk[ia * nb + nx + fi[c]];
+                for (int l = 0; l < nx; l++) s += AB[l * nb + ia] * PB[l * nu + c];
+                Quu[a * nf + c] = s;
+            }
+        }
+        double *Lk = ws->L + (size_t)k * nu * nu, *Kk = ws->K + (size_t)k * nu * nx;
+        memcpy(Lk, Quu, sizeof(double) * nf * nf);
+        if (chol(Lk, nf)) return 1 + k;
+        /* K = -Quu^-1 Qux, column by column */
+        double *col = Quu; /* reuse */
+        for (int j = 0; j < nx; j++) {
+            for (int a = 0; a < nf; a++) col[a] = -Qux[a * nx + j];
+            chol_solve(Lk, nf, col);
+            for (int a = 0; a < nf; a++) Kk[a * nx + j] = col[a];
+        }
+        /* P = Qxx + Qux' K, symmetrised */
+        for (int i = 0; i < nx; i++)
+            for (int j = 0; j < nx; j++) {
+                double s = 0.0;
+                for (int a = 0; a < nf; a++) s += Qux[a * nx + i] * Kk[a * nx + j];
+                Pc[i * nx + j] += s;
+            }
+        for (int i = 0; i < nx; i++)
+            for (int j = i + 1; j < nx; j++) {
+                double s = 0.5 * (Pc[i * nx + j] + Pc[j * nx + i]);
+                Pc[i * nx + j] = Pc[j * nx + i] = s;
+            }
+    }
+    return 0;
+}
+
+/* one backward and forward vector pass on (vq, vc, vx0, vfix): w, lam */
+static void vpass(ws_t *ws) {
+    int N = ws->N, nx = ws->nx, nu = ws->nu, nb = NB;
+    double *ct = ws->tmp, *s = ct + nx, *qx = s + nx, *qu = qx + nx;
+    memcpy(ws->p + (size_t)N * nx, ws->vq + (size_t)N * nb, sizeof(double) * nx);
+    for (int k = N - 1; k >= 0; k--) {
+        const double *Hk = ws->H + (size_t)k * nb * nb, *AB = ws->AB + (size_t)k * nx * nb;
+        const double *Pn = ws->Pk + (size_t)(k + 1) * nx * nx, *pn = ws->p + (size_t)(k + 1) * nx;
+        const int *fi = ws->free_idx + k * nu, nf = ws->nfree[k];
+        const double *vqk = ws->vq + (size_t)k * nb, *vfk = ws->vfix + (size_t)k * nb;
+        const int *fxk = ws->fix + k * nb;
+        for (int i = 0; i < nx; i++) {
+            double v = ws->vc[k * nx + i];
+            for (int j = 0; j < nu; j++)
+                if (fxk[nx + j]) v += AB[i * nb + nx + j] * vfk[nx + j];
+            ct[i] = v;
+        }
+        for (int i = 0; i < nx; i++) {
+            double v = pn[i];
+            for (int l = 0; l < nx; l++) v += Pn[i * nx + l] * ct[l];
+            s[i] = v;
+        }
+        for (int i = 0; i < nx; i++) {
+            double v = vqk[i];
+            for (int j = 0; j < nu; j++)
+                if (fxk[nx + j]) v += Hk[i * nb + nx + j] * vfk[nx + j];
+            for (int l = 0; l < nx; l++) v += AB[l * nb + i] * s[l];
+            qx[i] = v;
+        }
+        for (int a = 0; a < nf; a++) {
+            int ia = nx + fi[a];
+            double v = vqk[ia];
+            for (int j = 0; j < nu; j++)
+                if (fxk[nx + j]) v += Hk[ia * nb + nx + j] * vfk[nx + j];
+            for (int l = 0; l < nx; l++) v += AB[l * nb + ia] * s[l];
+            qu[a] = v;
+        }
+        const double *Kk = ws->K + (size_t)k * nu * nx;
+        double *pk = ws->p + (size_t)k * nx, *kf = ws->kff + k * nu;
+        for (int i = 0; i < nx; i++) {
+            double v = qx[i];
+            for (int a = 0; a < nf; a++) v += Kk[a * nx + i] * qu[a];
+            pk[i] = v;
+        }
+        for (int a = 0; a < nf; a++) kf[a] = -qu[a];
+        chol_solve(ws->L + (size_t)k * nu * nu, nf, kf);
+    }
+    double *w = ws->w;
+    memcpy(w, ws->vx0, sizeof(double) * nx);
+    for (int k = 0; k < N; k++) {
+        const double *AB = ws->AB + (size_t)k * nx * nb, *Kk = ws->K + (size_t)k * nu * nx;
+        const int *fi = ws->free_idx + k * nu, nf = ws->nfree[k];
+        double *wk = w + (size_t)k * nb;
+        for (int j = 0; j < nu; j++)
+            if (ws->fix[k * nb + nx + j]) wk[nx + j] = ws->vfix[k * nb + nx + j];
+        for (int a = 0; a < nf; a++) {
+            double v = ws->kff[k * nu + a];
+            for (int j = 0; j < nx; j++) v += Kk[a * nx + j] * wk[j];
+            wk[nx + fi[a]] = v;
+        }
+        for (int i = 0; i < nx; i++) {
+            double v = ws->vc[k * nx + i];
+            for (int j = 0; j < nb; j++) v += AB[i * nb + j] * wk[j];
+            wk[nb + i] = v;
+        }
+    }
+    for (int k = 0; k <= N; k++) {
+        const double *Pc = ws->Pk + (size_t)k * nx * nx, *xk = w + (size_t)k * nb;
+        for (int i = 0; i < nx; i++) {
+            double v = ws->p[k * nx + i];
+            for (int j = 0; j < nx; j++) v += Pc[i * nx + j] * xk[j];
+            ws->lam[k * nx + i] = v;
+        }
+    }
+}
+
+/* LU with partial pivoting of the ns x ns matrix S in place; 0 if regular */
+static int lu(double *a, int n, int *piv) {
+    double big = 0.0;
+    for (int i = 0; i < n * n; i++) big = fmax(big, fabs(a[i]));
+    for (int j = 0; j < n; j++) {
+        int p = j;
+        for (int i = j + 1; i < n; i++)
+            if (fabs(a[i * n + j]) > fabs(a[p * n + j])) p = i;
+        piv[j] = p;
+        if (!(fabs(a[p * n + j]) > 1e-14 * big)) return 1;
+        if (p != j)
+            for (int c = 0; c < n; c++) {
+                double t = a[j * n + c];
+                a[j * n + c] = a[p * n + c];
+                a[p * n + c] = t;
+            }
+        for (int i = j + 1; i < n; i++) {
+            double f = a[i * n + j] / a[j * n + j];
+            a[i * n + j] = f;
+            for (int c = j + 1; c < n; c++) a[i * n + c] -= f * a[j * n + c];
+        }
+    }
+    return 0;
+}
+
+static void lu_solve(const double *a, int n, const int *piv, double *r) {
+    for (int j = 0; j < n; j++) {
+        double t = r[j];
+        r[j] = r[piv[j]];
+        r[piv[j]] = t;
+    }
+    for (int i = 0; i < n; i++)
+        for (int k = 0; k < i; k++) r[i] -= a[i * n + k] * r[k];
+    for (int i = n - 1; i >= 0; i--) {
+        for (int k = i + 1; k < n; k++) r[i] -= a[i * n + k] * r[k];
+        r[i] /= a[i * n + i];
+    }
+}
+
+/* 0 ok; 1 + k: stage k not positive definite; -1: Schur complement singular; -2: too many
+ * stage-crossing constraints for the workspace; -3: a bound on x_0 is fixed */
+int rc_factor(ws_t *ws) {
+    int N = ws->N, nx = ws->nx, nb = NB, nz = ws->nz;
+    for (int i = 0; i < nx; i++)
+        if (ws->fix[i]) return -3; /* x_0 is pinned by its equality rows */
+    gather(ws);
+    int rc = riccati_matrices(ws);
+    if (rc) return rc;
+    /* stage-crossing constraints: fixed states of nodes 1..N, then the terminal rows */
+    int ns = 0;
+    for (int k = 1; k <= N; k++)
+        for (int i = 0; i < nx; i++) {
+            int j = k * nb + i;
+            if (ws->fix[j]) {
+                if (ns >= ws->nsmax) return -2;
+                ws->sidx[ns] = j;
+                ws->sterm[ns++] = -1;
+            }
+        }
+    for (int i = 0; i < ws->nterm; i++) {
+        if (ns >= ws->nsmax) return -2;
+        ws->sidx[ns] = N * nb + i;
+        ws->sterm[ns++] = i;
+    }
+    ws->ns = ns;
+    if (ns == 0) return 0;
+    memset(ws->vq, 0, sizeof(double) * nz);
+    memset(ws->vc, 0, sizeof(double) * N * nx);
+    memset(ws->vx0, 0, sizeof(double) * nx);
+    memset(ws->vfix, 0, sizeof(double) * nz);
+    for (int l = 0; l < ns; l++) {
+        ws->vq[ws->sidx[l]] = 1.0;
+        vpass(ws);
+        ws->vq[ws->sidx[l]] = 0.0;
+        for (int j = 0; j < ns; j++) ws->S[j * ns + l] = ws->w[ws->sidx[j]];
+    }
+    return lu(ws->S, ns, ws->spiv) ? -1 : 0;
+}
+
+/* solve for the data in (vq, vc, vx0, vfix, sval): w, lam, mu */
+static void solve_data(ws_t *ws) {
+    int ns = ws->ns;
+    vpass(ws);
+    if (ns == 0) return;
+    for (int j = 0; j < ns; j++) ws->mu[j] = ws->sval[j] - ws->w[ws->sidx[j]];
+    lu_solve(ws->S, ns, ws->spiv, ws->mu);
+    for (int j = 0; j < ns; j++) ws->vq[ws->sidx[j]] += ws->mu[j];
+    vpass(ws);
+}
+
+/* grad = P x + q + A'y (original data, all variables) */
+static void gradient(ws_t *ws, const double *x, const double *y, double *g) {
+    int N = ws->N, nx = ws->nx, nb = NB;
+    for (int k = 0; k < N; k++) {
+        const double *Hk = ws->H + (size_t)k * nb * nb, *AB = ws->AB + (size_t)k * nx * nb;
+        const double *xk = x + (size_t)k * nb, *yk = y + nx + (size_t)k * nx;
+        const double *yp = k == 0 ? y : y + nx + (size_t)(k - 1) * nx;
+        for (int i = 0; i < nb; i++) {
+            double v = ws->q[k * nb + i];
+            for (int j = 0; j < nb; j++) v += Hk[i * nb + j] * xk[j];
+            for (int l = 0; l < nx; l++) v -= AB[l * nb + i] * yk[l];
+            if (i < nx) v += yp[i];
+            g[k * nb + i] = v;
+        }
+    }
+    const double *HN = ws->H + (size_t)N * nb * nb, *xN = x + (size_t)N * nb;
+    for (int i = 0; i < nx; i++) {
+        double v = ws->q[N * nb + i] + y[nx + (N - 1) * nx + i];
+        for (int j = 0; j < nx; j++) v += HN[i * nx + j] * xN[j];
+        if (ws->nterm) v += y[nx + N * nx + i];
+        g[N * nb + i] = v;
+    }
+}
+
+/* multipliers in the sparse layout from lam and mu */
+static void multipliers(ws_t *ws, double *y) {
+    int N = ws->N, nx = ws->nx;
+    for (int i = 0; i < nx; i++) y[i] = -ws->lam[i];
+    for (int k = 0; k < N; k++)
+        for (int i = 0; i < nx; i++) y[nx + k * nx + i] = -ws->lam[(k + 1) * nx + i];
+    for (int j = 0; j < ws->ns; j++)
+        if (ws->sterm[j] >= 0) y[nx + N * nx + ws->sterm[j]] = ws->mu[j];
+}
+
+static void load_data(ws_t *ws) {
+    int N = ws->N, nx = ws->nx, nb = NB, nz = ws->nz;
+    memcpy(ws->vq, ws->q, sizeof(double) * nz);
+    memcpy(ws->vx0, ws->b, sizeof(double) * nx);
+    memcpy(ws->vc, ws->b + nx, sizeof(double) * N * nx);
+    for (int j = 0; j < nz; j++)
+        ws->vfix[j] = ws->fix[j] > 0 ? ws->ub[j] : (ws->fix[j] < 0 ? ws->lb[j] : 0.0);
+    for (int j = 0; j < ws->ns; j++)
+        ws->sval[j] = ws->sterm[j] >= 0 ? ws->b[nx + N * nx + ws->sterm[j]] : ws->vfix[ws->sidx[j]];
+    (void)nb;
+}
+
+/* Solve with the current factorisation; returns the number of wrong-signed multipliers and
+ * violated bounds (0: a KKT point), with fix[] corrected by one bound when it is > 0; -1 when
+ * the solution is not finite. Outputs x, y, ybox. */
+int rc_solve(ws_t *ws) {
+    int N = ws->N, nx = ws->nx, nb = NB, nz = ws->nz, m = ws->m, ns = ws->ns;
+    load_data(ws);
+    solve_data(ws);
+    double *x = ws->x, *y = ws->y, *g = ws->grad;
+    memcpy(x, ws->w, sizeof(double) * nz);
+    multipliers(ws, y);
+    if (ws->refine) {
+        /* one step of iterative refinement on the reduced system */
+        gradient(ws, x, y, g);
+        for (int j = 0; j < ns; j++)
+            if (ws->sterm[j] < 0) g[ws->sidx[j]] += ws->mu[j];
+        for (int j = 0; j < nz; j++) ws->vq[j] = ws->fix[j] && (j % nb) >= nx ? 0.0 : g[j];
+        for (int i = 0; i < nx; i++) ws->vx0[i] = ws->b[i] - x[i];
+        for (int k = 0; k < N; k++) {
+            const double *AB = ws->AB + (size_t)k * nx * nb, *xk = x + (size_t)k * nb;
+            for (int i = 0; i < nx; i++) {
+                double v = ws->b[nx + k * nx + i] - xk[nb + i];
+                for (int j = 0; j < nb; j++) v += AB[i * nb + j] * xk[j];
+                ws->vc[k * nx + i] = v;
+            }
+        }
+        memset(ws->vfix, 0, sizeof(double) * nz);
+        double *mu0 = ws->mu0;
+        for (int j = 0; j < ns; j++) {
+            mu0[j] = ws->mu[j];
+            double target = ws->sterm[j] >= 0 ? ws->b[nx + N * nx + ws->sterm[j]]
+                                              : (ws->fix[ws->sidx[j]] > 0 ? ws->ub[ws->sidx[j]]
+                                                                          : ws->lb[ws->sidx[j]]);
+            ws->sval[j] = target - x[ws->sidx[j]];
+        }
+        /* the correction (d, dy, dmu) solves the same system with the residuals as data */
+        solve_data(ws);
+        for (int j = 0; j < nz; j++) x[j] += ws->w[j];
+        double *dy = ws->dy;
+        multipliers(ws, dy);
+        for (int i = 0; i < m; i++) y[i] += dy[i];
+        for (int j = 0; j < ns; j++) ws->mu[j] += mu0[j];
+    }
+    for (int j = 0; j < nz; j++)
+        if (!isfinite(x[j])) return -1;
+    for (int i = 0; i < m; i++)
+        if (!isfinite(y[i])) return -1;
+    /* KKT check of the active set, as ActiveSetRefiner._step */
+    gradient(ws, x, y, g);
+    double scale = 0.0;
+    for (int j = 0; j < nz; j++) {
+        ws->ybox[j] = ws->fix[j] ? -g[j] : 0.0;
+        scale = fmax(scale, fabs(ws->ybox[j]));
+    }
+    scale += 1.0;
+    double tol = ws->tol, best_ws = -INFINITY, best_v = -INFINITY;
+    int jw = -1, jv = -1, n_bad = 0;
+    for (int j = 0; j < nz; j++) {
+        double yb = ws->ybox[j];
+        double wsgn = ws->fix[j] > 0 ? -yb : (ws->fix[j] < 0 ? yb : 0.0);
+        double width = ws->ub[j] - ws->lb[j];
+        width = isfinite(width) ? fmax(width, 1e-12) : 1.0;
+        double viol = ws->fix[j] ? 0.0 : fmax(x[j] - ws->ub[j], ws->lb[j] - x[j]) / width;
+        if (wsgn > tol * scale) n_bad++;
+        if (viol > tol) n_bad++;
+        if (wsgn > best_ws) best_ws = wsgn, jw = j;
+        if (viol > best_v) best_v = viol, jv = j;
+    }
+    ws->n_bad = n_bad;
+    if (n_bad == 0) return 0;
+    if (best_ws > tol * scale)
+        ws->fix[jw] = 0;
+    else
+        ws->fix[jv] = x[jv] > ws->ub[jv] ? 1 : -1;
+    return n_bad;
+}
+
+/* the active set suggested by (x, yb): as ActiveSetRefiner._guess */
+void rc_guess(ws_t *ws, const double *x, const double *yb) {
+    double tol = ws->tol;
+    for (int j = 0; j < ws->nz; j++) {
+        double v = x[j] + yb[j];
+        int up = v > ws->ub[j] - tol && isfinite(ws->ub[j]);
+        int lo = !up && v < ws->lb[j] + tol && isfinite(ws->lb[j]);
+        ws->fix[j] = up ? 1 : (lo ? -1 : 0);
+    }
+}

@@ -1,0 +1,284 @@
+"""Stage-wise QP solver: a compiled Riccati recursion with the active-set polish on top.
+
+The multiple-shooting QP of a fixed-time problem (:mod:`arm_sqp.transcription`, scaled by the
+SQP) is, in the variables ``w = [x_0, u_0, ..., x_{N-1}, u_{N-1}, x_N]``::
+
+    min  sum_k 0.5 [x_k; u_k]' H_k [x_k; u_k] + q_k' [x_k; u_k] + 0.5 x_N' H_N x_N + q_N' x_N
+    s.t. x_0 = xbar,  x_{k+1} = A_k x_k + B_k u_k + c_k,  (x_N = x_goal),  lb <= w <= ub.
+
+:class:`RiccatiSolver` has the interface of :class:`arm_sqp.active_set.ActiveSetRefiner`
+(``prepare`` / ``solve_prepared`` / ``refine``) and makes the same decisions: the same guess of
+the active set from ``(x, y_box)``, the same one-bound-at-a-time corrections, the same early
+abandon.  Only the linear algebra differs: instead of a band LU of the whole KKT matrix, a
+fixed input is eliminated from its stage and the Riccati recursion runs over the free inputs;
+fixed states and the terminal rows (problem (12)) are equality constraints across stages,
+handled by a Schur complement on top of the recursion.  The factorisation (``rc_factor``) and
+the solve with its KKT check (``rc_solve``) are hand-written C (``csrc/riccati.c``), built once
+by :func:`arm_sqp.codegen.build_library` and called through ctypes on preallocated arrays.
+
+Scope: fixed final time (free-time problems carry ``T_k`` in every stage and stay on the general
+path), positive definite reduced stage Hessians (the Gauss-Newton Hessian and the convexified
+exact Hessian are; the unconvexified Newton polish of :mod:`arm_sqp.sqp` may not be, and falls
+back to the band LU).  Every failure leaves a reason in :attr:`RiccatiSolver.last_failure`.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import warnings
+from dataclasses import dataclass
+from importlib import resources
+
+import numpy as np
+import scipy.sparse as sp
+
+from .codegen import CompilerUnavailableError, build_library
+
+_I32 = np.int32
+
+
+@dataclass(frozen=True)
+class StageLayout:
+    """Block structure of a fixed-time multiple-shooting QP.
+
+    Attributes
+    ----------
+    N : int, intervals;  nx, nu : int, state and input sizes;
+    n_terminal : int, rows of the terminal constraint ``x_N = x_goal`` (0 or nx).
+    """
+
+    N: int
+    nx: int
+    nu: int
+    n_terminal: int = 0
+
+
+def stage_layout(ms) -> tuple[StageLayout | None, str]:
+    """The layout of a :class:`~arm_sqp.transcription.MultipleShooting`, or ``None`` and why."""
+    if ms.free_time:
+        return None, "free final time: the stage-wise path covers fixed-time problems only"
+    n_term = ms.nx if ms.ocp.terminal_constraint else 0
+    return StageLayout(ms.N, ms.nx, ms.nu, n_term), ""
+
+
+_FIELDS = (
+    [(n, ctypes.c_int) for n in ("N", "nx", "nu", "nz", "m", "nterm", "nP", "nA", "nsmax")]
+    + [(n, ctypes.c_void_p) for n in ("Pd", "Ad", "q", "b", "lb", "ub", "pmap1", "pmap2")]
+    + [(n, ctypes.c_void_p) for n in ("amap", "H", "AB", "Pk", "K", "L", "fix", "free_idx")]
+    + [(n, ctypes.c_void_p) for n in ("nfree", "sidx", "sterm", "S", "spiv")]
+    + [("ns", ctypes.c_int)]
+    + [(n, ctypes.c_void_p) for n in ("vq", "vc", "vx0", "vfix", "sval", "p", "kff", "w")]
+    + [(n, ctypes.c_void_p) for n in ("lam", "mu", "tmp", "x", "y", "ybox", "grad", "dy")]
+    + [("mu0", ctypes.c_void_p), ("tol", ctypes.c_double)]
+    + [("refine", ctypes.c_int), ("n_bad", ctypes.c_int)]
+)
+
+
+class _Workspace(ctypes.Structure):
+    _fields_ = _FIELDS
+
+
+_LIB: ctypes.CDLL | None = None
+_LIB_ERROR: str = ""
+_WARNED: set[str] = set()
+
+
+def load_library() -> tuple[ctypes.CDLL | None, str]:
+    """The compiled kernel (built once per machine, cached), or ``None`` and the reason.
+
+    Without a C compiler the reason is also issued once per process as a ``RuntimeWarning``.
+    """
+    global _LIB, _LIB_ERROR
+    if _LIB is None and not _LIB_ERROR:
+        source = resources.files("arm_sqp").joinpath("csrc/riccati.c").read_text()
+        try:
+            lib, _ = build_library("riccati", source)
+        except CompilerUnavailableError as exc:
+            _LIB_ERROR = f"no compiled stage-wise QP path: {exc}"
+        else:
+            for fn in (lib.rc_factor, lib.rc_solve):
+                fn.argtypes, fn.restype = [ctypes.c_void_p], ctypes.c_int
+            lib.rc_guess.argtypes = [ctypes.c_void_p] * 3
+            lib.rc_guess.restype = None
+            _LIB = lib
+    if _LIB is None:
+        warn_once(_LIB_ERROR + "; the band-LU polish and the general QP path are used")
+    return _LIB, _LIB_ERROR
+
+
+def warn_once(message: str) -> None:
+    """Issue ``message`` as a RuntimeWarning the first time only (per process)."""
+    if message not in _WARNED:
+        _WARNED.add(message)
+        warnings.warn(message, RuntimeWarning, stacklevel=3)
+
+
+def _maps(P_upper: sp.csc_matrix, A: sp.csc_matrix, lay: StageLayout):
+    """Index maps from the CSC data of P and A to the stage blocks, or a reason string."""
+    N, nx, nu, nt = lay.N, lay.nx, lay.nu, lay.n_terminal
+    nb = nx + nu
+    nz, m = N * nb + nx, nx + N * nx + nt
+    if P_upper.shape != (nz, nz) or A.shape != (m, nz):
+        return f"shapes {P_upper.shape}, {A.shape} do not match the layout {lay}"
+    Pc = P_upper.tocoo()  # CSC order is kept by tocoo
+    r, c = Pc.row, Pc.col
+    kr, kc = np.minimum(r // nb, N), np.minimum(c // nb, N)
+    if np.any(kr != kc) or np.any(r > c):
+        return "P is not block diagonal over the stages (or not upper triangular)"
+    i, j = r - kr * nb, c - kc * nb
+    final = kr == N
+    p1 = np.where(final, N * nb * nb + i * nx + j, kr * nb * nb + i * nb + j)
+    p2 = np.where(final, N * nb * nb + j * nx + i, kr * nb * nb + j * nb + i)
+    p2 = np.where(i == j, -1, p2)
+    Ac = A.tocoo()
+    r, c = Ac.row, Ac.col
+    amap = np.full(len(r), -1)
+    const = np.zeros(len(r), dtype=bool)
+    init = r < nx
+    const[init] = c[init] == r[init]
+    cont = (r >= nx) & (r < nx + N * nx)
+    k, ii = (r - nx) // nx, (r - nx) % nx
+    own = cont & (c >= k * nb) & (c < (k + 1) * nb)
+    amap[own] = (k * nx * nb + ii * nb + c - k * nb)[own]
+    const[cont] = c[cont] == ((k + 1) * nb + ii)[cont]
+    term = r >= nx + N * nx
+    const[term] = c[term] == (N * nb + r - nx - N * nx)[term]
+    if np.any((amap < 0) & ~const):
+        return "A has entries outside the multiple-shooting pattern"
+    if len(np.unique(amap[amap >= 0])) != N * nx * nb:
+        return "A does not carry dense A_k, B_k blocks"
+    return p1.astype(_I32), p2.astype(_I32), amap.astype(_I32), np.flatnonzero(const)
+
+
+class RiccatiSolver:
+    """Polish / solve QPs of one stage layout with the compiled Riccati recursion.
+
+    Build with :meth:`create`; the methods mirror :class:`~arm_sqp.active_set.ActiveSetRefiner`
+    and return ``(x, y_eq, y_box, steps)`` or ``None`` (reason in :attr:`last_failure`).
+
+    Parameters
+    ----------
+    lib : the loaded kernel;  maps : from :func:`_maps`;  layout : StageLayout
+    max_steps : int, active-set corrections tried;  tol : float, as in ActiveSetRefiner.
+    """
+
+    def __init__(self, lib, maps, layout: StageLayout, max_steps: int = 8, tol: float = 1e-9):
+        self.lib, self.layout, self.max_steps, self.tol = lib, layout, max_steps, tol
+        N, nx, nu, nt = layout.N, layout.nx, layout.nu, layout.n_terminal
+        nb = nx + nu
+        nz, m = N * nb + nx, nx + N * nx + nt
+        pmap1, pmap2, amap, self._const = maps
+        nsmax = N * nx + nt
+        f64 = lambda n: np.zeros(max(n, 1))  # noqa: E731
+        self._arrays = a = {
+            "Pd": f64(len(pmap1)), "Ad": f64(len(amap)), "q": f64(nz), "b": f64(m),
+            "lb": f64(nz), "ub": f64(nz), "pmap1": pmap1, "pmap2": pmap2, "amap": amap,
+            "H": f64(N * nb * nb + nx * nx), "AB": f64(N * nx * nb), "Pk": f64((N + 1) * nx * nx),
+            "K": f64(N * nu * nx), "L": f64(N * nu * nu), "fix": np.zeros(nz, _I32),
+            "free_idx": np.zeros(N * nu, _I32), "nfree": np.zeros(N, _I32),
+            "sidx": np.zeros(nsmax, _I32), "sterm": np.zeros(nsmax, _I32),
+            "S": f64(nsmax * nsmax), "spiv": np.zeros(nsmax, _I32), "vq": f64(nz),
+            "vc": f64(N * nx), "vx0": f64(nx), "vfix": f64(nz), "sval": f64(nsmax),
+            "p": f64((N + 1) * nx), "kff": f64(N * nu), "w": f64(nz), "lam": f64((N + 1) * nx),
+            "mu": f64(nsmax), "tmp": f64(2 * nb * nb + 4 * nb), "x": f64(nz), "y": f64(m),
+            "ybox": f64(nz), "grad": f64(nz), "dy": f64(m), "mu0": f64(nsmax),
+        }  # fmt: skip
+        ws = _Workspace()
+        for name, arr in a.items():
+            setattr(ws, name, arr.ctypes.data)
+        ws.N, ws.nx, ws.nu, ws.nz, ws.m, ws.nterm = N, nx, nu, nz, m, nt
+        ws.nP, ws.nA, ws.nsmax, ws.tol, ws.refine = len(pmap1), len(amap), nsmax, tol, 1
+        self._ws, self._ref = ws, ctypes.byref(ws)
+        self._factored = False
+        self.last_failure = ""
+
+    @classmethod
+    def create(
+        cls, P_upper: sp.csc_matrix, A: sp.csc_matrix, layout: StageLayout, **kw
+    ) -> tuple[RiccatiSolver | None, str]:
+        """A solver for the patterns of ``P_upper`` and ``A``, or ``None`` and the reason."""
+        lib, why = load_library()
+        if lib is None:
+            return None, why
+        maps = _maps(P_upper, A, layout)
+        if isinstance(maps, str):
+            return None, f"not a stage-structured QP: {maps}"
+        return cls(lib, maps, layout, **kw), ""
+
+    # -- pieces -----------------------------------------------------------------------------
+    def _load(self, P_data, A_data, q=None, b=None, lb=None, ub=None) -> bool:
+        a = self._arrays
+        for name, val in (("Pd", P_data), ("Ad", A_data), ("q", q), ("b", b)):
+            if val is not None:
+                np.copyto(a[name], val)
+        for name, val in (("lb", lb), ("ub", ub)):
+            if val is not None:
+                np.copyto(a[name], val)
+        if A_data is not None:
+            self._factored = False
+            if not np.all(a["Ad"][self._const] == 1.0):
+                self.last_failure = "the constant entries of A are not the pattern's ones"
+                return False
+        return True
+
+    def _factor(self) -> bool:
+        rc = self.lib.rc_factor(self._ref)
+        self._factored = rc == 0
+        if rc > 0:
+            self.last_failure = f"stage {rc - 1}: reduced input Hessian not positive definite"
+        elif rc == -1:
+            self.last_failure = "fixed states / terminal rows: Schur complement singular"
+        elif rc == -3:
+            self.last_failure = "a bound on x_0 is active (x_0 is pinned by its equality)"
+        return self._factored
+
+    def _guess(self, x, y_box) -> None:
+        x = np.ascontiguousarray(x, float)
+        y_box = np.ascontiguousarray(y_box, float)
+        self.lib.rc_guess(self._ref, x.ctypes.data, y_box.ctypes.data)
+
+    def _iterate(self, steps: int, factored: bool):
+        a = self._arrays
+        for step in range(1, steps + 1):
+            if not factored and not self._factor():
+                return None
+            factored = False
+            n_bad = self.lib.rc_solve(self._ref)
+            if n_bad < 0:
+                self.last_failure = "non-finite solution"
+                return None
+            if n_bad == 0:
+                self.last_failure = ""
+                return a["x"].copy(), a["y"].copy(), a["ybox"].copy(), step
+            if n_bad > 2 * (steps - step) + 1:
+                break
+        self.last_failure = f"the active set did not settle in {steps} corrections"
+        return None
+
+    @property
+    def numerical_failure(self) -> bool:
+        """Whether the last failure was numerical (the band LU may still succeed)."""
+        return self.last_failure != "" and "did not settle" not in self.last_failure
+
+    # -- public (as ActiveSetRefiner) -------------------------------------------------------
+    def prepare(self, P_data, A_data, x, y_box, lb, ub) -> bool:
+        """Factorise for the active set predicted by ``(x, y_box)``; False if that failed."""
+        if not self._load(P_data, A_data, lb=lb, ub=ub):
+            return False
+        self._guess(x, y_box)
+        return self._factor()
+
+    def solve_prepared(self, q, b, lb, ub):
+        """Solve with the prepared factorisation (corrected if needed), or ``None``."""
+        if not self._factored:
+            self.last_failure = "nothing prepared"
+            return None
+        self._load(None, None, q, b, lb, ub)
+        return self._iterate(self.max_steps, factored=True)
+
+    def refine(self, P_data, q, A_data, b, lb, ub, x, y_box, max_steps: int | None = None):
+        """Exact KKT point on the active set suggested by ``(x, y_box)``, or ``None``."""
+        if not self._load(P_data, A_data, q, b, lb, ub):
+            return None
+        self._guess(x, y_box)
+        return self._iterate(max_steps or self.max_steps, factored=False)

@@ -1,0 +1,131 @@
+"""The QP subproblem of the SQP layer: assembly, scaling, loading, the prepare/solve split.
+
+At an iterate ``z`` with linearisation ``lin`` (:meth:`MultipleShooting.linearize`) and stage
+Hessian blocks ``H``, the subproblem is, in the scaled variables ``w = z_new / D``::
+
+    min  0.5 w' (D H D) w + (D (grad f(z) - H z))' w
+    s.t. (J(z) D) w = J(z) z - c(z),     lb / D <= w <= ub / D
+
+(the SQP step is ``z_new - z``).  ``D`` is half the input range for inputs (torques O(1), which
+is what lets OSQP converge on problem (16)) and 1 for every other variable.
+
+:class:`Subproblem` is the public face the SQP solver and the RTI controller share: ``values``
+/ ``push`` (or ``load``, both at once) put a subproblem into the QP backend, ``set_initial_state``
+changes only the ``x_0 = x`` rows, ``prepare`` factorises for a predicted active set and
+``solve`` returns the QP result with the new iterate and multipliers in unscaled units.
+With a stage layout (fixed final time) the backend's polish is the compiled Riccati path of
+:mod:`arm_sqp.riccati`; free-time problems stay on the general path
+(:attr:`Subproblem.stage_reason` says why).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .qp import QPBackend, QPResult
+from .riccati import stage_layout
+from .transcription import Linearization, MultipleShooting
+
+
+class Subproblem:
+    """The SQP subproblem of one transcription, loaded into one QP backend.
+
+    Parameters
+    ----------
+    ms : MultipleShooting
+    backend : QPBackend
+        Set up at the first :meth:`push`, updated afterwards.
+    scale_inputs : bool
+        Scale inputs by half their range (``D``); otherwise ``D = 1``.
+    """
+
+    def __init__(self, ms: MultipleShooting, backend: QPBackend, scale_inputs: bool = True):
+        self.ms, self.backend = ms, backend
+        ocp = ms.ocp
+        self.D = np.ones(ms.nz)
+        if scale_inputs:
+            half = 0.5 * (ocp.u_upper - ocp.u_lower)
+            self.D[ms.iu] = np.where(np.isfinite(half) & (half > 0), half, 1.0)
+        self.gauss_newton = ms.objective_hessian_blocks()
+        """``(H_stage (N, nb, nb), H_final)``: the objective's own Hessian ``2Q, 2R, 2P``."""
+        self.lb, self.ub = ms.lb / self.D, ms.ub / self.D
+        self._P_scale = self.D[ms.P_rows] * self.D[ms.P_cols]
+        self._A_scale = self.D[ms.A_cols]
+        self.layout, self.stage_reason = stage_layout(ms)
+        self._setup_done = False
+        self._gn_loaded = False
+        self._b_eq: np.ndarray | None = None
+        self._nx = ms.nx
+
+    # -- assembly ---------------------------------------------------------------------------
+    def values(self, z: np.ndarray, lin: Linearization, H=None, hessian: bool = True):
+        """``(Px, q, Ax, b_eq)`` of the scaled subproblem at ``z``.
+
+        ``H = (H_stage, H_final)`` defaults to :attr:`gauss_newton`; ``hessian=False`` skips
+        ``Px`` (returned as ``None``) when the caller knows it is already loaded.
+        """
+        ms, D = self.ms, self.D
+        Hs, Hf = self.gauss_newton if H is None else H
+        Px = ms.hessian_values(Hs, Hf) * self._P_scale if hessian else None
+        q = (lin.gradient - ms.hessian_matvec(Hs, Hf, z)) * D
+        Ax = lin.jac_values * self._A_scale
+        A = ms.A
+        A.data = lin.jac_values
+        b_eq = A @ z - lin.constraints
+        return Px, q, Ax, b_eq
+
+    def push(self, Px, q, Ax, b_eq, gauss_newton: bool) -> None:
+        """Load values into the backend (its ``setup`` the first time).
+
+        ``gauss_newton`` says that ``Px`` is the Gauss-Newton Hessian.  That Hessian is
+        **assumed constant** (the objective's own Hessian ``2Q, 2R, 2P`` of the least-squares
+        problems (12) and (16) does not depend on the iterate, and ``D`` is fixed): once loaded,
+        it is not pushed again, so the backend keeps its factorisable pattern values and the
+        RTI preparation never refreshes P.  Any other Hessian is pushed and clears that state.
+        A model or weight change needs a new :class:`Subproblem`.
+        """
+        if not self._setup_done:
+            ms = self.ms
+            P = ms.P.copy()
+            P.data = Px
+            A = ms.A.copy()
+            A.data = Ax
+            stages = self.layout if self.layout is not None else self.stage_reason
+            self.backend.setup(P, q, A, b_eq, self.lb, self.ub, stages=stages)
+            self._setup_done = True
+        else:
+            same = gauss_newton and self._gn_loaded
+            self.backend.update(Px=None if same else Px, q=q, Ax=Ax, b_eq=b_eq)
+        self._gn_loaded = gauss_newton
+        self._b_eq = self.backend.b_eq
+
+    def load(self, z: np.ndarray, lin: Linearization, H=None) -> None:
+        """Assemble and push the subproblem at ``z``; ``H=None`` is the Gauss-Newton Hessian
+        (constant, see :meth:`push`)."""
+        gn = H is None
+        Px, q, Ax, b_eq = self.values(z, lin, H, hessian=not (gn and self._gn_loaded))
+        self.push(Px, q, Ax, b_eq, gauss_newton=gn)
+
+    def set_initial_state(self, x: np.ndarray) -> None:
+        """Put ``x`` into the right-hand side of the ``x_0 = x`` rows (they are linear, so the
+        right-hand side is ``x`` itself whatever the linearisation point)."""
+        self.ms.set_initial_state(x)
+        self.backend.update_rows(slice(0, self._nx), x)
+
+    # -- solving ----------------------------------------------------------------------------
+    def prepare(self, z: np.ndarray, y_box: np.ndarray) -> bool:
+        """Factorise for the active set predicted by ``(z, y_box)`` (unscaled) ahead of the
+        next :meth:`solve`; False when that system is singular."""
+        return self.backend.prepare_active_set(z / self.D, y_box * self.D)
+
+    def solve(self, z, y_eq=None, y_box=None) -> tuple[QPResult, np.ndarray | None, ...]:
+        """Solve the loaded subproblem warm-started at ``(z, y_eq, y_box)`` (unscaled).
+
+        Returns ``(qp, z_new, y_eq_new, y_box_new)``; the last three are ``None`` when the QP
+        gave no finite solution (``qp.status`` says why).
+        """
+        D = self.D
+        qp = self.backend.solve(z / D, y_eq, None if y_box is None else y_box * D)
+        if qp.x is None or not np.all(np.isfinite(qp.x)):
+            return qp, None, None, None
+        return qp, qp.x * D, qp.y_eq, qp.y_box / D

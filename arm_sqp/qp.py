@@ -239,6 +239,14 @@ class QPBackend(ABC):
         self._prepared_ok, self._prepared_by = bool(ok), how
         return self._prepared_ok
 
+    def solve_prepared(self) -> QPResult | None:
+        """Solve with the factorisation of :meth:`prepare_active_set` (after only ``q``,
+        ``b_eq`` or the box changed), or ``None`` when there is none or its active set was
+        wrong beyond repair; then :meth:`solve` runs the general path."""
+        t0 = time.perf_counter()
+        self._begin()
+        return self._solve_prepared(t0)
+
     def _solve_prepared(self, t0: float) -> QPResult | None:
         if not self._prepared_ok:
             return None

@@ -70,7 +70,7 @@ _FIELDS = (
     + [(n, ctypes.c_void_p) for n in ("vq", "vc", "vx0", "vfix", "sval", "p", "kff", "w")]
     + [(n, ctypes.c_void_p) for n in ("lam", "mu", "tmp", "x", "y", "ybox", "grad", "dy")]
     + [("mu0", ctypes.c_void_p), ("tol", ctypes.c_double)]
-    + [("refine", ctypes.c_int), ("n_bad", ctypes.c_int)]
+    + [("refine", ctypes.c_int), ("n_bad", ctypes.c_int), ("n_refined", ctypes.c_int)]
 )
 
 
@@ -78,21 +78,23 @@ class _Workspace(ctypes.Structure):
     _fields_ = _FIELDS
 
 
-_LIB: ctypes.CDLL | None = None
+_LIBS: dict[tuple[int, int], ctypes.CDLL] = {}
 _LIB_ERROR: str = ""
 _WARNED: set[str] = set()
 
 
-def load_library() -> tuple[ctypes.CDLL | None, str]:
-    """The compiled kernel (built once per machine, cached), or ``None`` and the reason.
-
-    Without a C compiler the reason is also issued once per process as a ``RuntimeWarning``.
-    """
-    global _LIB, _LIB_ERROR
-    if _LIB is None and not _LIB_ERROR:
+def load_library(nx: int, nu: int) -> tuple[ctypes.CDLL | None, str]:
+    """The compiled kernel for ``nx`` states and ``nu`` inputs (the sizes are compile-time
+    constants, so the stage loops unroll), built once per machine and cached; or ``None`` and
+    the reason.  Without a C compiler the reason is also issued once per process as a
+    ``RuntimeWarning``."""
+    global _LIB_ERROR
+    key = (int(nx), int(nu))
+    if key not in _LIBS and not _LIB_ERROR:
         source = resources.files("arm_sqp").joinpath("csrc/riccati.c").read_text()
+        source = f"#define FIXED_NX {key[0]}\n#define FIXED_NU {key[1]}\n" + source
         try:
-            lib, _ = build_library("riccati", source)
+            lib, _ = build_library(f"riccati_{key[0]}x{key[1]}", source)
         except CompilerUnavailableError as exc:
             _LIB_ERROR = f"no compiled stage-wise QP path: {exc}"
         else:
@@ -100,10 +102,11 @@ def load_library() -> tuple[ctypes.CDLL | None, str]:
                 fn.argtypes, fn.restype = [ctypes.c_void_p], ctypes.c_int
             lib.rc_guess.argtypes = [ctypes.c_void_p] * 3
             lib.rc_guess.restype = None
-            _LIB = lib
-    if _LIB is None:
+            _LIBS[key] = lib
+    if key not in _LIBS:
         warn_once(_LIB_ERROR + "; the band-LU polish and the general QP path are used")
-    return _LIB, _LIB_ERROR
+        return None, _LIB_ERROR
+    return _LIBS[key], ""
 
 
 def warn_once(message: str) -> None:
@@ -190,6 +193,7 @@ class RiccatiSolver:
         ws.nP, ws.nA, ws.nsmax, ws.tol, ws.refine = len(pmap1), len(amap), nsmax, tol, 1
         self._ws, self._ref = ws, ctypes.byref(ws)
         self._factored = False
+        self._bound: dict[str, np.ndarray] = {}
         self.last_failure = ""
 
     @classmethod
@@ -197,7 +201,7 @@ class RiccatiSolver:
         cls, P_upper: sp.csc_matrix, A: sp.csc_matrix, layout: StageLayout, **kw
     ) -> tuple[RiccatiSolver | None, str]:
         """A solver for the patterns of ``P_upper`` and ``A``, or ``None`` and the reason."""
-        lib, why = load_library()
+        lib, why = load_library(layout.nx, layout.nu)
         if lib is None:
             return None, why
         maps = _maps(P_upper, A, layout)
@@ -206,17 +210,35 @@ class RiccatiSolver:
         return cls(lib, maps, layout, **kw), ""
 
     # -- pieces -----------------------------------------------------------------------------
+    def _bind(self, name: str, val) -> None:
+        """Let the kernel read ``val`` in place when it is a float64 C array of the right size
+        (the backend's own arrays, refreshed in place: no copy per call), else a copy."""
+        if val is self._bound.get(name):
+            return
+        own = self._arrays[name]
+        if (
+            isinstance(val, np.ndarray)
+            and val.dtype == np.float64
+            and val.flags.c_contiguous
+            and val.shape == own.shape
+        ):
+            setattr(self._ws, name, val.ctypes.data)
+            self._bound[name] = val
+        else:
+            np.copyto(own, val)
+            setattr(self._ws, name, own.ctypes.data)
+            self._bound.pop(name, None)
+
     def _load(self, P_data, A_data, q=None, b=None, lb=None, ub=None) -> bool:
-        a = self._arrays
         for name, val in (("Pd", P_data), ("Ad", A_data), ("q", q), ("b", b)):
             if val is not None:
-                np.copyto(a[name], val)
+                self._bind(name, val)
         for name, val in (("lb", lb), ("ub", ub)):
             if val is not None:
-                np.copyto(a[name], val)
+                self._bind(name, val)
         if A_data is not None:
             self._factored = False
-            if not np.all(a["Ad"][self._const] == 1.0):
+            if not np.all(np.asarray(A_data)[self._const] == 1.0):
                 self.last_failure = "the constant entries of A are not the pattern's ones"
                 return False
         return True

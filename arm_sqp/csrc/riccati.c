@@ -19,6 +19,16 @@
 #include <math.h>
 #include <string.h>
 
+/* The sizes may be fixed at compile time (arm_sqp builds one library per (nx, nu)), which
+ * lets the compiler unroll the small stage loops; the struct fields must then agree. */
+#ifdef FIXED_NX
+#define WS_NX FIXED_NX
+#define WS_NU FIXED_NU
+#else
+#define WS_NX ws->nx
+#define WS_NU ws->nu
+#endif
+
 typedef struct {
     int N, nx, nu, nz, m, nterm, nP, nA, nsmax;
     /* QP data in the sparse layout (owned by the caller) */
@@ -41,13 +51,13 @@ typedef struct {
     double *x, *y, *ybox, *grad, *dy, *mu0;
     double tol;
     int refine;
-    int n_bad;
+    int n_bad, n_refined;
 } ws_t;
 
-#define NB (ws->nx + ws->nu)
+#define NB (WS_NX + WS_NU)
 
 static void gather(ws_t *ws) {
-    int nb = NB, N = ws->N, nx = ws->nx;
+    int nb = NB, N = ws->N, nx = WS_NX;
     memset(ws->H, 0, sizeof(double) * ((size_t)N * nb * nb + (size_t)nx * nx));
     for (int i = 0; i < ws->nP; i++) {
         ws->H[ws->pmap1[i]] = ws->Pd[i];
@@ -92,7 +102,7 @@ static void chol_solve(const double *l, int n, double *r) {
 /* matrix recursion for the current fix[]; returns 0, or 1 + k when the reduced input
  * Hessian of stage k is not positive definite */
 static int riccati_matrices(ws_t *ws) {
-    int N = ws->N, nx = ws->nx, nu = ws->nu, nb = NB;
+    int N = ws->N, nx = WS_NX, nu = WS_NU, nb = NB;
     const double *HN = ws->H + (size_t)N * nb * nb;
     memcpy(ws->Pk + (size_t)N * nx * nx, HN, sizeof(double) * nx * nx);
     double *PA = ws->tmp, *PB = PA + nx * nx, *Qux = PB + nx * nu, *Quu = Qux + nu * nx;
@@ -166,7 +176,7 @@ static int riccati_matrices(ws_t *ws) {
 
 /* one backward and forward vector pass on (vq, vc, vx0, vfix): w, lam */
 static void vpass(ws_t *ws) {
-    int N = ws->N, nx = ws->nx, nu = ws->nu, nb = NB;
+    int N = ws->N, nx = WS_NX, nu = WS_NU, nb = NB;
     double *ct = ws->tmp, *s = ct + nx, *qx = s + nx, *qu = qx + nx;
     memcpy(ws->p + (size_t)N * nx, ws->vq + (size_t)N * nb, sizeof(double) * nx);
     for (int k = N - 1; k >= 0; k--) {
@@ -282,7 +292,7 @@ static void lu_solve(const double *a, int n, const int *piv, double *r) {
 /* 0 ok; 1 + k: stage k not positive definite; -1: Schur complement singular; -2: too many
  * stage-crossing constraints for the workspace; -3: a bound on x_0 is fixed */
 int rc_factor(ws_t *ws) {
-    int N = ws->N, nx = ws->nx, nb = NB, nz = ws->nz;
+    int N = ws->N, nx = WS_NX, nb = NB, nz = ws->nz;
     for (int i = 0; i < nx; i++)
         if (ws->fix[i]) return -3; /* x_0 is pinned by its equality rows */
     gather(ws);
@@ -332,7 +342,7 @@ static void solve_data(ws_t *ws) {
 
 /* grad = P x + q + A'y (original data, all variables) */
 static void gradient(ws_t *ws, const double *x, const double *y, double *g) {
-    int N = ws->N, nx = ws->nx, nb = NB;
+    int N = ws->N, nx = WS_NX, nb = NB;
     for (int k = 0; k < N; k++) {
         const double *Hk = ws->H + (size_t)k * nb * nb, *AB = ws->AB + (size_t)k * nx * nb;
         const double *xk = x + (size_t)k * nb, *yk = y + nx + (size_t)k * nx;
@@ -356,7 +366,7 @@ static void gradient(ws_t *ws, const double *x, const double *y, double *g) {
 
 /* multipliers in the sparse layout from lam and mu */
 static void multipliers(ws_t *ws, double *y) {
-    int N = ws->N, nx = ws->nx;
+    int N = ws->N, nx = WS_NX;
     for (int i = 0; i < nx; i++) y[i] = -ws->lam[i];
     for (int k = 0; k < N; k++)
         for (int i = 0; i < nx; i++) y[nx + k * nx + i] = -ws->lam[(k + 1) * nx + i];
@@ -365,7 +375,7 @@ static void multipliers(ws_t *ws, double *y) {
 }
 
 static void load_data(ws_t *ws) {
-    int N = ws->N, nx = ws->nx, nb = NB, nz = ws->nz;
+    int N = ws->N, nx = WS_NX, nb = NB, nz = ws->nz;
     memcpy(ws->vq, ws->q, sizeof(double) * nz);
     memcpy(ws->vx0, ws->b, sizeof(double) * nx);
     memcpy(ws->vc, ws->b + nx, sizeof(double) * N * nx);
@@ -376,57 +386,99 @@ static void load_data(ws_t *ws) {
     (void)nb;
 }
 
+/* one entry of P x + q + A'y */
+static double grad_at(const ws_t *ws, const double *x, const double *y, int j) {
+    int N = ws->N, nx = WS_NX, nb = NB, k = j / nb, i = j % nb;
+    if (k >= N) {
+        const double *HN = ws->H + (size_t)N * nb * nb, *xN = x + (size_t)N * nb;
+        i = j - N * nb;
+        double v = ws->q[j] + y[nx + (N - 1) * nx + i];
+        for (int l = 0; l < nx; l++) v += HN[i * nx + l] * xN[l];
+        if (ws->nterm) v += y[nx + N * nx + i];
+        return v;
+    }
+    const double *Hk = ws->H + (size_t)k * nb * nb, *AB = ws->AB + (size_t)k * nx * nb;
+    const double *xk = x + (size_t)k * nb, *yk = y + nx + (size_t)k * nx;
+    double v = ws->q[j];
+    for (int l = 0; l < nb; l++) v += Hk[i * nb + l] * xk[l];
+    for (int l = 0; l < nx; l++) v -= AB[l * nb + i] * yk[l];
+    if (i < nx) v += (k == 0 ? y : y + nx + (size_t)(k - 1) * nx)[i];
+    return v;
+}
+
+/* residuals of the reduced system at (x, y, mu) as the data of a correction solve; returns
+ * whether they are above rounding level (refinement worth a pass) */
+static int residuals(ws_t *ws) {
+    int N = ws->N, nx = WS_NX, nb = NB, nz = ws->nz, ns = ws->ns;
+    const double *x = ws->x;
+    double *g = ws->grad;
+    gradient(ws, x, ws->y, g);
+    for (int j = 0; j < ns; j++)
+        if (ws->sterm[j] < 0) g[ws->sidx[j]] += ws->mu[j];
+    double rmax = 0.0, qmax = 0.0, bmax = 0.0, cmax = 0.0;
+    for (int k = 0; k <= N; k++)
+        for (int i = 0; i < (k < N ? nb : nx); i++) {
+            int j = k * nb + i;
+            /* the stationarity of a fixed (eliminated) input is not an equation */
+            double r = i >= nx && ws->fix[j] ? 0.0 : g[j];
+            ws->vq[j] = r;
+            rmax = fmax(rmax, fabs(r));
+            qmax = fmax(qmax, fabs(ws->q[j]));
+        }
+    for (int i = 0; i < nx; i++) {
+        ws->vx0[i] = ws->b[i] - x[i];
+        cmax = fmax(cmax, fabs(ws->vx0[i]));
+    }
+    for (int k = 0; k < N; k++) {
+        const double *AB = ws->AB + (size_t)k * nx * nb, *xk = x + (size_t)k * nb;
+        for (int i = 0; i < nx; i++) {
+            double v = ws->b[nx + k * nx + i] - xk[nb + i];
+            for (int j = 0; j < nb; j++) v += AB[i * nb + j] * xk[j];
+            ws->vc[k * nx + i] = v;
+            cmax = fmax(cmax, fabs(v));
+            bmax = fmax(bmax, fabs(ws->b[nx + k * nx + i]));
+        }
+    }
+    memset(ws->vfix, 0, sizeof(double) * nz);
+    for (int j = 0; j < ns; j++) {
+        int v = ws->sidx[j];
+        double target = ws->sterm[j] >= 0 ? ws->b[nx + N * nx + ws->sterm[j]]
+                                          : (ws->fix[v] > 0 ? ws->ub[v] : ws->lb[v]);
+        ws->sval[j] = target - x[v];
+        cmax = fmax(cmax, fabs(ws->sval[j]));
+    }
+    return rmax > 1e-13 * (1.0 + qmax) || cmax > 1e-13 * (1.0 + bmax);
+}
+
 /* Solve with the current factorisation; returns the number of wrong-signed multipliers and
  * violated bounds (0: a KKT point), with fix[] corrected by one bound when it is > 0; -1 when
  * the solution is not finite. Outputs x, y, ybox. */
 int rc_solve(ws_t *ws) {
-    int N = ws->N, nx = ws->nx, nb = NB, nz = ws->nz, m = ws->m, ns = ws->ns;
+    int nz = ws->nz, m = ws->m, ns = ws->ns;
     load_data(ws);
     solve_data(ws);
-    double *x = ws->x, *y = ws->y, *g = ws->grad;
+    double *x = ws->x, *y = ws->y;
     memcpy(x, ws->w, sizeof(double) * nz);
     multipliers(ws, y);
-    if (ws->refine) {
-        /* one step of iterative refinement on the reduced system */
-        gradient(ws, x, y, g);
-        for (int j = 0; j < ns; j++)
-            if (ws->sterm[j] < 0) g[ws->sidx[j]] += ws->mu[j];
-        for (int j = 0; j < nz; j++) ws->vq[j] = ws->fix[j] && (j % nb) >= nx ? 0.0 : g[j];
-        for (int i = 0; i < nx; i++) ws->vx0[i] = ws->b[i] - x[i];
-        for (int k = 0; k < N; k++) {
-            const double *AB = ws->AB + (size_t)k * nx * nb, *xk = x + (size_t)k * nb;
-            for (int i = 0; i < nx; i++) {
-                double v = ws->b[nx + k * nx + i] - xk[nb + i];
-                for (int j = 0; j < nb; j++) v += AB[i * nb + j] * xk[j];
-                ws->vc[k * nx + i] = v;
-            }
-        }
-        memset(ws->vfix, 0, sizeof(double) * nz);
-        double *mu0 = ws->mu0;
-        for (int j = 0; j < ns; j++) {
-            mu0[j] = ws->mu[j];
-            double target = ws->sterm[j] >= 0 ? ws->b[nx + N * nx + ws->sterm[j]]
-                                              : (ws->fix[ws->sidx[j]] > 0 ? ws->ub[ws->sidx[j]]
-                                                                          : ws->lb[ws->sidx[j]]);
-            ws->sval[j] = target - x[ws->sidx[j]];
-        }
-        /* the correction (d, dy, dmu) solves the same system with the residuals as data */
+    if (ws->refine && residuals(ws)) {
+        /* one step of iterative refinement: the correction (d, dy, dmu) solves the same
+         * reduced system with the residuals as data */
+        for (int j = 0; j < ns; j++) ws->mu0[j] = ws->mu[j];
         solve_data(ws);
         for (int j = 0; j < nz; j++) x[j] += ws->w[j];
-        double *dy = ws->dy;
-        multipliers(ws, dy);
-        for (int i = 0; i < m; i++) y[i] += dy[i];
-        for (int j = 0; j < ns; j++) ws->mu[j] += mu0[j];
+        multipliers(ws, ws->dy);
+        for (int i = 0; i < m; i++) y[i] += ws->dy[i];
+        for (int j = 0; j < ns; j++) ws->mu[j] += ws->mu0[j];
+        ws->n_refined++;
     }
     for (int j = 0; j < nz; j++)
         if (!isfinite(x[j])) return -1;
     for (int i = 0; i < m; i++)
         if (!isfinite(y[i])) return -1;
     /* KKT check of the active set, as ActiveSetRefiner._step */
-    gradient(ws, x, y, g);
     double scale = 0.0;
     for (int j = 0; j < nz; j++) {
-        ws->ybox[j] = ws->fix[j] ? -g[j] : 0.0;
+        ws->ybox[j] = ws->fix[j] ? -grad_at(ws, x, y, j) : 0.0;
         scale = fmax(scale, fabs(ws->ybox[j]));
     }
     scale += 1.0;

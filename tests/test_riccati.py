@@ -1,0 +1,248 @@
+"""The compiled stage-wise (Riccati) QP path against independent solves, and its fallbacks."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import qpsolvers
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from arm_sqp import Arm, LagrangianArm
+from arm_sqp import riccati as ric
+from arm_sqp.active_set import ActiveSetRefiner
+from arm_sqp.closed_loop import ClosedLoopConfig, run_closed_loop
+from arm_sqp.ocp import make_ocp
+from arm_sqp.qp import make_backend
+from arm_sqp.riccati import RiccatiSolver, stage_layout
+from arm_sqp.robots import load_robot
+from arm_sqp.rti import RTIOptions
+from arm_sqp.sqp import SQPOptions, SQPSolver
+from arm_sqp.transcription import MultipleShooting
+
+pytestmark = pytest.mark.skipif(
+    ric.load_library(4, 2)[0] is None, reason="no C compiler: the stage-wise path is off"
+)
+
+
+def random_stage_qp(model, name: str, N: int, seed: int, indefinite: bool = False):
+    """A random QP in the multiple-shooting pattern of ``name``: SPD stage blocks (one
+    indefinite block if asked), dynamics near the identity, unbounded."""
+    rng = np.random.default_rng(seed)
+    nx = model.nx
+    ends = {}  # the report's start and goal, or mid-range at rest for other arms
+    if nx != 4:
+        mid = np.concatenate(
+            [0.5 * (model.position_lower + model.position_upper), 0 * rng.random(nx // 2)]
+        )
+        ends = {"x0": mid, "x_goal": mid}
+    ocp = make_ocp(name, model, integrator="rk4", N=N, h=0.1, **ends)
+    ms = MultipleShooting(ocp)
+    nx, nu, nb = ms.nx, ms.nu, ms.nb
+    Hs = np.empty((N, nb, nb))
+    for k in range(N):
+        M = rng.standard_normal((nb, nb))
+        Hs[k] = M @ M.T + 0.1 * np.eye(nb)
+    if indefinite:
+        Hs[N // 2, nx:, nx:] = -50.0 * np.eye(nu)
+    M = rng.standard_normal((nx, nx))
+    Px = ms.hessian_values(Hs, M @ M.T + 0.1 * np.eye(nx))
+    ms._write_jac(
+        np.eye(nx) + 0.1 * rng.standard_normal((N, nx, nx)),
+        0.3 * rng.standard_normal((N, nx, nu)),
+        None,
+    )
+    P, A = ms.P.copy(), ms.A.copy()
+    P.data, A.data = Px, ms._A_vals[ms._A_perm].copy()
+    q, b = rng.standard_normal(ms.nz), rng.standard_normal(ms.neq)
+    lb, ub = np.full(ms.nz, -np.inf), np.full(ms.nz, np.inf)
+    return ms, P, q, A, b, lb, ub
+
+
+def box_from(ms, x, frac: float):
+    """A box that cuts the largest ``1 - frac`` of ``|x|`` (x_0 left free)."""
+    box = np.quantile(np.abs(x[ms.nx :]), frac)
+    lb, ub = np.full(ms.nz, -box), np.full(ms.nz, box)
+    lb[ms.ix[0]], ub[ms.ix[0]] = -np.inf, np.inf
+    return lb, ub
+
+
+def kkt_solve(P, q, A, b, fixed: np.ndarray, value: np.ndarray):
+    """Sparse LU of the KKT system with the ``fixed`` variables at ``value`` (independent of
+    both the Riccati and the band LU)."""
+    n, m = P.shape[0], A.shape[0]
+    Pf = (P + sp.triu(P, 1).T).tocsc()
+    free = ~fixed
+    E = sp.identity(n, format="csr")[np.flatnonzero(fixed)]
+    K = sp.bmat([[Pf, A.T, E.T], [A, None, None], [E, None, None]], format="csc")
+    sol = spla.spsolve(K, np.concatenate([-q, b, value[fixed]]))
+    x, y_eq, mu = sol[:n], sol[n : n + m], sol[n + m :]
+    y_box = np.zeros(n)
+    y_box[fixed] = mu
+    assert np.all(free | fixed)
+    return x, y_eq, y_box
+
+
+def solver_for(ms, P, A, **kw) -> RiccatiSolver:
+    layout, why = stage_layout(ms)
+    solver, why = RiccatiSolver.create(P, A, layout, **kw)
+    assert solver is not None, why
+    return solver
+
+
+def close(a, b, tol=1e-10) -> bool:
+    return float(np.max(np.abs(a - b))) <= tol * (1.0 + float(np.max(np.abs(b))))
+
+
+@pytest.mark.parametrize("name", ["terminal-penalty", "terminal-constraint"])
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_riccati_equals_the_sparse_kkt_solve_without_bounds(name, seed) -> None:
+    ms, P, q, A, b, lb, ub = random_stage_qp(LagrangianArm.exact(), name, 25, seed)
+    solver = solver_for(ms, P, A)
+    x, y_eq, y_box, steps = solver.refine(P.data, q, A.data, b, lb, ub, np.zeros(ms.nz), 0 * q)
+    xr, yr, _ = kkt_solve(P, q, A, b, np.zeros(ms.nz, bool), np.zeros(ms.nz))
+    assert steps == 1 and not np.any(y_box)
+    assert close(x, xr) and close(y_eq, yr)
+
+
+@pytest.mark.parametrize("name", ["terminal-penalty", "terminal-constraint"])
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+def test_riccati_with_active_bounds_equals_kkt_band_lu_and_clarabel(name, seed) -> None:
+    ms, P, q, A, b, lb, ub = random_stage_qp(LagrangianArm.exact(), name, 25, seed)
+    solver = solver_for(ms, P, A, max_steps=60)
+    x_free = solver.refine(P.data, q, A.data, b, lb, ub, np.zeros(ms.nz), 0 * q)[0]
+    lb, ub = box_from(ms, x_free, 0.95)
+    out = solver.refine(P.data, q, A.data, b, lb, ub, np.zeros(ms.nz), 0 * q)
+    assert out is not None, solver.last_failure
+    x, y_eq, y_box, steps = out
+    fixed = y_box != 0
+    n_states = int(np.count_nonzero(fixed[ms.ix[1:]]))
+    n_inputs = int(np.count_nonzero(fixed[ms.iu]))
+    assert n_states > 0 and n_inputs > 0  # both kinds of bound are active
+    # the sparse KKT solve on the same active set
+    xr, yr, ybr = kkt_solve(P, q, A, b, fixed, np.where(y_box > 0, ub, lb))
+    assert close(x, xr) and close(y_eq, yr) and close(y_box, ybr)
+    # the band LU takes the same corrections to the same point
+    band = ActiveSetRefiner(P, A, max_steps=60)
+    xb, yb, ybb, steps_b = band.refine(P.data, q, A.data, b, lb, ub, np.zeros(ms.nz), 0 * q)
+    assert steps == steps_b and close(x, xb) and close(y_box, ybb)
+    # an independent QP solver (interior point) finds the same minimiser
+    Pf = (P + sp.triu(P, 1).T).tocsc()
+    ref = qpsolvers.solve_problem(
+        qpsolvers.Problem(Pf, q, A=A, b=b, lb=lb, ub=ub),
+        solver="clarabel",
+        tol_gap_abs=1e-12,
+        tol_gap_rel=1e-12,
+        tol_feas=1e-12,
+    )
+    assert ref.found and close(x, ref.x, 1e-7)
+
+
+def test_riccati_for_a_seven_dof_arm() -> None:
+    """The kernel is compiled per (nx, nu): the panda's 14 states and 7 inputs."""
+    ms, P, q, A, b, lb, ub = random_stage_qp(load_robot("panda"), "terminal-penalty", 10, 4)
+    solver = solver_for(ms, P, A, max_steps=60)
+    x_free = solver.refine(P.data, q, A.data, b, lb, ub, np.zeros(ms.nz), 0 * q)[0]
+    xr, yr, _ = kkt_solve(P, q, A, b, np.zeros(ms.nz, bool), np.zeros(ms.nz))
+    assert close(x_free, xr)
+    lb, ub = box_from(ms, x_free, 0.97)
+    x, y_eq, y_box, _ = solver.refine(P.data, q, A.data, b, lb, ub, np.zeros(ms.nz), 0 * q)
+    fixed = y_box != 0
+    xr, yr, ybr = kkt_solve(P, q, A, b, fixed, np.where(y_box > 0, ub, lb))
+    assert fixed.any() and close(x, xr) and close(y_eq, yr) and close(y_box, ybr)
+
+
+def test_repeated_prepared_solves_agree() -> None:
+    ms, P, q, A, b, lb, ub = random_stage_qp(LagrangianArm.exact(), "terminal-penalty", 25, 5)
+    solver = solver_for(ms, P, A)
+    x0 = solver.refine(P.data, q, A.data, b, lb, ub, np.zeros(ms.nz), 0 * q)[0]
+    lb, ub = box_from(ms, x0, 0.97)
+    x, _, y_box, _ = solver.refine(P.data, q, A.data, b, lb, ub, np.zeros(ms.nz), 0 * q)
+    outs = []
+    for _ in range(3):
+        assert solver.prepare(P.data, A.data, x, y_box, lb, ub)
+        outs.append(solver.solve_prepared(q, b, lb, ub))
+    assert all(o[3] == 1 for o in outs)  # the prepared active set is right: one solve
+    assert all(np.array_equal(o[0], outs[0][0]) for o in outs)
+
+
+def test_indefinite_stage_falls_back_to_the_band_lu_with_a_reason() -> None:
+    ms, P, q, A, b, lb, ub = random_stage_qp(
+        LagrangianArm.exact(), "terminal-penalty", 25, 6, indefinite=True
+    )
+    backend = make_backend("osqp")
+    backend.setup(P, q, A, b, lb, ub, stages=stage_layout(ms)[0])
+    assert backend.polish_with(P.data, q, np.zeros(ms.nz), 0 * q) is not None
+    res = backend.solve(np.zeros(ms.nz), np.zeros(ms.neq), np.zeros(ms.nz))
+    assert res.path == "band-lu"
+    assert "not positive definite" in res.fallback_reason
+    xr, _, _ = kkt_solve(P, q, A, b, np.zeros(ms.nz, bool), np.zeros(ms.nz))
+    assert close(res.x, xr)
+
+
+def test_sqp_on_the_stage_path_equals_the_general_path() -> None:
+    """OCP (16), RK4, N = 60 on the Pinocchio arm: same iterates, and every QP solved on the
+    stage-wise path says so."""
+    ocp = make_ocp("terminal-penalty", Arm.from_urdf(), integrator="rk4", N=60, h=0.05)
+    paths = []
+    fast = SQPSolver(ocp, SQPOptions())
+    solve = fast.backend.solve
+
+    def spy(*a, **k):
+        res = solve(*a, **k)
+        paths.append((res.path, res.fallback_reason))
+        return res
+
+    fast.backend.solve = spy
+    res = fast.solve()
+    ref = SQPSolver(ocp, SQPOptions(qp_settings={"stage_path": False})).solve()
+    assert res.converged and ref.converged and res.iterations == ref.iterations
+    assert close(res.z, ref.z, 1e-8) and abs(res.objective - ref.objective) < 1e-8 * ref.objective
+    # every QP was finished by the Riccati; where ADMM had to run first, the result says why
+    assert all(p.endswith("riccati") and (p == "riccati") == (not why) for p, why in paths)
+    assert sum(p == "riccati" for p, _ in paths) >= len(paths) - 1
+
+
+def test_free_time_stays_on_the_general_path_and_says_why() -> None:
+    ocp = make_ocp("min-time", LagrangianArm.exact(), integrator="heun", N=20)
+    solver = SQPSolver(ocp, SQPOptions(max_iter=2))
+    seen = []
+    solve = solver.backend.solve
+    solver.backend.solve = lambda *a, **k: seen.append(solve(*a, **k)) or seen[-1]
+    solver.solve()
+    assert seen and all("free final time" in r.fallback_reason for r in seen)
+    assert all(not r.path.endswith("riccati") for r in seen)
+
+
+def test_rti_inputs_equal_across_paths_on_the_nominal_loop() -> None:
+    """The report's nominal loop (Pinocchio arm, N = 60, dt = 0.1 s): the compiled Riccati
+    feedback gives the inputs of the band-LU path to 1e-8, and every sample used it."""
+    arm = Arm.from_urdf()
+    runs = {}
+    for stage in (True, False):
+        cfg = ClosedLoopConfig(rti=RTIOptions(qp_settings={"stage_path": stage}))
+        runs[stage] = run_closed_loop(cfg, arm)
+    fast, ref = runs[True], runs[False]
+    assert fast.converged and ref.converged and fast.steps == ref.steps
+    assert np.max(np.abs(fast.U - ref.U)) < 1e-8
+    assert not any(fast.fallback)
+
+
+def test_no_compiler_falls_back_and_says_why(monkeypatch, tmp_path) -> None:
+    monkeypatch.setenv("CC", str(tmp_path / "no-such-cc"))
+    monkeypatch.setenv("ARM_SQP_CACHE", str(tmp_path / "cache"))
+    monkeypatch.setattr(ric, "_LIBS", {})
+    monkeypatch.setattr(ric, "_LIB_ERROR", "")
+    monkeypatch.setattr(ric, "_WARNED", set())
+    ms, P, q, A, b, lb, ub = random_stage_qp(LagrangianArm.exact(), "terminal-penalty", 10, 7)
+    backend = make_backend("osqp")
+    with pytest.warns(RuntimeWarning, match="no-such-cc") as caught:
+        backend.setup(P, q, A, b, lb, ub, stages=stage_layout(ms)[0])
+        make_backend("osqp").setup(P, q, A, b, lb, ub, stages=stage_layout(ms)[0])
+    assert len([w for w in caught if "no-such-cc" in str(w.message)]) == 1  # said once
+    res = backend.solve(np.zeros(ms.nz), np.zeros(ms.neq), np.zeros(ms.nz))
+    assert res.status == "solved" and res.path == "band-lu"
+    assert "no compiled stage-wise QP path" in res.fallback_reason
+    assert "no-such-cc" in res.fallback_reason
+    xr, _, _ = kkt_solve(P, q, A, b, np.zeros(ms.nz, bool), np.zeros(ms.nz))
+    assert close(res.x, xr)

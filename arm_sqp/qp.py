@@ -239,6 +239,30 @@ class QPBackend(ABC):
         self._prepared_ok, self._prepared_by = bool(ok), how
         return self._prepared_ok
 
+    @property
+    def has_stage_path(self) -> bool:
+        """Whether the compiled stage-wise path is set up for the loaded pattern."""
+        return self._stage is not None
+
+    def prepare_dynamics(self, z, F, Fx, Fu, D, y_box) -> bool:
+        """RTI preparation on the stage-wise path in one compiled call: the dynamics values
+        (``A``, continuity rows of ``b_eq``) from the sensitivities at the unscaled iterate
+        ``z``, written into this backend's arrays, then the factorisation for the active set
+        predicted by ``(z / D, y_box * D)``.  ``P`` and ``q`` stay as loaded (see
+        :meth:`arm_sqp.subproblem.Subproblem.prepare_gauss_newton`).  Needs
+        :attr:`has_stage_path`; returns whether the factorisation succeeded (if not, the next
+        :meth:`solve` takes the general path on the same, updated, data)."""
+        st = self._stage
+        ok = st.prepare_dynamics(
+            self.P.data, self.q, self.A_eq.data, self.b_eq, self.lb, self.ub,
+            z, F, Fx, Fu, D, y_box,
+        )  # fmt: skip
+        if not ok:
+            self._why = st.last_failure
+        self._update(False, True, False, True)
+        self._prepared_ok, self._prepared_by = ok, "riccati"
+        return ok
+
     def solve_prepared(self) -> QPResult | None:
         """Solve with the factorisation of :meth:`prepare_active_set` (after only ``q``,
         ``b_eq`` or the box changed), or ``None`` when there is none or its active set was

@@ -102,6 +102,8 @@ def load_library(nx: int, nu: int) -> tuple[ctypes.CDLL | None, str]:
                 fn.argtypes, fn.restype = [ctypes.c_void_p], ctypes.c_int
             lib.rc_guess.argtypes = [ctypes.c_void_p] * 3
             lib.rc_guess.restype = None
+            lib.rc_prepare_dynamics.argtypes = [ctypes.c_void_p] * 7
+            lib.rc_prepare_dynamics.restype = ctypes.c_int
             _LIBS[key] = lib
     if key not in _LIBS:
         warn_once(_LIB_ERROR + "; the band-LU polish and the general QP path are used")
@@ -244,7 +246,9 @@ class RiccatiSolver:
         return True
 
     def _factor(self) -> bool:
-        rc = self.lib.rc_factor(self._ref)
+        return self._factored_as(self.lib.rc_factor(self._ref))
+
+    def _factored_as(self, rc: int) -> bool:
         self._factored = rc == 0
         if rc > 0:
             self.last_failure = f"stage {rc - 1}: reduced input Hessian not positive definite"
@@ -289,6 +293,28 @@ class RiccatiSolver:
             return False
         self._guess(x, y_box)
         return self._factor()
+
+    def prepare_dynamics(self, P_data, q, A_data, b, lb, ub, z, F, Fx, Fu, D, y_box) -> bool:
+        """The RTI preparation in one compiled call (``rc_prepare_dynamics``).
+
+        From the sensitivities ``F (N, nx)``, ``Fx (N, nx, nx)``, ``Fu (N, nx, nu)`` at the
+        unscaled iterate ``z``, it writes the dynamics values of the QP *into* ``A_data`` and
+        the continuity rows of ``b`` (the backend's own arrays: both paths then see them),
+        guesses the active set from ``(z / D, y_box * D)`` and factorises.  ``P_data`` and
+        ``q`` must already hold the subproblem's (constant Gauss-Newton) values.  All arrays
+        are float64 and C-contiguous.  Returns whether the factorisation succeeded.
+        """
+        for name, val in (("Pd", P_data), ("q", q), ("Ad", A_data), ("b", b)):
+            self._bind(name, val)
+            if self._bound.get(name) is not val:
+                raise ValueError(f"{name} must be a C-contiguous float64 array written in place")
+        self._bind("lb", lb)
+        self._bind("ub", ub)
+        rc = self.lib.rc_prepare_dynamics(
+            self._ref, z.ctypes.data, F.ctypes.data, Fx.ctypes.data, Fu.ctypes.data,
+            D.ctypes.data, y_box.ctypes.data,
+        )  # fmt: skip
+        return self._factored_as(rc)
 
     def solve_prepared(self, q, b, lb, ub):
         """Solve with the prepared factorisation (corrected if needed), or ``None``."""

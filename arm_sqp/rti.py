@@ -161,14 +161,17 @@ class RTIController:
         """Linearise at the current (shifted) guess and load the QP; returns its time [s]."""
         t0 = time.perf_counter()
         sub = self.subproblem
-        lin = self.ms.linearize(self.z)
-        # Gauss-Newton Hessian: assumed constant (the objective's own 2Q, 2R, 2P), so it is
-        # pushed once and the factorisation below only sees new dynamics blocks
-        sub.load(self.z, lin)
         # factorise for the active set of the shifted plan: the feedback then usually needs
-        # one back-substitution (the QP only changes in the initial-state rows)
-        sub.prepare(self.z, self.y_box)
-        self._lin = lin
+        # one back-substitution (the QP only changes in the initial-state rows).  Gauss-Newton
+        # Hessian, assumed constant (the objective's own 2Q, 2R, 2P): pushed once, after
+        # which one sensitivity call and one compiled call refresh and factorise the QP
+        if sub.gauss_newton_hot_path:
+            sub.prepare_gauss_newton(self.z, self.y_box)
+        else:
+            lin = self.ms.linearize(self.z)
+            sub.load(self.z, lin)
+            sub.prepare(self.z, self.y_box)
+            self._lin = lin
         self.prepare_s = time.perf_counter() - t0
         return self.prepare_s
 

@@ -56,6 +56,7 @@ class Subproblem:
         self._gn_loaded = False
         self._b_eq: np.ndarray | None = None
         self._nx = ms.nx
+        self._hot: dict | None = None
 
     # -- assembly ---------------------------------------------------------------------------
     def values(self, z: np.ndarray, lin: Linearization, H=None, hessian: bool = True):
@@ -112,6 +113,52 @@ class Subproblem:
         self.ms.set_initial_state(x)
         self.backend.update_rows(slice(0, self._nx), x)
 
+    # -- the RTI hot path -------------------------------------------------------------------
+    @property
+    def gauss_newton_hot_path(self) -> bool:
+        """Whether :meth:`prepare_gauss_newton` can run: the Gauss-Newton subproblem is loaded
+        and the backend has the compiled stage-wise path."""
+        return self._gn_loaded and self.backend.has_stage_path
+
+    def prepare_gauss_newton(self, z: np.ndarray, y_box: np.ndarray) -> bool:
+        """Linearise at ``z`` and factorise, for the Gauss-Newton subproblem: one batched
+        sensitivity call into preallocated arrays and one compiled call
+        (:meth:`arm_sqp.qp.QPBackend.prepare_dynamics`).
+
+        What it relies on (both hold for the least-squares OCPs (12) and (16) with fixed
+        final time, and :attr:`gauss_newton_hot_path` checks that this subproblem was last
+        loaded with the Gauss-Newton Hessian):
+
+        * the Gauss-Newton Hessian is **constant** (the objective's own ``2Q, 2R, 2P``), so
+          ``P`` stays as loaded;
+        * the objective is exactly quadratic with that Hessian, so the QP gradient
+          ``D (grad f(z) - H z)`` does not depend on ``z`` either and ``q`` stays as loaded;
+        * only the dynamics change: ``A`` and the continuity rows of ``b_eq``, computed in C
+          from the sensitivities exactly as :meth:`values` computes them.
+
+        Returns whether the factorisation succeeded (else :meth:`solve` takes the general
+        path on the updated data).
+        """
+        ms = self.ms
+        if self._hot is None:
+            N, nx, nu = ms.N, ms.nx, ms.nu
+            self._hot = dict(
+                X=np.empty((N, nx)),
+                U=np.empty((N, nu)),
+                h=ms.interval_lengths(z),
+                out=(np.empty((N, nx)), np.empty((N, nx, nx)), np.empty((N, nx, nu)),
+                     np.empty((N, nx))),
+                ix=ms.ix[:-1].copy(), iu=ms.iu.copy(),
+            )  # fmt: skip
+        hot = self._hot
+        z = np.ascontiguousarray(z, dtype=float)
+        X, U = hot["X"], hot["U"]
+        np.take(z, hot["ix"], out=X)
+        np.take(z, hot["iu"], out=U)
+        F, Fx, Fu, _ = _sensitivities(ms, X, U, hot["h"], hot["out"])
+        y_box = np.ascontiguousarray(y_box, dtype=float)
+        return self.backend.prepare_dynamics(z, F, Fx, Fu, self.D, y_box)
+
     # -- solving ----------------------------------------------------------------------------
     def prepare(self, z: np.ndarray, y_box: np.ndarray) -> bool:
         """Factorise for the active set predicted by ``(z, y_box)`` (unscaled) ahead of the
@@ -131,3 +178,11 @@ class Subproblem:
             if qp.x is None or not np.all(np.isfinite(qp.x)):
                 return qp, None, None, None
         return qp, qp.x * D, qp.y_eq, qp.y_box / D
+
+
+def _sensitivities(ms: MultipleShooting, X, U, h, out):
+    """``(F, Fx, Fu, Fh)`` of all intervals, written into ``out``."""
+    F, Fx, Fu, Fh = ms.integrator._step_sens(ms.model, X, U, h)
+    for dst, src in zip(out, (F, Fx, Fu, Fh), strict=True):
+        np.copyto(dst, src)
+    return out

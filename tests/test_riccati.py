@@ -246,3 +246,29 @@ def test_no_compiler_falls_back_and_says_why(monkeypatch, tmp_path) -> None:
     assert "no-such-cc" in res.fallback_reason
     xr, _, _ = kkt_solve(P, q, A, b, np.zeros(ms.nz, bool), np.zeros(ms.nz))
     assert close(res.x, xr)
+
+
+def test_rti_hot_path_loads_the_same_qp_as_the_general_assembly() -> None:
+    """The one-call preparation writes the A values and right-hand sides that
+    Subproblem.values computes, and factorises for the same active set."""
+    cfg = ClosedLoopConfig()
+    from arm_sqp.closed_loop import controller_ocp
+    from arm_sqp.rti import RTIController
+
+    ctrl = RTIController(controller_ocp(cfg, Arm.from_urdf()), RTIOptions())
+    ctrl.initialize(np.asarray(cfg.x0))
+    ctrl.feedback(np.asarray(cfg.x0))
+    ctrl.shift()
+    sub, backend = ctrl.subproblem, ctrl.subproblem.backend
+    assert sub.gauss_newton_hot_path
+    z, y_box = ctrl.z.copy(), ctrl.y_box.copy()
+    assert sub.prepare_gauss_newton(z, y_box)
+    A_hot, b_hot, q_hot = backend.A_eq.data.copy(), backend.b_eq.copy(), backend.q.copy()
+    x_hot = backend.solve_prepared().x
+    sub.load(z, ctrl.ms.linearize(z))
+    assert sub.prepare(z, y_box)
+    assert close(A_hot, backend.A_eq.data, 1e-14)
+    nx = ctrl.ms.nx
+    assert close(b_hot[nx:], backend.b_eq[nx:], 1e-12)
+    assert close(q_hot, backend.q, 1e-12)  # the Gauss-Newton gradient is constant
+    assert close(x_hot, backend.solve_prepared().x, 1e-10)

@@ -289,13 +289,20 @@ static void lu_solve(const double *a, int n, const int *piv, double *r) {
     }
 }
 
+static int factor_loaded(ws_t *ws);
+
 /* 0 ok; 1 + k: stage k not positive definite; -1: Schur complement singular; -2: too many
  * stage-crossing constraints for the workspace; -3: a bound on x_0 is fixed */
 int rc_factor(ws_t *ws) {
+    gather(ws);
+    return factor_loaded(ws);
+}
+
+/* the factorisation of the stage data already in H, AB (same return codes as rc_factor) */
+static int factor_loaded(ws_t *ws) {
     int N = ws->N, nx = WS_NX, nb = NB, nz = ws->nz;
     for (int i = 0; i < nx; i++)
         if (ws->fix[i]) return -3; /* x_0 is pinned by its equality rows */
-    gather(ws);
     int rc = riccati_matrices(ws);
     if (rc) return rc;
     /* stage-crossing constraints: fixed states of nodes 1..N, then the terminal rows */
@@ -513,4 +520,47 @@ void rc_guess(ws_t *ws, const double *x, const double *yb) {
         int lo = !up && v < ws->lb[j] + tol && isfinite(ws->lb[j]);
         ws->fix[j] = up ? 1 : (lo ? -1 : 0);
     }
+}
+
+/* The RTI preparation in one call.  From the sensitivities at the (unscaled) iterate z --
+ * F (N, nx) end states, Fx (N, nx, nx), Fu (N, nx, nu) -- write the dynamics rows of the loaded
+ * QP in place (A values -Fx and -Fu D_u in the sparse layout, right-hand sides
+ * c_k = F_k - Fx_k x_k - Fu_k u_k, exactly what arm_sqp.subproblem.Subproblem.values gives),
+ * guess the active set from (z / D, yb * D) and factorise.  Same return codes as rc_factor. */
+int rc_prepare_dynamics(ws_t *ws, const double *z, const double *F, const double *Fx,
+                        const double *Fu, const double *D, const double *yb) {
+    int N = ws->N, nx = WS_NX, nu = WS_NU, nb = NB, nz = ws->nz;
+    for (int k = 0; k < N; k++) {
+        double *AB = ws->AB + (size_t)k * nx * nb;
+        const double *zk = z + (size_t)k * nb, *fx = Fx + (size_t)k * nx * nx;
+        const double *fu = Fu + (size_t)k * nx * nu, *Du = D + (size_t)k * nb + nx;
+        for (int i = 0; i < nx; i++) {
+            double c = F[k * nx + i];
+            for (int j = 0; j < nx; j++) {
+                AB[i * nb + j] = fx[i * nx + j];
+                c -= fx[i * nx + j] * zk[j];
+            }
+            for (int j = 0; j < nu; j++) {
+                AB[i * nb + nx + j] = fu[i * nu + j] * Du[j];
+                c -= fu[i * nu + j] * zk[nx + j];
+            }
+            ws->b[nx + k * nx + i] = c;
+        }
+    }
+    for (int i = 0; i < ws->nA; i++)
+        if (ws->amap[i] >= 0) ws->Ad[i] = -ws->AB[ws->amap[i]];
+    /* the stage Hessians (constant Gauss-Newton blocks, already loaded) */
+    memset(ws->H, 0, sizeof(double) * ((size_t)N * nb * nb + (size_t)nx * nx));
+    for (int i = 0; i < ws->nP; i++) {
+        ws->H[ws->pmap1[i]] = ws->Pd[i];
+        if (ws->pmap2[i] >= 0) ws->H[ws->pmap2[i]] = ws->Pd[i];
+    }
+    double tol = ws->tol;
+    for (int j = 0; j < nz; j++) {
+        double v = z[j] / D[j] + yb[j] * D[j];
+        int up = v > ws->ub[j] - tol && isfinite(ws->ub[j]);
+        int lo = !up && v < ws->lb[j] + tol && isfinite(ws->lb[j]);
+        ws->fix[j] = up ? 1 : (lo ? -1 : 0);
+    }
+    return factor_loaded(ws);
 }

@@ -123,14 +123,23 @@ class QPBackend(ABC):
         solver at all (0: always run the solver).
     stage_path : bool
         Use the compiled stage-wise (Riccati) polish when :meth:`setup` gets a stage layout.
+    stage_polish_steps : int
+        Active-set corrections tried from the warm start on the stage-wise path.
     """
 
     name = "abstract"
 
-    def __init__(self, refine: bool = True, warm_polish_steps: int = 6, stage_path=True) -> None:
+    def __init__(
+        self,
+        refine: bool = True,
+        warm_polish_steps: int = 6,
+        stage_path: bool = True,
+        stage_polish_steps: int = 40,
+    ) -> None:
         self.refine = refine
         self.warm_polish_steps = warm_polish_steps if refine else 0
         self.stage_path = bool(stage_path)
+        self.stage_polish_steps = int(stage_polish_steps)
 
     def setup(
         self,
@@ -206,23 +215,31 @@ class QPBackend(ABC):
         out = call(self._refiner)
         return out, ("band-lu" if out is not None else "")
 
-    def _polish(self, x, y_box, max_steps: int | None = None):
+    def _polish(self, x, y_box, max_steps: int | None = None, stage_steps: int | None = None):
         """``(x, y_eq, y_box, steps)`` exact on the active set suggested by ``(x, y_box)`` and
-        the polish that found it, or ``(None, "")``."""
+        the polish that found it, or ``(None, "")``.  ``stage_steps`` corrections (default
+        ``max_steps``) on the Riccati path, ``max_steps`` on the band LU."""
         if self._refiner is None or x is None:
             return None, ""
         args = (self.P.data, self.q, self.A_eq.data, self.b_eq, self.lb, self.ub, x, y_box)
-        return self._either(lambda r: r.refine(*args, max_steps))
+        stage_steps = stage_steps or max_steps
+        return self._either(
+            lambda r: r.refine(*args, stage_steps if r is self._stage else max_steps)
+        )
 
     def _warm_polish(self, x0, y_box0, t0: float) -> QPResult | None:
         """Try the warm start's active set first: in SQP the active set of one subproblem is
-        mostly that of the last, and a successful polish is the exact QP solution."""
+        mostly that of the last, and a successful polish is the exact QP solution.  A Riccati
+        correction costs tens of microseconds, so the stage-wise path tries up to
+        ``stage_polish_steps`` of them (a band-LU one costs about as much as 20 ADMM
+        iterations, hence only ``warm_polish_steps``)."""
         if self._refiner is None or self.warm_polish_steps < 1:
             return None
         if x0 is None or y_box0 is None:
             self._why = self._why or "no warm start to take an active set from"
             return None
-        out, how = self._polish(x0, y_box0, self.warm_polish_steps)
+        steps = self.warm_polish_steps
+        out, how = self._polish(x0, y_box0, steps, max(steps, self.stage_polish_steps))
         return _polished(out, t0, "warm_polish", how, self._reason(how))
 
     def _reason(self, how: str) -> str:
@@ -347,9 +364,10 @@ class OSQPBackend(QPBackend):
         refine: bool = True,
         warm_polish_steps: int = 6,
         stage_path: bool = True,
+        stage_polish_steps: int = 40,
         **settings,
     ) -> None:
-        super().__init__(refine, warm_polish_steps, stage_path)
+        super().__init__(refine, warm_polish_steps, stage_path, stage_polish_steps)
         self.max_iter, self.first_chunk = max_iter, first_chunk
         self.settings = dict(
             eps_abs=eps_abs,
@@ -524,11 +542,12 @@ class QpsolversBackend(QPBackend):
         refine: bool = True,
         warm_polish_steps: int = 6,
         stage_path: bool = True,
+        stage_polish_steps: int = 40,
         **settings,
     ) -> None:
         import qpsolvers
 
-        super().__init__(refine, warm_polish_steps, stage_path)
+        super().__init__(refine, warm_polish_steps, stage_path, stage_polish_steps)
         if solver not in qpsolvers.available_solvers:
             raise SolverError(
                 f"QP solver {solver!r} is not installed; available here: "

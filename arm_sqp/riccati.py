@@ -196,6 +196,7 @@ class RiccatiSolver:
         self._ws, self._ref = ws, ctypes.byref(ws)
         self._factored = False
         self._bound: dict[str, np.ndarray] = {}
+        self._pointers: dict[int, tuple[np.ndarray, int]] = {}
         self.last_failure = ""
 
     @classmethod
@@ -310,11 +311,25 @@ class RiccatiSolver:
                 raise ValueError(f"{name} must be a C-contiguous float64 array written in place")
         self._bind("lb", lb)
         self._bind("ub", ub)
+        ptr = self._pointer
         rc = self.lib.rc_prepare_dynamics(
-            self._ref, z.ctypes.data, F.ctypes.data, Fx.ctypes.data, Fu.ctypes.data,
-            D.ctypes.data, y_box.ctypes.data,
-        )  # fmt: skip
+            self._ref, ptr(z), ptr(F), ptr(Fx), ptr(Fu), ptr(D), ptr(y_box)
+        )
         return self._factored_as(rc)
+
+    def _pointer(self, arr: np.ndarray) -> int:
+        """Data address of a float64 C array (cached for reused buffers: ``.ctypes.data``
+        costs microseconds, more than the kernel's stage loop)."""
+        hit = self._pointers.get(id(arr))
+        if hit is not None and hit[0] is arr:
+            return hit[1]
+        if arr.dtype != np.float64 or not arr.flags.c_contiguous:
+            raise ValueError("the RTI preparation needs C-contiguous float64 arrays")
+        if len(self._pointers) > 64:
+            self._pointers.clear()
+        ptr = arr.ctypes.data
+        self._pointers[id(arr)] = (arr, ptr)
+        return ptr
 
     def solve_prepared(self, q, b, lb, ub):
         """Solve with the prepared factorisation (corrected if needed), or ``None``."""

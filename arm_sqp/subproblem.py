@@ -141,23 +141,23 @@ class Subproblem:
         """
         ms = self.ms
         if self._hot is None:
-            N, nx, nu = ms.N, ms.nx, ms.nu
+            N, nx, nu, nb = ms.N, ms.nx, ms.nu, ms.nb
+            zb, yb = np.empty(ms.nz), np.empty(ms.nz)
+            stages = zb[: N * nb].reshape(N, nb)
             self._hot = dict(
-                X=np.empty((N, nx)),
-                U=np.empty((N, nu)),
-                h=ms.interval_lengths(z),
+                z=zb, y_box=yb, X=stages[:, :nx], U=stages[:, nx:], h=ms.interval_lengths(z),
+                Xc=np.empty((N, nx)), Uc=np.empty((N, nu)),
                 out=(np.empty((N, nx)), np.empty((N, nx, nx)), np.empty((N, nx, nu)),
                      np.empty((N, nx))),
-                ix=ms.ix[:-1].copy(), iu=ms.iu.copy(),
             )  # fmt: skip
         hot = self._hot
-        z = np.ascontiguousarray(z, dtype=float)
-        X, U = hot["X"], hot["U"]
-        np.take(z, hot["ix"], out=X)
-        np.take(z, hot["iu"], out=U)
+        np.copyto(hot["z"], z)  # preallocated: the kernel reads and writes fixed buffers
+        np.copyto(hot["y_box"], y_box)
+        X, U = hot["Xc"], hot["Uc"]
+        np.copyto(X, hot["X"])
+        np.copyto(U, hot["U"])
         F, Fx, Fu, _ = _sensitivities(ms, X, U, hot["h"], hot["out"])
-        y_box = np.ascontiguousarray(y_box, dtype=float)
-        return self.backend.prepare_dynamics(z, F, Fx, Fu, self.D, y_box)
+        return self.backend.prepare_dynamics(hot["z"], F, Fx, Fu, self.D, hot["y_box"])
 
     # -- solving ----------------------------------------------------------------------------
     def prepare(self, z: np.ndarray, y_box: np.ndarray) -> bool:

@@ -40,17 +40,22 @@ from __future__ import annotations
 
 import time
 import warnings
-from abc import ABC, abstractmethod
-from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.sparse as sp
 
-from .active_set import ActiveSetRefiner
 from .errors import SolverError
-from .riccati import RiccatiSolver, StageLayout
+from .qp_base import QP_STATUSES, QPBackend, QPResult
 
-QP_STATUSES = ("solved", "inaccurate", "infeasible", "max_iter", "failed")
+__all__ = [
+    "QP_STATUSES",
+    "OSQPBackend",
+    "QPBackend",
+    "QPResult",
+    "QpsolversBackend",
+    "available_backends",
+    "make_backend",
+]
 
 _OSQP_STATUS = {1: "solved", 2: "inaccurate", 3: "infeasible", 4: "infeasible", 7: "max_iter"}
 
@@ -61,277 +66,6 @@ _QPSOLVERS_DEFAULTS = {
     "clarabel": dict(tol_gap_abs=1e-10, tol_gap_rel=1e-10, tol_feas=1e-10),
     "osqp": dict(eps_abs=1e-9, eps_rel=1e-9, max_iter=100000, polishing=True),
 }
-
-
-@dataclass
-class QPResult:
-    """How one QP solve ended.
-
-    Attributes
-    ----------
-    status : str
-        One of ``solved``, ``inaccurate``, ``infeasible``, ``max_iter``, ``failed``.
-    x, y_eq, y_box : arrays
-        Primal solution and multipliers (``None`` when the backend returned none).
-    iterations : int
-        Backend iterations (ADMM or interior-point), 0 when the backend does not say.
-    solve_time_s : float
-        Wall time of the solve, polishing included [s].
-    info : dict
-        Backend details (``refined``: polished to an exact KKT point).
-    path : str
-        What solved it: ``"riccati"`` (the stage-wise path alone), ``"band-lu"`` (the band-LU
-        polish alone), or the backend's name with the polish that finished its iterate
-        (``"osqp+riccati"``, ``"piqp+band-lu"``, plain ``"osqp"``).
-    fallback_reason : str
-        Why the stage-wise path did not solve it alone (``""`` when it did).
-    """
-
-    status: str
-    x: np.ndarray | None
-    y_eq: np.ndarray | None
-    y_box: np.ndarray | None
-    iterations: int = 0
-    solve_time_s: float = 0.0
-    info: dict = field(default_factory=dict)
-    path: str = ""
-    fallback_reason: str = ""
-
-    @property
-    def ok(self) -> bool:
-        return self.status == "solved" and self.x is not None and bool(np.all(np.isfinite(self.x)))
-
-
-def _polished(out, t0: float, how: str, path: str, reason: str) -> QPResult | None:
-    """The result of a polish that settled without the solver (``None`` passes through)."""
-    if out is None:
-        return None
-    x, y_eq, y_box, steps = out
-    info = {how: True, "refined": True, "active_set_steps": steps}
-    return QPResult("solved", x, y_eq, y_box, 0, time.perf_counter() - t0, info, path, reason)
-
-
-class QPBackend(ABC):
-    """A QP solver kept alive across solves with a fixed sparsity pattern.
-
-    Parameters
-    ----------
-    refine : bool
-        Polish every solution on its active set (exact KKT solve).
-    warm_polish_steps : int
-        Active-set corrections tried from the warm start's active set before running the
-        solver at all (0: always run the solver).
-    stage_path : bool
-        Use the compiled stage-wise (Riccati) polish when :meth:`setup` gets a stage layout.
-    stage_polish_steps : int
-        Active-set corrections tried from the warm start on the stage-wise path.
-    """
-
-    name = "abstract"
-
-    def __init__(
-        self,
-        refine: bool = True,
-        warm_polish_steps: int = 6,
-        stage_path: bool = True,
-        stage_polish_steps: int = 40,
-    ) -> None:
-        self.refine = refine
-        self.warm_polish_steps = warm_polish_steps if refine else 0
-        self.stage_path = bool(stage_path)
-        self.stage_polish_steps = int(stage_polish_steps)
-
-    def setup(
-        self,
-        P: sp.csc_matrix,
-        q,
-        A_eq: sp.csc_matrix,
-        b_eq,
-        lb,
-        ub,
-        stages: StageLayout | str | None = None,
-    ) -> None:
-        """Fix the pattern (``P`` upper triangle, ``A_eq``) and set the first values.
-
-        ``stages`` is the block structure of a fixed-time multiple-shooting QP (enables the
-        stage-wise path), or a sentence saying why the QP has none.
-        """
-        self.n, self.m = P.shape[0], A_eq.shape[0]
-        self.P, self.A_eq = P.copy(), A_eq.copy()
-        self.q, self.b_eq = np.array(q, float), np.array(b_eq, float)
-        self.lb, self.ub = np.array(lb, float), np.array(ub, float)
-        self._refiner = ActiveSetRefiner(self.P, self.A_eq) if self.refine else None
-        self._stage = None
-        if not self.refine:
-            self.stage_reason = "no polish (refine=False)"
-        elif not self.stage_path:
-            self.stage_reason = "stage-wise path switched off (stage_path=False)"
-        elif isinstance(stages, StageLayout):
-            self._stage, self.stage_reason = RiccatiSolver.create(self.P, self.A_eq, stages)
-        else:
-            self.stage_reason = stages or "a general QP (no stage layout given)"
-        self._why = self.stage_reason
-        self._prepared_ok = False
-        self._setup()
-
-    def update(self, *, Px=None, q=None, Ax=None, b_eq=None, lb=None, ub=None) -> None:
-        """Refresh values; ``Px``/``Ax`` are the ``.data`` arrays in the setup pattern."""
-        for new, old in (
-            (Px, self.P.data),
-            (Ax, self.A_eq.data),
-            (q, self.q),
-            (b_eq, self.b_eq),
-            (lb, self.lb),
-            (ub, self.ub),
-        ):
-            if new is not None:
-                old[:] = new
-        if Px is not None or Ax is not None:
-            self._prepared_ok = False
-        self._update(
-            Px is not None,
-            Ax is not None,
-            q is not None,
-            b_eq is not None or lb is not None or ub is not None,
-        )
-
-    def update_rows(self, rows: slice, values) -> None:
-        """Change a slice of ``b_eq`` only (the RTI feedback's ``x_0 = x`` rows); a prepared
-        factorisation stays valid."""
-        self.b_eq[rows] = values
-        self._update(False, False, False, True)
-
-    def _either(self, call):
-        """``(call(polisher), polish)``: the Riccati first, the band LU when there is no stage
-        path or the Riccati failed numerically (an active set that does not settle would not
-        settle with the band LU either).  Records the Riccati's failure in ``self._why``."""
-        if self._stage is not None:
-            out = call(self._stage)
-            if out is not None:
-                return out, "riccati"
-            self._why = self._stage.last_failure
-            if not self._stage.numerical_failure:
-                return None, ""
-        out = call(self._refiner)
-        return out, ("band-lu" if out is not None else "")
-
-    def _polish(self, x, y_box, max_steps: int | None = None, stage_steps: int | None = None):
-        """``(x, y_eq, y_box, steps)`` exact on the active set suggested by ``(x, y_box)`` and
-        the polish that found it, or ``(None, "")``.  ``stage_steps`` corrections (default
-        ``max_steps``) on the Riccati path, ``max_steps`` on the band LU."""
-        if self._refiner is None or x is None:
-            return None, ""
-        args = (self.P.data, self.q, self.A_eq.data, self.b_eq, self.lb, self.ub, x, y_box)
-        stage_steps = stage_steps or max_steps
-        return self._either(
-            lambda r: r.refine(*args, stage_steps if r is self._stage else max_steps)
-        )
-
-    def _warm_polish(self, x0, y_box0, t0: float) -> QPResult | None:
-        """Try the warm start's active set first: in SQP the active set of one subproblem is
-        mostly that of the last, and a successful polish is the exact QP solution.  A Riccati
-        correction costs tens of microseconds, so the stage-wise path tries up to
-        ``stage_polish_steps`` of them (a band-LU one costs about as much as 20 ADMM
-        iterations, hence only ``warm_polish_steps``)."""
-        if self._refiner is None or self.warm_polish_steps < 1:
-            return None
-        if x0 is None or y_box0 is None:
-            self._why = self._why or "no warm start to take an active set from"
-            return None
-        steps = self.warm_polish_steps
-        out, how = self._polish(x0, y_box0, steps, max(steps, self.stage_polish_steps))
-        return _polished(out, t0, "warm_polish", how, self._reason(how))
-
-    def _reason(self, how: str) -> str:
-        return "" if how == "riccati" else self._why
-
-    def prepare_active_set(self, x, y_box) -> bool:
-        """Factorise now, for the active set predicted by ``(x, y_box)``, so that the next
-        :meth:`solve` (after only ``q``, ``b_eq`` or the box changed) can finish with one
-        back-substitution.  Any change of P or A cancels it.  Returns whether it worked."""
-        if self._refiner is None:
-            return False
-        args = (self.P.data, self.A_eq.data, x, y_box, self.lb, self.ub)
-        ok, how = self._either(lambda r: r.prepare(*args) or None)
-        self._prepared_ok, self._prepared_by = bool(ok), how
-        return self._prepared_ok
-
-    @property
-    def has_stage_path(self) -> bool:
-        """Whether the compiled stage-wise path is set up for the loaded pattern."""
-        return self._stage is not None
-
-    def prepare_dynamics(self, z, F, Fx, Fu, D, y_box) -> bool:
-        """RTI preparation on the stage-wise path in one compiled call: the dynamics values
-        (``A``, continuity rows of ``b_eq``) from the sensitivities at the unscaled iterate
-        ``z``, written into this backend's arrays, then the factorisation for the active set
-        predicted by ``(z / D, y_box * D)``.  ``P`` and ``q`` stay as loaded (see
-        :meth:`arm_sqp.subproblem.Subproblem.prepare_gauss_newton`).  Needs
-        :attr:`has_stage_path`; returns whether the factorisation succeeded (if not, the next
-        :meth:`solve` takes the general path on the same, updated, data)."""
-        st = self._stage
-        ok = st.prepare_dynamics(
-            self.P.data, self.q, self.A_eq.data, self.b_eq, self.lb, self.ub,
-            z, F, Fx, Fu, D, y_box,
-        )  # fmt: skip
-        if not ok:
-            self._why = st.last_failure
-        self._update(False, True, False, True)
-        self._prepared_ok, self._prepared_by = ok, "riccati"
-        return ok
-
-    def solve_prepared(self) -> QPResult | None:
-        """Solve with the factorisation of :meth:`prepare_active_set` (after only ``q``,
-        ``b_eq`` or the box changed), or ``None`` when there is none or its active set was
-        wrong beyond repair; then :meth:`solve` runs the general path."""
-        t0 = time.perf_counter()
-        self._begin()
-        return self._solve_prepared(t0)
-
-    def _solve_prepared(self, t0: float) -> QPResult | None:
-        if not self._prepared_ok:
-            return None
-        self._prepared_ok = False
-        args = (self.q, self.b_eq, self.lb, self.ub)
-        if self._prepared_by == "riccati":
-            out = self._stage.solve_prepared(*args)
-            if out is None:
-                self._why = self._stage.last_failure
-            return _polished(out, t0, "prepared", "riccati", "")
-        out = self._refiner.solve_prepared(*args)
-        return _polished(out, t0, "prepared", "band-lu", self._why)
-
-    def polish_with(self, P_data, q, x, y_box):
-        """Exact KKT point of the QP with Hessian ``P_data`` and gradient ``q`` instead of the
-        loaded ones (same constraints), on the active set suggested by ``(x, y_box)``.
-
-        The SQP uses it to take the Newton step of an indefinite Lagrangian Hessian on the
-        active set that the convexified QP found.  Returns ``(x, y_eq, y_box, steps)`` or None.
-        """
-        if self._refiner is None:
-            return None
-        self._prepared_ok = False
-        args = (P_data, q, self.A_eq.data, self.b_eq, self.lb, self.ub, x, y_box)
-        return self._either(lambda r: r.refine(*args))[0]
-
-    def _general(self, res: QPResult, polish: str) -> QPResult:
-        """Label a result the general solver produced."""
-        res.path = self.name + (f"+{polish}" if polish else "")
-        res.fallback_reason = self._why or "the stage-wise path did not solve this QP"
-        return res
-
-    def _begin(self) -> None:
-        self._why = self.stage_reason
-
-    @abstractmethod
-    def _setup(self) -> None: ...
-
-    def _update(self, Px: bool, Ax: bool, q: bool, bounds: bool) -> None:  # noqa: B027
-        """Push changed values to the solver (default: nothing, data is read at solve)."""
-
-    @abstractmethod
-    def solve(self, x0: np.ndarray | None = None, y_eq0=None, y_box0=None) -> QPResult:
-        """Solve with the current values, warm-started from ``x0``/``y`` where supported."""
 
 
 class OSQPBackend(QPBackend):
@@ -347,7 +81,7 @@ class OSQPBackend(QPBackend):
         ADMM iterations before the first polish attempt; chunks then double.
     refine : bool
         Polish on the active set (``False``: plain OSQP with its own polishing).
-    warm_polish_steps : int
+    warm_polish_steps, stage_path, stage_polish_steps
         See :class:`QPBackend`.
     **settings
         Any other OSQP setting (``rho``, ``sigma``, ``alpha``, ``scaling``, ...).
@@ -532,6 +266,8 @@ class QpsolversBackend(QPBackend):
         A name in ``qpsolvers.available_solvers``.
     refine : bool
         Polish the solution on its active set.
+    warm_polish_steps, stage_path, stage_polish_steps
+        See :class:`QPBackend`.
     **settings
         Passed to the solver (defaults: tight tolerances, see ``_QPSOLVERS_DEFAULTS``).
     """

@@ -28,6 +28,7 @@ import json
 import platform
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -37,7 +38,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 import casadi  # noqa: E402
 
 import arm_sqp  # noqa: E402
+import bench_scaling  # noqa: E402
 import casadi_peer  # noqa: E402
+import rti_profile  # noqa: E402
 from arm_sqp import Arm, LagrangianArm  # noqa: E402
 from arm_sqp.closed_loop import ClosedLoopConfig, run_closed_loop  # noqa: E402
 from arm_sqp.qp import available_backends  # noqa: E402
@@ -154,6 +157,7 @@ def main() -> None:
             f"{primal_only['step']['median']:.2f} ms, p99 {primal_only['step']['p99']:.2f} ms",
             flush=True,
         )
+    paths = bench_paths(ipopt.get(60)) if 60 in horizons else {}
     results = []
     for N in horizons:
         for model_name, model in models.items():
@@ -209,7 +213,63 @@ def main() -> None:
         "step on this problem at N = 60 as quoted in the issue (not measured here)."
     )
     if args.json:
-        Path(args.json).write_text(json.dumps({"ipopt": ipopt, "rti": results}, indent=1))
+        out = {"ipopt": ipopt, "rti": results, "paths": paths}
+        Path(args.json).write_text(json.dumps(out, indent=1))
+
+
+TARGETS_MS = {"step": 0.1, "feedback": 0.03, "panda N=40 step": 1.0}
+"""Issue 10's targets [ms]."""
+
+
+def bench_paths(ipopt: dict | None) -> dict:
+    """The compiled path against the interpreted one on the report's loop (Pinocchio arm),
+    where the compiled step's time goes, and the panda (7 DoF) at N = 40."""
+    base = ClosedLoopConfig(samples=SAMPLES, tol=TOL)
+    arm = Arm.from_urdf()
+    runs = {p: rti_profile.run_path(base, arm, p) for p in rti_profile.PATHS}
+    print(f"\ncompiled vs interpreted path, report's loop (Pinocchio arm, N = {base.N}):")
+    for p, r in runs.items():
+        vs = f", ours/IPOPT {r['step_ms'] / ipopt['step']['median']:.3f}" if ipopt else ""
+        print(
+            f"  {p:11s}: {r['samples']} samples, converged {r['converged']}, RTI step median "
+            f"{r['step_ms']:.3f} ms (p99 {r['step_p99_ms']:.3f}), feedback median "
+            f"{r['feedback_ms']:.4f} ms, {r['fallbacks']} fallbacks{vs}"
+        )
+    c, i = runs["compiled"], runs["interpreted"]
+    same = c["U"].shape == i["U"].shape
+    du = float(np.max(np.abs(c["U"] - i["U"]))) if same else float("nan")
+    print(
+        f"  compiled / interpreted: step {c['step_ms'] / i['step_ms']:.3f}, feedback "
+        f"{c['feedback_ms'] / i['feedback_ms']:.3f}; max |u_compiled - u_interpreted| = {du:.2e}"
+    )
+    prof = rti_profile.profile_step(base, arm)
+    print(
+        "  compiled step, per piece (median us): "
+        + ", ".join(f"{k} {v:.1f}" for k, v in prof.items())
+    )
+    panda = bench_scaling.tasks()[-1]
+    cfg = replace(base, x0=tuple(panda.x0), x_goal=tuple(panda.x_goal), N=40, dt=0.05,
+                  samples=40, tol=1e-12)  # fmt: skip
+    pruns = {p: rti_profile.run_path(cfg, panda.arm, p) for p in rti_profile.PATHS}
+    print(
+        "  panda N = 40 (h = 0.05 s): RTI step median "
+        + ", ".join(f"{p} {r['step_ms']:.3f} ms" for p, r in pruns.items())
+        + f"; ratio {pruns['compiled']['step_ms'] / pruns['interpreted']['step_ms']:.3f}"
+    )
+    reached = {
+        "step": c["step_ms"], "feedback": c["feedback_ms"],
+        "panda N=40 step": pruns["compiled"]["step_ms"],
+    }  # fmt: skip
+    verdict = {k: "met" if v <= TARGETS_MS[k] else "not met" for k, v in reached.items()}
+    print(
+        "  targets: "
+        + "; ".join(
+            f"{k} {v:.3f} ms (<= {TARGETS_MS[k]} ms: {verdict[k]})" for k, v in reached.items()
+        )
+    )
+    for r in (*runs.values(), *pruns.values()):
+        r.pop("U")
+    return {"report_loop": runs, "profile_us": prof, "panda_N40": pruns, "reached_ms": reached}
 
 
 if __name__ == "__main__":

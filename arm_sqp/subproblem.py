@@ -172,11 +172,10 @@ class Subproblem:
         gave no finite solution (``qp.status`` says why).
         """
         D = self.D
-        qp = self.backend.solve_prepared()  # finite when not None
-        if qp is None:
-            qp = self.backend.solve(z / D, y_eq, None if y_box is None else y_box * D)
-            if qp.x is None or not np.all(np.isfinite(qp.x)):
-                return qp, None, None, None
+        # (the backend tries a prepared factorisation first: then no solver runs)
+        qp = self.backend.solve(z / D, y_eq, None if y_box is None else y_box * D)
+        if qp.x is None or not np.all(np.isfinite(qp.x)):
+            return qp, None, None, None
         return qp, qp.x * D, qp.y_eq, qp.y_box / D
 
 

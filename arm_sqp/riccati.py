@@ -198,6 +198,7 @@ class RiccatiSolver:
         self._bound: dict[str, np.ndarray] = {}
         self._pointers: dict[int, tuple[np.ndarray, int]] = {}
         self.last_failure = ""
+        self._unsettled = False
 
     @classmethod
     def create(
@@ -251,6 +252,7 @@ class RiccatiSolver:
 
     def _factored_as(self, rc: int) -> bool:
         self._factored = rc == 0
+        self._unsettled = False
         if rc > 0:
             self.last_failure = f"stage {rc - 1}: reduced input Hessian not positive definite"
         elif rc == -1:
@@ -266,6 +268,7 @@ class RiccatiSolver:
 
     def _iterate(self, steps: int, factored: bool):
         a = self._arrays
+        self._unsettled = False
         for step in range(1, steps + 1):
             if not factored and not self._factor():
                 return None
@@ -277,15 +280,19 @@ class RiccatiSolver:
             if n_bad == 0:
                 self.last_failure = ""
                 return a["x"].copy(), a["y"].copy(), a["ybox"].copy(), step
+            self._factored = False  # the kernel corrected the active set: refactorise
             if n_bad > 2 * (steps - step) + 1:
-                break
+                break  # far more wrong bounds than corrections left (as ActiveSetRefiner)
         self.last_failure = f"the active set did not settle in {steps} corrections"
+        self._unsettled = True
         return None
 
     @property
     def numerical_failure(self) -> bool:
-        """Whether the last failure was numerical (the band LU may still succeed)."""
-        return self.last_failure != "" and "did not settle" not in self.last_failure
+        """Whether the last call failed for a numerical reason (not positive definite,
+        singular, non-finite), where the band LU on the same active set may still succeed;
+        an active set that does not settle would not settle there either."""
+        return bool(self.last_failure) and not self._unsettled
 
     # -- public (as ActiveSetRefiner) -------------------------------------------------------
     def prepare(self, P_data, A_data, x, y_box, lb, ub) -> bool:

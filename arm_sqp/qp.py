@@ -64,6 +64,13 @@ class QPResult:
         Wall time of the solve, polishing included [s].
     info : dict
         Backend details (``refined``: polished to an exact KKT point).
+    message : str
+        Why the solve did not end ``solved``: the backend's own error (exception type and
+        text) or what stopped it; ``""`` when solved.
+
+    Only an :attr:`ok` result may be used: ``max_iter`` and ``inaccurate`` results carry an
+    ``x`` that solves the QP to no known accuracy, so the SQP stops on them and the RTI
+    controller falls back (and says so) instead of applying them.
     """
 
     status: str
@@ -73,10 +80,23 @@ class QPResult:
     iterations: int = 0
     solve_time_s: float = 0.0
     info: dict = field(default_factory=dict)
+    message: str = ""
 
     @property
     def ok(self) -> bool:
+        """Solved, with a finite ``x``: the only result the SQP steps on or the RTI applies."""
         return self.status == "solved" and self.x is not None and bool(np.all(np.isfinite(self.x)))
+
+    def describe(self) -> str:
+        """``status`` and, when there is one, the reason: ``"failed (TypeError: ...)"``."""
+        return f"{self.status} ({self.message})" if self.message else self.status
+
+
+def _exception_text(exc: Exception, limit: int = 300) -> str:
+    """``"Type: first line of the message"``, at most ``limit`` characters."""
+    text = str(exc).strip().splitlines()
+    line = f"{type(exc).__name__}: {text[0] if text else ''}".rstrip(": ")
+    return line if len(line) <= limit else line[: limit - 3] + "..."
 
 
 def _polished(out, t0: float, how: str) -> QPResult | None:
@@ -323,6 +343,7 @@ class OSQPBackend(QPBackend):
                 0,
                 time.perf_counter() - t0,
                 {"error": "non-finite QP data"},
+                "non-finite QP data (NaN or inf in P, q, A or b)",
             )
         prepared = self._solve_prepared(t0) or self._warm_polish(x0, y_box0, t0)
         if prepared is not None:
@@ -357,8 +378,13 @@ class OSQPBackend(QPBackend):
             return QPResult("solved", x, y_eq, y_box, iters, dt, info)
         if status == "inaccurate" and res.info.status_polish == 1:
             status = "solved"
+        message = ""
+        if status != "solved":
+            message = f"OSQP: {res.info.status} after {iters} ADMM iterations"
+            if self.refine:
+                message += "; the active-set polish did not settle"
         if status in ("infeasible", "failed") or res.x is None:
-            return QPResult(status, None, None, None, iters, dt, info)
+            return QPResult(status, None, None, None, iters, dt, info, message)
         return QPResult(
             status,
             np.array(res.x),
@@ -367,6 +393,7 @@ class OSQPBackend(QPBackend):
             iters,
             dt,
             info,
+            message,
         )
 
 
@@ -422,6 +449,7 @@ class QpsolversBackend(QPBackend):
                     0,
                     time.perf_counter() - t0,
                     {"error": f"{type(exc).__name__}: {exc}"},
+                    f"{self.name} raised {_exception_text(exc)}",
                 )
         notes = [str(w.message) for w in caught]
         if not sol.found or sol.x is None or not np.all(np.isfinite(sol.x)):
@@ -434,6 +462,7 @@ class QpsolversBackend(QPBackend):
                 0,
                 time.perf_counter() - t0,
                 {"found": bool(sol.found), "warnings": notes},
+                f"{self.name} found no solution" + (f": {notes[0]}" if notes else ""),
             )
         x = np.asarray(sol.x, float)
         y_eq = np.zeros(self.m) if sol.y is None else np.asarray(sol.y, float)

@@ -24,7 +24,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from .errors import InputError
+from .errors import InputError, ProblemError
 from .ocp import OCP
 from .sqp import SQPOptions, SQPResult, SQPSolver
 
@@ -82,7 +82,11 @@ class FeedbackResult:
     feedback_s : float
         Wall time of the feedback phase [s].
     fallback : str
-        ``""`` normally; ``"nan_measurement"`` or ``"qp_failed"`` when the previous plan was used.
+        ``""`` normally; ``"nan_measurement"`` or ``"qp_failed"`` when the previous plan was
+        used.  ``"qp_failed"`` covers every QP result that is not ``solved``: a ``max_iter`` or
+        ``inaccurate`` QP still carries an ``x``, but of unknown accuracy, so it is not applied.
+    message : str
+        Why the QP was not used (the backend's reason, see :attr:`arm_sqp.qp.QPResult.message`).
     """
 
     u: np.ndarray
@@ -90,6 +94,7 @@ class FeedbackResult:
     qp_iterations: int
     feedback_s: float
     fallback: str = ""
+    message: str = ""
 
 
 class RTIController:
@@ -136,12 +141,27 @@ class RTIController:
 
     # -- set-up -----------------------------------------------------------------------------
     def initialize(self, x0: np.ndarray) -> SQPResult:
-        """Solve the OCP from ``x0`` to convergence and use it as the first plan."""
+        """Solve the OCP from ``x0`` to convergence and use it as the first plan.
+
+        The first plan is the OCP with ``x0`` as its start (``self.solver.ocp.x0 == x0``; the
+        caller's :attr:`ocp` is left as it is), solved from its default guess so that the
+        terminal-weight continuation runs.  A new solver is made for it: calling
+        ``initialize`` again gives what a fresh controller gives.  A measurement outside the
+        state bounds is no valid OCP start; the transcription has no box on ``x_0`` (it is
+        pinned by ``x_0 = x``), so the caller's OCP is then solved with ``x_0 = x0``, as every
+        feedback does.
+        """
         x0 = np.asarray(x0, dtype=float)
         if x0.shape != (self.ms.nx,) or not np.all(np.isfinite(x0)):
             raise InputError(f"x0 must be a finite vector of length {self.ms.nx}, got {x0}")
+        try:
+            problem = self.ocp.with_options(x0=x0)
+        except ProblemError:  # only x0 changed: it lies outside the state bounds
+            problem = self.ocp
+        self.solver = SQPSolver(problem, self.solver.options)
+        self.ms = self.solver.ms
         self.ms.set_initial_state(x0)
-        res = self.solver.solve(self.ms.initial_guess())
+        res = self.solver.solve()  # no z0: the default guess, with the continuation
         self.z, self.y_eq, self.y_box = res.z.copy(), res.y_eq.copy(), res.y_box.copy()
         self.initial_result = res
         self.prepare()
@@ -184,8 +204,8 @@ class RTIController:
         s.backend.update(b_eq=b)
         qp = s.backend.solve(self.z / s.D, self.y_eq, self.y_box * s.D)
         iters = qp.iterations
-        if qp.x is None or not np.all(np.isfinite(qp.x)):
-            return self._fallback("qp_failed", t0, qp.status, iters)
+        if not qp.ok:  # no x, or one of unknown accuracy (max_iter, inaccurate)
+            return self._fallback("qp_failed", t0, qp.status, iters, qp.describe())
         self.z = np.clip(qp.x * s.D, ms.lb, ms.ub)
         self.y_eq, self.y_box = qp.y_eq, qp.y_box / s.D
         if self.options.sqp_iterations > 1:
@@ -205,10 +225,11 @@ class RTIController:
         self.z, self.y_eq, self.y_box = res.z.copy(), res.y_eq.copy(), res.y_box.copy()
         return res.qp_iterations
 
-    def _fallback(self, why: str, t0: float, status: str = "", iters: int = 0):
+    def _fallback(self, why: str, t0: float, status: str = "", iters: int = 0, message=""):
         # the warm start already holds the previous plan shifted by one interval
         u = np.clip(self.z[self.ms.iu[0]], self.ocp.u_lower, self.ocp.u_upper)
-        return FeedbackResult(u, status or why, iters, time.perf_counter() - t0, fallback=why)
+        dt = time.perf_counter() - t0
+        return FeedbackResult(u, status or why, iters, dt, fallback=why, message=message)
 
     def shift(self) -> None:
         """Warm start for the next sample: move the plan (and multipliers) one interval."""

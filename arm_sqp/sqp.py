@@ -319,7 +319,9 @@ class SQPSolver:
             max_iter=opts.continuation_iterations,
             verbose=False,
         )
-        return SQPSolver(soft, stage).solve()
+        softened = SQPSolver(soft, stage)
+        softened.ms.set_initial_state(self.ms.x0)  # the start this solve has, not ocp.x0
+        return softened.solve()
 
     def _newton_on_active_set(self, z, lin: Linearization, H_exact, qp):
         """``(d, y_eq, y_box)`` of the exact-Hessian KKT system on ``qp``'s active set."""
@@ -419,9 +421,13 @@ class SQPSolver:
                     f"met under the bounds (constraint residual {primal:.3e})"
                 )
                 break
-            if qp.x is None or not np.all(np.isfinite(qp.x)):
+            if not qp.ok:
+                # max_iter / inaccurate results carry an x of unknown accuracy: never step on it
                 status = "qp_failed"
-                message = f"QP backend {self.backend.name} failed at iteration {it}: {qp.status}"
+                message = (
+                    f"QP backend {self.backend.name} did not solve the subproblem of iteration "
+                    f"{it}: {qp.describe()}"
+                )
                 break
             d = qp.x * self.D - z
             y_eq_qp, y_box_qp = qp.y_eq, qp.y_box / self.D
@@ -539,7 +545,7 @@ class SQPSolver:
             self.backend.update(b_eq=A @ (z + d) - c_full)
             qp = self.backend.solve(z / self.D + d / self.D)
             self.backend.update(b_eq=b_eq)
-            if qp.x is not None and np.all(np.isfinite(qp.x)):
+            if qp.ok:
                 d_soc = qp.x * self.D - z
                 phi_soc, _ = merit(d_soc)
                 if np.isfinite(phi_soc) and phi_soc <= phi0 + opts.armijo * slope:

@@ -17,6 +17,7 @@ from __future__ import annotations
 import contextlib
 import os
 import tempfile
+import warnings
 import xml.etree.ElementTree as ET
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
@@ -24,7 +25,9 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-from .errors import InputError, ModelError
+from . import urdf_check
+from .errors import InputError, ModelError, ModelWarning
+from .limits import current_limits
 from .model import ArmModel, as_batch, as_vector
 
 PACKAGED_URDF = Path(__file__).parent / "data" / "two_link.urdf"
@@ -63,17 +66,23 @@ def _first_error_line(text: str) -> str:
     return text.strip().splitlines()[0] if text.strip() else ""
 
 
-def _prepare_urdf(path: Path, locked: Iterable[str] = ()) -> tuple[str, dict[str, float]]:
-    """Read ``path``; return URDF text ready for Pinocchio and the armature per joint name.
+def _prepare_urdf(
+    path: Path, locked: Iterable[str] = ()
+) -> tuple[str, dict[str, float], dict[str, tuple[str, ...]]]:
+    """Read ``path``; return URDF text ready for Pinocchio, the armature per joint name and
+    the joints whose ``<limit>`` writes ``effort="0"`` / ``velocity="0"``.
 
-    Raises ModelError for a missing or malformed file, a floating/planar joint or a mimic
-    joint that is not in ``locked``.  A locked mimic joint loses its ``<mimic>`` element (it is
+    Raises ModelError for a missing, oversized or malformed file, a description that fails
+    :mod:`arm_sqp.urdf_check`, a floating/planar joint or a mimic joint that is not in
+    ``locked``.  A locked mimic joint loses its ``<mimic>`` element (it is
     then an ordinary joint, removed when locked).  Continuous joints are rewritten as revolute
     joints with unbounded limits.
     """
     locked = set(locked)
     if not path.is_file():
         raise ModelError(f"URDF file not found: {path}")
+    limits = current_limits()
+    urdf_check.check_file_size(path, limits)
     try:
         tree = ET.parse(path)
     except ET.ParseError as exc:
@@ -81,6 +90,9 @@ def _prepare_urdf(path: Path, locked: Iterable[str] = ()) -> tuple[str, dict[str
     root = tree.getroot()
     if root.tag != "robot":
         raise ModelError(f"malformed URDF {path}: root element is <{root.tag}>, not <robot>")
+    urdf_check.check_counts(root, path, locked, limits)
+    urdf_check.check_tree(root, path)
+    zeros = urdf_check.zero_limits(root)
     armature: dict[str, float] = {}
     for joint in root.iter("joint"):
         name, jtype = joint.get("name", "?"), joint.get("type", "?")
@@ -116,7 +128,7 @@ def _prepare_urdf(path: Path, locked: Iterable[str] = ()) -> tuple[str, dict[str
                     f"URDF {path}: joint '{name}' has armature value={arm.get('value')!r}; it "
                     "must be a non-negative number [kg m^2]"
                 )
-    return ET.tostring(root, encoding="unicode"), armature
+    return ET.tostring(root, encoding="unicode"), armature, zeros
 
 
 class Arm(ArmModel):
@@ -136,6 +148,9 @@ class Arm(ArmModel):
         Joints removed by locking them at ``reference_configuration`` (full-model q).
     ee_frame : str
         Name of the end-effector frame.
+    unlimited : dict joint -> tuple of "effort" / "velocity"
+        Joints without an effort or velocity bound (URDF ``0`` or no ``<limit>``; see
+        :mod:`arm_sqp.urdf_check`).
     """
 
     def __init__(
@@ -175,9 +190,15 @@ class Arm(ArmModel):
         hi[(hi >= _UNBOUNDED) | unset] = np.inf
         self.position_lower, self.position_upper = lo, hi
         vel, eff = model.velocityLimit.copy(), model.effortLimit.copy()
-        vel[vel <= 0] = np.inf  # URDF 0 = not given
+        vel[vel <= 0] = np.inf  # URDF 0 = not given (see arm_sqp.urdf_check)
         eff[eff <= 0] = np.inf
         self.velocity_limit, self.effort_limit = vel, eff
+        self.unlimited = {
+            name: kinds
+            for name, e, v in zip(self.joint_names, eff, vel, strict=True)
+            if (kinds := tuple(k for k, x in (("effort", e), ("velocity", v)) if x == np.inf))
+        }
+        urdf_check.check_mass_matrix(model, self.urdf_path)
         self.ee_frame = end_effector or self._default_end_effector()
         if not model.existFrame(self.ee_frame):
             names = [f.name for f in model.frames]
@@ -219,7 +240,7 @@ class Arm(ArmModel):
         """
         urdf_path = PACKAGED_URDF if path is None else Path(path)
         locked = list(dict.fromkeys(locked_joints))
-        text, urdf_armature = _prepare_urdf(urdf_path, locked)
+        text, urdf_armature, zeros = _prepare_urdf(urdf_path, locked)
         with _captured_stderr() as err:
             try:
                 full = pin.buildModelFromXML(text)
@@ -228,6 +249,8 @@ class Arm(ArmModel):
         if isinstance(full, Exception):
             detail = _first_error_line(err[0] if err else "") or str(full)
             raise ModelError(f"malformed URDF {urdf_path}: {detail}") from None
+        # urdfdom prints what it could not read and drops it: never use such a model
+        urdf_check.check_parser_output(err[0] if err else "", urdf_path)
         names = list(full.names[1:])
         arm_full = np.zeros(full.nv)
         for jname, value in urdf_armature.items():
@@ -246,6 +269,17 @@ class Arm(ArmModel):
             model = pin.buildReducedModel(full, ids, q_ref)
         if armature is not None:
             model.armature = cls._armature_vector(model, armature)
+        zeros = {j: z for j, z in zeros.items() if j not in locked}
+        if zeros:
+            listed = "; ".join(f"{j}: {'=0, '.join(z)}=0" for j, z in zeros.items())
+            kinds = sorted({k for z in zeros.values() for k in z})
+            warnings.warn(
+                f"URDF {urdf_path}: {listed} -- read as 'not given': no "
+                f"{' and no '.join(f'{k} bound' for k in kinds)} in the OCP (give the limit "
+                "in the URDF, or bounds u_lower/u_upper, x_lower/x_upper to the OCP)",
+                ModelWarning,
+                stacklevel=2,
+            )
         return cls(
             model,
             urdf_path=urdf_path,

@@ -25,3 +25,7 @@ class ProblemError(ArmSQPError, ValueError):
 
 class SolverError(ArmSQPError):
     """A QP backend cannot be created or used (unknown name, not installed, ...)."""
+
+
+class ModelWarning(UserWarning):
+    """A robot description was read in a way worth knowing (e.g. ``effort="0"`` as "no limit")."""

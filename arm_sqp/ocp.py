@@ -28,6 +28,7 @@ import numpy as np
 
 from .errors import InputError, ProblemError
 from .integrators import INTEGRATORS, Integrator
+from .limits import current_limits, format_bytes, how_to_raise, transcription_size
 from .model import ArmModel, as_vector
 
 REPORT_X0 = np.array([-5.0, -4.0, 0.0, 0.0])
@@ -59,6 +60,21 @@ def _weight(value, size: int, name: str) -> np.ndarray:
             f"weight {name} must be positive semi-definite, got smallest eigenvalue {low:g}"
         )
     return arr
+
+
+def _check_size(nx: int, nu: int, N: int, free_time: bool, terminal_constraint: bool) -> None:
+    """Refuse a transcription beyond :attr:`SizeLimits.variables`, saying how large it is."""
+    size = transcription_size(
+        nx, nu, N, free_time=free_time, terminal_constraint=terminal_constraint
+    )
+    limit = current_limits().variables
+    if size["variables"] > limit:
+        raise ProblemError(
+            f"the OCP is too large: {N:,} intervals give {size['variables']:,} variables and "
+            f"{size['constraints']:,} equality constraints (about "
+            f"{format_bytes(size['bytes'])} of memory); the limit is {limit:,} variables "
+            f"(a longer interval h or a smaller N helps; {how_to_raise('variables')})"
+        )
 
 
 @dataclass(frozen=True, eq=False)
@@ -135,6 +151,7 @@ class OCP:
         if not n_ok:
             raise ProblemError(f"N (number of intervals) must be a positive integer, got {self.N}")
         setv(self, "N", int(self.N))
+        _check_size(nx, nu, self.N, bool(self.free_time), bool(self.terminal_constraint))
         if self.integrator not in INTEGRATORS:
             raise InputError(f"unknown integrator {self.integrator!r}; choose from {INTEGRATORS}")
         Integrator(self.integrator, self.substeps)  # validates substeps

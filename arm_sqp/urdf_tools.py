@@ -47,7 +47,7 @@ def scale_inertia(
     if not (np.isfinite(factor) and factor > 0):
         raise InputError(f"inertia scale factor must be positive, got {factor}")
     src = Path(path)
-    _, armature = _prepare_urdf(src)  # validates the file and reads <armature>
+    _, armature, _ = _prepare_urdf(src)  # validates the file and reads <armature>
     try:
         urdf = yourdfpy.URDF.load(str(src), build_scene_graph=False, load_meshes=False)
     except Exception as exc:  # yourdfpy raises various errors on bad files

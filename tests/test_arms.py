@@ -31,12 +31,13 @@ UR5_WRIST = ("wrist_1_joint", "wrist_2_joint", "wrist_3_joint")
 
 def _link(name: str, length: float, mass: float) -> str:
     izz = mass * length**2 / 12
+    i_axis = min(1e-4, izz)  # a rod's moment about its own axis (triangle inequality holds)
     return f"""
   <link name="{name}">
     <inertial>
       <origin xyz="0 0 {-length / 2}"/>
       <mass value="{mass}"/>
-      <inertia ixx="{izz}" ixy="0" ixz="0" iyy="{izz}" iyz="0" izz="1e-4"/>
+      <inertia ixx="{izz}" ixy="0" ixz="0" iyy="{izz}" iyz="0" izz="{i_axis}"/>
     </inertial>
     <visual><origin xyz="0 0 {-length / 2}"/>
       <geometry><cylinder radius="0.02" length="{length}"/></geometry></visual>

@@ -30,7 +30,9 @@ from arm_sqp.ocp import REPORT_GOAL, make_ocp
 from arm_sqp.sqp import SQPOptions, SQPSolver
 
 NAN, INF = float("nan"), float("inf")
-NOT_CONVERGED = {"infeasible", "max_iter", "line_search_failed"}
+# qp_failed: the QP of an unreachable goal may end max_iter (OSQP does not always certify
+# infeasibility), and an unfinished QP is never stepped on
+NOT_CONVERGED = {"infeasible", "max_iter", "line_search_failed", "qp_failed"}
 
 
 # == OCP construction (Python API) ==============================================================

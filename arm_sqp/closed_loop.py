@@ -1,17 +1,31 @@
-"""Closed-loop NMPC runs: the report's four scenarios, the loop, and its result.
+"""Closed-loop NMPC runs: the report's four scenarios, their settings and the loop.
 
 Scenarios (SPEC section 4): ``nominal`` (exact model, exact state), ``mismatch`` (the
 controller's model has b1 = 180, b2 = 45 while the plant is exact), ``noise`` (additive white
-Gaussian measurement noise of standard deviation ``noise_std``), ``mismatch+noise``.  The
-controller solves OCP (16) with RK4, N = 60, sampling time 0.1 s, two substeps, Q = 10 I,
-R = 0.1 I, P = 1e8 I; the loop stops when ``||x - x_goal|| < tol`` (true plant state) or after
-``samples`` samples.
+Gaussian measurement noise of standard deviation ``noise_std``), ``mismatch+noise``.
 
-Models: with ``model="closed-form"`` the plant is :meth:`LagrangianArm.exact` and the mismatched
-controller is the same with b1 = 180, b2 = 45 (exactly the report's).  With
-``model="pinocchio"`` (any URDF) the plant is the URDF arm and the mismatched controller is the
-same URDF with masses, inertias and armature scaled by ``mismatch_scale`` (0.9 gives the report's
-b1, b2 for the packaged arm), written by :func:`arm_sqp.urdf_tools.scale_inertia`.
+The controller is the report's Table III: OCP (16) with RK4, N = 60 intervals of h = 0.05 s
+(a 3 s horizon, one RK4 step per interval), Q = 10 I, R = 0.1 I, P = 1e8 I, and a sampling time
+of 0.1 s = 2 h.  Between two samples the plant gets the plan's first ``m = sample_time / h``
+inputs, each held for h (``apply="plan"``), or the first input held for the whole sample
+(``apply="hold"``); the warm start shifts the plan by ``m`` intervals.  The earlier reading of
+the report (60 intervals of 0.1 s with two RK4 substeps: a 6 s horizon) is
+``ClosedLoopConfig(h=0.1, sample_time=0.1, substeps=2)``.
+
+Stopping (see :class:`ClosedLoopConfig`): the loop ends when the error of the state named by
+``stop_on`` (the true plant state or the measurement) has converged, or after ``max_samples``
+samples.  With ``converge="first"`` the first sample with ``||x - x_goal|| < tol`` ends it;
+with ``converge="stay"`` the error must then stay below ``tol`` for ``stay_time`` seconds, and
+the convergence time is the first sample of that stretch.  The defaults (true state, ``stay``
+for 1 s) reproduce the report: nominal and mismatch converge at about 8 s (a staying rule
+gives the same time as a first crossing when nothing disturbs the approach), and the noisy
+runs never converge although their true error first dips below 1e-3 near 8 s (the noise kicks
+it back to about 2e-3 at the next samples).
+
+Models: with a :class:`~arm_sqp.LagrangianArm` plant the mismatched controller is the same with
+b1 = 180, b2 = 45 (exactly the report's).  With an :class:`~arm_sqp.Arm` (any URDF) it is the
+same URDF with masses, inertias and armature scaled by ``mismatch_scale`` (0.9 gives the
+report's b1, b2 for the packaged arm), written by :func:`arm_sqp.urdf_tools.scale_inertia`.
 """
 
 from __future__ import annotations
@@ -21,47 +35,104 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .arm import Arm
+from .closed_loop_result import ClosedLoopResult
 from .errors import InputError
 from .lagrangian import LagrangianArm
 from .model import ArmModel
 from .ocp import OCP, REPORT_GOAL, REPORT_X0, terminal_penalty_ocp
 from .plant import Plant
-from .rti import RTIController, RTIOptions
+from .rti import RTIController, RTIOptions, sample_multiple
 
 SCENARIOS = ("nominal", "mismatch", "noise", "mismatch+noise")
+APPLY_MODES = ("plan", "hold")
+"""``plan``: the plan's first m inputs, each for h; ``hold``: the first input for m h."""
+STOP_ON = ("true", "measured")
+"""Which state's distance to the goal stops the loop."""
+CONVERGE_RULES = ("first", "stay")
+"""``first``: first sample within tol; ``stay``: within tol for ``stay_time`` seconds."""
+
+
+def _positive_int(value, name: str) -> int:
+    try:
+        ok = int(value) == value and value >= 1
+    except (TypeError, ValueError, OverflowError):
+        ok = False
+    if not ok:
+        raise InputError(f"{name} must be a positive integer, got {value!r}")
+    return int(value)
+
+
+def _choice(value, choices: tuple, name: str) -> None:
+    if value not in choices:
+        raise InputError(f"unknown {name} {value!r}; choose one of {', '.join(choices)}")
 
 
 @dataclass(frozen=True)
 class ClosedLoopConfig:
-    """Settings of a closed-loop run (the report's values by default).
+    """Settings of a closed-loop run (the report's Table III by default); plain frozen data.
 
     Attributes
     ----------
-    scenario : one of :data:`SCENARIOS`
-    x0, x_goal : start and goal state
-    samples : int, maximum number of samples
-    tol : float, stop when ``||x - x_goal|| < tol``
-    dt : float, sampling time [s] (= controller interval length)
-    N : int, controller horizon (intervals)
-    substeps : int, RK4 steps per interval in the controller
-    plant_substeps : int, RK4 steps per sample in the plant
-    plant_method : "rk4" or "adaptive"
-    noise_std : float, measurement noise standard deviation (used by the noise scenarios)
-    seed : int, noise seed
-    Q, R, P : weights of OCP (16)
-    mismatch : dict, closed-form parameters of the mismatched controller model
-    mismatch_scale : float, inertia scale of the mismatched URDF controller model
+    scenario : str
+        One of :data:`SCENARIOS`.
+    x0, x_goal : tuple of float
+        Start and goal state ``[q, dq]`` [rad, rad/s].
+    max_samples : int
+        Samples at most (the report's 150).
+    tol : float
+        Convergence tolerance on ``||x - x_goal||`` (the report's 1e-3).
+    stop_on : {"true", "measured"}
+        Whose error stops the loop: the true plant state's or the measurement's.
+    converge : {"first", "stay"}
+        ``first``: converged at the first sample within ``tol``; ``stay``: the error must stay
+        within ``tol`` for ``stay_time`` (the loop runs on that long, and the convergence time
+        is the first sample of the stretch).
+    stay_time : float
+        [s] for ``converge="stay"`` (default 1 s = 10 samples).
+    h : float
+        Controller interval [s] (Table III's integration step 0.05 s).
+    sample_time : float
+        Sampling time [s], a positive integer multiple ``m`` of ``h`` (Table III's 0.1 s).
+    N : int
+        Controller horizon [intervals] (60: 3 s at h = 0.05 s).
+    substeps : int
+        RK4 steps per controller interval (1).
+    apply : {"plan", "hold"}
+        ``plan``: the plan's first ``m`` inputs, each held for ``h``; ``hold``: the first input
+        held for the whole sample.
+    plant_substeps : int
+        RK4 steps of the plant per controller interval (10, i.e. 20 per 0.1 s sample).
+    plant_method : {"rk4", "adaptive"}
+        Fixed-step RK4 or scipy's DOP853 (rtol 1e-10).
+    noise_std : float
+        Measurement noise standard deviation of the noise scenarios (1e-3).
+    seed : int
+        Noise seed.
+    Q, R, P : float
+        Weights of OCP (16).
+    mismatch : dict
+        Closed-form parameters of the mismatched controller model.
+    mismatch_scale : float
+        Inertia scale of the mismatched URDF controller model.
+    max_fallbacks : int
+        Stop with status ``controller_failed`` after this many consecutive fallback samples
+        (the controller has no usable plan any more).
     rti : RTIOptions
     """
 
     scenario: str = "nominal"
     x0: tuple = tuple(REPORT_X0)
     x_goal: tuple = tuple(REPORT_GOAL)
-    samples: int = 150
+    max_samples: int = 150
     tol: float = 1e-3
-    dt: float = 0.1
+    stop_on: str = "true"
+    converge: str = "stay"
+    stay_time: float = 1.0
+    h: float = 0.05
+    sample_time: float = 0.1
     N: int = 60
-    substeps: int = 2
+    substeps: int = 1
+    apply: str = "plan"
     plant_substeps: int = 10
     plant_method: str = "rk4"
     noise_std: float = 1e-3
@@ -71,17 +142,35 @@ class ClosedLoopConfig:
     P: float = 1e8
     mismatch: dict = field(default_factory=lambda: {"b1": 180.0, "b2": 45.0})
     mismatch_scale: float = 0.9
+    max_fallbacks: int = 10
     rti: RTIOptions = field(default_factory=RTIOptions)
 
     def __post_init__(self) -> None:
-        if self.scenario not in SCENARIOS:
-            raise InputError(f"unknown scenario {self.scenario!r}; choose one of {SCENARIOS}")
-        if int(self.samples) != self.samples or self.samples < 1:
-            raise InputError(f"samples must be a positive integer, got {self.samples}")
+        _choice(self.scenario, SCENARIOS, "scenario")
+        _choice(self.apply, APPLY_MODES, "apply mode")
+        _choice(self.stop_on, STOP_ON, "stop_on")
+        _choice(self.converge, CONVERGE_RULES, "converge rule")
+        for name in ("max_samples", "N", "substeps", "plant_substeps", "max_fallbacks"):
+            _positive_int(getattr(self, name), name)
         if not (np.isfinite(self.tol) and self.tol > 0):
             raise InputError(f"tol must be positive, got {self.tol}")
+        if not (np.isfinite(self.stay_time) and self.stay_time >= 0):
+            raise InputError(f"stay_time must be a non-negative time [s], got {self.stay_time}")
         if not (np.isfinite(self.noise_std) and self.noise_std >= 0):
             raise InputError(f"noise_std must be a non-negative number, got {self.noise_std}")
+        m = sample_multiple(self.h, self.sample_time)
+        if m > self.N:
+            raise InputError(
+                f"sampling time {self.sample_time:g} s spans {m} intervals of h = {self.h:g} s, "
+                f"more than the horizon N = {self.N}"
+            )
+        if not isinstance(self.rti, RTIOptions):
+            raise InputError(f"rti must be RTIOptions, got {type(self.rti).__name__}")
+
+    @property
+    def m(self) -> int:
+        """Controller intervals per sample, ``sample_time / h``."""
+        return sample_multiple(self.h, self.sample_time)
 
     @property
     def has_mismatch(self) -> bool:
@@ -90,6 +179,13 @@ class ClosedLoopConfig:
     @property
     def has_noise(self) -> bool:
         return "noise" in self.scenario
+
+    @property
+    def stay_samples(self) -> int:
+        """Samples after the first one within ``tol`` that must stay within it (0: first)."""
+        if self.converge == "first":
+            return 0
+        return int(np.ceil(self.stay_time / self.sample_time - 1e-9))
 
 
 def scenario_models(config: ClosedLoopConfig, plant_model: ArmModel) -> ArmModel:
@@ -119,107 +215,13 @@ def scenario_models(config: ClosedLoopConfig, plant_model: ArmModel) -> ArmModel
     raise InputError(f"no mismatch rule for model type {type(plant_model).__name__}")
 
 
-@dataclass
-class ClosedLoopResult:
-    """Trajectories and statistics of one closed-loop run.
-
-    Attributes
-    ----------
-    times : (K+1,) sample times [s]
-    X : (K+1, nx) true plant states
-    Y : (K, nx) measurements fed to the controller
-    U : (K, nu) applied inputs
-    prepare_s, feedback_s : (K,) phase times [s]; ``prepare_s[k]`` is the preparation done
-        before sample k's measurement
-    qp_iterations : (K,) backend iterations per sample
-    fallback : list of str, one per sample ("" when the QP solution was used)
-    converged : bool, ``||x - x_goal|| < tol`` was reached
-    prediction : (X, U) open-loop prediction of the first solve (for figures)
-    """
-
-    config: ClosedLoopConfig
-    times: np.ndarray
-    X: np.ndarray
-    Y: np.ndarray
-    U: np.ndarray
-    prepare_s: np.ndarray
-    feedback_s: np.ndarray
-    qp_iterations: np.ndarray
-    fallback: list
-    converged: bool
-    prediction: tuple
-    u_lower: np.ndarray
-    u_upper: np.ndarray
-    x_goal: np.ndarray
-    init_status: str
-
-    @property
-    def steps(self) -> int:
-        return int(self.U.shape[0])
-
-    @property
-    def errors(self) -> np.ndarray:
-        return np.linalg.norm(self.X - self.x_goal, axis=1)
-
-    @property
-    def final_error(self) -> float:
-        return float(self.errors[-1])
-
-    @property
-    def max_input_violation(self) -> float:
-        if self.U.size == 0:
-            return 0.0
-        return float(max(np.max(self.U - self.u_upper), np.max(self.u_lower - self.U), 0.0))
-
-    @property
-    def status(self) -> str:
-        if self.converged:
-            return "converged"
-        return "max_samples"
-
-    def summary(self) -> dict:
-        """JSON-ready summary (what ``arm-sqp closed-loop --json`` prints)."""
-        rti = (self.prepare_s + self.feedback_s) * 1e3
-        fb = self.feedback_s * 1e3
-
-        def stats(a):
-            if a.size == 0:
-                return {"median": None, "p99": None, "max": None}
-            return {
-                "median": float(np.median(a)),
-                "p99": float(np.percentile(a, 99)),
-                "max": float(np.max(a)),
-            }
-
-        return {
-            "scenario": self.config.scenario,
-            "status": self.status,
-            "converged": self.converged,
-            "steps": self.steps,
-            "convergence_time_s": self.steps * self.config.dt if self.converged else None,
-            "final_error": self.final_error,
-            "rti_ms": stats(rti),
-            "feedback_ms": stats(fb),
-            "prepare_ms": stats(self.prepare_s * 1e3),
-            "qp_iterations": {
-                "median": float(np.median(self.qp_iterations)) if self.steps else None,
-                "max": int(np.max(self.qp_iterations)) if self.steps else None,
-            },
-            "max_input_violation": self.max_input_violation,
-            "fallback_samples": int(sum(1 for f in self.fallback if f)),
-            "noise_std": self.config.noise_std if self.config.has_noise else 0.0,
-            "seed": self.config.seed,
-            "initial_solve": self.init_status,
-        }
-
-
 def controller_ocp(config: ClosedLoopConfig, model: ArmModel, **overrides) -> OCP:
-    """OCP (16) as the closed loop uses it (RK4, N, dt, substeps from ``config``)."""
+    """OCP (16) as the closed loop uses it (RK4, N, h, substeps, weights from ``config``)."""
     opts = dict(
         x0=np.asarray(config.x0, float),
         x_goal=np.asarray(config.x_goal, float),
         N=config.N,
-        h=config.dt,
+        h=config.h,
         integrator="rk4",
         substeps=config.substeps,
         Q=config.Q,
@@ -231,66 +233,103 @@ def controller_ocp(config: ClosedLoopConfig, model: ArmModel, **overrides) -> OC
     return terminal_penalty_ocp(model, **opts)
 
 
+INITIAL_SOLVE_USABLE = ("converged", "max_iter")
+"""Initial-solve statuses whose plan the loop starts from (``max_iter``: close to converged,
+still a dynamically consistent warm start); any other status stops the loop at once."""
+
+
 def run_closed_loop(
     config: ClosedLoopConfig,
     plant_model: ArmModel,
     controller_model: ArmModel | None = None,
     ocp_overrides: dict | None = None,
 ) -> ClosedLoopResult:
-    """Run the closed loop of ``config`` against a plant simulated with ``plant_model``."""
-    ctrl_model = controller_model or scenario_models(config, plant_model)
-    ocp = controller_ocp(config, ctrl_model, **(ocp_overrides or {}))
+    """Run the closed loop of ``config`` against a plant simulated with ``plant_model``.
+
+    Per sample ``k`` (time ``k * sample_time``): measure, record the true and the measured
+    error, check the stopping rule, run the RTI feedback, apply its inputs to the plant for one
+    sample, shift the plan by ``m`` intervals and prepare the next QP.
+
+    Returns
+    -------
+    ClosedLoopResult
+        With ``status`` one of ``converged``, ``max_samples``, ``initial_solve_failed`` (the
+        first plan could not be computed: nothing was applied), ``controller_failed``
+        (``max_fallbacks`` consecutive samples without a usable QP solution).
+    """
+    cfg = config
+    m = cfg.m
+    ctrl_model = controller_model or scenario_models(cfg, plant_model)
+    ocp = controller_ocp(cfg, ctrl_model, **(ocp_overrides or {}))
     plant = Plant(
         plant_model,
         ocp.x0,
-        dt=config.dt,
-        substeps=config.plant_substeps,
-        method=config.plant_method,
-        noise_std=config.noise_std if config.has_noise else 0.0,
-        seed=config.seed,
+        dt=cfg.h,
+        substeps=cfg.plant_substeps,
+        method=cfg.plant_method,
+        noise_std=cfg.noise_std if cfg.has_noise else 0.0,
+        seed=cfg.seed,
     )
-    ctrl = RTIController(ocp, config.rti)
-    nx, nu, K = ocp.model.nx, ocp.model.nu, config.samples
+    ctrl = RTIController(ocp, cfg.rti, sample_time=cfg.sample_time)
+    nx, nu, K = ocp.model.nx, ocp.model.nu, cfg.max_samples
     X = np.empty((K + 1, nx))
-    Y = np.empty((K, nx))
-    U = np.empty((K, nu))
+    Y = np.empty((K + 1, nx))
+    X_path = np.empty((K * m + 1, nx))
+    U = np.empty((K * m, nu))
     prep, fb, qpi = np.empty(K), np.empty(K), np.empty(K, dtype=int)
     fallback: list[str] = []
-    X[0] = plant.x
+    X[0] = X_path[0] = plant.x
     init = ctrl.initialize(plant.measure())
     prediction = ctrl.plan
     prep_time = ctrl.prepare_s
-    k, converged = 0, False
     goal = ocp.x_goal
-    while k < K:
-        if np.linalg.norm(plant.x - goal) < config.tol:
-            converged = True
-            break
+    stay = cfg.stay_samples
+    k, entry, status, streak = 0, None, "max_samples", 0
+    if init.status not in INITIAL_SOLVE_USABLE:
+        status = "initial_solve_failed"
+    while status != "initial_solve_failed":
         Y[k] = plant.measure()
+        watched = X[k] if cfg.stop_on == "true" else Y[k]
+        inside = bool(np.linalg.norm(watched - goal) < cfg.tol)
+        entry = (k if entry is None else entry) if inside else None
+        if entry is not None and k - entry >= stay:
+            status = "converged"
+            break
+        if k == K:
+            break
+        if streak >= cfg.max_fallbacks:
+            status = "controller_failed"
+            break
         res = ctrl.feedback(Y[k])
-        U[k] = res.u
-        X[k + 1] = plant.step(res.u)
+        u = res.u_plan if cfg.apply == "plan" else np.repeat(res.u[None], m, axis=0)
+        U[k * m : (k + 1) * m] = u
+        X[k + 1] = plant.step(u)
+        X_path[k * m + 1 : (k + 1) * m + 1] = plant.last_path
         prep[k], fb[k], qpi[k] = prep_time, res.feedback_s, res.qp_iterations
         fallback.append(res.fallback)
+        streak = streak + 1 if res.fallback else 0
         ctrl.shift()
         prep_time = ctrl.prepare()
         k += 1
-    if not converged and np.linalg.norm(plant.x - goal) < config.tol:
-        converged = True
+    if status == "initial_solve_failed":
+        Y[0] = plant.measure()
     return ClosedLoopResult(
-        config=config,
-        times=np.arange(k + 1) * config.dt,
+        config=cfg,
+        times=np.arange(k + 1) * cfg.sample_time,
         X=X[: k + 1],
-        Y=Y[:k],
-        U=U[:k],
+        Y=Y[: k + 1],
+        U=U[: k * m],
+        X_path=X_path[: k * m + 1],
         prepare_s=prep[:k],
         feedback_s=fb[:k],
         qp_iterations=qpi[:k],
         fallback=fallback,
-        converged=converged,
+        status=status,
+        converged_at=entry if status == "converged" else None,
         prediction=prediction,
         u_lower=ocp.u_lower,
         u_upper=ocp.u_upper,
         x_goal=goal,
         init_status=init.status,
+        init_iterations=init.iterations,
     )

@@ -32,9 +32,10 @@ class Plant:
     x0 : array (nx,)
         Initial state.
     dt : float
-        Sampling time [s] (input held constant over a sample).
+        How long each input of :meth:`step` is held [s]: the controller interval ``h``
+        (a sample of ``m`` intervals passes ``m`` inputs to :meth:`step`).
     substeps : int
-        RK4 steps per sample (``method="rk4"``).
+        RK4 steps per ``dt`` (``method="rk4"``).
     method : {"rk4", "adaptive"}
         Fixed-step RK4 or scipy's adaptive DOP853 (rtol 1e-10).
     noise_std : float
@@ -54,7 +55,7 @@ class Plant:
     def __post_init__(self) -> None:
         self.x0 = as_vector(self.x0, self.model.nx, "plant x0")
         if not (np.isfinite(self.dt) and self.dt > 0):
-            raise InputError(f"sampling time must be positive, got {self.dt}")
+            raise InputError(f"plant input duration dt must be positive [s], got {self.dt}")
         if not (np.isfinite(self.noise_std) and self.noise_std >= 0):
             raise InputError(f"noise_std must be a non-negative number, got {self.noise_std}")
         if self.method not in ("rk4", "adaptive"):
@@ -65,6 +66,7 @@ class Plant:
     def reset(self) -> None:
         """Back to ``x0`` with the noise generator re-seeded."""
         self.x = self.x0.copy()
+        self.last_path = self.x[None].copy()
         self.rng = np.random.default_rng(self.seed)
 
     def measure(self) -> np.ndarray:
@@ -74,21 +76,43 @@ class Plant:
         return self.x + self.noise_std * self.rng.standard_normal(self.x.shape)
 
     def step(self, u: np.ndarray) -> np.ndarray:
-        """Apply ``u`` for one sample; returns the new (true) state."""
-        m = self.model
-        u = np.asarray(u, dtype=float).reshape(1, m.nu)
-        if self.method == "rk4":
-            self.x = self._integrator._step(m, self.x[None], u, np.array([self.dt]))[0]
-        else:
-            from scipy.integrate import solve_ivp
+        """Apply the inputs ``u`` in turn, each held for ``dt``; returns the new (true) state.
 
-            sol = solve_ivp(
-                lambda _t, x: m._f(x[None], u)[0],
-                (0.0, self.dt),
-                self.x,
-                method="DOP853",
-                rtol=1e-10,
-                atol=1e-12,
+        The state after each input is kept in :attr:`last_path` ``(m, nx)``.
+
+        Parameters
+        ----------
+        u : array (nu,) or (m, nu)
+            One input [Nm], or ``m`` inputs applied one after the other (one sample of ``m``
+            controller intervals).
+        """
+        m = self.model
+        U = np.asarray(u, dtype=float)
+        if U.ndim == 1:
+            U = U[None]
+        if U.ndim != 2 or U.shape[1] != m.nu or U.shape[0] < 1:
+            raise InputError(
+                f"plant inputs must have shape ({m.nu},) or (m, {m.nu}), got {U.shape}"
             )
-            self.x = sol.y[:, -1]
+        path = np.empty((U.shape[0], m.nx))
+        for i, ui in enumerate(U):
+            self.x = self._advance(ui[None])
+            path[i] = self.x
+        self.last_path = path
         return self.x.copy()
+
+    def _advance(self, u: np.ndarray) -> np.ndarray:
+        m = self.model
+        if self.method == "rk4":
+            return self._integrator._step(m, self.x[None], u, np.array([self.dt]))[0]
+        from scipy.integrate import solve_ivp
+
+        sol = solve_ivp(
+            lambda _t, x: m._f(x[None], u)[0],
+            (0.0, self.dt),
+            self.x,
+            method="DOP853",
+            rtol=1e-10,
+            atol=1e-12,
+        )
+        return sol.y[:, -1]

@@ -3,11 +3,17 @@
 Per sample (Diehl, Bock, Schloeder 2005; the scheme acados implements):
 
 * :meth:`RTIController.prepare` -- before the measurement arrives: shift the previous solution
-  one interval (warm start), linearise the dynamics at it and load the QP's values (Hessian,
+  by one sample (warm start), linearise the dynamics at it and load the QP's values (Hessian,
   gradient, constraint Jacobian, right-hand sides), everything but the initial state.
 * :meth:`RTIController.feedback` -- when ``x`` is measured: put it into the initial-state
   constraint ``x_0 = x``, solve the one prepared QP (warm-started), take the full step and
-  return ``u_0``.  This is the only work between measurement and actuation.
+  return ``u_0`` (and the plan's first ``m`` inputs).  This is the only work between
+  measurement and actuation.
+
+Sampling time: the controller's interval is the OCP's ``h``; the sampling time is
+``sample_time = m h`` with a positive integer ``m`` (:func:`sample_multiple`).  Between two
+samples the plant gets the plan's first ``m`` inputs (:attr:`FeedbackResult.u_plan`), and
+:meth:`RTIController.shift` moves the plan by ``m`` intervals.  ``m = 1`` is the classic RTI.
 
 With ``sqp_iterations > 1`` the feedback phase goes on with further SQP iterations (merit line
 search) on the same measurement, up to a converged NMPC.
@@ -29,6 +35,46 @@ from .ocp import OCP
 from .sqp import SQPOptions, SQPResult, SQPSolver
 
 SHIFT_STRATEGIES = ("shift", "none")
+SAMPLE_RTOL = 1e-9
+"""Relative tolerance on ``sample_time / h`` being an integer."""
+
+
+def sample_multiple(h: float, sample_time: float) -> int:
+    """The integer ``m`` with ``sample_time = m h``.
+
+    Parameters
+    ----------
+    h : float
+        Controller interval [s].
+    sample_time : float
+        Sampling time [s].
+
+    Raises
+    ------
+    InputError
+        If either is not a positive finite number, or ``sample_time`` is not a positive integer
+        multiple of ``h`` (to :data:`SAMPLE_RTOL`); the message names both values.
+    """
+    try:
+        h, sample_time = float(h), float(sample_time)
+    except (TypeError, ValueError):
+        raise InputError(
+            f"interval h and sampling time must be numbers [s], got h = {h!r}, "
+            f"sample time = {sample_time!r}"
+        ) from None
+    if not (np.isfinite(h) and h > 0 and np.isfinite(sample_time) and sample_time > 0):
+        raise InputError(
+            f"interval h and sampling time must be positive [s], got h = {h:g} s, "
+            f"sample time = {sample_time:g} s"
+        )
+    ratio = sample_time / h
+    m = round(ratio)
+    if m < 1 or abs(ratio - m) > SAMPLE_RTOL * max(1.0, ratio):
+        raise InputError(
+            f"sampling time {sample_time:g} s must be a positive integer multiple of the "
+            f"controller interval h = {h:g} s (their ratio is {ratio:.6g})"
+        )
+    return int(m)
 
 
 @dataclass(frozen=True)
@@ -41,8 +87,8 @@ class RTIOptions:
         QPs per sample: 1 is pure RTI; more iterate on the same measurement toward the
         converged NMPC (with line search).
     shift : {"shift", "none"}
-        Warm start: move the previous solution one interval forward (last interval repeated)
-        or reuse it as it is.
+        Warm start: move the previous solution one sample (``m`` intervals) forward (the last
+        node and input repeated) or reuse it as it is.
     qp_solver : str
         QP backend name (``osqp`` default).
     qp_settings : dict
@@ -74,7 +120,9 @@ class FeedbackResult:
     Attributes
     ----------
     u : array (nu,)
-        Input to apply [Nm].
+        First input of the plan [Nm] (clipped into the bounds).
+    u_plan : array (m, nu)
+        The plan's first ``m`` inputs [Nm], each for one controller interval (clipped).
     qp_status : str
         Status of the (last) QP.
     qp_iterations : int
@@ -86,6 +134,7 @@ class FeedbackResult:
     """
 
     u: np.ndarray
+    u_plan: np.ndarray
     qp_status: str
     qp_iterations: int
     feedback_s: float
@@ -100,13 +149,25 @@ class RTIController:
     ocp : OCP
         The controller's problem (its model may differ from the plant's).
     options : RTIOptions, optional
+    sample_time : float, optional
+        Sampling time [s], a positive integer multiple ``m`` of the OCP's interval ``h``
+        (default ``h``, i.e. ``m = 1``); at most the horizon ``N h``.
     """
 
-    def __init__(self, ocp: OCP, options: RTIOptions | None = None) -> None:
+    def __init__(
+        self, ocp: OCP, options: RTIOptions | None = None, sample_time: float | None = None
+    ) -> None:
         if ocp.free_time:
             raise InputError("the RTI controller needs a fixed-time OCP (free_time=False)")
         self.ocp = ocp
         self.options = options or RTIOptions()
+        self.sample_time = float(ocp.h if sample_time is None else sample_time)
+        self.m = sample_multiple(ocp.h, self.sample_time)
+        if self.m > ocp.N:
+            raise InputError(
+                f"sampling time {self.sample_time:g} s spans {self.m} intervals, more than the "
+                f"horizon of N = {ocp.N} intervals of h = {ocp.h:g} s"
+            )
         o = self.options
         # the initial solve uses the exact Lagrangian Hessian and a continuation on the
         # terminal weight: from the straight-line guess a Gauss-Newton SQP crawls on this
@@ -190,8 +251,12 @@ class RTIController:
         self.y_eq, self.y_box = qp.y_eq, qp.y_box / s.D
         if self.options.sqp_iterations > 1:
             iters += self._more_iterations()
-        u = np.clip(self.z[ms.iu[0]], self.ocp.u_lower, self.ocp.u_upper)
-        return FeedbackResult(u, qp.status, iters, time.perf_counter() - t0)
+        u_plan = self._first_inputs()
+        return FeedbackResult(u_plan[0], u_plan, qp.status, iters, time.perf_counter() - t0)
+
+    def _first_inputs(self) -> np.ndarray:
+        """The plan's first ``m`` inputs, clipped into the bounds: shape ``(m, nu)``."""
+        return np.clip(self.z[self.ms.iu[: self.m]], self.ocp.u_lower, self.ocp.u_upper)
 
     def _more_iterations(self) -> int:
         """Further SQP iterations on the current measurement (converged-NMPC mode)."""
@@ -206,22 +271,33 @@ class RTIController:
         return res.qp_iterations
 
     def _fallback(self, why: str, t0: float, status: str = "", iters: int = 0):
-        # the warm start already holds the previous plan shifted by one interval
-        u = np.clip(self.z[self.ms.iu[0]], self.ocp.u_lower, self.ocp.u_upper)
-        return FeedbackResult(u, status or why, iters, time.perf_counter() - t0, fallback=why)
+        # the warm start already holds the previous plan shifted by one sample
+        u_plan = self._first_inputs()
+        return FeedbackResult(
+            u_plan[0], u_plan, status or why, iters, time.perf_counter() - t0, fallback=why
+        )
 
     def shift(self) -> None:
-        """Warm start for the next sample: move the plan (and multipliers) one interval."""
+        """Warm start for the next sample: move the plan (and multipliers) by ``m`` intervals.
+
+        Stages ``m .. N-1`` move to ``0 .. N-m-1``; the last ``m`` stages take the old final
+        node ``x_N`` and the old last input ``u_{N-1}`` (their multipliers the old last
+        stage's); ``x_N`` stays: a resting goal is a fixed point, and the next linearisation
+        corrects the rest.
+        """
         if self.options.shift == "none":
             return
-        ms = self.ms
+        ms, m = self.ms, self.m
         N, nb, na, nx = ms.N, ms.nb, ms.na, ms.nx
         z = self.z
-        z[: (N - 1) * nb] = z[nb : N * nb].copy()
-        z[(N - 1) * nb : (N - 1) * nb + na] = z[N * nb : N * nb + na]  # x_{N-1} <- x_N
-        # u_{N-1} keeps its value (repeat the last input); x_N stays: a resting goal is a
-        # fixed point, and the next linearisation corrects the rest
-        yb = self.y_box
-        yb[: (N - 1) * nb] = yb[nb : N * nb].copy()
+        stages = z[: N * nb].reshape(N, nb)
+        last_u = stages[-1, na:].copy()
+        stages[: N - m] = stages[m:].copy()
+        stages[N - m :, :na] = z[N * nb : N * nb + na]
+        stages[N - m :, na:] = last_u
+        yb = self.y_box[: N * nb].reshape(N, nb)
+        yb[: N - m] = yb[m:].copy()
+        yb[N - m :] = yb[-1]
         cont = self.y_eq[nx : nx + ms.n_cont].reshape(N, na)
-        cont[:-1] = cont[1:].copy()
+        cont[: N - m] = cont[m:].copy()
+        cont[N - m :] = cont[-1]

@@ -43,7 +43,7 @@ def config(samples: int, seed: int) -> ClosedLoopConfig:
         scenario="noise",
         x0=tuple(REPORT_GOAL + [1e-2, -1e-2, 0.0, 0.0]),
         x_goal=tuple(REPORT_GOAL),
-        samples=samples,
+        max_samples=samples,
         tol=1e-12,
         seed=seed,
     )
@@ -84,7 +84,7 @@ def timing_pass(model, samples: int, block: int, seed: int) -> list[dict]:
     with SampleHook(ends, lambda: (time.perf_counter(), rss_mb())) as hook:
         t0 = time.perf_counter()
         res = run_closed_loop(config(samples, seed), model)
-    assert res.steps == samples, res.steps
+    assert res.samples_run == samples, res.samples_run
     rti = (res.prepare_s + res.feedback_s) * 1e3
     fb = res.feedback_s * 1e3
     rows, t_prev = [], t0
@@ -123,7 +123,7 @@ def memory_pass(model, samples: int, seed: int) -> list[dict]:
         after = tracemalloc.get_traced_memory()
     finally:
         tracemalloc.stop()
-    assert res.steps == samples
+    assert res.samples_run == samples
     rows = [
         dict(samples=n, current_kb=cur / 1e3, peak_kb=peak / 1e3)
         for n, (cur, peak) in sorted(hook.marks.items())

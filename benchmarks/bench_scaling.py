@@ -85,8 +85,10 @@ def config_for(task: Task, N: int, samples: int) -> ClosedLoopConfig:
         x0=tuple(task.x0),
         x_goal=tuple(task.x_goal),
         N=N,
-        dt=HORIZON_S / N,
-        samples=samples,
+        h=HORIZON_S / N,
+        sample_time=HORIZON_S / N,
+        substeps=2,
+        max_samples=samples,
         tol=1e-12,
     )
 
@@ -115,7 +117,7 @@ def run_rti(task: Task, N: int, samples: int) -> dict:
         rti_median_ms=s["rti_ms"]["median"],
         rti_p99_ms=s["rti_ms"]["p99"],
         feedback_median_ms=s["feedback_ms"]["median"],
-        samples=res.steps,
+        samples=res.samples_run,
         fallback_samples=s["fallback_samples"],
         final_error=res.final_error,
         initial_solve=res.init_status,

@@ -210,14 +210,15 @@ def test_sqp_solves_a_rest_to_rest_move(arm_case):
 def test_rti_closed_loop_reaches_the_goal(arm_case):
     name, arm, x0, x_goal = arm_case
     config = ClosedLoopConfig(
-        scenario="nominal", N=20, samples=60, x0=tuple(x0), x_goal=tuple(x_goal)
-    )
+        scenario="nominal", N=20, max_samples=60, x0=tuple(x0), x_goal=tuple(x_goal),
+        h=0.1, sample_time=0.1, substeps=2, converge="first",
+    )  # fmt: skip
     res = run_closed_loop(config, arm)
     assert res.init_status == "converged", name
     assert not any(res.fallback), res.fallback
     errors = res.errors
     assert errors[0] > 0.2
-    assert res.converged or res.steps == 60  # it stops early only at ||x - x_goal|| < 1e-3
+    assert res.converged or res.samples_run == 60  # it stops early only at ||x - x_goal|| < 1e-3
     assert errors[-1] < 0.02 * errors[0], (name, errors[::5])
     assert np.max(errors[-10:]) < 0.05 * errors[0], (name, errors[::5])  # and it stays there
     assert res.max_input_violation <= 1e-9

@@ -51,14 +51,14 @@ def test_long_closed_loop_memory_does_not_grow(monkeypatch):
         scenario="noise",
         x0=tuple(REPORT_GOAL + [1e-2, -1e-2, 0.0, 0.0]),
         x_goal=tuple(REPORT_GOAL),
-        samples=SAMPLES,
+        max_samples=SAMPLES,
         tol=1e-12,
     )
     try:
         res = run_closed_loop(config, LagrangianArm.exact())
     finally:
         tracemalloc.stop()
-    assert res.steps == SAMPLES and not res.converged and count == SAMPLES
+    assert res.samples_run == SAMPLES and not res.converged and count == SAMPLES
     assert sorted(marks) == [BASELINE, SAMPLES]
     growth = marks[SAMPLES] - marks[BASELINE]
     assert growth < SLACK_BYTES, f"traced memory grew by {growth} B over 1500 samples"

@@ -1,8 +1,8 @@
 """``arm-sqp closed-loop``: one closed-loop NMPC scenario (RTI), its figures and animation.
 
-The controller solves OCP (16) (RK4, N = 60, sampling time 0.1 s, two substeps) by real-time
-iteration against a separately simulated plant; the scenarios are those of
-:mod:`arm_sqp.closed_loop`.  The helpers below (QP option, summaries, table rows, figures,
+The controller solves OCP (16) (the report's Table III: RK4, N = 60 intervals of h = 0.05 s,
+sampling time 0.1 s) by real-time iteration against a separately simulated plant; the scenarios
+and stopping rules are those of :mod:`arm_sqp.closed_loop`.  The helpers below (QP option, summaries, table rows, figures,
 Meshcat page and live viewer) are shared with :mod:`arm_sqp.commands.demo`.
 """
 
@@ -17,7 +17,7 @@ from typing import TYPE_CHECKING, TextIO
 
 import numpy as np
 
-from ..closed_loop import SCENARIOS
+from ..closed_loop import APPLY_MODES, CONVERGE_RULES, SCENARIOS, STOP_ON
 from ..errors import InputError
 from .solve import (
     _state,
@@ -34,8 +34,9 @@ if TYPE_CHECKING:
     from ..closed_loop import ClosedLoopConfig, ClosedLoopResult
     from ..model import ArmModel
 
-PLOT_FILES = ("closed_loop.png", "states_inputs.png")
-"""Figures of ``--plot DIR``: both planes against the prediction; states and inputs."""
+PLOT_FILES = ("closed_loop.png", "states_inputs.png", "approach.png", "convergence.png")
+"""Figures of ``--plot DIR``: planes against the prediction with the approach and the errors;
+states and inputs; the approach to the goal per state; errors and RTI time per sample."""
 SCENARIO_TEXT = {
     "nominal": "exact model, exact state",
     "mismatch": "controller model with the report's parametric error",
@@ -45,12 +46,14 @@ SCENARIO_TEXT = {
 WARM_START = {"shift": "shifted plan", "none": "previous plan as is"}
 SCENARIO_HEADER = (
     "scenario",
-    "converged",
+    "status",
     "time to converge [s]",
-    "final error",
+    "final error (true)",
+    "final error (measured)",
     "RTI median [ms]",
     "RTI p99 [ms]",
     "feedback median [ms]",
+    "deadline misses",
 )
 """Columns of :func:`scenario_row` (the demo's summary table)."""
 
@@ -99,9 +102,16 @@ def describe_controller(config: ClosedLoopConfig, model: ArmModel) -> str:
     """One line: OCP, integrator, grid, QP and the controller model's error."""
     cfg, rti = config, config.rti
     its = "1 QP (RTI)" if rti.sqp_iterations == 1 else f"{rti.sqp_iterations} SQP iterations"
+    if cfg.m == 1:
+        applied = "first input"
+    elif cfg.apply == "plan":
+        applied = f"first {cfg.m} inputs, {cfg.h:g} s each"
+    else:
+        applied = f"first input held for {cfg.sample_time:g} s"
     text = (
-        f"OCP (16), RK4 x {cfg.substeps}, N = {cfg.N}, dt = {cfg.dt:g} s; {its} per sample, "
-        f"QP {rti.qp_solver}, warm start {WARM_START[rti.shift]}"
+        f"OCP (16), RK4 x {cfg.substeps}, N = {cfg.N}, h = {cfg.h:g} s "
+        f"({cfg.N * cfg.h:g} s horizon), sample {cfg.sample_time:g} s ({applied}); {its} per "
+        f"sample, QP {rti.qp_solver}, warm start {WARM_START[rti.shift]}"
     )
     if cfg.has_mismatch:
         if model_kind(model) == "closed-form":
@@ -120,9 +130,10 @@ def closed_loop_summary(res: ClosedLoopResult, model: ArmModel) -> dict:
         model=model_kind(model),
         arm=model.name,
         N=cfg.N,
-        dt=cfg.dt,
+        h=cfg.h,
+        sample_time=cfg.sample_time,
+        apply=cfg.apply,
         substeps=cfg.substeps,
-        samples=cfg.samples,
         tol=cfg.tol,
         qp_solver=cfg.rti.qp_solver,
         sqp_iterations=cfg.rti.sqp_iterations,
@@ -144,12 +155,14 @@ def scenario_row(res: ClosedLoopResult) -> list[str]:
     t_conv = s["convergence_time_s"]
     return [
         res.config.scenario,
-        "yes" if s["converged"] else "no",
+        s["status"],
         "-" if t_conv is None else f"{t_conv:.1f}",
         f"{s['final_error']:.2e}",
+        f"{s['final_measured_error']:.2e}",
         ms(s["rti_ms"]["median"]),
         ms(s["rti_ms"]["p99"]),
         ms(s["feedback_ms"]["median"]),
+        str(s["deadline_misses"]),
     ]
 
 
@@ -157,16 +170,19 @@ def write_closed_loop_plots(
     res: ClosedLoopResult,
     model: ArmModel,
     directory: str | Path,
-    names: tuple[str, str] = PLOT_FILES,
+    names: tuple[str, ...] = PLOT_FILES,
 ) -> list[Path]:
-    """The planes figure and the states-and-inputs figure of one run, written into
-    ``directory`` under ``names``."""
+    """The four figures of :data:`PLOT_FILES` for one run, written into ``directory``."""
     from .. import plots
+    from .. import plots_closed_loop as cl
 
     directory = Path(directory)
+    runs = {res.config.scenario: res}
     figures = (
-        plots.plot_closed_loop(res, model),
-        plots.plot_scenarios({res.config.scenario: res}, model),
+        cl.plot_closed_loop(res, model),
+        cl.plot_scenarios(runs, model),
+        cl.plot_approach(runs, model),
+        cl.plot_convergence(runs, f"Closed-loop NMPC (RTI), {res.config.scenario}"),
     )
     return [plots.save(fig, directory / n) for fig, n in zip(figures, names, strict=True)]
 
@@ -176,8 +192,8 @@ def closed_loop_html(res: ClosedLoopResult, model: ArmModel, path: str | Path) -
     from .. import viewer
 
     arm = display_arm(model)
-    Q = res.X[:, : arm.nq]
-    return viewer.write_html(arm, res.times, Q, path, ee_path=arm.ee_frame)
+    traj = res.trajectory()
+    return viewer.write_html(arm, traj.times, traj.X[:, : arm.nq], path, ee_path=arm.ee_frame)
 
 
 def show_meshcat(
@@ -202,12 +218,13 @@ def show_meshcat(
     if wait is None:
         wait = bool(getattr(sys.stdin, "isatty", lambda: False)())
     arm = display_arm(model)
-    Q = res.X[:, : arm.nq]
+    traj = res.trajectory()
+    Q = traj.X[:, : arm.nq]
     with viewer.ArmViewer(arm) as live:
         url = live.url
         print(f"meshcat viewer at {url}", file=out, flush=True)
         live.show_path(viewer.frame_positions(arm, Q, arm.ee_frame))
-        live.animate(res.times, Q)
+        live.animate(traj.times, Q)
         if wait:
             with contextlib.suppress(EOFError, KeyboardInterrupt):
                 input("press Enter (or Ctrl-C) to close the viewer ")
@@ -225,20 +242,27 @@ def add_parser(subparsers) -> None:
         help="run one closed-loop NMPC scenario (real-time iteration) against a simulated plant",
         formatter_class=argparse.RawDescriptionHelpFormatter,
         description=(
-            "Closed-loop NMPC by real-time iteration: OCP (16) with RK4, N = 60, sampling time\n"
-            "0.1 s, two substeps, Q = 10 I, R = 0.1 I, P = 1e8 I, against a plant simulated\n"
-            "with its own model (10 RK4 steps per sample).  The loop stops when the true state\n"
-            "is within --tol of the goal or after --samples samples.\n\n"
+            "Closed-loop NMPC by real-time iteration, the report's Table III: OCP (16) with\n"
+            "RK4, N = 60 intervals of h = 0.05 s (a 3 s horizon), Q = 10 I, R = 0.1 I,\n"
+            "P = 1e8 I, sampling time 0.1 s (the plan's first two inputs applied, 0.05 s\n"
+            "each), against a plant simulated with its own model (10 RK4 steps per interval).\n"
+            "The loop stops when the true state has stayed within --tol of the goal for\n"
+            "--stay-time (convergence time: the first sample of that stretch), or after\n"
+            "--max-samples samples.  The earlier 6 s-horizon controller is\n"
+            "--dt 0.1 --sample-time 0.1 --substeps 2 (--dt alone keeps the 0.1 s sample, which\n"
+            "must be a whole multiple of it).\n\n"
             "Scenarios: nominal (exact model, exact state); mismatch (controller model with\n"
             "b1 = 180, b2 = 45 for the closed form, masses/inertias x0.9 for a URDF);\n"
             "noise (white Gaussian noise of standard deviation --noise-std on the measured\n"
             "state); mismatch+noise.\n\n"
-            "Exit code: 0 when the loop converged, 1 when it did not, 2 for bad input."
+            "Exit code: 0 when the loop converged, 1 when it did not (or the controller\n"
+            "failed), 2 for bad input."
         ),
         epilog=(
             "examples:\n"
             "  arm-sqp closed-loop --scenario mismatch --plot figures/\n"
             "  arm-sqp closed-loop --scenario noise --noise-std 1e-3 --seed 3 --json\n"
+            "  arm-sqp closed-loop --dt 0.1 --sample-time 0.1 --substeps 2   # 6 s horizon\n"
             "  arm-sqp closed-loop --scenario nominal --html nominal.html --meshcat"
         ),
     )
@@ -246,9 +270,23 @@ def add_parser(subparsers) -> None:
         "--scenario", choices=SCENARIOS, default="nominal", help="which scenario (default nominal)"
     )
     loop = p.add_argument_group("loop")
-    loop.add_argument("--samples", type=integer, metavar="K", help="samples at most (150)")
     loop.add_argument(
-        "--tol", type=number, metavar="T", help="stop when ||x - x_goal|| < T (default 1e-3)"
+        "--max-samples", "--samples", dest="samples", type=integer, metavar="K",
+        help="samples at most (150)",
+    )  # fmt: skip
+    loop.add_argument(
+        "--tol", type=number, metavar="T", help="converged when ||x - x_goal|| < T (1e-3)"
+    )
+    loop.add_argument(
+        "--stop-on", choices=STOP_ON, default="true",
+        help="whose error the rule watches: the true plant state (default) or the measurement",
+    )  # fmt: skip
+    loop.add_argument(
+        "--converge", choices=CONVERGE_RULES, default="stay",
+        help="first: first sample within --tol; stay (default): within --tol for --stay-time",
+    )  # fmt: skip
+    loop.add_argument(
+        "--stay-time", type=number, metavar="S", help="[s] of --converge stay (default 1.0)"
     )
     loop.add_argument(
         "--noise-std",
@@ -260,10 +298,19 @@ def add_parser(subparsers) -> None:
     ctrl = p.add_argument_group("controller")
     ctrl.add_argument("--N", type=integer, metavar="N", help="horizon in intervals (60)")
     ctrl.add_argument(
-        "--dt", type=number, metavar="H", help="sampling time = interval length [s] (0.1)"
+        "--dt", type=number, metavar="H", help="controller interval h [s] (0.05)"
     )
     ctrl.add_argument(
-        "--substeps", type=integer, metavar="K", help="RK4 steps per interval in the controller (2)"
+        "--sample-time", type=number, metavar="T",
+        help="sampling time [s], a whole multiple of --dt (0.1)",
+    )  # fmt: skip
+    ctrl.add_argument(
+        "--apply", choices=APPLY_MODES, default="plan",
+        help="plan (default): the plan's first sample-time/dt inputs, each for dt; hold: the "
+        "first input for the whole sample",
+    )  # fmt: skip
+    ctrl.add_argument(
+        "--substeps", type=integer, metavar="K", help="RK4 steps per interval in the controller (1)"
     )
     ctrl.add_argument(
         "--sqp-iterations",
@@ -275,7 +322,7 @@ def add_parser(subparsers) -> None:
         "--shift",
         choices=("shift", "none"),
         default="shift",
-        help="warm start: shift the previous plan one interval (default) or reuse it as is",
+        help="warm start: shift the previous plan by one sample (default) or reuse it as is",
     )
     add_qp_solver_option(ctrl)
     task = p.add_argument_group("start and goal")
@@ -315,24 +362,42 @@ def _positive_int(value: int | None, option: str, default: int) -> int:
     return value
 
 
+def _positive(value: float | None, option: str) -> float | None:
+    if value is not None and not value > 0:
+        raise InputError(f"{option} must be positive, got {value:g}")
+    return value
+
+
 def build_config(args: argparse.Namespace, model: ArmModel, report_arm: bool) -> ClosedLoopConfig:
     """The :class:`~arm_sqp.closed_loop.ClosedLoopConfig` that the options describe."""
     from ..closed_loop import ClosedLoopConfig
-    from ..rti import RTIOptions
+    from ..rti import RTIOptions, sample_multiple
 
     kw: dict = {"scenario": args.scenario}
-    kw["samples"] = _positive_int(args.samples, "--samples", 150)
+    kw["max_samples"] = _positive_int(args.samples, "--max-samples", 150)
     kw["N"] = _positive_int(args.N, "--N (horizon in intervals)", 60)
-    kw["substeps"] = _positive_int(args.substeps, "--substeps", 2)
+    kw["substeps"] = _positive_int(args.substeps, "--substeps", 1)
     sqp_iterations = _positive_int(args.sqp_iterations, "--sqp-iterations", 1)
-    if args.dt is not None:
-        if not args.dt > 0:
-            raise InputError(f"--dt (sampling time) must be positive [s], got {args.dt:g}")
-        kw["dt"] = args.dt
-    if args.tol is not None:
-        if not args.tol > 0:
-            raise InputError(f"--tol must be positive, got {args.tol:g}")
+    h = _positive(args.dt, "--dt (controller interval) [s]")
+    sample_time = _positive(args.sample_time, "--sample-time [s]")
+    if h is not None or sample_time is not None:
+        defaults = ClosedLoopConfig()
+        h = defaults.h if h is None else h
+        sample_time = defaults.sample_time if sample_time is None else sample_time
+        try:
+            sample_multiple(h, sample_time)
+        except InputError:
+            raise InputError(
+                f"--sample-time {sample_time:g} s must be a whole multiple of --dt {h:g} s "
+                "(the controller interval)"
+            ) from None
+        kw.update(h=h, sample_time=sample_time)
+    if _positive(args.tol, "--tol") is not None:
         kw["tol"] = args.tol
+    if args.stay_time is not None:
+        if not args.stay_time >= 0:
+            raise InputError(f"--stay-time must be >= 0 [s], got {args.stay_time:g}")
+        kw["stay_time"] = args.stay_time
     if args.noise_std is not None:
         if args.noise_std < 0:
             raise InputError(f"--noise-std must be >= 0, got {args.noise_std:g}")
@@ -346,10 +411,37 @@ def build_config(args: argparse.Namespace, model: ArmModel, report_arm: bool) ->
         kw["seed"] = args.seed
     x0, xg = _state(args, model, report_arm)
     kw.update(x0=tuple(float(v) for v in x0), x_goal=tuple(float(v) for v in xg))
+    kw.update(apply=args.apply, stop_on=args.stop_on, converge=args.converge)
     rti = RTIOptions(
         sqp_iterations=sqp_iterations, shift=args.shift, qp_solver=check_qp_solver(args.qp_solver)
     )
     return ClosedLoopConfig(rti=rti, **kw)
+
+
+def status_text(res: ClosedLoopResult) -> str:
+    """One line saying how the loop ended (used by the text report and the demo)."""
+    cfg, n = res.config, res.samples_run
+    if res.status == "converged":
+        rule = (
+            f", then stayed within {cfg.tol:g} for {cfg.stay_time:g} s"
+            if cfg.converge == "stay"
+            else ""
+        )
+        return (
+            f"converged at {res.convergence_time_s:.1f} s ({cfg.stop_on} error below "
+            f"{cfg.tol:g}{rule}; {n} samples run)"
+        )
+    if res.status == "initial_solve_failed":
+        return (
+            f"stopped before the first sample: the initial solve ended '{res.init_status}', so "
+            "there is no plan to apply"
+        )
+    if res.status == "controller_failed":
+        return (
+            f"stopped after {n} samples: {cfg.max_fallbacks} samples in a row fell back to the "
+            "previous plan (no usable QP solution)"
+        )
+    return f"not converged after {n} of at most {cfg.max_samples} samples"
 
 
 def _text_report(res: ClosedLoopResult, model: ArmModel, summary: dict) -> str:
@@ -360,19 +452,26 @@ def _text_report(res: ClosedLoopResult, model: ArmModel, summary: dict) -> str:
             return "-"
         return f"median {stats['median']:.2f}, p99 {stats['p99']:.2f}, max {stats['max']:.2f} ms"
 
-    status = (
-        f"converged in {summary['convergence_time_s']:.1f} s ({res.steps} samples)"
-        if res.converged
-        else f"not converged after {res.steps} samples"
-    )
     noise = f", noise std {cfg.noise_std:g}, seed {cfg.seed}" if cfg.has_noise else ""
+    first = summary["first_below_tol_s"]
+    qp = summary["qp_backend_iterations"]
+    init = summary["initial_solve"]
+
+    def when(t) -> str:
+        return "never" if t is None else f"{t:.1f} s"
+
     with np.printoptions(precision=6, suppress=True, linewidth=100):
         rows = [
             ("scenario", f"{cfg.scenario} ({SCENARIO_TEXT[cfg.scenario]}{noise})"),
             ("plant", model_description(model)),
             ("controller", describe_controller(cfg, model)),
-            ("status", status),
-            ("final error", f"{res.final_error:.3e} (tol {cfg.tol:g})"),
+            ("status", status_text(res)),
+            (
+                "final error",
+                f"true {res.final_error:.3e}, measured {res.final_measured_error:.3e} "
+                f"(tol {cfg.tol:g})",
+            ),
+            ("first below tol", f"true {when(first['true'])}, measured {when(first['measured'])}"),
             ("x0", str(np.asarray(cfg.x0))),
             ("x_final", str(res.X[-1])),
             ("goal", str(res.x_goal)),
@@ -380,13 +479,19 @@ def _text_report(res: ClosedLoopResult, model: ArmModel, summary: dict) -> str:
             ("  preparation", ms(summary["prepare_ms"])),
             ("  feedback", ms(summary["feedback_ms"])),
             (
-                "QP iterations",
-                f"median {summary['qp_iterations']['median']}, "
-                f"max {summary['qp_iterations']['max']} per sample",
+                "deadline misses",
+                f"{summary['deadline_misses']} of {res.samples_run} samples took longer than "
+                f"the {cfg.sample_time:g} s sample",
+            ),
+            (
+                "QP (ADMM) iterations",
+                f"median {qp['median']}, max {qp['max']} per sample; "
+                f"{qp['back_substitution_only_samples']} of {res.samples_run} samples needed "
+                "none (one back-substitution on the predicted active set)",
             ),
             ("input bounds", f"max violation {summary['max_input_violation']:.3g}"),
             ("fallbacks", f"{summary['fallback_samples']} samples"),
-            ("initial solve", summary["initial_solve"]),
+            ("initial solve", f"{init['status']} after {init['sqp_iterations']} SQP iterations"),
         ]
     width = max(len(k) for k, _ in rows)
     return "\n".join(f"{k.ljust(width)}  {v}" for k, v in rows)
@@ -401,11 +506,16 @@ def run(args: argparse.Namespace) -> int:
     config = build_config(args, model, report_arm)
     res = run_closed_loop(config, model)
     summary = closed_loop_summary(res, model)
-    drawable = res.steps > 0
+    drawable = res.samples_run > 0
     if not drawable and (args.plot or args.html or args.meshcat):
+        why = (
+            "the initial solve failed"
+            if res.status == "initial_solve_failed"
+            else f"x0 is within --tol {config.tol:g} of the goal"
+        )
         print(
-            f"arm-sqp: closed-loop: x0 is within --tol {config.tol:g} of the goal, so the loop "
-            "ran no sample: no figure, page or animation",
+            f"arm-sqp: closed-loop: {why}, so the loop ran no sample: no figure, page or "
+            "animation",
             file=sys.stderr,
         )
     written = write_closed_loop_plots(res, model, args.plot) if args.plot and drawable else []
@@ -424,8 +534,8 @@ def run(args: argparse.Namespace) -> int:
         print(json_line(summary))
     if not res.converged:
         print(
-            f"arm-sqp: closed-loop did not converge: ||x - x_goal|| = {res.final_error:.3e} "
-            f">= tol {config.tol:g} after {res.steps} samples",
+            f"arm-sqp: closed-loop did not converge: {status_text(res)}; true error "
+            f"{res.final_error:.3e}, measured {res.final_measured_error:.3e}, tol {config.tol:g}",
             file=sys.stderr,
         )
         return cli.EXIT_FAILED

@@ -6,9 +6,12 @@ What it runs (every setting the report's):
   h = 0.05 s and 0.10 s, and OCP (12) against the free-time OCPs (20) and (22);
 * from those solves, the figures ``arm-sqp solve --plot`` makes for each of the four OCPs
   ((12) and (16) with RK4 at h = 0.05 s, (20) and (22) with Heun, N = 100);
-* the four closed-loop scenarios of ``arm-sqp closed-loop`` (RTI on OCP (16), N = 60,
-  0.1 s sampling, two RK4 substeps), each against its open-loop prediction, all four together
-  over time, and the nominal run as an offline Meshcat page.
+* the four closed-loop scenarios of ``arm-sqp closed-loop`` (RTI on OCP (16), the report's
+  Table III: N = 60 intervals of h = 0.05 s, sampling time 0.1 s), each against its open-loop
+  prediction, all four together over time, the approach to the goal, and the nominal run as
+  an offline Meshcat page;
+* with ``--reproduce``, also ``arm-sqp reproduce`` (the table of every number of the report
+  beside the package's value, written as ``reproduction.md``).
 
 Files written into ``--out`` (default ``./arm_sqp_out``)::
 
@@ -18,6 +21,7 @@ Files written into ``--out`` (default ``./arm_sqp_out``)::
     compare_ocps.png                                             (12) vs (20) vs (22)
     closed_loop_<scenario>.png                                   q1-q2 and end-effector planes
     closed_loop_scenarios.png                                    states and inputs, 4 scenarios
+    closed_loop_approach.png                                     the approach, deviations
     closed_loop_convergence.png                                  error and RTI time per sample
     closed_loop_nominal.html                                     Meshcat page (offline)
 
@@ -49,6 +53,7 @@ from .closed_loop import (
     display_arm,
     model_kind,
     scenario_row,
+    status_text,
 )
 from .compare import comparisons
 from .solve import (
@@ -173,6 +178,7 @@ def _closed_loop(
 ) -> tuple[dict, list[str], list[Path]]:
     """The four scenarios, their figures and the Meshcat page; ``(results, failed, files)``."""
     from .. import plots
+    from .. import plots_closed_loop as cl
     from ..closed_loop import SCENARIOS, ClosedLoopConfig, run_closed_loop
     from ..rti import RTIOptions
 
@@ -182,23 +188,24 @@ def _closed_loop(
         config = ClosedLoopConfig(scenario=scenario, rti=RTIOptions(qp_solver=qp_solver))
         res = run_closed_loop(config, model)
         results[scenario] = res
-        state = f"converged in {res.steps * config.dt:.1f} s" if res.converged else "not converged"
-        say(f"  closed loop {scenario}: {state} ({time.perf_counter() - t0:.1f} s)")
+        say(f"  closed loop {scenario}: {status_text(res)} ({time.perf_counter() - t0:.1f} s)")
         failed.extend(f"closed loop {scenario}: {p}" for p in scenario_problems(res))
-        if res.steps:
+        if res.samples_run:
             name = f"closed_loop_{scenario.replace('+', '_')}.png"
-            written.append(plots.save(plots.plot_closed_loop(res, model), out / name))
-    drawable = {k: r for k, r in results.items() if r.steps}
+            written.append(plots.save(cl.plot_closed_loop(res, model), out / name))
+    drawable = {k: r for k, r in results.items() if r.samples_run}
     if drawable:
-        written.append(
-            plots.save(plots.plot_scenarios(drawable, model), out / "closed_loop_scenarios.png")
-        )
-        title = "Closed-loop NMPC (RTI): the four scenarios"
-        written.append(
-            plots.save(plots.plot_convergence(results, title), out / "closed_loop_convergence.png")
-        )
+        for fig, name in (
+            (cl.plot_scenarios(drawable, model), "closed_loop_scenarios.png"),
+            (cl.plot_approach(drawable, model), "closed_loop_approach.png"),
+            (
+                cl.plot_convergence(drawable, "Closed-loop NMPC (RTI): the four scenarios"),
+                "closed_loop_convergence.png",
+            ),
+        ):
+            written.append(plots.save(fig, out / name))
     nominal = results["nominal"]
-    if nominal.steps:
+    if nominal.samples_run:
         say("  Meshcat page of the nominal closed loop")
         written.append(closed_loop_html(nominal, model, out / HTML_FILE))
     return results, failed, written
@@ -251,7 +258,10 @@ def run(args: argparse.Namespace) -> int:
         print("open loop (SQP from the straight-line guess)")
         print(format_table(RESULT_HEADER, rows))
         print()
-        print("closed loop (RTI on OCP (16), RK4 x 2, N = 60, dt = 0.1 s; stop at 1e-3)")
+        print(
+            "closed loop (RTI on OCP (16), RK4, N = 60, h = 0.05 s, sample 0.1 s; converged: "
+            "true error below 1e-3 for 1 s)"
+        )
         print(format_table(SCENARIO_HEADER, [scenario_row(r) for r in results.values()]))
         print()
         print(f"{len(written)} files in {out.resolve()}/:")

@@ -29,6 +29,7 @@ from .plots import (
     _BOUND_STYLE,
     _COLORS,
     _GOAL_STYLE,
+    Trajectory,
     _draw_ee_plane,
     _draw_joint_plane,
     _line_styles,
@@ -37,7 +38,6 @@ from .plots import (
     _style,
     _units,
     plot_states_inputs,
-    Trajectory,
 )
 
 PREDICTION_LABEL = "open-loop prediction"

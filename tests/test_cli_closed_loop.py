@@ -17,9 +17,10 @@ from test_viewer import link_pixels, meshcat_servers, needs_chromium, screenshot
 
 CF = ["closed-loop", "--model", "closed-form"]
 SUMMARY_KEYS = {
-    "converged", "steps", "convergence_time_s", "final_error", "status", "rti_ms", "feedback_ms",
-    "prepare_ms", "qp_iterations", "max_input_violation", "fallback_samples", "scenario",
-    "model", "N", "dt",
+    "converged", "samples_run", "max_samples", "convergence_time_s", "final_error",
+    "final_measured_error", "first_below_tol_s", "status", "rti_ms", "feedback_ms", "prepare_ms",
+    "deadline_misses", "qp_backend_iterations", "max_input_violation", "fallback_samples",
+    "scenario", "model", "N", "h", "sample_time", "apply", "stop_on", "converge",
 }  # fmt: skip
 
 
@@ -29,10 +30,16 @@ def test_json_fields_and_exit_code_of_a_converged_run(capsys):
     res = last_json(out)
     assert set(res) >= SUMMARY_KEYS
     assert res["scenario"] == "mismatch" and res["model"] == "closed-form"
-    assert res["N"] == 60 and res["dt"] == 0.1 and res["substeps"] == 2
+    # the report's Table III by default
+    assert res["N"] == 60 and res["h"] == 0.05 and res["sample_time"] == 0.1
+    assert res["substeps"] == 1 and res["apply"] == "plan"
+    assert res["stop_on"] == "true" and res["converge"] == "stay" and res["stay_time_s"] == 1.0
     assert res["converged"] is True and res["status"] == "converged"
-    assert res["final_error"] < 1e-3
-    assert res["convergence_time_s"] == pytest.approx(res["steps"] * 0.1)
+    assert res["final_error"] < 1e-3 and res["final_measured_error"] == res["final_error"]
+    assert 7.9 <= res["convergence_time_s"] <= 8.5  # the report's 8.1 s
+    # it stayed within the tolerance for 1 s (10 samples) after converging
+    assert res["samples_run"] == round(res["convergence_time_s"] / 0.1) + 10
+    assert res["deadline_misses"] == 0
     assert res["x0"] == REPORT_X0.tolist() and res["x_goal"] == REPORT_GOAL.tolist()
     assert np.linalg.norm(np.array(res["x_final"]) - REPORT_GOAL) == pytest.approx(
         res["final_error"]
@@ -45,10 +52,11 @@ def test_json_fields_and_exit_code_of_a_converged_run(capsys):
 
 
 def test_not_converged_exits_1_with_one_line(capsys):
-    code, out, err = run_main(capsys, *CF, "--samples", "5", "--json")
+    code, out, err = run_main(capsys, *CF, "--max-samples", "5", "--json")
     assert code == cli.EXIT_FAILED
     res = last_json(out)
-    assert res["converged"] is False and res["status"] == "max_samples" and res["steps"] == 5
+    assert res["converged"] is False and res["status"] == "max_samples"
+    assert res["samples_run"] == 5 == res["max_samples"]
     assert res["convergence_time_s"] is None
     assert len(err.strip().splitlines()) == 1 and "did not converge" in err
 
@@ -58,11 +66,15 @@ def test_options_reach_the_controller(capsys):
         capsys, *CF, "--scenario", "noise", "--noise-std", "2e-3", "--seed", "4", "--N", "40",
         "--dt", "0.1", "--substeps", "1", "--sqp-iterations", "2", "--qp-solver", "piqp",
         "--samples", "20", "--tol", "1e-2", "--q0", "-pi/2,0", "--qgoal", "pi/2,0", "--json",
+        "--sample-time", "0.3", "--apply", "hold", "--stop-on", "measured", "--converge",
+        "first",
     )  # fmt: skip
     res = last_json(out)
     assert res["N"] == 40 and res["substeps"] == 1 and res["sqp_iterations"] == 2
     assert res["qp_solver"] == "piqp" and res["noise_std"] == 2e-3 and res["seed"] == 4
-    assert res["samples"] == 20 and res["tol"] == 1e-2
+    assert res["max_samples"] == 20 and res["tol"] == 1e-2
+    assert res["h"] == 0.1 and res["sample_time"] == 0.3 and res["apply"] == "hold"
+    assert res["stop_on"] == "measured" and res["converge"] == "first"
     np.testing.assert_allclose(res["x0"], [-np.pi / 2, 0, 0, 0])
     np.testing.assert_allclose(res["x_goal"], [np.pi / 2, 0, 0, 0])
     assert code == (0 if res["converged"] else 1), err
@@ -73,18 +85,21 @@ def test_text_output_is_a_short_table(capsys):
     assert code == 0
     lines = out.splitlines()
     for key in ("scenario", "plant", "controller", "status", "final error", "RTI step",
-                "fallbacks"):  # fmt: skip
+                "fallbacks", "deadline misses", "QP (ADMM) iterations"):  # fmt: skip
         assert any(line.startswith(key) for line in lines), key
     assert len(lines) < 25
+    assert "h = 0.05 s (3 s horizon), sample 0.1 s (first 2 inputs, 0.05 s each)" in out
+    assert "converged at 8." in out and "measured" in out
 
 
-def test_plot_writes_both_figures(capsys, tmp_path):
+def test_plot_writes_the_figures(capsys, tmp_path):
     code, out, err = run_main(capsys, *CF, "--scenario", "mismatch+noise", "--plot",
                               str(tmp_path / "figs"), "--json")  # fmt: skip
-    assert code == 0, err
+    assert code == 1, err  # the noisy run does not stay within the tolerance
     files = last_json(out)["files"]
-    assert [p.split("/")[-1] for p in files] == ["closed_loop.png", "states_inputs.png"]
-    for name in ("closed_loop.png", "states_inputs.png"):
+    names = ["closed_loop.png", "states_inputs.png", "approach.png", "convergence.png"]
+    assert [p.split("/")[-1] for p in files] == names
+    for name in names:
         data = (tmp_path / "figs" / name).read_bytes()
         assert data.startswith(b"\x89PNG") and len(data) > 50_000
 
@@ -125,7 +140,11 @@ def test_meshcat_without_a_terminal_plays_and_closes(capsys):
         (["--scenario", "nope"], "invalid choice: 'nope'"),
         (["--scenario", "nominal", "--noise-std", "1e-3"], "noise scenarios only"),
         (["--scenario", "noise", "--noise-std", "-1"], "--noise-std must be >= 0"),
-        (["--samples", "0"], "--samples must be a positive integer"),
+        (["--samples", "0"], "--max-samples must be a positive integer"),
+        (["--max-samples", "0"], "--max-samples must be a positive integer"),
+        (["--sample-time", "0.12"], "whole multiple of --dt 0.05"),
+        (["--stay-time=-1"], "--stay-time"),
+        (["--apply", "all"], "invalid choice"),
         (["--N", "0"], "--N"),
         (["--dt", "0"], "--dt"),
         (["--substeps", "-2"], "--substeps"),
@@ -150,9 +169,9 @@ def test_bad_inputs_one_line_no_traceback(capsys, extra, message):
 
 def test_start_at_the_goal_converges_at_once_and_draws_nothing(capsys, tmp_path):
     code, out, err = run_main(capsys, *CF, "--x0", "pi/2,0,0,0", "--plot", str(tmp_path),
-                              "--json")  # fmt: skip
+                              "--converge", "first", "--json")  # fmt: skip
     assert code == 0
     res = last_json(out)
-    assert res["converged"] and res["steps"] == 0 and res["files"] == []
+    assert res["converged"] and res["samples_run"] == 0 and res["files"] == []
     assert res["rti_ms"]["median"] is None
     assert "no figure" in err and list(tmp_path.iterdir()) == []

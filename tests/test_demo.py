@@ -23,6 +23,7 @@ EXPECTED_PNGS = [
     ),
     *(f"closed_loop_{s.replace('+', '_')}.png" for s in SCENARIOS),
     "closed_loop_scenarios.png",
+    "closed_loop_approach.png",
     "closed_loop_convergence.png",
 ]
 

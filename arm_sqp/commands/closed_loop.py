@@ -2,8 +2,9 @@
 
 The controller solves OCP (16) (the report's Table III: RK4, N = 60 intervals of h = 0.05 s,
 sampling time 0.1 s) by real-time iteration against a separately simulated plant; the scenarios
-and stopping rules are those of :mod:`arm_sqp.closed_loop`.  The helpers below (QP option, summaries, table rows, figures,
-Meshcat page and live viewer) are shared with :mod:`arm_sqp.commands.demo`.
+and stopping rules are those of :mod:`arm_sqp.closed_loop`.  The helpers below (QP option,
+summaries, table rows, figures, Meshcat page and live viewer) are shared with
+:mod:`arm_sqp.commands.demo`.
 """
 
 from __future__ import annotations
@@ -297,9 +298,7 @@ def add_parser(subparsers) -> None:
     loop.add_argument("--seed", type=integer, metavar="S", help="noise seed (default 0)")
     ctrl = p.add_argument_group("controller")
     ctrl.add_argument("--N", type=integer, metavar="N", help="horizon in intervals (60)")
-    ctrl.add_argument(
-        "--dt", type=number, metavar="H", help="controller interval h [s] (0.05)"
-    )
+    ctrl.add_argument("--dt", type=number, metavar="H", help="controller interval h [s] (0.05)")
     ctrl.add_argument(
         "--sample-time", type=number, metavar="T",
         help="sampling time [s], a whole multiple of --dt (0.1)",
@@ -514,8 +513,7 @@ def run(args: argparse.Namespace) -> int:
             else f"x0 is within --tol {config.tol:g} of the goal"
         )
         print(
-            f"arm-sqp: closed-loop: {why}, so the loop ran no sample: no figure, page or "
-            "animation",
+            f"arm-sqp: closed-loop: {why}, so the loop ran no sample: no figure, page or animation",
             file=sys.stderr,
         )
     written = write_closed_loop_plots(res, model, args.plot) if args.plot and drawable else []

@@ -613,17 +613,27 @@ def solve_ocp(
 # --------------------------------------------------------------------------------------------
 # Closed-loop NMPC
 # --------------------------------------------------------------------------------------------
-def _shift_blocks(v: np.ndarray, n_blocks: int, size: int) -> np.ndarray:
-    """Shift the first ``n_blocks`` blocks of ``size`` entries forward by one block.
+def _shift_blocks(v: np.ndarray, n_blocks: int, size: int, by: int = 1) -> np.ndarray:
+    """Shift the first ``n_blocks`` blocks of ``size`` entries forward by ``by`` blocks.
 
-    Block ``k`` takes the old block ``k + 1``; the last block keeps its old value; entries after
-    the blocks are unchanged.
+    Block ``k`` takes the old block ``k + by``; the last ``by`` blocks keep their old values;
+    entries after the blocks are unchanged.
     """
     old = np.asarray(v, dtype=float).ravel()
     out = old.copy()
     m = n_blocks * size
-    out[: m - size] = old[size:m]
+    out[: m - by * size] = old[by * size : m]
     return out
+
+
+def _fill_tail(w: np.ndarray, old: np.ndarray, N: int, by: int) -> None:
+    """After a shift by ``by``: nodes ``N-by .. N`` take the old ``x_N`` part, inputs
+    ``N-by .. N-1`` the old ``u_{N-1}`` part (``w``, ``old`` laid out as [x_0, u_0, ..., x_N])."""
+    blk = NX + NU
+    for k in range(N - by, N + 1):
+        w[k * blk : k * blk + NX] = old[N * blk : N * blk + NX]
+        if k < N:
+            w[k * blk + NX : (k + 1) * blk] = old[(N - 1) * blk + NX : N * blk]
 
 
 class CasadiNMPC:
@@ -645,6 +655,8 @@ class CasadiNMPC:
     warm_start_ipopt : bool
         Use IPOPT's ``warm_start_init_point`` with the shifted duals (otherwise only the primal
         guess is shifted and IPOPT starts its barrier from scratch).
+    shift_by : int
+        Intervals per sample ``m``: the warm start moves the solution by ``m`` intervals.
     """
 
     def __init__(
@@ -664,7 +676,9 @@ class CasadiNMPC:
         tol: float = 1e-7,
         max_iter: int = 1000,
         warm_start_ipopt: bool = True,
+        shift_by: int = 1,
     ) -> None:
+        self.shift_by = int(shift_by)
         self.ocp = CasadiOCP(
             "terminal-penalty",
             integrator=integrator,
@@ -705,22 +719,18 @@ class CasadiNMPC:
             res = ocp.solve(x_measured)
         else:
             nb = ocp.N + 1  # blocks of (x_k, u_k); the last one holds x_N only
-            blk = NX + NU
+            blk, by = NX + NU, self.shift_by
             w = np.concatenate([self.last.w, np.zeros(NU)])  # pad x_N to a full block
-            w = _shift_blocks(w, nb, blk)[: ocp.n_w]
-            w[(ocp.N - 1) * blk + NX : ocp.N * blk] = self.last.w[
-                (ocp.N - 1) * blk + NX : ocp.N * blk
-            ]  # u_{N-1} := old u_{N-1}
+            w = _shift_blocks(w, nb, blk, by)[: ocp.n_w]
+            _fill_tail(w, self.last.w, ocp.N, by)  # x_{N-m..N} := x_N, u_{N-m..N-1} := u_{N-1}
             X, U, _ = ocp.unpack(w)
             if self.warm_start_ipopt:
                 lx = np.concatenate([self.last.lam_x, np.zeros(NU)])
-                lx = _shift_blocks(lx, nb, blk)[: ocp.n_w]
-                lx[(ocp.N - 1) * blk + NX : ocp.N * blk] = self.last.lam_x[
-                    (ocp.N - 1) * blk + NX : ocp.N * blk
-                ]
+                lx = _shift_blocks(lx, nb, blk, by)[: ocp.n_w]
+                _fill_tail(lx, self.last.lam_x, ocp.N, by)
                 # g = [x_0 - x0, c_0, ..., c_{N-1}]: multiplier of g_0 is the costate at node
-                # 0, that of c_k the costate at node k+1, so shift all N+1 blocks by one.
-                lg = _shift_blocks(self.last.lam_g, ocp.N + 1, NX)
+                # 0, that of c_k the costate at node k+1, so shift all N+1 blocks by m.
+                lg = _shift_blocks(self.last.lam_g, ocp.N + 1, NX, by)
                 res = ocp.solve(x_measured, X, U, lam_x0=lx, lam_g0=lg)
             else:
                 res = ocp.solve(x_measured, X, U)
@@ -756,6 +766,7 @@ def simulate_closed_loop(
     plant_substeps: int = 10,
     stop_tol: float | None = None,
     nmpc: CasadiNMPC | None = None,
+    sample_multiple: int = 1,
     **nmpc_kwargs: Any,
 ) -> ClosedLoopResult:
     """Run :class:`CasadiNMPC` against the exact plant (RK4 with ``plant_substeps`` per sample).
@@ -769,12 +780,18 @@ def simulate_closed_loop(
     plant_params : mapping
         Plant model parameters.
     plant_substeps : int
-        RK4 substeps of the plant per sampling interval.
+        RK4 substeps of the plant per controller interval.
     stop_tol : float, optional
         Stop early once ``||x - x_goal|| < stop_tol``.
     nmpc : CasadiNMPC, optional
         Controller to use (built from ``nmpc_kwargs`` otherwise).
+    sample_multiple : int
+        Controller intervals per sample ``m``: the plant gets the plan's first ``m`` inputs,
+        each for one interval (``U`` then has ``m`` rows per sample).
     """
+    m = int(sample_multiple)
+    if nmpc is None:
+        nmpc_kwargs.setdefault("shift_by", m)
     ctrl = nmpc if nmpc is not None else CasadiNMPC(**nmpc_kwargs)
     ts = ctrl.ocp.h
     plant = make_step(closed_form_dynamics(plant_params), "rk4", plant_substeps)
@@ -787,9 +804,10 @@ def simulate_closed_loop(
         times.append(info["solve_time_s"])
         iters.append(info["iterations"])
         stats.append(info["status"])
-        x = np.asarray(plant(x, u, ts)).ravel()
+        for uk in info["U"][:m] if m > 1 else [u]:
+            x = np.asarray(plant(x, uk, ts)).ravel()
+            us.append(np.asarray(uk, dtype=float))
         xs.append(x.copy())
-        us.append(u)
     return ClosedLoopResult(
         X=np.array(xs),
         U=np.array(us).reshape(-1, NU),

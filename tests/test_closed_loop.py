@@ -65,6 +65,27 @@ def test_nominal_converges_within_the_bounds(nominal):
     assert s["deadline_misses"] == 0 and s["final_measured_error"] == s["final_error"]
 
 
+@pytest.mark.slow
+@pytest.mark.parametrize("scenario", ["nominal", "mismatch"])
+def test_an_independent_ipopt_closed_loop_converges_with_ours(arm, scenario):
+    """CasADi + IPOPT, each sample solved to convergence, same controller (h = 0.05, N = 60,
+    the plan's first two inputs per 0.1 s sample), plant RK4 with 10 steps per interval."""
+    import casadi_peer
+
+    config = ClosedLoopConfig(scenario=scenario)
+    ours = run_closed_loop(config, arm)
+    params = dict(casadi_peer.EXACT_PARAMS)
+    params.update(config.mismatch if config.has_mismatch else {})
+    ref = casadi_peer.simulate_closed_loop(
+        150, h=0.05, N=60, substeps=1, sample_multiple=2, stop_tol=1e-3, params=params
+    )
+    assert set(ref.statuses) == {"Solve_Succeeded"}
+    t_ref = len(ref.step_times) * 0.1
+    assert abs(ours.convergence_time_s - t_ref) <= 0.1 + 1e-9, (ours.convergence_time_s, t_ref)
+    # the first sample applies the same two inputs (both solve the same OCP from x0)
+    np.testing.assert_allclose(ours.U[:2], ref.U[:2], rtol=1e-4, atol=1e-2)
+
+
 def test_mismatch_converges(arm):
     config = ClosedLoopConfig(scenario="mismatch")
     controller = scenario_models(config, arm)

@@ -1,13 +1,15 @@
-"""RTI step timings per phase on the nominal closed loop, against a warm-started IPOPT NMPC.
+"""RTI step timings per phase on the report's closed loop, against a warm-started IPOPT NMPC.
 
 Run ``python benchmarks/bench_rti.py`` (``--quick`` for N = 60 only and two QP backends,
 ``--json FILE`` to save the numbers).
 
-For N = 30, 60, 120 intervals (sampling time 0.1 s, two RK4 substeps, OCP (16) weights, so
-the horizon is 3, 6 and 12 s), both models (Pinocchio on the packaged URDF, closed form
-``LagrangianArm.exact()``) and every QP backend of :func:`arm_sqp.qp.available_backends`, the
-report's nominal closed loop runs from x0 = (-5, -4, 0, 0) until ``||x - x_goal|| < 1e-3`` or
-150 samples.  Per sample it times the preparation (shift, linearise, load the QP, factorise
+The report's controller (Table III): OCP (16) with RK4, intervals of h = 0.05 s, sampling
+time 0.1 s (the plan's first two inputs applied per sample, the warm start shifted by two
+intervals).  For N = 30, 60, 120 intervals (horizons 1.5, 3 and 6 s; N = 60 is the report's),
+both models (Pinocchio on the packaged URDF, closed form ``LagrangianArm.exact()``) and every
+QP backend of :func:`arm_sqp.qp.available_backends`, the nominal closed loop runs from
+x0 = (-5, -4, 0, 0) until ``||x - x_goal|| < 1e-3`` (first crossing, like the peer) or 150
+samples.  Per sample it times the preparation (shift, linearise, load the QP, factorise
 for the predicted active set), the feedback (embed the measurement, solve the QP, return u0)
 and their sum, the RTI step; the table gives the median and the 99th percentile over the
 samples.  The initial solve (to convergence, before the loop) is not part of these times.
@@ -47,6 +49,8 @@ ACADOS_MS = (0.25, 0.4)
 """acados RTI step on this problem [ms] (quoted in the issue, not measured here)."""
 SAMPLES = 150
 TOL = 1e-3
+H, M = 0.05, 2
+"""Controller interval [s] and intervals per 0.1 s sample (the report's Table III)."""
 
 
 def stats_ms(seconds: np.ndarray) -> dict[str, float]:
@@ -60,14 +64,16 @@ def stats_ms(seconds: np.ndarray) -> dict[str, float]:
 def bench_rti(model, N: int, qp_solver: str) -> dict:
     """One nominal closed loop; per-phase statistics of its RTI steps."""
     config = ClosedLoopConfig(
-        scenario="nominal", N=N, samples=SAMPLES, tol=TOL, rti=RTIOptions(qp_solver=qp_solver)
-    )
+        scenario="nominal", N=N, max_samples=SAMPLES, tol=TOL, converge="first",
+        rti=RTIOptions(qp_solver=qp_solver),
+    )  # fmt: skip
     t0 = time.perf_counter()
     res = run_closed_loop(config, model)
     wall = time.perf_counter() - t0
     return {
         "converged": res.converged,
-        "steps": res.steps,
+        "steps": res.samples_run,
+        "deadline_misses": res.deadline_misses,
         "final_error": res.final_error,
         "prepare": stats_ms(res.prepare_s),
         "feedback": stats_ms(res.feedback_s),
@@ -83,9 +89,11 @@ def bench_ipopt(N: int, dual_warm_start: bool = True) -> dict:
     ``dual_warm_start=False`` shifts only the primal solution (the setup behind the issue's
     "23 ms"); with it, IPOPT also restarts from the shifted multipliers and is much faster.
     """
-    ctrl = casadi_peer.CasadiNMPC(N=N, h=0.1, substeps=2, warm_start_ipopt=dual_warm_start)
+    ctrl = casadi_peer.CasadiNMPC(
+        N=N, h=H, substeps=1, warm_start_ipopt=dual_warm_start, shift_by=M
+    )
     t0 = time.perf_counter()
-    run = casadi_peer.simulate_closed_loop(SAMPLES, nmpc=ctrl, stop_tol=TOL)
+    run = casadi_peer.simulate_closed_loop(SAMPLES, nmpc=ctrl, stop_tol=TOL, sample_multiple=M)
     wall = time.perf_counter() - t0
     err = float(np.linalg.norm(run.X[-1] - np.asarray(casadi_peer.X_GOAL_DEFAULT)))
     steps = np.asarray(run.step_times[1:])
@@ -133,8 +141,9 @@ def main() -> None:
         f"python {platform.python_version()}, {platform.machine()}"
     )
     print(
-        f"nominal closed loop, OCP (16) RK4 x 2, dt = 0.1 s, until ||x - x_g|| < {TOL:g} or "
-        f"{SAMPLES} samples; times in ms (median / p99 over the samples)\n"
+        f"nominal closed loop, OCP (16) RK4, h = {H:g} s, sample {M * H:g} s ({M} inputs), "
+        f"until ||x - x_g|| < {TOL:g} or {SAMPLES} samples; times in ms (median / p99 over "
+        "the samples)\n"
     )
     ipopt = {}
     for N in horizons:
@@ -178,6 +187,8 @@ def main() -> None:
         conv = f"{r['steps']}" + ("" if r["converged"] else " (not conv.)")
         if r["fallbacks"]:
             conv += f" {r['fallbacks']} fb"
+        if r["deadline_misses"]:
+            conv += f" {r['deadline_misses']} late"
         rows.append(
             [
                 r["model"],

@@ -65,7 +65,7 @@ def test_options_reach_the_controller(capsys):
     code, out, err = run_main(
         capsys, *CF, "--scenario", "noise", "--noise-std", "2e-3", "--seed", "4", "--N", "40",
         "--dt", "0.1", "--substeps", "1", "--sqp-iterations", "2", "--qp-solver", "piqp",
-        "--samples", "20", "--tol", "1e-2", "--q0", "-pi/2,0", "--qgoal", "pi/2,0", "--json",
+        "--max-samples", "20", "--tol", "1e-2", "--q0", "-pi/2,0", "--qgoal", "pi/2,0", "--json",
         "--sample-time", "0.3", "--apply", "hold", "--stop-on", "measured", "--converge",
         "first",
     )  # fmt: skip
@@ -126,7 +126,7 @@ def test_html_page_shows_the_arm_at_the_goal(capsys, tmp_path):
 
 
 def test_meshcat_without_a_terminal_plays_and_closes(capsys):
-    code, out, err = run_main(capsys, *CF, "--samples", "3", "--meshcat", "--json")
+    code, out, err = run_main(capsys, *CF, "--max-samples", "3", "--meshcat", "--json")
     assert code == cli.EXIT_FAILED  # 3 samples do not converge; the viewer part still runs
     res = last_json(out)
     assert res["meshcat_url"].startswith("http://") and "/static/" in res["meshcat_url"]
@@ -140,7 +140,6 @@ def test_meshcat_without_a_terminal_plays_and_closes(capsys):
         (["--scenario", "nope"], "invalid choice: 'nope'"),
         (["--scenario", "nominal", "--noise-std", "1e-3"], "noise scenarios only"),
         (["--scenario", "noise", "--noise-std", "-1"], "--noise-std must be >= 0"),
-        (["--samples", "0"], "--max-samples must be a positive integer"),
         (["--max-samples", "0"], "--max-samples must be a positive integer"),
         (["--sample-time", "0.12"], "whole multiple of --dt 0.05"),
         (["--stay-time=-1"], "--stay-time"),

@@ -84,3 +84,13 @@ def test_bad_output_path_is_refused(capsys, tmp_path):
     blocker.write_text("x")
     code, out, err = run_main(capsys, "reproduce", "--quick", "--out", str(blocker / "t.md"))
     assert code != 0 and len(err.strip().splitlines()) == 1 and "Traceback" not in err
+
+
+def test_it_overwrites_only_its_own_files(capsys, tmp_path):
+    mine = tmp_path / "notes.md"
+    mine.write_text("my notes\n")
+    code, out, err = run_main(capsys, "reproduce", "--quick", "--out", str(mine))
+    assert code == 2 and "not written by arm-sqp reproduce" in err
+    assert mine.read_text() == "my notes\n"
+    code, out, err = run_main(capsys, "reproduce", "--quick", "--out", str(tmp_path))
+    assert code == 2 and "is a directory" in err

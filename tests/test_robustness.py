@@ -176,14 +176,18 @@ BASE = {
     # arguments that make each command valid; the case's arguments come after them
     "model": ["model"],
     "solve": ["solve", "--ocp", "terminal-penalty", "--integrator", "heun", "--max-iter", "5"],
-    "closed-loop": ["closed-loop", "--samples", "2"],
+    "closed-loop": ["closed-loop", "--max-samples", "2"],
     "compare": ["compare", "--what", "ocps", "--max-iter", "1"],
     "demo": ["demo"],
+    "reproduce": ["reproduce", "--quick"],
 }
 STATE_VECTORS = ("--q", "--v", "--tau", "--q0", "--x0", "--qgoal", "--goal")
 OTHER_VECTORS = ("--umax", "--vmax", "--Q", "--R", "--P")
-NUMBERS = ("--dt", "--tol", "--wT", "--tf-min", "--tf-max", "--tf-guess", "--noise-std")
-INTEGERS = ("--N", "--samples", "--substeps", "--max-iter", "--sqp-iterations")
+NUMBERS = (
+    "--dt", "--tol", "--wT", "--tf-min", "--tf-max", "--tf-guess", "--noise-std",
+    "--sample-time", "--stay-time",
+)  # fmt: skip
+INTEGERS = ("--N", "--max-samples", "--substeps", "--max-iter", "--sqp-iterations")
 WRONG_LENGTH = {
     "--q": "1,2,3",
     "--v": "0",

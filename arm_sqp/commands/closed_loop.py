@@ -16,17 +16,15 @@ import time
 from pathlib import Path
 from typing import TYPE_CHECKING, TextIO
 
-import numpy as np
-
 from ..closed_loop import APPLY_MODES, CONVERGE_RULES, SCENARIOS, STOP_ON
 from ..errors import InputError
+from .closed_loop_text import closed_loop_summary, status_text, text_report
 from .solve import (
     _state,
     add_model_option,
     integer,
     json_line,
     load_model,
-    model_description,
     number,
 )
 
@@ -38,25 +36,6 @@ if TYPE_CHECKING:
 PLOT_FILES = ("closed_loop.png", "states_inputs.png", "approach.png", "convergence.png")
 """Figures of ``--plot DIR``: planes against the prediction with the approach and the errors;
 states and inputs; the approach to the goal per state; errors and RTI time per sample."""
-SCENARIO_TEXT = {
-    "nominal": "exact model, exact state",
-    "mismatch": "controller model with the report's parametric error",
-    "noise": "measurement noise",
-    "mismatch+noise": "parametric error and measurement noise",
-}
-WARM_START = {"shift": "shifted plan", "none": "previous plan as is"}
-SCENARIO_HEADER = (
-    "scenario",
-    "status",
-    "time to converge [s]",
-    "final error (true)",
-    "final error (measured)",
-    "RTI median [ms]",
-    "RTI p99 [ms]",
-    "feedback median [ms]",
-    "deadline misses",
-)
-"""Columns of :func:`scenario_row` (the demo's summary table)."""
 
 
 def _cli():
@@ -92,79 +71,6 @@ def display_arm(model: ArmModel) -> Arm:
     from ..arm import Arm
 
     return model if isinstance(model, Arm) else Arm.from_urdf()
-
-
-def model_kind(model: ArmModel) -> str:
-    """``"pinocchio"`` or ``"closed-form"``."""
-    return "closed-form" if type(model).__name__ == "LagrangianArm" else "pinocchio"
-
-
-def describe_controller(config: ClosedLoopConfig, model: ArmModel) -> str:
-    """One line: OCP, integrator, grid, QP and the controller model's error."""
-    cfg, rti = config, config.rti
-    its = "1 QP (RTI)" if rti.sqp_iterations == 1 else f"{rti.sqp_iterations} SQP iterations"
-    if cfg.m == 1:
-        applied = "first input"
-    elif cfg.apply == "plan":
-        applied = f"first {cfg.m} inputs, {cfg.h:g} s each"
-    else:
-        applied = f"first input held for {cfg.sample_time:g} s"
-    text = (
-        f"OCP (16), RK4 x {cfg.substeps}, N = {cfg.N}, h = {cfg.h:g} s "
-        f"({cfg.N * cfg.h:g} s horizon), sample {cfg.sample_time:g} s ({applied}); {its} per "
-        f"sample, QP {rti.qp_solver}, warm start {WARM_START[rti.shift]}"
-    )
-    if cfg.has_mismatch:
-        if model_kind(model) == "closed-form":
-            error = ", ".join(f"{k} = {v:g}" for k, v in cfg.mismatch.items())
-        else:
-            error = f"masses, inertias and armature x{cfg.mismatch_scale:g}"
-        text += f"; model error: {error}"
-    return text
-
-
-def closed_loop_summary(res: ClosedLoopResult, model: ArmModel) -> dict:
-    """``res.summary()`` plus the settings that produced it (the JSON of ``closed-loop``)."""
-    cfg = res.config
-    out = dict(res.summary())
-    out.update(
-        model=model_kind(model),
-        arm=model.name,
-        N=cfg.N,
-        h=cfg.h,
-        sample_time=cfg.sample_time,
-        apply=cfg.apply,
-        substeps=cfg.substeps,
-        tol=cfg.tol,
-        qp_solver=cfg.rti.qp_solver,
-        sqp_iterations=cfg.rti.sqp_iterations,
-        shift=cfg.rti.shift,
-        x0=np.asarray(cfg.x0, float),
-        x_goal=np.asarray(cfg.x_goal, float),
-        x_final=res.X[-1],
-    )
-    return out
-
-
-def scenario_row(res: ClosedLoopResult) -> list[str]:
-    """Row of :data:`SCENARIO_HEADER` for one run."""
-    s = res.summary()
-
-    def ms(value) -> str:
-        return "-" if value is None else f"{value:.2f}"
-
-    t_conv = s["convergence_time_s"]
-    return [
-        res.config.scenario,
-        s["status"],
-        "-" if t_conv is None else f"{t_conv:.1f}",
-        f"{s['final_error']:.2e}",
-        f"{s['final_measured_error']:.2e}",
-        ms(s["rti_ms"]["median"]),
-        ms(s["rti_ms"]["p99"]),
-        ms(s["feedback_ms"]["median"]),
-        str(s["deadline_misses"]),
-    ]
 
 
 def write_closed_loop_plots(
@@ -272,7 +178,7 @@ def add_parser(subparsers) -> None:
     )
     loop = p.add_argument_group("loop")
     loop.add_argument(
-        "--max-samples", "--samples", dest="samples", type=integer, metavar="K",
+        "--max-samples", dest="samples", type=integer, metavar="K",
         help="samples at most (150)",
     )  # fmt: skip
     loop.add_argument(
@@ -417,85 +323,6 @@ def build_config(args: argparse.Namespace, model: ArmModel, report_arm: bool) ->
     return ClosedLoopConfig(rti=rti, **kw)
 
 
-def status_text(res: ClosedLoopResult) -> str:
-    """One line saying how the loop ended (used by the text report and the demo)."""
-    cfg, n = res.config, res.samples_run
-    if res.status == "converged":
-        rule = (
-            f", then stayed within {cfg.tol:g} for {cfg.stay_time:g} s"
-            if cfg.converge == "stay"
-            else ""
-        )
-        return (
-            f"converged at {res.convergence_time_s:.1f} s ({cfg.stop_on} error below "
-            f"{cfg.tol:g}{rule}; {n} samples run)"
-        )
-    if res.status == "initial_solve_failed":
-        return (
-            f"stopped before the first sample: the initial solve ended '{res.init_status}', so "
-            "there is no plan to apply"
-        )
-    if res.status == "controller_failed":
-        return (
-            f"stopped after {n} samples: {cfg.max_fallbacks} samples in a row fell back to the "
-            "previous plan (no usable QP solution)"
-        )
-    return f"not converged after {n} of at most {cfg.max_samples} samples"
-
-
-def _text_report(res: ClosedLoopResult, model: ArmModel, summary: dict) -> str:
-    cfg = res.config
-
-    def ms(stats: dict) -> str:
-        if stats["median"] is None:
-            return "-"
-        return f"median {stats['median']:.2f}, p99 {stats['p99']:.2f}, max {stats['max']:.2f} ms"
-
-    noise = f", noise std {cfg.noise_std:g}, seed {cfg.seed}" if cfg.has_noise else ""
-    first = summary["first_below_tol_s"]
-    qp = summary["qp_backend_iterations"]
-    init = summary["initial_solve"]
-
-    def when(t) -> str:
-        return "never" if t is None else f"{t:.1f} s"
-
-    with np.printoptions(precision=6, suppress=True, linewidth=100):
-        rows = [
-            ("scenario", f"{cfg.scenario} ({SCENARIO_TEXT[cfg.scenario]}{noise})"),
-            ("plant", model_description(model)),
-            ("controller", describe_controller(cfg, model)),
-            ("status", status_text(res)),
-            (
-                "final error",
-                f"true {res.final_error:.3e}, measured {res.final_measured_error:.3e} "
-                f"(tol {cfg.tol:g})",
-            ),
-            ("first below tol", f"true {when(first['true'])}, measured {when(first['measured'])}"),
-            ("x0", str(np.asarray(cfg.x0))),
-            ("x_final", str(res.X[-1])),
-            ("goal", str(res.x_goal)),
-            ("RTI step", ms(summary["rti_ms"])),
-            ("  preparation", ms(summary["prepare_ms"])),
-            ("  feedback", ms(summary["feedback_ms"])),
-            (
-                "deadline misses",
-                f"{summary['deadline_misses']} of {res.samples_run} samples took longer than "
-                f"the {cfg.sample_time:g} s sample",
-            ),
-            (
-                "QP (ADMM) iterations",
-                f"median {qp['median']}, max {qp['max']} per sample; "
-                f"{qp['back_substitution_only_samples']} of {res.samples_run} samples needed "
-                "none (one back-substitution on the predicted active set)",
-            ),
-            ("input bounds", f"max violation {summary['max_input_violation']:.3g}"),
-            ("fallbacks", f"{summary['fallback_samples']} samples"),
-            ("initial solve", f"{init['status']} after {init['sqp_iterations']} SQP iterations"),
-        ]
-    width = max(len(k) for k, _ in rows)
-    return "\n".join(f"{k.ljust(width)}  {v}" for k, v in rows)
-
-
 def run(args: argparse.Namespace) -> int:
     """Run ``arm-sqp closed-loop``; 0 if the loop converged, 1 if not (reason on stderr)."""
     from ..closed_loop import run_closed_loop
@@ -521,7 +348,7 @@ def run(args: argparse.Namespace) -> int:
         written.append(closed_loop_html(res, model, args.html))
     summary["files"] = [str(p) for p in written]
     if not args.json:
-        print(_text_report(res, model, summary))
+        print(text_report(res, model, summary))
         for path in written:
             print(f"wrote {path}")
     if args.meshcat and drawable:

@@ -85,12 +85,33 @@ def _table_i(model) -> list[list[str]]:
         ("g2 [Nm]", 245.3, g2),
     ):  # fmt: skip
         rows.append([name, f"{report:.1f}", f"{value:.3f}", src, _rounding(value, report)])
+    rows += _lengths(model)
     rows.insert(5, [
         "c1", "-25.0", f"{c1:+.3f}", src,
         f"sign: unforced energy drift over 3 s from (-5, -4, 1, -2) is {drift['physical']:.1e} "
         f"(relative) with +25 and {drift['table']:.2f} with Table I's -25 [here]; only +25 "
         "conserves energy",
     ])  # fmt: skip
+    return rows
+
+
+def _lengths(model) -> list[list[str]]:
+    """l1, l2: the centres of mass of the links in the packaged URDF."""
+    import xml.etree.ElementTree as ET
+
+    from ..arm import PACKAGED_URDF
+
+    root = ET.parse(PACKAGED_URDF).getroot()
+    reach = float(np.linalg.norm(np.asarray(model.end_effector(np.array([np.pi / 2, 0.0])))))
+    rows = []
+    for i in (1, 2):
+        origin = root.find(f"link[@name='link{i}']/inertial/origin")
+        com = float(origin.get("xyz").split()[0])
+        rows.append([
+            f"l{i} [m]", "0.5", f"{com:.3f}", f"urdf/two_link.urdf, link{i} centre of mass",
+            f"agrees as the centre-of-mass distance; the link is 1 m long (the end effector at "
+            f"the goal is {reach:.3f} m from the base) [here]",
+        ])  # fmt: skip
     return rows
 
 
@@ -158,8 +179,11 @@ def _open_loop(model, say) -> list[list[str]]:
         f"solve Heun {1e3 * r['heun'].timings['total']:.0f} ms ({r['heun'].iterations} it.), "
         f"RK4 {1e3 * r['rk4'].timings['total']:.0f} ms ({r['rk4'].iterations} it.)",
         "OCP (16), h = 0.05",
-        f"Heun/RK4 time {r['heun'].timings['total'] / r['rk4'].timings['total']:.2f}: an RK4 "
-        "step evaluates the dynamics 4 times, Heun 2, but the QP's share is the same [here]",
+        f"Heun/RK4 time {r['heun'].timings['total'] / r['rk4'].timings['total']:.2f}; of it "
+        f"linearising {1e3 * r['heun'].timings['linearize']:.0f} / "
+        f"{1e3 * r['rk4'].timings['linearize']:.0f} ms and QP solves "
+        f"{1e3 * r['heun'].timings['qp_solve']:.0f} / {1e3 * r['rk4'].timings['qp_solve']:.0f} "
+        "ms (Heun / RK4): only the dynamics part is cheaper [here]",
     ])  # fmt: skip
     # free-time problems
     ft = {}
@@ -190,13 +214,14 @@ def _open_loop(model, say) -> list[list[str]]:
         "agrees (most inputs at a bound)" if at_bound > 0.5 else "DIFFERS",
     ])  # fmt: skip
     et = {k: ft["energy-time", k] for k in ("package", "no velocity bound", "Table I c1")}
+    candidates = [r.t_final for r in et.values()] + [4.556, 4.936, 2.780, 2.984]
     rows.append([
         "t_f of OCP (22)", "2.502 s", f"{et['package'].t_final:.4f} s ({et['package'].status})",
         "Heun, N = 100, R = I, w_T = 1e6",
         f"Table I's c1: {et['Table I c1'].t_final:.3f} s, no velocity bound "
         f"{et['no velocity bound'].t_final:.3f} s [here]; IPOPT: 4.556 s (physical c1), "
         "4.936 s (Table I c1); with the energy sum multiplied by h 2.780 s / 2.984 s "
-        "[IPOPT, issue 8]: the report's 2.502 s fits none of these readings",
+        f"[IPOPT, issue 8]: {_nearest(2.502, candidates)}",
     ])  # fmt: skip
     u22 = np.abs(et["package"].U)
     rows.append([
@@ -208,10 +233,18 @@ def _open_loop(model, say) -> list[list[str]]:
 
 
 def _closed_loop(model, say) -> list[list[str]]:
+    """The closed-loop rows.  The mismatched controller is the report's: the closed form with
+    only b1 = 180 and b2 = 45 (a URDF cannot change b2 without b4 and g2: for the packaged arm
+    ``arm-sqp closed-loop`` scales every inertial parameter by 0.9, also reported)."""
     from ..closed_loop import ClosedLoopConfig, run_closed_loop
+    from ..lagrangian import LagrangianArm
+
+    report_mismatch = LagrangianArm.exact().with_parameters(b1=180.0, b2=45.0)
 
     def run(**kw):
-        return run_closed_loop(ClosedLoopConfig(**kw), model)
+        config = ClosedLoopConfig(**kw)
+        ctrl = report_mismatch if config.has_mismatch else None
+        return run_closed_loop(config, model, controller_model=ctrl)
 
     def ctime(res) -> str:
         return f"{res.convergence_time_s:.1f} s" if res.converged else res.status
@@ -224,14 +257,20 @@ def _closed_loop(model, say) -> list[list[str]]:
         s: run(scenario=s, h=0.1, sample_time=0.1, substeps=2, max_samples=150)
         for s in ("nominal", "mismatch")
     }
+    scaled = ""
+    if type(model).__name__ == "Arm":
+        urdf = run_closed_loop(ClosedLoopConfig(scenario="mismatch"), model)
+        scaled = f"; with the URDF's inertias x0.9 (the CLI's mismatch) {ctime(urdf)} [here]"
     say("  closed loop: controller variants")
     setting = "Table III: h = 0.05, N = 60, sample 0.1 s (2 inputs), RTI"
     for s, report, ipopt in (("nominal", "8.0 s", "8.2 s"), ("mismatch", "8.1 s", "8.1 s")):
         rows.append([
-            f"closed loop {s} converges at", report, ctime(base[s]), setting,
+            f"closed loop {s} converges at", report, ctime(base[s]),
+            setting + (", controller b1 = 180, b2 = 45" if s == "mismatch" else ""),
             f"one sample is 0.1 s; independent IPOPT closed loop of this controller {ipopt} "
             f"[IPOPT, issue 8]; first input held 0.1 s {ctime(hold[s])}, 6 s-horizon "
-            f"controller (h = 0.1, 2 substeps) {ctime(six[s])} [here]",
+            f"controller (h = 0.1, 2 substeps) {ctime(six[s])} [here]"
+            + (scaled if s == "mismatch" else ""),
         ])  # fmt: skip
     first = run(scenario="noise", converge="first")
     meas = run(scenario="noise", converge="first", stop_on="measured")
@@ -275,6 +314,12 @@ def _closed_loop(model, say) -> list[list[str]]:
 
 
 REPORT_GOAL = np.array([np.pi / 2, 0.0, 0.0, 0.0])
+
+
+def _nearest(report: float, values: list[float]) -> str:
+    """How far the closest of ``values`` is from the report's number."""
+    best = min(values, key=lambda v: abs(v - report))
+    return f"the closest reading, {best:.3f} s, is {best - report:+.3f} s from the report's"
 
 
 def reproduction_rows(quick: bool = False, say: Callable[[str], None] = lambda _: None) -> list:

@@ -57,6 +57,14 @@ __all__ = [
     "make_backend",
 ]
 
+
+def _exception_text(exc: Exception, limit: int = 300) -> str:
+    """``"Type: first line of the message"``, at most ``limit`` characters."""
+    text = str(exc).strip().splitlines()
+    line = f"{type(exc).__name__}: {text[0] if text else ''}".rstrip(": ")
+    return line if len(line) <= limit else line[: limit - 3] + "..."
+
+
 _OSQP_STATUS = {1: "solved", 2: "inaccurate", 3: "infeasible", 4: "infeasible", 7: "max_iter"}
 
 # tolerances that let interior-point backends reach the SQP's 1e-8 feasibility
@@ -205,6 +213,7 @@ class OSQPBackend(QPBackend):
                 0,
                 time.perf_counter() - t0,
                 {"error": "non-finite QP data"},
+                "non-finite QP data (NaN or inf in P, q, A or b)",
                 path=self.name,
                 fallback_reason="non-finite QP data",
             )
@@ -241,8 +250,14 @@ class OSQPBackend(QPBackend):
             return self._general(QPResult("solved", x, y_eq, y_box, iters, dt, info), how)
         if status == "inaccurate" and res.info.status_polish == 1:
             status = "solved"
+        message = ""
+        if status != "solved":
+            message = f"OSQP: {res.info.status} after {iters} ADMM iterations"
+            if self.refine:
+                message += "; the active-set polish did not settle"
         if status in ("infeasible", "failed") or res.x is None:
-            return self._general(QPResult(status, None, None, None, iters, dt, info), "")
+            res_ = QPResult(status, None, None, None, iters, dt, info, message)
+            return self._general(res_, "")
         return self._general(
             QPResult(
                 status,
@@ -252,6 +267,7 @@ class OSQPBackend(QPBackend):
                 iters,
                 dt,
                 info,
+                message,
             ),
             "",
         )
@@ -319,6 +335,7 @@ class QpsolversBackend(QPBackend):
                         0,
                         time.perf_counter() - t0,
                         {"error": f"{type(exc).__name__}: {exc}"},
+                        f"{self.name} raised {_exception_text(exc)}",
                     ),
                     "",
                 )
@@ -334,6 +351,7 @@ class QpsolversBackend(QPBackend):
                     0,
                     time.perf_counter() - t0,
                     {"found": bool(sol.found), "warnings": notes},
+                    f"{self.name} found no solution" + (f": {notes[0]}" if notes else ""),
                 ),
                 "",
             )

@@ -39,12 +39,19 @@ class QPResult:
         Wall time of the solve, polishing included [s].
     info : dict
         Backend details (``refined``: polished to an exact KKT point).
+    message : str
+        Why the solve did not end ``solved``: the backend's own error (exception type and
+        text) or what stopped it; ``""`` when solved.
     path : str
         What solved it: ``"riccati"`` (the stage-wise path alone), ``"band-lu"`` (the band-LU
         polish alone), or the backend's name with the polish that finished its iterate
         (``"osqp+riccati"``, ``"piqp+band-lu"``, plain ``"osqp"``).
     fallback_reason : str
         Why the stage-wise path did not solve it alone (``""`` when it did).
+
+    Only an :attr:`ok` result may be used: ``max_iter`` and ``inaccurate`` results carry an
+    ``x`` that solves the QP to no known accuracy, so the SQP stops on them and the RTI
+    controller falls back (and says so) instead of applying them.
     """
 
     status: str
@@ -54,12 +61,18 @@ class QPResult:
     iterations: int = 0
     solve_time_s: float = 0.0
     info: dict = field(default_factory=dict)
+    message: str = ""
     path: str = ""
     fallback_reason: str = ""
 
     @property
     def ok(self) -> bool:
+        """Solved, with a finite ``x``: the only result the SQP steps on or the RTI applies."""
         return self.status == "solved" and self.x is not None and bool(np.all(np.isfinite(self.x)))
+
+    def describe(self) -> str:
+        """``status`` and, when there is one, the reason: ``"failed (TypeError: ...)"``."""
+        return f"{self.status} ({self.message})" if self.message else self.status
 
 
 def _polished(out, t0: float, how: str, path: str, reason: str) -> QPResult | None:
@@ -68,7 +81,8 @@ def _polished(out, t0: float, how: str, path: str, reason: str) -> QPResult | No
         return None
     x, y_eq, y_box, steps = out
     info = {how: True, "refined": True, "active_set_steps": steps}
-    return QPResult("solved", x, y_eq, y_box, 0, time.perf_counter() - t0, info, path, reason)
+    dt = time.perf_counter() - t0
+    return QPResult("solved", x, y_eq, y_box, 0, dt, info, path=path, fallback_reason=reason)
 
 
 class QPBackend(ABC):

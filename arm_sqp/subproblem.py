@@ -168,13 +168,13 @@ class Subproblem:
     def solve(self, z, y_eq=None, y_box=None) -> tuple[QPResult, np.ndarray | None, ...]:
         """Solve the loaded subproblem warm-started at ``(z, y_eq, y_box)`` (unscaled).
 
-        Returns ``(qp, z_new, y_eq_new, y_box_new)``; the last three are ``None`` when the QP
-        gave no finite solution (``qp.status`` says why).
+        Returns ``(qp, z_new, y_eq_new, y_box_new)``; the last three are ``None`` unless
+        :attr:`QPResult.ok` (``qp.describe()`` says why).
         """
         D = self.D
         # (the backend tries a prepared factorisation first: then no solver runs)
         qp = self.backend.solve(z / D, y_eq, None if y_box is None else y_box * D)
-        if qp.x is None or not np.all(np.isfinite(qp.x)):
+        if not qp.ok:
             return qp, None, None, None
         return qp, qp.x * D, qp.y_eq, qp.y_box / D
 

@@ -42,7 +42,7 @@ def run_path(config: ClosedLoopConfig, model, path: str) -> dict:
     res = run_closed_loop(replace(config, rti=rti), model, ocp_overrides=overrides)
     step = 1e3 * (res.prepare_s + res.feedback_s)
     return {
-        "samples": res.steps,
+        "samples": res.samples_run,
         "converged": res.converged,
         "step_ms": float(np.median(step)),
         "step_p99_ms": float(np.percentile(step, 99)),
@@ -66,12 +66,12 @@ def _median_us(fn, repeats: int, setup=None) -> float:
 def profile_step(config: ClosedLoopConfig, model, repeats: int = 400) -> dict[str, float]:
     """Median [us] of each piece of one RTI step on the compiled path (see module doc)."""
     ocp = controller_ocp(config, model)
-    ctrl = RTIController(ocp, RTIOptions())
+    ctrl = RTIController(ocp, RTIOptions(), sample_time=config.sample_time)
     ctrl.initialize(ocp.x0)
     x = ocp.x0
     for _ in range(5):  # a plan from inside the loop (the prediction stands in for the plant)
         ctrl.feedback(x)
-        x = ctrl.plan[0][1]
+        x = ctrl.plan[0][ctrl.m]
         ctrl.shift()
         ctrl.prepare()
     sub, ms = ctrl.subproblem, ctrl.ms

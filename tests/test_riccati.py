@@ -215,7 +215,7 @@ def test_free_time_stays_on_the_general_path_and_says_why() -> None:
 
 
 def test_rti_inputs_equal_across_paths_on_the_nominal_loop() -> None:
-    """The report's nominal loop (Pinocchio arm, N = 60, dt = 0.1 s): the compiled Riccati
+    """The report's nominal loop (Pinocchio arm, N = 60, h = 0.05 s, sample 0.1 s): the Riccati
     feedback gives the inputs of the band-LU path to 1e-8, and every sample used it."""
     arm = Arm.from_urdf()
     runs = {}
@@ -223,7 +223,7 @@ def test_rti_inputs_equal_across_paths_on_the_nominal_loop() -> None:
         cfg = ClosedLoopConfig(rti=RTIOptions(qp_settings={"stage_path": stage}))
         runs[stage] = run_closed_loop(cfg, arm)
     fast, ref = runs[True], runs[False]
-    assert fast.converged and ref.converged and fast.steps == ref.steps
+    assert fast.converged and ref.converged and fast.samples_run == ref.samples_run
     assert np.max(np.abs(fast.U - ref.U)) < 1e-8
     assert not any(fast.fallback)
 
@@ -255,7 +255,9 @@ def test_rti_hot_path_loads_the_same_qp_as_the_general_assembly() -> None:
     from arm_sqp.closed_loop import controller_ocp
     from arm_sqp.rti import RTIController
 
-    ctrl = RTIController(controller_ocp(cfg, Arm.from_urdf()), RTIOptions())
+    ctrl = RTIController(
+        controller_ocp(cfg, Arm.from_urdf()), RTIOptions(), sample_time=cfg.sample_time
+    )
     ctrl.initialize(np.asarray(cfg.x0))
     ctrl.feedback(np.asarray(cfg.x0))
     ctrl.shift()

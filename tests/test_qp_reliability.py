@@ -46,7 +46,10 @@ def test_backend_exception_keeps_its_cause_in_the_qp_result():
 @pytest.mark.skipif("clarabel" not in available_backends(), reason="clarabel not installed")
 def test_sqp_message_names_the_backend_error(arm):
     ocp = make_ocp("terminal-penalty", arm, N=30, h=0.1)
-    res = SQPSolver(ocp, SQPOptions(qp_solver="clarabel", qp_settings={"tol_gapp_abs": 1e-8}))
+    # the general path: on the stage-wise one the Riccati solves every QP and clarabel (with
+    # its misspelt setting) never runs
+    settings = {"tol_gapp_abs": 1e-8, "stage_path": False}
+    res = SQPSolver(ocp, SQPOptions(qp_solver="clarabel", qp_settings=settings))
     out = res.solve()
     assert out.status == "qp_failed"
     assert "tol_gapp_abs" in out.message, out.message

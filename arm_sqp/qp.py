@@ -165,7 +165,8 @@ class OSQPBackend(QPBackend):
     def _update(self, Px, Ax, q, bounds) -> None:
         # values reach OSQP lazily, at the next ADMM run: a feedback that finishes on the
         # prepared factorisation never pays for OSQP's own refactorisation
-        self._dirty = tuple(a or b for a, b in zip(self._dirty, (Px, Ax, q, bounds), strict=True))
+        d = self._dirty  # (plain tuple arithmetic: this runs in every RTI feedback)
+        self._dirty = (d[0] or Px, d[1] or Ax, d[2] or q, d[3] or bounds)
 
     def _push(self) -> None:
         if self.solver is None:

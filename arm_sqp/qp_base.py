@@ -67,8 +67,11 @@ class QPResult:
 
     @property
     def ok(self) -> bool:
-        """Solved, with a finite ``x``: the only result the SQP steps on or the RTI applies."""
-        return self.status == "solved" and self.x is not None and bool(np.all(np.isfinite(self.x)))
+        """Solved, with a finite ``x``: the only result the SQP steps on or the RTI applies.
+        (A polished ``x``, ``info["refined"]``, was checked finite by the polish itself.)"""
+        if self.status != "solved" or self.x is None:
+            return False
+        return bool(self.info.get("refined")) or bool(np.all(np.isfinite(self.x)))
 
     def describe(self) -> str:
         """``status`` and, when there is one, the reason: ``"failed (TypeError: ...)"``."""

@@ -264,7 +264,7 @@ class RTIController:
         x = np.asarray(x_measured, dtype=float)
         if x.shape != (ms.nx,):
             raise InputError(f"measured state must have shape ({ms.nx},), got {x.shape}")
-        if not np.all(np.isfinite(x)):
+        if not np.isfinite(x).all():
             return self._fallback("nan_measurement", t0)
         sub = self.subproblem
         sub.set_initial_state(x)
@@ -272,7 +272,7 @@ class RTIController:
         iters = qp.iterations
         if not qp.ok:  # no x, or one of unknown accuracy (max_iter, inaccurate)
             return self._fallback("qp_failed", t0, qp.status, iters, qp.describe(), qp.path)
-        self.z = np.clip(z, ms.lb, ms.ub)
+        self.z = np.minimum(np.maximum(z, ms.lb, out=z), ms.ub, out=z)  # z is ours: clip in place
         self.y_eq, self.y_box = y_eq, y_box
         if self.options.sqp_iterations > 1:
             iters += self._more_iterations()
@@ -282,7 +282,8 @@ class RTIController:
 
     def _first_inputs(self) -> np.ndarray:
         """The plan's first ``m`` inputs, clipped into the bounds: shape ``(m, nu)``."""
-        return np.clip(self.z[self.ms.iu[: self.m]], self.ocp.u_lower, self.ocp.u_upper)
+        u = self.z[self.ms.iu[: self.m]]  # a fresh array (fancy index): clip it in place
+        return np.minimum(np.maximum(u, self.ocp.u_lower, out=u), self.ocp.u_upper, out=u)
 
     def _more_iterations(self) -> int:
         """Further SQP iterations on the current measurement (converged-NMPC mode)."""

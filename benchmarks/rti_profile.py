@@ -64,12 +64,14 @@ def _median_us(fn, repeats: int, setup=None) -> float:
 
 
 def profile_step(config: ClosedLoopConfig, model, repeats: int = 400) -> dict[str, float]:
-    """Median [us] of each piece of one RTI step on the compiled path (see module doc)."""
+    """Median [us] of each piece of one RTI step on the compiled path (see module doc), at
+    the plan of sample 20; ``active-set steps`` is how many solves its feedback needed (1:
+    the predicted active set was right)."""
     ocp = controller_ocp(config, model)
     ctrl = RTIController(ocp, RTIOptions(), sample_time=config.sample_time)
     ctrl.initialize(ocp.x0)
     x = ocp.x0
-    for _ in range(5):  # a plan from inside the loop (the prediction stands in for the plant)
+    for _ in range(20):  # a plan from mid-loop (the prediction stands in for the plant)
         ctrl.feedback(x)
         x = ctrl.plan[0][ctrl.m]
         ctrl.shift()
@@ -91,6 +93,8 @@ def profile_step(config: ClosedLoopConfig, model, repeats: int = 400) -> dict[st
     factorise = lambda: backend.prepare_dynamics(zc, F, Fx, Fu, sub.D, yc)  # noqa: E731
     res["factorise"] = _median_us(factorise, repeats)
     res["solve"] = _median_us(backend.solve_prepared, repeats, setup=factorise)
+    factorise()
+    res["active-set steps"] = backend.solve_prepared().info["active_set_steps"]
 
     def restore():
         ctrl.z, ctrl.y_box = z.copy(), y_box.copy()

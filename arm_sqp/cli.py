@@ -51,6 +51,8 @@ _TOKEN = re.compile(
     r"\s*(?:(\d+\.?\d*(?:[eE][+-]?\d+)?|\.\d+(?:[eE][+-]?\d+)?)|([A-Za-z_]\w*)|(.))"
 )
 _NAMES = {"pi": math.pi}
+MAX_NESTING = 100
+"""Deepest nesting of parentheses and unary signs :func:`parse_number` accepts."""
 
 
 def parse_number(text: str) -> float:
@@ -105,7 +107,21 @@ def parse_number(text: str) -> float:
             value = value * rhs if op == "*" else value / rhs
         return value
 
+    depth = 0
+
     def factor() -> float:
+        nonlocal depth
+        depth += 1
+        if depth > MAX_NESTING:
+            raise InputError(
+                f"{text[:40]!r}... nests parentheses or signs deeper than {MAX_NESTING} levels"
+            )
+        try:
+            return _factor()
+        finally:
+            depth -= 1
+
+    def _factor() -> float:
         token = take()
         if token[0] == "num":
             return float(token[1])

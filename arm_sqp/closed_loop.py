@@ -23,7 +23,7 @@ import numpy as np
 from .arm import Arm
 from .errors import InputError
 from .lagrangian import LagrangianArm
-from .model import ArmModel
+from .model import ArmModel, as_count, as_float_array, as_scalar
 from .ocp import OCP, REPORT_GOAL, REPORT_X0, terminal_penalty_ocp
 from .plant import Plant
 from .rti import RTIController, RTIOptions
@@ -47,7 +47,7 @@ class ClosedLoopConfig:
     plant_substeps : int, RK4 steps per sample in the plant
     plant_method : "rk4" or "adaptive"
     noise_std : float, measurement noise standard deviation (used by the noise scenarios)
-    seed : int, noise seed
+    seed : int, noise seed (>= 0)
     Q, R, P : weights of OCP (16)
     mismatch : dict, closed-form parameters of the mismatched controller model
     mismatch_scale : float, inertia scale of the mismatched URDF controller model
@@ -74,14 +74,40 @@ class ClosedLoopConfig:
     rti: RTIOptions = field(default_factory=RTIOptions)
 
     def __post_init__(self) -> None:
-        if self.scenario not in SCENARIOS:
+        setv = object.__setattr__
+        if not isinstance(self.scenario, str) or self.scenario not in SCENARIOS:
             raise InputError(f"unknown scenario {self.scenario!r}; choose one of {SCENARIOS}")
-        if int(self.samples) != self.samples or self.samples < 1:
-            raise InputError(f"samples must be a positive integer, got {self.samples}")
-        if not (np.isfinite(self.tol) and self.tol > 0):
+        for key in ("x0", "x_goal"):
+            arr = as_float_array(getattr(self, key), key)
+            if arr.ndim != 1 or arr.size < 2 or not np.all(np.isfinite(arr)):
+                raise InputError(
+                    f"{key} must be a finite state vector [q, dq], got {getattr(self, key)!r:.80}"
+                )
+            setv(self, key, tuple(float(v) for v in arr))
+        if len(self.x0) != len(self.x_goal):
+            raise InputError(
+                f"x0 has {len(self.x0)} entries but x_goal has {len(self.x_goal)}: both are "
+                "states [q, dq] of the same arm"
+            )
+        for key in ("samples", "N", "substeps", "plant_substeps"):
+            setv(self, key, as_count(getattr(self, key), key))
+        setv(self, "seed", as_count(self.seed, "seed (of the measurement noise)", minimum=0))
+        for key in ("tol", "dt", "noise_std", "Q", "R", "P", "mismatch_scale"):
+            setv(self, key, as_scalar(getattr(self, key), key))
+        if not self.tol > 0:
             raise InputError(f"tol must be positive, got {self.tol}")
-        if not (np.isfinite(self.noise_std) and self.noise_std >= 0):
+        if not self.dt > 0:
+            raise InputError(f"dt (sampling time) must be positive [s], got {self.dt}")
+        if not self.noise_std >= 0:
             raise InputError(f"noise_std must be a non-negative number, got {self.noise_std}")
+        if not self.mismatch_scale > 0:
+            raise InputError(f"mismatch_scale must be positive, got {self.mismatch_scale}")
+        if self.plant_method not in ("rk4", "adaptive"):
+            raise InputError(f"plant_method must be rk4 or adaptive, got {self.plant_method!r}")
+        if not isinstance(self.rti, RTIOptions):
+            raise InputError(f"rti must be RTIOptions, got {self.rti!r:.80}")
+        if not isinstance(self.mismatch, dict):
+            raise InputError(f"mismatch must be a dict of parameters, got {self.mismatch!r:.80}")
 
     @property
     def has_mismatch(self) -> bool:

@@ -24,7 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import InputError
-from .model import ArmModel, as_batch
+from .model import ArmModel, as_batch, as_count
 
 _TABLEAUS: dict[str, tuple[tuple[tuple[float, ...], ...], tuple[float, ...], int]] = {
     # name: (a rows for stages 2.., b weights, order)
@@ -53,10 +53,9 @@ class Integrator:
     substeps: int = 1
 
     def __post_init__(self) -> None:
-        if self.name not in _TABLEAUS:
+        if not isinstance(self.name, str) or self.name not in _TABLEAUS:
             raise InputError(f"unknown integrator {self.name!r}; choose one of {INTEGRATORS}")
-        if int(self.substeps) != self.substeps or self.substeps < 1:
-            raise InputError(f"substeps must be a positive integer, got {self.substeps}")
+        object.__setattr__(self, "substeps", as_count(self.substeps, "substeps"))
 
     @property
     def order(self) -> int:

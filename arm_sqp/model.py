@@ -22,9 +22,60 @@ import numpy as np
 from .errors import InputError
 
 
+def as_float_array(value, name: str) -> np.ndarray:
+    """``value`` as a float array, or InputError naming ``name``.
+
+    Numbers, sequences of numbers and numpy arrays are accepted; text, mappings, sets, ragged
+    nestings and anything numpy cannot read as numbers are refused (numpy would turn ``"1"``
+    into 1.0 and a dict into an object array).
+    """
+    if isinstance(value, (str, bytes, dict, set, frozenset)) or value is None:
+        raise InputError(f"{name} must be a number or an array of numbers, got {value!r:.80}")
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError, OverflowError):
+        shown = repr(value)
+        shown = shown if len(shown) <= 80 else shown[:77] + "..."
+        raise InputError(
+            f"{name} must be a number or a rectangular array of numbers (no text, no ragged "
+            f"rows), got {shown}"
+        ) from None
+    return arr
+
+
+def as_scalar(value, name: str, *, finite: bool = True) -> float:
+    """``value`` as one float, or InputError naming ``name`` (no text, no arrays).
+
+    With ``finite=False`` NaN and infinity pass (for callers whose range check reports them).
+    """
+    if isinstance(value, (bool, np.bool_, str, bytes, dict, set, frozenset)) or value is None:
+        raise InputError(f"{name} must be a number, got {value!r:.80}")
+    arr = as_float_array(value, name)
+    if arr.ndim != 0:
+        raise InputError(f"{name} must be one number, got an array of shape {arr.shape}")
+    out = float(arr)
+    if finite and not np.isfinite(out):
+        raise InputError(f"{name} must be finite, got {out}")
+    return out
+
+
+def as_count(value, name: str, minimum: int = 1) -> int:
+    """``value`` as an integer ``>= minimum`` (``2.0`` is 2; ``2.5``, text, NaN are refused)."""
+    ok = not isinstance(value, (str, bytes, bool, np.bool_))
+    if ok:
+        try:
+            ok = int(value) == value and int(value) >= minimum
+        except (TypeError, ValueError, OverflowError):  # NaN, inf, None, arrays
+            ok = False
+    if not ok:
+        what = "a positive integer" if minimum == 1 else f"an integer >= {minimum}"
+        raise InputError(f"{name} must be {what}, got {value!r}")
+    return int(value)
+
+
 def as_vector(value, size: int, name: str) -> np.ndarray:
     """Return ``value`` as a finite float vector of length ``size`` or raise InputError."""
-    arr = np.asarray(value, dtype=float)
+    arr = as_float_array(value, name)
     if arr.ndim == 0 and size == 1:
         arr = arr.reshape(1)
     if arr.shape != (size,):
@@ -36,7 +87,7 @@ def as_vector(value, size: int, name: str) -> np.ndarray:
 
 def as_batch(value, size: int, name: str) -> tuple[np.ndarray, bool]:
     """Return ``(array of shape (N, size), was_1d)`` after checking shape and finiteness."""
-    arr = np.asarray(value, dtype=float)
+    arr = as_float_array(value, name)
     single = arr.ndim == 1
     if single:
         arr = arr[None, :]

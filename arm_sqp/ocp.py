@@ -28,7 +28,7 @@ import numpy as np
 
 from .errors import InputError, ProblemError
 from .integrators import INTEGRATORS, Integrator
-from .model import ArmModel, as_vector
+from .model import ArmModel, as_count, as_float_array, as_scalar, as_vector
 
 REPORT_X0 = np.array([-5.0, -4.0, 0.0, 0.0])
 """The report's start state (rad, rad, rad/s, rad/s)."""
@@ -41,7 +41,7 @@ OCP_NAMES = ("terminal-constraint", "terminal-penalty", "min-time", "energy-time
 
 def _weight(value, size: int, name: str) -> np.ndarray:
     """Scalar -> scalar * I, vector -> diag, matrix -> itself; must be symmetric PSD."""
-    arr = np.asarray(value, dtype=float)
+    arr = as_float_array(value, f"weight {name}")
     if arr.ndim == 0 and np.isfinite(arr):
         arr = float(arr) * np.eye(size)
     elif arr.ndim == 1:
@@ -129,26 +129,25 @@ class OCP:
         setv(self, "x0", as_vector(self.x0, nx, "x0"))
         setv(self, "x_goal", as_vector(self.x_goal, nx, "x_goal"))
         try:
-            n_ok = int(self.N) == self.N and self.N >= 1
-        except (TypeError, ValueError, OverflowError):  # NaN, inf, None, text
-            n_ok = False
-        if not n_ok:
-            raise ProblemError(f"N (number of intervals) must be a positive integer, got {self.N}")
-        setv(self, "N", int(self.N))
-        if self.integrator not in INTEGRATORS:
+            setv(self, "N", as_count(self.N, "N (number of intervals)"))
+        except InputError as exc:
+            raise ProblemError(str(exc)) from None
+        if not isinstance(self.integrator, str) or self.integrator not in INTEGRATORS:
             raise InputError(f"unknown integrator {self.integrator!r}; choose from {INTEGRATORS}")
-        Integrator(self.integrator, self.substeps)  # validates substeps
+        setv(self, "substeps", Integrator(self.integrator, self.substeps).substeps)
+        setv(self, "h", as_scalar(self.h, "interval length h [s]", finite=False))
         if not self.free_time and not (np.isfinite(self.h) and self.h > 0):
             raise ProblemError(f"interval length h must be positive and finite, got {self.h}")
-        try:
-            lo_t, hi_t = (float(v) for v in self.tf_bounds)
-        except (TypeError, ValueError):
+        bounds = as_float_array(self.tf_bounds, "tf_bounds (tf_min, tf_max) [s]")
+        if bounds.shape != (2,):
             raise ProblemError(
                 f"tf_bounds must be two numbers (tf_min, tf_max) [s], got {self.tf_bounds!r}"
-            ) from None
+            )
+        lo_t, hi_t = (float(v) for v in bounds)
         if not (np.isfinite(lo_t) and np.isfinite(hi_t) and 0 < lo_t <= hi_t):
             raise ProblemError(f"tf_bounds must satisfy 0 < tf_min <= tf_max, got {self.tf_bounds}")
         setv(self, "tf_bounds", (lo_t, hi_t))
+        setv(self, "tf_guess", as_scalar(self.tf_guess, "tf_guess [s]", finite=False))
         if self.free_time and not (lo_t <= self.tf_guess <= hi_t):
             raise ProblemError(f"tf_guess {self.tf_guess} lies outside tf_bounds {self.tf_bounds}")
         for key, size in (("Q", nx), ("R", nu), ("P", nx)):
@@ -161,6 +160,7 @@ class OCP:
             setv(self, "u_ref", np.asarray(m.gravity(self.x_goal[: m.nq]), dtype=float))
         else:
             setv(self, "u_ref", as_vector(self.u_ref, nu, "u_ref"))
+        setv(self, "w_T", as_scalar(self.w_T, "w_T (weight of t_f) [1/s]", finite=False))
         if not (np.isfinite(self.w_T) and self.w_T >= 0):
             raise InputError(f"w_T must be a non-negative number, got {self.w_T}")
         defaults = {
@@ -171,7 +171,7 @@ class OCP:
         }
         for key, default in defaults.items():
             value = default if getattr(self, key) is None else getattr(self, key)
-            arr = np.asarray(value, dtype=float).reshape(-1)
+            arr = as_float_array(value, key).reshape(-1)
             size = nx if key.startswith("x") else nu
             if arr.shape != (size,) or np.any(np.isnan(arr)):
                 raise InputError(f"{key} must have shape ({size},) without NaN, got {arr}")

@@ -18,7 +18,7 @@ import numpy as np
 
 from .errors import InputError
 from .integrators import Integrator
-from .model import ArmModel, as_vector
+from .model import ArmModel, as_count, as_scalar, as_vector
 
 
 @dataclass
@@ -40,7 +40,8 @@ class Plant:
     noise_std : float
         Standard deviation of the measurement noise on each state component.
     seed : int or None
-        Seed of the noise generator (a fixed seed makes a run repeatable).
+        Seed of the noise generator, an integer >= 0 (a fixed seed makes a run repeatable;
+        None draws fresh entropy).
     """
 
     model: ArmModel
@@ -52,9 +53,16 @@ class Plant:
     seed: int | None = 0
 
     def __post_init__(self) -> None:
+        if not isinstance(self.model, ArmModel):
+            raise InputError(f"plant model must be an ArmModel, got {self.model!r:.80}")
         self.x0 = as_vector(self.x0, self.model.nx, "plant x0")
-        if not (np.isfinite(self.dt) and self.dt > 0):
+        self.dt = as_scalar(self.dt, "plant sampling time dt [s]")
+        if not self.dt > 0:
             raise InputError(f"sampling time must be positive, got {self.dt}")
+        self.substeps = as_count(self.substeps, "plant substeps")
+        self.noise_std = as_scalar(self.noise_std, "noise_std")
+        if self.seed is not None:
+            self.seed = as_count(self.seed, "noise seed", minimum=0)
         if not (np.isfinite(self.noise_std) and self.noise_std >= 0):
             raise InputError(f"noise_std must be a non-negative number, got {self.noise_std}")
         if self.method not in ("rk4", "adaptive"):
@@ -74,9 +82,13 @@ class Plant:
         return self.x + self.noise_std * self.rng.standard_normal(self.x.shape)
 
     def step(self, u: np.ndarray) -> np.ndarray:
-        """Apply ``u`` for one sample; returns the new (true) state."""
+        """Apply ``u`` (shape (nu,), finite [Nm]) for one sample; returns the new true state.
+
+        Raises InputError for a wrong shape or a non-finite input (a NaN torque would make
+        the plant's state NaN silently).
+        """
         m = self.model
-        u = np.asarray(u, dtype=float).reshape(1, m.nu)
+        u = as_vector(u, m.nu, "plant input u [Nm]").reshape(1, m.nu)
         if self.method == "rk4":
             self.x = self._integrator._step(m, self.x[None], u, np.array([self.dt]))[0]
         else:

@@ -25,6 +25,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from .errors import InputError
+from .model import as_float_array
 from .ocp import OCP
 from .sqp import SQPOptions, SQPResult, SQPSolver
 
@@ -103,6 +104,10 @@ class RTIController:
     """
 
     def __init__(self, ocp: OCP, options: RTIOptions | None = None) -> None:
+        if not isinstance(ocp, OCP):
+            raise InputError(f"RTIController needs an OCP, got {ocp!r:.80}")
+        if options is not None and not isinstance(options, RTIOptions):
+            raise InputError(f"options must be RTIOptions or None, got {options!r:.80}")
         if ocp.free_time:
             raise InputError("the RTI controller needs a fixed-time OCP (free_time=False)")
         self.ocp = ocp
@@ -137,7 +142,7 @@ class RTIController:
     # -- set-up -----------------------------------------------------------------------------
     def initialize(self, x0: np.ndarray) -> SQPResult:
         """Solve the OCP from ``x0`` to convergence and use it as the first plan."""
-        x0 = np.asarray(x0, dtype=float)
+        x0 = as_float_array(x0, "x0")
         if x0.shape != (self.ms.nx,) or not np.all(np.isfinite(x0)):
             raise InputError(f"x0 must be a finite vector of length {self.ms.nx}, got {x0}")
         self.ms.set_initial_state(x0)
@@ -171,9 +176,14 @@ class RTIController:
 
     def feedback(self, x_measured) -> FeedbackResult:
         """Embed the measured state, solve the prepared QP, return the input to apply."""
+        if self._b_eq is None:
+            raise InputError(
+                "RTIController.feedback before initialize: call initialize(x0) once with the "
+                "first measurement (it solves the first plan and prepares the QP)"
+            )
         t0 = time.perf_counter()
         s, ms = self.solver, self.ms
-        x = np.asarray(x_measured, dtype=float)
+        x = as_float_array(x_measured, "measured state")
         if x.shape != (ms.nx,):
             raise InputError(f"measured state must have shape ({ms.nx},), got {x.shape}")
         if not np.all(np.isfinite(x)):

@@ -237,6 +237,12 @@ class SQPSolver:
     def __init__(
         self, ocp: OCP, options: SQPOptions | None = None, backend: QPBackend | None = None
     ) -> None:
+        if not isinstance(ocp, OCP):
+            raise InputError(
+                f"SQPSolver needs an OCP (arm_sqp.ocp.make_ocp or OCP(...)), got {ocp!r:.80}"
+            )
+        if options is not None and not isinstance(options, SQPOptions):
+            raise InputError(f"options must be SQPOptions or None, got {options!r:.80}")
         self.ocp = ocp
         self.options = options or SQPOptions()
         self.ms = MultipleShooting(ocp)

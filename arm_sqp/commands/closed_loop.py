@@ -343,6 +343,13 @@ def build_config(args: argparse.Namespace, model: ArmModel, report_arm: bool) ->
             )
         kw["noise_std"] = args.noise_std
     if args.seed is not None:
+        if args.seed < 0:
+            raise InputError(f"--seed must be an integer >= 0, got {args.seed}")
+        if "noise" not in args.scenario:
+            raise InputError(
+                f"--seed seeds the measurement noise of the noise scenarios only (noise, "
+                f"mismatch+noise); scenario {args.scenario} measures the exact state"
+            )
         kw["seed"] = args.seed
     x0, xg = _state(args, model, report_arm)
     kw.update(x0=tuple(float(v) for v in x0), x_goal=tuple(float(v) for v in xg))

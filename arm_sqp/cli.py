@@ -12,16 +12,21 @@ Adding a command means writing the pair and appending ``_add_<cmd>_parser`` to
 :func:`add_vector_argument` so that values starting with ``-`` are not taken for options.
 
 Errors: every :class:`arm_sqp.errors.ArmSQPError`, usage error and bad value becomes one line
-``arm-sqp: error: <message>`` on stderr and exit code 2; Ctrl-C exits with 130.
+``arm-sqp: error: <message>`` on stderr and exit code 2; Ctrl-C exits with 130, SIGTERM and
+SIGHUP with 128 + the signal number, after the ``finally`` blocks and context managers have
+run (so a live Meshcat server is ended; it also ends by itself if this process is killed).
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import re
+import signal
 import sys
+import threading
 from collections.abc import Callable, Sequence
 
 import numpy as np
@@ -37,6 +42,34 @@ EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
 # -- errors and the parser --------------------------------------------------------------------
 class UsageError(Exception):
     """A command-line usage error (unknown option, bad value, ...)."""
+
+
+class Terminated(BaseException):
+    """SIGTERM or SIGHUP arrived (a BaseException, like KeyboardInterrupt, so that no
+    ``except Exception`` swallows it on the way out)."""
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(signum)
+        self.signum = signum
+
+
+def _raise_terminated(signum, _frame) -> None:
+    raise Terminated(signum)
+
+
+@contextlib.contextmanager
+def _terminating_signals():
+    """SIGTERM and SIGHUP raise :class:`Terminated` while the command runs (main thread)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    names = [n for n in ("SIGTERM", "SIGHUP") if hasattr(signal, n)]
+    old = {n: signal.signal(getattr(signal, n), _raise_terminated) for n in names}
+    try:
+        yield
+    finally:
+        for n, handler in old.items():
+            signal.signal(getattr(signal, n), handler)
 
 
 class _Parser(argparse.ArgumentParser):
@@ -362,6 +395,11 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line; returns the exit code (see module docstring)."""
     argv = list(sys.argv[1:] if argv is None else argv)
+    with _terminating_signals():
+        return _main(argv)
+
+
+def _main(argv: list[str]) -> int:
     try:
         parser = build_parser()
         try:
@@ -375,6 +413,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"{PROG}: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
+    except Terminated as exc:
+        print(f"{PROG}: terminated by {signal.Signals(exc.signum).name}", file=sys.stderr)
+        return 128 + exc.signum
     except (ArmSQPError, UsageError, OSError) as exc:
         message = " ".join(str(exc).split()) or type(exc).__name__
         print(f"{PROG}: error: {message}", file=sys.stderr)

@@ -31,6 +31,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from .errors import InputError
+from .trajectories import joint_units
 
 DPI = 120
 """Resolution of :func:`save` [dots per inch]."""
@@ -159,22 +160,9 @@ def _prediction_label(label: str, labels: set[str]) -> str:
     return f"{label} (prediction)" if label in labels else label
 
 
-def _joint_kinds(model, nq: int) -> list[str]:
-    """``"P"`` (prismatic) or ``"R"`` (revolute) per joint."""
-    pin_model = getattr(model, "model", None)
-    if pin_model is None or not hasattr(pin_model, "joints"):
-        return ["R"] * nq
-    kinds = []
-    for joint in list(pin_model.joints)[1:]:
-        name = joint.shortname()
-        kinds.append("P" if ("Prismatic" in name or name.startswith("JointModelP")) else "R")
-    return kinds[:nq] + ["R"] * (nq - len(kinds))
-
-
 def _units(model, nq: int) -> list[tuple[str, str, str]]:
     """(position, velocity, effort) units per joint."""
-    table = {"R": ("rad", "rad/s", "Nm"), "P": ("m", "m/s", "N")}
-    return [table[k] for k in _joint_kinds(model, nq)]
+    return joint_units(model, nq)
 
 
 def _bound_pair(bounds, size: int, name: str) -> tuple[np.ndarray, np.ndarray] | None:

@@ -1,8 +1,11 @@
 """Meshcat display of an arm: live viewer, animations and self-contained HTML pages.
 
-All Meshcat code of arm_sqp lives in this module.  It wraps
-:class:`pinocchio.visualize.MeshcatVisualizer` (meshcat 0.3.2) and works around two details
-of that version: ``Visualizer.close()`` is broken, so the server subprocess is ended through
+All Meshcat code of arm_sqp lives in this module and in :mod:`arm_sqp.viewer_server` (the
+server child process).  It wraps :class:`pinocchio.visualize.MeshcatVisualizer` (meshcat
+0.3.2) and works around three details of that version: its server's web page listens on every
+interface and outlives a killed parent, so the server is started by
+:mod:`arm_sqp.viewer_server` (loopback by default, ends with its parent);
+``Visualizer.close()`` is broken, so the server subprocess is ended through
 ``vis.window.server_proc``; and the camera is set through the ``/Cameras/default`` nodes,
 because ``Visualizer`` has no camera helpers.
 
@@ -12,8 +15,6 @@ world x-z plane, which the default camera looks at from -y (x to the right, z up
 
 from __future__ import annotations
 
-import contextlib
-import io
 import subprocess
 from pathlib import Path
 from typing import Any
@@ -28,6 +29,7 @@ from meshcat.visualizer import ViewerWindow
 from numpy.typing import ArrayLike
 from pinocchio.visualize import MeshcatVisualizer
 
+from arm_sqp import viewer_server
 from arm_sqp.errors import InputError, ModelError
 
 __all__ = ["ArmViewer", "frame_positions", "visual_models", "write_html"]
@@ -128,6 +130,9 @@ class ArmViewer:
     zmq_url : str, optional
         ZeroMQ address of a running ``meshcat-server`` (e.g. ``"tcp://127.0.0.1:6000"``).
         When None, a new server subprocess is started and :meth:`close` ends it.
+    host : str
+        Address the web page of a new server listens on: ``"127.0.0.1"`` (default, this
+        machine only); ``"0.0.0.0"`` or a LAN address opens it to other machines.
     open : bool
         Open the page in the default web browser.
     camera_position, camera_target : array_like, shape (3,), optional
@@ -136,9 +141,10 @@ class ArmViewer:
 
     Notes
     -----
-    The web page listens on all network interfaces (meshcat's choice); the ZeroMQ port only
-    on 127.0.0.1.  Use as a context manager, or call :meth:`close`, so that the server
-    subprocess does not outlive its use.
+    The web page of a server started here listens on ``host`` only, its ZeroMQ port on
+    127.0.0.1, and the server ends when this process does, however it ends
+    (:mod:`arm_sqp.viewer_server`).  Use as a context manager, or call :meth:`close`, to end
+    it as soon as it is no longer needed.
     """
 
     def __init__(
@@ -147,16 +153,22 @@ class ArmViewer:
         zmq_url: str | None = None,
         open: bool = False,
         *,
+        host: str = viewer_server.LOOPBACK,
         camera_position: ArrayLike | None = None,
         camera_target: ArrayLike = (0.0, 0.0, 0.0),
     ) -> None:
         self.arm = arm
         visual = visual_models(arm)
         if zmq_url is None:
-            with contextlib.redirect_stdout(io.StringIO()):  # meshcat prints the URL itself
-                self.vis = meshcat.Visualizer()
+            proc, zmq_url, web_url = viewer_server.start(host)
+            try:
+                window = _window(zmq_url, web_url, proc)
+            except BaseException:
+                viewer_server.stop(proc)
+                raise
         else:
-            self.vis = meshcat.Visualizer(window=_connect(zmq_url))
+            window = _connect(zmq_url)
+        self.vis = meshcat.Visualizer(window=window)
         self._closed = False
         try:
             self.viz = MeshcatVisualizer(arm.model, None, visual)
@@ -286,18 +298,7 @@ class ArmViewer:
         self._closed = True
         window = self.vis.window
         window.zmq_socket.close(linger=0)
-        proc = window.server_proc
-        if proc is not None and proc.poll() is None:
-            proc.terminate()
-            try:
-                proc.wait(timeout=5.0)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait()
-        if proc is not None:
-            for pipe in (proc.stdout, proc.stderr):
-                if pipe is not None:
-                    pipe.close()
+        viewer_server.stop(window.server_proc)
 
     def __enter__(self) -> ArmViewer:
         return self
@@ -420,7 +421,12 @@ def _connect(zmq_url: str, timeout: float = 3.0) -> ViewerWindow:
         ) from exc
     finally:
         socket.close()
+    return _window(zmq_url, web_url, None)
+
+
+def _window(zmq_url: str, web_url: str, proc: subprocess.Popen | None) -> ViewerWindow:
+    """A meshcat window on the server at ``zmq_url`` (``proc``: the child that runs it)."""
     window = ViewerWindow.__new__(ViewerWindow)
-    window.server_proc, window.zmq_url, window.web_url = None, zmq_url, web_url
+    window.server_proc, window.zmq_url, window.web_url = proc, zmq_url, web_url
     window.connect_zmq()
     return window

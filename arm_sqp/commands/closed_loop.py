@@ -22,6 +22,8 @@ from ..errors import InputError
 from .solve import (
     _state,
     add_model_option,
+    add_save_option,
+    check_save,
     integer,
     json_line,
     load_model,
@@ -158,9 +160,10 @@ def write_closed_loop_plots(
     model: ArmModel,
     directory: str | Path,
     names: tuple[str, str] = PLOT_FILES,
+    artifacts=None,
 ) -> list[Path]:
     """The planes figure and the states-and-inputs figure of one run, written into
-    ``directory`` under ``names``."""
+    ``directory`` under ``names`` (each on its own through ``artifacts`` when given)."""
     from .. import plots
 
     directory = Path(directory)
@@ -168,7 +171,10 @@ def write_closed_loop_plots(
         plots.plot_closed_loop(res, model),
         plots.plot_scenarios({res.config.scenario: res}, model),
     )
-    return [plots.save(fig, directory / n) for fig, n in zip(figures, names, strict=True)]
+    pairs = zip(figures, names, strict=True)
+    if artifacts is None:
+        return [plots.save(fig, directory / n) for fig, n in pairs]
+    return [p for fig, n in pairs for p in artifacts.figure("--plot", fig, directory / n)]
 
 
 def closed_loop_html(res: ClosedLoopResult, model: ArmModel, path: str | Path) -> Path:
@@ -181,7 +187,12 @@ def closed_loop_html(res: ClosedLoopResult, model: ArmModel, path: str | Path) -
 
 
 def show_meshcat(
-    res: ClosedLoopResult, model: ArmModel, *, wait: bool | None = None, out: TextIO | None = None
+    res: ClosedLoopResult,
+    model: ArmModel,
+    *,
+    wait: bool | None = None,
+    out: TextIO | None = None,
+    host: str = "127.0.0.1",
 ) -> str:
     """Play the closed loop in a live Meshcat viewer; returns its URL.
 
@@ -195,6 +206,8 @@ def show_meshcat(
         ended, so that a script or CI job never hangs.
     out : file, optional
         Where the URL and prompts are printed (default stdout).
+    host : str
+        Address the viewer's web page listens on (default 127.0.0.1: this machine only).
     """
     from .. import viewer
 
@@ -203,7 +216,7 @@ def show_meshcat(
         wait = bool(getattr(sys.stdin, "isatty", lambda: False)())
     arm = display_arm(model)
     Q = res.X[:, : arm.nq]
-    with viewer.ArmViewer(arm) as live:
+    with viewer.ArmViewer(arm, host=host) as live:
         url = live.url
         print(f"meshcat viewer at {url}", file=out, flush=True)
         live.show_path(viewer.frame_positions(arm, Q, arm.ee_frame))
@@ -298,13 +311,47 @@ def add_parser(subparsers) -> None:
     out.add_argument(
         "--html", metavar="FILE", help="write an offline Meshcat page of the closed-loop motion"
     )
+    add_save_option(out, "the true and measured states, inputs and per-sample timings")
     out.add_argument(
         "--meshcat",
         action="store_true",
         help="play the motion in a live Meshcat viewer (prints its URL; waits for Enter when "
         "stdin is a terminal, otherwise closes once the animation has played)",
     )
+    out.add_argument(
+        "--host",
+        metavar="ADDR",
+        help="address the --meshcat page listens on (default 127.0.0.1, this machine only); "
+        "0.0.0.0 or a LAN address lets other machines see it (a warning is printed)",
+    )
     p.set_defaults(func=run)
+
+
+def check_host(host: str | None, meshcat: bool) -> str:
+    """``--host`` as an IP address (default loopback); warns when it opens the page."""
+    import ipaddress
+
+    from ..viewer_server import LOOPBACK
+
+    if host is None:
+        return LOOPBACK
+    if not meshcat:
+        raise InputError("--host is the address of the live viewer: give it with --meshcat")
+    try:
+        address = ipaddress.ip_address(host.strip("[]"))
+    except ValueError:
+        raise InputError(
+            f"--host {host!r} is not an IP address (e.g. 127.0.0.1, 0.0.0.0, 192.168.1.5)"
+        ) from None
+    if not address.is_loopback:
+        print(
+            f"arm-sqp: warning: the Meshcat page will listen on {address} "
+            f"({'every interface' if address.is_unspecified else 'a network address'}): other "
+            "machines that reach this one can open it; the scene control port stays on "
+            "127.0.0.1",
+            file=sys.stderr,
+        )
+    return str(address)
 
 
 def _positive_int(value: int | None, option: str, default: int) -> int:
@@ -401,9 +448,16 @@ def _text_report(res: ClosedLoopResult, model: ArmModel, summary: dict) -> str:
 
 def run(args: argparse.Namespace) -> int:
     """Run ``arm-sqp closed-loop``; 0 if the loop converged, 1 if not (reason on stderr)."""
+    from .. import trajectories
     from ..closed_loop import run_closed_loop
+    from .outputs import Artifacts, check_dir, check_file, same_targets
 
     cli = _cli()
+    host = check_host(args.host, args.meshcat)
+    plot_dir = check_dir(args.plot, "--plot")
+    html_path = check_file(args.html, "--html")
+    save_path = check_save(args.save)
+    same_targets(**{"--html": html_path, "--save": save_path})
     model, report_arm = load_model(args)
     config = build_config(args, model, report_arm)
     res = run_closed_loop(config, model)
@@ -415,20 +469,27 @@ def run(args: argparse.Namespace) -> int:
             "ran no sample: no figure, page or animation",
             file=sys.stderr,
         )
-    written = write_closed_loop_plots(res, model, args.plot) if args.plot and drawable else []
-    if args.html and drawable:
-        written.append(closed_loop_html(res, model, args.html))
-    summary["files"] = [str(p) for p in written]
+    artifacts = Artifacts()
+    if plot_dir is not None and drawable:
+        write_closed_loop_plots(res, model, plot_dir, artifacts=artifacts)
+    if html_path is not None and drawable:
+        artifacts.write("--html", html_path.name, closed_loop_html, res, model, html_path)
+    if save_path is not None:
+        traj = trajectories.from_closed_loop(res, model)
+        artifacts.write("--save", save_path.name, trajectories.save, traj, save_path)
+    summary["files"] = [str(p) for p in artifacts.written]
+    summary["write_errors"] = artifacts.failed
     if not args.json:
         print(_text_report(res, model, summary))
-        for path in written:
+        for path in artifacts.written:
             print(f"wrote {path}")
     if args.meshcat and drawable:
         summary["meshcat_url"] = show_meshcat(
-            res, model, out=sys.stderr if args.json else sys.stdout
+            res, model, out=sys.stderr if args.json else sys.stdout, host=host
         )
     if args.json:
         print(json_line(summary))
+    delivered = artifacts.report()
     if not res.converged:
         print(
             f"arm-sqp: closed-loop did not converge: ||x - x_goal|| = {res.final_error:.3e} "
@@ -436,4 +497,4 @@ def run(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
         return cli.EXIT_FAILED
-    return cli.EXIT_OK
+    return cli.EXIT_OK if delivered else cli.EXIT_FAILED

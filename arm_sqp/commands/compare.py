@@ -14,7 +14,6 @@ from __future__ import annotations
 import argparse
 import sys
 from dataclasses import dataclass, field
-from pathlib import Path
 
 from .solve import (
     REPORT_EQUATION,
@@ -128,11 +127,13 @@ def run(args: argparse.Namespace) -> int:
     from ..lagrangian import LagrangianArm
     from ..ocp import make_ocp
     from ..sqp import SQPSolver
+    from .outputs import Artifacts, check_dir
 
+    out_dir = check_dir(args.out, "--out")
     options = solver_options(args)
     model = LagrangianArm.exact() if args.model == "closed-form" else Arm.from_urdf()
-    out_dir = Path(args.out)
-    rows, summaries, written, failed = [], [], [], []
+    artifacts = Artifacts()
+    rows, summaries, failed = [], [], []
     for comparison in comparisons(args.what):
         results = {}
         for spec in comparison.runs:
@@ -149,7 +150,7 @@ def run(args: argparse.Namespace) -> int:
             if not res.converged:
                 failed.append(f"{label}: {res.status}")
         fig = plots.plot_comparison(results, model, comparison.title, goal=ocp.x_goal)
-        written.append(plots.save(fig, out_dir / comparison.filename))
+        artifacts.figure("--out", fig, out_dir / comparison.filename)
     if args.json:
         print(
             json_line(
@@ -158,15 +159,17 @@ def run(args: argparse.Namespace) -> int:
                     "qp_solver": options.qp_solver,
                     "model": model.name,
                     "runs": summaries,
-                    "figures": [str(p) for p in written],
+                    "figures": [str(p) for p in artifacts.written],
+                    "write_errors": artifacts.failed,
                 }
             )
         )
     else:
         print(f"model {model.name}, QP solver {options.qp_solver}")
         print(format_table(RESULT_HEADER, rows))
-        for path in written:
+        for path in artifacts.written:
             print(f"wrote {path}")
+    delivered = artifacts.report()
     if failed:
         print(
             f"arm-sqp: compare: {len(failed)} of {len(rows)} runs did not converge: "
@@ -174,4 +177,4 @@ def run(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
         return cli.EXIT_FAILED
-    return cli.EXIT_OK
+    return cli.EXIT_OK if delivered else cli.EXIT_FAILED

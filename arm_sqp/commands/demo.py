@@ -51,6 +51,7 @@ from .closed_loop import (
     scenario_row,
 )
 from .compare import comparisons
+from .outputs import Artifacts, check_dir
 from .solve import (
     REPORT_EQUATION,
     RESULT_HEADER,
@@ -129,9 +130,12 @@ def _preferred(spec) -> bool:
 
 
 def _open_loop(
-    model: ArmModel, qp_solver: str, out: Path, say: Callable[[str], None]
+    model: ArmModel, qp_solver: str, out: Path, say: Callable[[str], None], artifacts: Artifacts
 ) -> tuple[list, list, list[str], list[Path]]:
-    """The comparisons and one solve figure set per OCP; ``(rows, summaries, failed, files)``."""
+    """The comparisons and one solve figure set per OCP; ``(rows, summaries, failed, files)``.
+
+    Each file is written through ``artifacts`` (a failure is recorded, the rest still written).
+    """
     from .. import plots
     from ..ocp import make_ocp
     from ..sqp import SQPOptions, SQPSolver
@@ -159,19 +163,23 @@ def _open_loop(
             if spec.ocp not in shown or (_preferred(spec) and not shown[spec.ocp][2]):
                 shown[spec.ocp] = (ocp, res, _preferred(spec))
         fig = plots.plot_comparison(results, model, comparison.title, goal=ocp.x_goal)
-        written.append(plots.save(fig, out / comparison.filename))
+        written.extend(artifacts.figure("--out", fig, out / comparison.filename))
     for name, (ocp, res, _) in shown.items():
         title = f"OCP {REPORT_EQUATION[name]} {name}: {describe_ocp(ocp)}"
         if not res.converged:
             title += f"  [{res.status}]"
-        written.extend(write_plots(ocp, res, out / f"ocp_{name}", title))
+        written.extend(write_plots(ocp, res, out / f"ocp_{name}", title, artifacts, "--out"))
     return rows, summaries, failed, written
 
 
 def _closed_loop(
-    model: ArmModel, qp_solver: str, out: Path, say: Callable[[str], None]
+    model: ArmModel, qp_solver: str, out: Path, say: Callable[[str], None], artifacts: Artifacts
 ) -> tuple[dict, list[str], list[Path]]:
-    """The four scenarios, their figures and the Meshcat page; ``(results, failed, files)``."""
+    """The four scenarios, their figures and the Meshcat page; ``(results, failed, files)``.
+
+    Each file is written through ``artifacts`` (a failure is recorded, the rest still written).
+    """
+
     from .. import plots
     from ..closed_loop import SCENARIOS, ClosedLoopConfig, run_closed_loop
     from ..rti import RTIOptions
@@ -187,20 +195,21 @@ def _closed_loop(
         failed.extend(f"closed loop {scenario}: {p}" for p in scenario_problems(res))
         if res.steps:
             name = f"closed_loop_{scenario.replace('+', '_')}.png"
-            written.append(plots.save(plots.plot_closed_loop(res, model), out / name))
+            fig = plots.plot_closed_loop(res, model)
+            written.extend(artifacts.figure("--out", fig, out / name))
     drawable = {k: r for k, r in results.items() if r.steps}
     if drawable:
-        written.append(
-            plots.save(plots.plot_scenarios(drawable, model), out / "closed_loop_scenarios.png")
-        )
+        fig = plots.plot_scenarios(drawable, model)
+        written.extend(artifacts.figure("--out", fig, out / "closed_loop_scenarios.png"))
         title = "Closed-loop NMPC (RTI): the four scenarios"
-        written.append(
-            plots.save(plots.plot_convergence(results, title), out / "closed_loop_convergence.png")
-        )
+        fig = plots.plot_convergence(results, title)
+        written.extend(artifacts.figure("--out", fig, out / "closed_loop_convergence.png"))
     nominal = results["nominal"]
     if nominal.steps:
         say("  Meshcat page of the nominal closed loop")
-        written.append(closed_loop_html(nominal, model, out / HTML_FILE))
+        html = out / HTML_FILE
+        page = artifacts.write("--out", HTML_FILE, closed_loop_html, nominal, model, html)
+        written.extend([page] if page else [])
     return results, failed, written
 
 
@@ -211,11 +220,11 @@ def run(args: argparse.Namespace) -> int:
     from ..lagrangian import LagrangianArm
 
     t_start = time.perf_counter()
+    out = check_dir(args.out, "--out")
     qp_solver = check_qp_solver(args.qp_solver)
     model = LagrangianArm.exact() if args.model == "closed-form" else Arm.from_urdf()
     display_arm(model)  # the packaged URDF must load before a minute of solving
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    artifacts = Artifacts()
 
     def say(line: str) -> None:
         if not args.json:
@@ -223,9 +232,9 @@ def run(args: argparse.Namespace) -> int:
 
     say(f"arm-sqp demo: {model_description(model)}, QP solver {qp_solver}, output in {out}/")
     say("open-loop OCPs and comparisons")
-    rows, ol_summaries, failed, written = _open_loop(model, qp_solver, out, say)
+    rows, ol_summaries, failed, written = _open_loop(model, qp_solver, out, say, artifacts)
     say("closed-loop NMPC scenarios")
-    results, cl_failed, cl_written = _closed_loop(model, qp_solver, out, say)
+    results, cl_failed, cl_written = _closed_loop(model, qp_solver, out, say, artifacts)
     failed += cl_failed
     written += cl_written
     wall = time.perf_counter() - t_start
@@ -240,6 +249,7 @@ def run(args: argparse.Namespace) -> int:
                     "open_loop": ol_summaries,
                     "closed_loop": [closed_loop_summary(r, model) for r in results.values()],
                     "files": [str(p) for p in written],
+                    "write_errors": artifacts.failed,
                     "ok": not failed,
                     "failures": failed,
                     "wall_time_s": wall,
@@ -254,11 +264,12 @@ def run(args: argparse.Namespace) -> int:
         print("closed loop (RTI on OCP (16), RK4 x 2, N = 60, dt = 0.1 s; stop at 1e-3)")
         print(format_table(SCENARIO_HEADER, [scenario_row(r) for r in results.values()]))
         print()
-        print(f"{len(written)} files in {out.resolve()}/:")
+        print(f"{len(written)} files in {out.resolve()}/:" if written else "no files written")
         for path in written:
             print(f"  {path.relative_to(out)}")
         print(f"done in {wall:.1f} s")
+    delivered = artifacts.report()
     if failed:
         print(f"arm-sqp: demo: {len(failed)} checks failed: " + "; ".join(failed), file=sys.stderr)
         return cli.EXIT_FAILED
-    return cli.EXIT_OK
+    return cli.EXIT_OK if delivered else cli.EXIT_FAILED

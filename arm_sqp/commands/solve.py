@@ -295,6 +295,7 @@ def add_parser(subparsers) -> None:
         metavar="DIR",
         help=f"write {', '.join(PLOT_FILES)} into DIR (created if needed)",
     )
+    add_save_option(out, "the nodes X, inputs U and the input rollout")
     out.add_argument("--verbose", action="store_true", help="print the per-iteration SQP log")
     p.set_defaults(func=run)
 
@@ -458,14 +459,43 @@ def ocp_summary(ocp, res, qp_solver: str) -> dict:
         model=ocp.model.name,
         x0=ocp.x0,
         x_goal=ocp.x_goal,
-        # from the simulated inputs: an unconverged iterate's last node proves nothing
-        terminal_error=float(np.linalg.norm(res.x_final_simulated - ocp.x_goal)),
+        # the solution's last node; the inputs simulated from x0 ("input rollout") are reported
+        # apart: on an open-loop unstable arm (panda) the rollout leaves the nodes however
+        # well the solve converged, while an unconverged iterate's nodes need not connect
+        terminal_error=float(np.linalg.norm(res.X[-1] - ocp.x_goal)),
+        rollout_terminal_error=float(np.linalg.norm(res.x_final_simulated - ocp.x_goal)),
     )
     return out
 
 
-def write_plots(ocp, res, directory: str | Path, title: str) -> list[Path]:
-    """The three figures of one solve, written into ``directory``."""
+def add_save_option(group, what: str) -> None:
+    """``--save FILE``: trajectories as .npz, .csv or .json (by extension)."""
+    group.add_argument(
+        "--save",
+        metavar="FILE",
+        help=f"write {what} with units to FILE: .npz, .csv or .json by its extension",
+    )
+
+
+def check_save(path: str | None) -> Path | None:
+    """``--save`` after checking its format and that it can be written."""
+    from ..trajectories import check_save_path
+    from .outputs import check_file
+
+    if path is None:
+        return None
+    check_save_path(path, "--save")
+    return check_file(path, "--save")
+
+
+def write_plots(
+    ocp, res, directory: str | Path, title: str, artifacts=None, option: str = "--plot"
+) -> list[Path]:
+    """The three figures of one solve, written into ``directory``.
+
+    With an :class:`~arm_sqp.commands.outputs.Artifacts`, each figure is written on its own
+    (a failure is recorded there under ``option`` and the others are still written).
+    """
     from .. import plots
 
     directory = Path(directory)
@@ -484,14 +514,21 @@ def write_plots(ocp, res, directory: str | Path, title: str) -> list[Path]:
         plots.plot_ee_plane(runs, ocp.model, "auto", goal=ocp.x_goal, title=title),
     )
     pairs = zip(figures, PLOT_FILES, strict=True)
-    return [plots.save(fig, directory / name) for fig, name in pairs]
+    if artifacts is None:
+        return [plots.save(fig, directory / name) for fig, name in pairs]
+    return [p for fig, name in pairs for p in artifacts.figure(option, fig, directory / name)]
 
 
 def run(args: argparse.Namespace) -> int:
     """Run ``arm-sqp solve``; 0 if the SQP converged, 1 if not (reason on stderr)."""
+    from .. import trajectories
     from ..sqp import SQPSolver
+    from .outputs import Artifacts, check_dir, same_targets
 
     cli = _cli()
+    plot_dir = check_dir(args.plot, "--plot")
+    save_path = check_save(args.save)
+    same_targets(**{"--save": save_path})
     options = solver_options(args)
     model, report_arm = load_model(args)
     ocp = build_ocp(args, model, report_arm)
@@ -503,13 +540,19 @@ def run(args: argparse.Namespace) -> int:
     title = f"OCP {eq} {ocp.name}: {describe_ocp(ocp)}"
     if not res.converged:
         title += f"  [{res.status}]"
-    written = write_plots(ocp, res, args.plot, title) if args.plot else []
+    artifacts = Artifacts()
+    written = write_plots(ocp, res, plot_dir, title, artifacts) if plot_dir else []
+    if save_path is not None:
+        traj = trajectories.from_solve(ocp, res, {"qp_solver": options.qp_solver})
+        artifacts.write("--save", save_path.name, trajectories.save, traj, save_path)
     summary = ocp_summary(ocp, res, options.qp_solver)
     summary["plots"] = [str(p) for p in written]
+    summary["files"] = [str(p) for p in artifacts.written]
+    summary["write_errors"] = artifacts.failed
     if args.json:
         print(json_line(summary))
     else:
-        err = summary["terminal_error"]
+        err, err_rollout = summary["terminal_error"], summary["rollout_terminal_error"]
         with np.printoptions(precision=6, suppress=True, linewidth=100):
             rows = [
                 ("OCP", f"{ocp.name} {eq}"),
@@ -524,15 +567,17 @@ def run(args: argparse.Namespace) -> int:
                 ("x0", str(ocp.x0)),
                 ("x_final", str(res.X[-1])),
                 ("goal", str(ocp.x_goal)),
-                ("|x_final - goal|", f"{err:.3e}"),
+                ("|x_N - goal|", f"{err:.3e} (last node of the solution)"),
+                ("|rollout - goal|", f"{err_rollout:.3e} (inputs U simulated from x0)"),
                 ("max constraint violation", f"{res.max_constraint_violation:.3e}"),
             ]
             width = max(len(k) for k, _ in rows)
             for key, value in rows:
                 print(f"{key.ljust(width)}  {value}")
-        for path in written:
+        for path in artifacts.written:
             print(f"wrote {path}")
+    delivered = artifacts.report()
     if not res.converged:
         _fail_line("solve", res)
         return cli.EXIT_FAILED
-    return cli.EXIT_OK
+    return cli.EXIT_OK if delivered else cli.EXIT_FAILED

@@ -16,6 +16,7 @@ b1, b2 for the packaged arm), written by :func:`arm_sqp.urdf_tools.scale_inertia
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -26,7 +27,7 @@ from .lagrangian import LagrangianArm
 from .model import ArmModel, as_count, as_float_array, as_scalar
 from .ocp import OCP, REPORT_GOAL, REPORT_X0, terminal_penalty_ocp
 from .plant import Plant
-from .rti import RTIController, RTIOptions
+from .rti import FeedbackResult, RTIController, RTIOptions
 
 SCENARIOS = ("nominal", "mismatch", "noise", "mismatch+noise")
 
@@ -262,8 +263,14 @@ def run_closed_loop(
     plant_model: ArmModel,
     controller_model: ArmModel | None = None,
     ocp_overrides: dict | None = None,
+    on_sample: Callable[[int, FeedbackResult, np.ndarray], None] | None = None,
 ) -> ClosedLoopResult:
-    """Run the closed loop of ``config`` against a plant simulated with ``plant_model``."""
+    """Run the closed loop of ``config`` against a plant simulated with ``plant_model``.
+
+    ``on_sample(k, feedback, x)`` is called after each sample ``k`` with the controller's
+    :class:`~arm_sqp.rti.FeedbackResult` and the plant's new true state ``x`` (progress
+    displays use it).
+    """
     ctrl_model = controller_model or scenario_models(config, plant_model)
     ocp = controller_ocp(config, ctrl_model, **(ocp_overrides or {}))
     plant = Plant(
@@ -298,6 +305,8 @@ def run_closed_loop(
         X[k + 1] = plant.step(res.u)
         prep[k], fb[k], qpi[k] = prep_time, res.feedback_s, res.qp_iterations
         fallback.append(res.fallback)
+        if on_sample is not None:
+            on_sample(k, res, X[k + 1])
         ctrl.shift()
         prep_time = ctrl.prepare()
         k += 1

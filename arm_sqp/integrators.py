@@ -35,6 +35,8 @@ _TABLEAUS: dict[str, tuple[tuple[tuple[float, ...], ...], tuple[float, ...], int
 
 INTEGRATORS = tuple(_TABLEAUS)
 """Names accepted by :func:`get_integrator`."""
+INTEGRATOR_LABELS = {"euler": "Euler", "heun": "Heun", "rk4": "RK4"}
+"""How each integrator is written in titles, labels and tables (options stay lower case)."""
 
 
 @dataclass(frozen=True)

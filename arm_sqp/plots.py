@@ -42,6 +42,7 @@ _COLORS = (
 )  # fmt: skip
 _PLANES = {"xy": (0, 1), "xz": (0, 2), "yz": (1, 2)}
 _BOUND_STYLE = dict(color="0.35", linestyle="--", linewidth=1.0, zorder=1)
+_GOAL_LINE = dict(color="#b8860b", linestyle=":", linewidth=1.6, zorder=1)
 _START_STYLE = dict(marker="o", markersize=8, markerfacecolor="white", markeredgecolor="black",
                     markeredgewidth=1.8, linestyle="none", zorder=6)  # fmt: skip
 _GOAL_STYLE = dict(marker="*", markersize=15, markerfacecolor="gold", markeredgecolor="black",
@@ -260,6 +261,7 @@ def plot_states_inputs(
     prediction: Runs | None = None,
     u_bounds=None,
     dq_bounds=None,
+    goal=None,
 ) -> Figure:
     """Joint positions, velocities and torques over time, one row per joint.
 
@@ -275,6 +277,9 @@ def plot_states_inputs(
     u_bounds, dq_bounds : scalar, array or (lower, upper), optional
         Input bounds [Nm] and velocity bounds [rad/s], drawn as grey dashed lines (infinite
         entries are skipped); a scalar or array ``b`` means ``-b <= . <= b``.
+    goal : array (nq,) or (nx,), optional
+        Goal positions [rad or m] (and velocities), drawn as dotted lines in the position
+        (and velocity) panels.
 
     Returns
     -------
@@ -289,6 +294,8 @@ def plot_states_inputs(
     units = _units(model, nq)
     names = list(getattr(model, "joint_names", [])) if model is not None else []
     ub, vb = _bound_pair(u_bounds, nu, "u_bounds"), _bound_pair(dq_bounds, nq, "dq_bounds")
+    goal_x = None if goal is None else np.asarray(goal, dtype=float).reshape(-1)
+    goal_q = _goal_q(goal, nq)
     run_colors, pred_colors = _colors(runs, preds)
     labels = {label for label, _ in runs}
     rows = max(nq, nu)
@@ -320,6 +327,10 @@ def plot_states_inputs(
         if i < nq:
             axes[i, 0].set_ylabel(rf"$q_{{{i + 1}}}$ [{pos_u}]")
             axes[i, 1].set_ylabel(rf"$\dot q_{{{i + 1}}}$ [{vel_u}]")
+            if goal_q is not None:
+                axes[i, 0].axhline(goal_q[i], label="goal" if i == 0 else None, **_GOAL_LINE)
+                if goal_x.size == 2 * nq:
+                    axes[i, 1].axhline(goal_x[nq + i], **_GOAL_LINE)
             _draw_bounds(axes[i, 1], vb, i, "bound" if i == 0 else None)
             if nq > 2 and i < len(names):
                 axes[i, 0].text(0.015, 0.95, names[i], transform=axes[i, 0].transAxes,
@@ -521,6 +532,21 @@ def plot_ee_plane(
 
 
 # -- comparison -------------------------------------------------------------------------------
+def format_error(value: float, tol: float | None = None, digits: int = 2) -> str:
+    """``value`` in e-notation with ``digits`` significant digits, more where rounding would
+    put it on the other side of ``tol`` (9.955e-4 against 1e-3 reads "9.955e-04", never
+    "1.0e-03")."""
+    value = float(value)
+    if not np.isfinite(value):
+        return str(value)
+    for d in range(max(digits, 1), 17):
+        text = f"{value:.{d - 1}e}"
+        shown = float(text)
+        if tol is None or (shown < tol) == (value < tol):
+            return text
+    return repr(value)
+
+
 def _fmt(value, spec: str) -> str:
     try:
         value = float(value)
@@ -594,6 +620,7 @@ def plot_comparison(
     plane: str = "xz",
     prediction: Runs | None = None,
     joints: tuple[int, int] = (0, 1),
+    u_bounds="model",
 ) -> Figure:
     """One figure comparing runs: joint plane, end-effector plane, inputs and a summary table.
 
@@ -613,11 +640,17 @@ def plot_comparison(
         Drawn dashed in the plane panels.
     joints : (int, int)
         Joints of the joint-plane panel.
+    u_bounds : "model", scalar, array, (lower, upper) or None
+        Input bounds [Nm] drawn in the input panels; ``"model"`` (default) takes the model's
+        effort limits (the OCPs' default bounds), None draws none.
     """
     runs, preds = _runs(results), _runs(prediction)
     if not runs:
         raise InputError("plot_comparison needs at least one run")
     nu = np.asarray(runs[0][1].U).shape[1]
+    if isinstance(u_bounds, str) and u_bounds == "model":
+        u_bounds = getattr(model, "effort_limit", None)
+    ub = _bound_pair(u_bounds, nu, "u_bounds")
     units = _units(model, model.nq)
     run_colors, _ = _colors(runs, preds)
     fig = _new_figure((13.5, 9.5 + 0.9 * max(0, nu - 2)))
@@ -634,6 +667,7 @@ def plot_comparison(
             t, U = np.asarray(run.times), np.asarray(run.U)
             ax.step(*_stairs(t, U[:, i]), where="post", color=color, ls=ls, lw=w, label=label)
         ax.set_ylabel(rf"$\tau_{{{i + 1}}}$ [{units[i][2]}]")
+        _draw_bounds(ax, ub, i, "torque bound" if i == 0 else None)
         _style(ax)
         if i < nu - 1:
             ax.sharex(ax_u[-1])
@@ -706,7 +740,7 @@ def _closed_loop_title(res) -> str:
     noise = f", noise std {cfg.noise_std:g}" if cfg.has_noise else ""
     return (
         f"Closed-loop NMPC (RTI), scenario {cfg.scenario}{noise}: {outcome}, "
-        f"final $\\|x - x_g\\|$ = {res.final_error:.1e}"
+        f"final $\\|x - x_g\\|$ = {format_error(res.final_error, cfg.tol)}"
     )
 
 

@@ -465,6 +465,10 @@ def available_backends() -> list[str]:
     return ["osqp"] + [s for s in qpsolvers.available_solvers if s != "osqp"]
 
 
+EXTRA_QP_SOLVERS = ("piqp", "proxqp", "clarabel", "daqp")
+"""The backends the ``qp`` extra installs (``pip install "arm-sqp[qp]"``)."""
+
+
 def make_backend(name: str = "osqp", **settings) -> QPBackend:
     """A QP backend by name: ``"osqp"`` (persistent, warm-started) or a qpsolvers solver.
 
@@ -478,6 +482,11 @@ def make_backend(name: str = "osqp", **settings) -> QPBackend:
 
     if name in qpsolvers.available_solvers:
         return QpsolversBackend(name, **settings)
+    if name in EXTRA_QP_SOLVERS:
+        raise SolverError(
+            f'QP solver {name!r} is not installed: pip install "arm-sqp[qp]" adds '
+            f"{', '.join(EXTRA_QP_SOLVERS)}; available here: {', '.join(available_backends())}"
+        )
     raise SolverError(
         f"unknown QP solver {name!r}; available here: {', '.join(available_backends())}"
     )

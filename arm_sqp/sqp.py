@@ -31,6 +31,7 @@ Mathematical choices (the report leaves them open):
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -40,7 +41,14 @@ from .ocp import OCP
 from .qp import QPBackend, make_backend
 from .transcription import Linearization, MultipleShooting
 
-SQP_STATUSES = ("converged", "max_iter", "qp_failed", "infeasible", "line_search_failed")
+SQP_STATUSES = (
+    "converged",
+    "max_iter",
+    "time_limit",
+    "qp_failed",
+    "infeasible",
+    "line_search_failed",
+)
 
 
 @dataclass(frozen=True)
@@ -51,6 +59,10 @@ class SQPOptions:
     ----------
     max_iter : int
         SQP iterations at most.
+    time_limit : float or None
+        Wall-clock budget of one :meth:`SQPSolver.solve` [s]; when an iteration starts past
+        it, the solve stops with status ``time_limit`` (the iterate so far is returned).
+        ``None`` (default): no limit.
     tol_primal : float
         Bound on ``max |c(z)|`` (continuity, initial and terminal constraints).
     tol_stationarity : float
@@ -90,6 +102,7 @@ class SQPOptions:
     """
 
     max_iter: int = 200
+    time_limit: float | None = None
     tol_primal: float = 1e-9
     tol_stationarity: float = 1e-6
     tol_complementarity: float = 1e-6
@@ -114,6 +127,10 @@ class SQPOptions:
             raise InputError(f"hessian must be auto, gauss-newton or exact, got {self.hessian!r}")
         if int(self.max_iter) != self.max_iter or self.max_iter < 1:
             raise InputError(f"max_iter must be a positive integer, got {self.max_iter}")
+        if self.time_limit is not None and not (
+            isinstance(self.time_limit, (int, float)) and self.time_limit > 0
+        ):
+            raise InputError(f"time_limit must be a positive number [s], got {self.time_limit}")
         for key in ("tol_primal", "tol_stationarity", "tol_complementarity", "regularization"):
             v = getattr(self, key)
             if not (np.isfinite(v) and v > 0):
@@ -151,7 +168,8 @@ class SQPResult:
     Attributes
     ----------
     status : str
-        ``converged``, ``max_iter``, ``qp_failed``, ``infeasible`` or ``line_search_failed``.
+        One of :data:`SQP_STATUSES`: ``converged``, ``max_iter``, ``time_limit``,
+        ``qp_failed``, ``infeasible`` or ``line_search_failed``.
     iterations : int
         SQP iterations (QP solves).
     objective : float
@@ -356,8 +374,18 @@ class SQPSolver:
         return primal, stat, comp
 
     # -- main loop --------------------------------------------------------------------------
-    def solve(self, z0: np.ndarray | None = None, y_eq0=None, y_box0=None) -> SQPResult:
+    def solve(
+        self,
+        z0: np.ndarray | None = None,
+        y_eq0=None,
+        y_box0=None,
+        *,
+        callback: Callable[[IterationLog, float], None] | None = None,
+    ) -> SQPResult:
         """Run SQP from ``z0`` (default: :meth:`MultipleShooting.initial_guess`).
+
+        ``callback(entry, elapsed_s)`` is called once per iteration with its log entry and
+        the seconds since the solve started (progress displays use it).
 
         From the default guess, a problem whose terminal weight exceeds
         ``options.terminal_continuation`` is first solved (at most ``continuation_iterations``
@@ -391,12 +419,22 @@ class SQPSolver:
             primal, stat, comp = self._residuals(z, lin, y_eq, y_box)
             entry = IterationLog(it, lin.objective, primal, stat, comp)
             log.append(entry)
+            elapsed = time.perf_counter() - t_start
+            if callback is not None:
+                callback(entry, elapsed)
             if (
                 primal <= opts.tol_primal
                 and stat <= opts.tol_stationarity
                 and comp <= opts.tol_complementarity
             ):
                 status = "converged"
+                break
+            if opts.time_limit is not None and elapsed > opts.time_limit:
+                status = "time_limit"
+                message = (
+                    f"stopped at iteration {it} after {elapsed:.1f} s (time limit "
+                    f"{opts.time_limit:g} s), not converged"
+                )
                 break
             if it == opts.max_iter:
                 message = f"no convergence in {opts.max_iter} iterations"

@@ -306,6 +306,12 @@ def add_parser(subparsers) -> None:
         "--json", action="store_true", help="last line of stdout: one JSON object with the result"
     )
     out.add_argument(
+        "--verbose",
+        action="store_true",
+        help="print one line per sample: time, true error, RTI time, QP iterations, fallback "
+        "(on stderr with --json)",
+    )
+    out.add_argument(
         "--plot", metavar="DIR", help=f"write {' and '.join(PLOT_FILES)} into DIR (created)"
     )
     out.add_argument(
@@ -325,6 +331,48 @@ def add_parser(subparsers) -> None:
         "0.0.0.0 or a LAN address lets other machines see it (a warning is printed)",
     )
     p.set_defaults(func=run)
+
+
+def _run_with_progress(
+    config: ClosedLoopConfig, model: ArmModel, verbose: bool, log: TextIO
+) -> ClosedLoopResult:
+    """:func:`~arm_sqp.closed_loop.run_closed_loop` with ``--verbose`` lines on ``log`` and,
+    on a terminal, a progress line."""
+    from ..closed_loop import run_closed_loop
+    from .progress import Progress
+
+    progress = Progress()
+    goal = np.asarray(config.x_goal, float)
+    t0 = time.perf_counter()
+    if verbose:
+        print(
+            "initial solve (SQP to convergence from the first measurement), then one line per "
+            "sample:",
+            file=log,
+            flush=True,
+        )
+    progress.update("closed-loop: initial solve ...")
+
+    def on_sample(k: int, fb, x) -> None:
+        err = float(np.linalg.norm(x - goal))
+        t = (k + 1) * config.dt
+        if verbose:
+            flag = f"  fallback: {fb.fallback}" if fb.fallback else ""
+            print(
+                f"sample {k + 1:4d}  t = {t:6.2f} s  ||x - x_goal|| = {err:.3e}  feedback "
+                f"{1e3 * fb.feedback_s:6.2f} ms  QP iterations {fb.qp_iterations}{flag}",
+                file=log,
+                flush=True,
+            )
+        progress.update(
+            f"closed-loop: sample {k + 1}/{config.samples}, t = {t:.1f} s, "
+            f"||x - x_goal|| = {err:.2e}, {time.perf_counter() - t0:.0f} s"
+        )
+
+    try:
+        return run_closed_loop(config, model, on_sample=on_sample)
+    finally:
+        progress.done()
 
 
 def check_host(host: str | None, meshcat: bool) -> str:
@@ -449,7 +497,6 @@ def _text_report(res: ClosedLoopResult, model: ArmModel, summary: dict) -> str:
 def run(args: argparse.Namespace) -> int:
     """Run ``arm-sqp closed-loop``; 0 if the loop converged, 1 if not (reason on stderr)."""
     from .. import trajectories
-    from ..closed_loop import run_closed_loop
     from .outputs import Artifacts, check_dir, check_file, same_targets
 
     cli = _cli()
@@ -460,7 +507,7 @@ def run(args: argparse.Namespace) -> int:
     same_targets(**{"--html": html_path, "--save": save_path})
     model, report_arm = load_model(args)
     config = build_config(args, model, report_arm)
-    res = run_closed_loop(config, model)
+    res = _run_with_progress(config, model, args.verbose, sys.stderr if args.json else sys.stdout)
     summary = closed_loop_summary(res, model)
     drawable = res.steps > 0
     if not drawable and (args.plot or args.html or args.meshcat):

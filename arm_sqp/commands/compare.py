@@ -15,6 +15,7 @@ import argparse
 import sys
 from dataclasses import dataclass, field
 
+from ..integrators import INTEGRATOR_LABELS
 from .solve import (
     REPORT_EQUATION,
     RESULT_HEADER,
@@ -28,7 +29,6 @@ from .solve import (
 )
 
 WHAT = ("integrators", "ocps")
-INTEGRATOR_NAMES = {"euler": "Euler", "heun": "Heun", "rk4": "RK4"}
 STEPS = ((0.05, 60), (0.10, 30))
 """(h [s], N) pairs of the integrator comparison: t_f = 3 s."""
 TITLES = {
@@ -64,7 +64,7 @@ def comparisons(what: str) -> list[Comparison]:
         for name in ("terminal-constraint", "terminal-penalty"):
             runs = tuple(
                 Run(
-                    f"{INTEGRATOR_NAMES[integ]}, h = {h:.2f} s (N = {n})",
+                    f"{INTEGRATOR_LABELS[integ]}, h = {h:.2f} s (N = {n})",
                     name,
                     dict(integrator=integ, h=h, N=n),
                 )
@@ -149,7 +149,9 @@ def run(args: argparse.Namespace) -> int:
             summaries.append(summary)
             if not res.converged:
                 failed.append(f"{label}: {res.status}")
-        fig = plots.plot_comparison(results, model, comparison.title, goal=ocp.x_goal)
+        fig = plots.plot_comparison(
+            results, model, comparison.title, goal=ocp.x_goal, u_bounds=(ocp.u_lower, ocp.u_upper)
+        )
         artifacts.figure("--out", fig, out_dir / comparison.filename)
     if args.json:
         print(

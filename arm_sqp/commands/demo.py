@@ -56,11 +56,11 @@ from .solve import (
     REPORT_EQUATION,
     RESULT_HEADER,
     add_model_option,
-    describe_ocp,
     format_table,
     json_line,
     model_description,
     ocp_summary,
+    plot_title,
     result_row,
     write_plots,
 )
@@ -162,12 +162,12 @@ def _open_loop(
                 failed.append(f"open-loop {label}: {res.status}")
             if spec.ocp not in shown or (_preferred(spec) and not shown[spec.ocp][2]):
                 shown[spec.ocp] = (ocp, res, _preferred(spec))
-        fig = plots.plot_comparison(results, model, comparison.title, goal=ocp.x_goal)
+        fig = plots.plot_comparison(
+            results, model, comparison.title, goal=ocp.x_goal, u_bounds=(ocp.u_lower, ocp.u_upper)
+        )
         written.extend(artifacts.figure("--out", fig, out / comparison.filename))
     for name, (ocp, res, _) in shown.items():
-        title = f"OCP {REPORT_EQUATION[name]} {name}: {describe_ocp(ocp)}"
-        if not res.converged:
-            title += f"  [{res.status}]"
+        title = plot_title(ocp, res)
         written.extend(write_plots(ocp, res, out / f"ocp_{name}", title, artifacts, "--out"))
     return rows, summaries, failed, written
 

@@ -83,6 +83,13 @@ def add_solver_options(parser: argparse.ArgumentParser) -> None:
         "--max-iter", type=integer, metavar="K", help="SQP iterations at most (default 200)"
     )
     group.add_argument(
+        "--time-limit",
+        type=number,
+        metavar="S",
+        help="stop a solve after S seconds of wall time with status time_limit (exit 1); "
+        "default none",
+    )
+    group.add_argument(
         "--tol",
         type=number,
         metavar="T",
@@ -116,6 +123,10 @@ def solver_options(args: argparse.Namespace):
         if args.max_iter < 1:
             raise InputError(f"--max-iter must be a positive integer, got {args.max_iter}")
         kw["max_iter"] = args.max_iter
+    if args.time_limit is not None:
+        if not args.time_limit > 0:
+            raise InputError(f"--time-limit must be positive [s], got {args.time_limit:g}")
+        kw["time_limit"] = args.time_limit
     if args.tol is not None:
         if not args.tol > 0:
             raise InputError(f"--tol must be positive, got {args.tol}")
@@ -435,13 +446,26 @@ def build_ocp(args: argparse.Namespace, model, report_arm: bool):
 
 def describe_ocp(ocp) -> str:
     """One line: integrator, grid, final time."""
+    from ..integrators import INTEGRATOR_LABELS
+
     sub = f" x {ocp.substeps} substeps" if ocp.substeps > 1 else ""
     if ocp.free_time:
         lo, hi = ocp.tf_bounds
         grid = f"N = {ocp.N}, t_f free in [{lo:g}, {hi:g}] s (guess {ocp.tf_guess:g} s)"
     else:
         grid = f"N = {ocp.N}, h = {ocp.h:g} s, t_f = {ocp.N * ocp.h:g} s fixed"
-    return f"{ocp.integrator}{sub}, {grid}"
+    return f"{INTEGRATOR_LABELS[ocp.integrator]}{sub}, {grid}"
+
+
+def plot_title(ocp, res) -> str:
+    """Figure title of one solve: the OCP, its grid, the optimal ``t_f`` of a free-time
+    problem, and the status when it did not converge."""
+    title = f"OCP {REPORT_EQUATION.get(ocp.name, '')} {ocp.name}: {describe_ocp(ocp)}"
+    if ocp.free_time:
+        title += f"; optimal t_f = {res.t_final:.4g} s"
+    if not res.converged:
+        title += f"  [{res.status}]"
+    return title
 
 
 def ocp_summary(ocp, res, qp_solver: str) -> dict:
@@ -497,11 +521,12 @@ def write_plots(
     (a failure is recorded there under ``option`` and the others are still written).
     """
     from .. import plots
+    from ..integrators import INTEGRATOR_LABELS
 
     directory = Path(directory)
     title = title.replace("t_f", "$t_f$")
     nq = ocp.model.nq
-    runs = {f"{ocp.name}, {ocp.integrator}": res}
+    runs = {f"{ocp.name}, {INTEGRATOR_LABELS[ocp.integrator]}": res}
     figures = (
         plots.plot_states_inputs(
             runs,
@@ -509,6 +534,7 @@ def write_plots(
             title,
             u_bounds=(ocp.u_lower, ocp.u_upper),
             dq_bounds=(ocp.x_lower[nq:], ocp.x_upper[nq:]),
+            goal=ocp.x_goal,
         ),
         plots.plot_joint_plane(runs, ocp.model, goal=ocp.x_goal, title=title),
         plots.plot_ee_plane(runs, ocp.model, "auto", goal=ocp.x_goal, title=title),
@@ -524,6 +550,7 @@ def run(args: argparse.Namespace) -> int:
     from .. import trajectories
     from ..sqp import SQPSolver
     from .outputs import Artifacts, check_dir, same_targets
+    from .progress import Progress
 
     cli = _cli()
     plot_dir = check_dir(args.plot, "--plot")
@@ -532,14 +559,23 @@ def run(args: argparse.Namespace) -> int:
     options = solver_options(args)
     model, report_arm = load_model(args)
     ocp = build_ocp(args, model, report_arm)
-    res = SQPSolver(ocp, options).solve()
+    progress = Progress()
+
+    def show(entry, elapsed: float) -> None:
+        progress.update(
+            f"solve: iteration {entry.iteration}/{options.max_iter}, f = {entry.objective:.6g}, "
+            f"constraint {entry.primal:.1e}, {elapsed:.0f} s"
+        )
+
+    try:
+        res = SQPSolver(ocp, options).solve(callback=show)
+    finally:
+        progress.done()
     if args.verbose:
         for entry in res.log:
             print(entry.line())
     eq = REPORT_EQUATION.get(ocp.name, "")
-    title = f"OCP {eq} {ocp.name}: {describe_ocp(ocp)}"
-    if not res.converged:
-        title += f"  [{res.status}]"
+    title = plot_title(ocp, res)
     artifacts = Artifacts()
     written = write_plots(ocp, res, plot_dir, title, artifacts) if plot_dir else []
     if save_path is not None:

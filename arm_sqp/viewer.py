@@ -29,7 +29,7 @@ from meshcat.visualizer import ViewerWindow
 from numpy.typing import ArrayLike
 from pinocchio.visualize import MeshcatVisualizer
 
-from arm_sqp import viewer_server
+from arm_sqp import viewer_page, viewer_server
 from arm_sqp.errors import InputError, ModelError
 
 __all__ = ["ArmViewer", "frame_positions", "visual_models", "write_html"]
@@ -38,6 +38,8 @@ __all__ = ["ArmViewer", "frame_positions", "visual_models", "write_html"]
 #: from the right and from above, so that a planar x-z arm is seen face on with some depth.
 CAMERA_DIRECTION = np.array([0.15, -1.0, 0.25])
 EE_PATH_COLOR = 0x22AA44
+GOAL_COLOR = 0xCC33CC
+"""Magenta goal marker (a hue far from the links' orange and blue and the path's green)."""
 
 
 def visual_models(arm: Any) -> pin.GeometryModel:
@@ -169,6 +171,7 @@ class ArmViewer:
         else:
             window = _connect(zmq_url)
         self.vis = meshcat.Visualizer(window=window)
+        self.camera_target = np.zeros(3)
         self._closed = False
         try:
             self.viz = MeshcatVisualizer(arm.model, None, visual)
@@ -209,15 +212,16 @@ class ArmViewer:
             raise InputError(
                 f"camera position and target must be finite 3-vectors, got {position} and {target}"
             )
-        # The orbit target is the origin of /Cameras/default; the camera sits in its child
-        # "rotated", which turns three.js' y-up axes into z-up: world (x, y, z) = (x, -z, y).
-        offset = position - target
-        self.vis["/Cameras/default"].set_transform(
-            meshcat.transformations.translation_matrix(target)
-        )
+        # The camera sits in /Cameras/default/rotated, which turns three.js' y-up axes into
+        # z-up: world (x, y, z) = (x, -z, y).  Its orbit controls look at the three.js world
+        # point controls.target, (0, 0, 0) unless set: meshcat 0.3.2 has no command for it,
+        # so the target reaches offline pages through a script (static_html) and the live
+        # page orbits the world origin.
+        self.vis["/Cameras/default"].set_transform(np.eye(4))
         self.vis["/Cameras/default/rotated/<object>"].set_property(
-            "position", [float(offset[0]), float(offset[2]), float(-offset[1])]
+            "position", [float(position[0]), float(position[2]), float(-position[1])]
         )
+        self.camera_target = target
 
     def display(self, q: ArrayLike) -> None:
         """Show the arm at joint positions ``q``, shape (nq,) [rad] (or [m])."""
@@ -284,12 +288,50 @@ class ArmViewer:
             )
         )
 
+    def show_goal(self, point: ArrayLike, *, radius: float = 0.06, name: str = "goal") -> None:
+        """Mark a goal position ``point`` (3,) [m] with a translucent magenta sphere of
+        ``radius`` [m]."""
+        point = np.asarray(point, dtype=float)
+        if point.shape != (3,) or not np.all(np.isfinite(point)):
+            raise InputError(f"goal point must be a finite 3-vector, got {point}")
+        self.vis[name].set_object(
+            mg.Sphere(float(radius)),
+            mg.MeshLambertMaterial(color=GOAL_COLOR, opacity=0.85, transparent=True),
+        )
+        self.vis[name].set_transform(meshcat.transformations.translation_matrix(point))
+
+    def frame_motion(self, Q: ArrayLike) -> float:
+        """Fit the camera to every pose of ``Q`` (n, nq) and put the floor under them.
+
+        The camera looks from :data:`CAMERA_DIRECTION` at the centre of the motion's bounding
+        box (:func:`arm_sqp.viewer_page.camera_for`); the grid moves down to just below the
+        lowest point reached, and a grey pedestal carries the base down to it.  Returns the
+        floor height [m].
+        """
+        Q = _check_Q(self.arm, Q)
+        points = viewer_page.motion_points(self.arm, Q)
+        reach = max(_reach(self.arm.model), 0.3)
+        position, target = viewer_page.camera_for(points, CAMERA_DIRECTION, 0.5 * reach)
+        self.set_camera(position, target)
+        floor = viewer_page.floor_height(points, 0.0)
+        self.vis["/Grid"].set_transform(meshcat.transformations.translation_matrix([0, 0, floor]))
+        if floor < 0.0:
+            width = 0.08 * reach
+            self.vis["pedestal"].set_object(
+                mg.Box([width, width, -floor]), mg.MeshLambertMaterial(color=0x777777)
+            )
+            self.vis["pedestal"].set_transform(
+                meshcat.transformations.translation_matrix([0, 0, 0.5 * floor])
+            )
+        return floor
+
     def static_html(self) -> str:
         """Self-contained HTML page (about 1 MB) of the current scene and animation.
 
-        The page embeds meshcat's viewer script, so it opens offline.
+        The page embeds meshcat's viewer script, so it opens offline; the camera looks at
+        the target of :meth:`set_camera`.
         """
-        return self.vis.static_html()
+        return viewer_page.add_camera_target(self.vis.static_html(), self.camera_target)
 
     def close(self) -> None:
         """Close the connection and end the server subprocess, if this viewer started one."""
@@ -315,10 +357,15 @@ def write_html(
     *,
     ee_path: ArrayLike | str | None = None,
     repeat: int = 1,
+    title: str | None = None,
+    caption: str = "",
+    goal: ArrayLike | None = None,
 ) -> Path:
     """Write a self-contained HTML page animating a joint trajectory.
 
-    A temporary meshcat server is started and ended before returning.
+    A temporary meshcat server is started and ended before returning.  The camera frames the
+    whole motion and the floor lies under it (:meth:`ArmViewer.frame_motion`); with a
+    ``title`` the page shows it, the ``caption`` and a time readout at the top left.
 
     Parameters
     ----------
@@ -335,6 +382,12 @@ def write_html(
         is drawn (e.g. ``"ee"``).
     repeat : int
         Number of times the animation plays when the page opens.
+    title, caption : str, optional
+        Text shown over the scene (e.g. arm, problem and scenario); the title also names the
+        page.
+    goal : array_like, shape (nq,), optional
+        Goal joint positions [rad or m]: the end-effector frame's position there is marked
+        with a magenta sphere.
 
     Returns
     -------
@@ -344,12 +397,21 @@ def write_html(
     times, Q = _check_trajectory(arm, times, Q)
     if isinstance(ee_path, str):
         ee_path = frame_positions(arm, Q, ee_path)
+    goal_point = None
+    if goal is not None:
+        goal_q = np.asarray(goal, dtype=float).reshape(1, -1)
+        goal_point = frame_positions(arm, goal_q, arm.ee_frame)[0]
     path = Path(path)
     with ArmViewer(arm) as viewer:
+        viewer.frame_motion(Q if goal is None else np.vstack([Q, goal_q]))
         if ee_path is not None:
             viewer.show_path(ee_path)
+        if goal_point is not None:
+            viewer.show_goal(goal_point, radius=0.045 * max(_reach(arm.model), 0.3))
         viewer.animate(times, Q, repeat=repeat)
         html = viewer.static_html()
+    if title is not None:
+        html = viewer_page.add_overlay(html, title, caption, times[0], times[-1])
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(html, encoding="utf-8")
     return path

@@ -88,7 +88,8 @@ def meshcat_servers() -> list[int]:
             continue
         fields = stat.rsplit(")", 1)[1].split()
         state, ppid = fields[0], int(fields[1])
-        if ppid == os.getpid() and state != "Z" and b"meshcat.servers.zmqserver" in cmdline:
+        server = b"arm_sqp.viewer_server" in cmdline or b"meshcat.servers.zmqserver" in cmdline
+        if ppid == os.getpid() and state != "Z" and server:
             pids.append(int(entry.name))
     return pids
 

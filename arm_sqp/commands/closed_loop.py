@@ -183,7 +183,28 @@ def closed_loop_html(res: ClosedLoopResult, model: ArmModel, path: str | Path) -
 
     arm = display_arm(model)
     Q = res.X[:, : arm.nq]
-    return viewer.write_html(arm, res.times, Q, path, ee_path=arm.ee_frame)
+    cfg = res.config
+    outcome = (
+        f"converged in {res.steps * cfg.dt:.1f} s"
+        if res.converged
+        else f"not converged after {res.steps} samples"
+    )
+    noise = f", noise std {cfg.noise_std:g}" if cfg.has_noise else ""
+    title = f"{model.name}: closed-loop NMPC, scenario {cfg.scenario}"
+    caption = (
+        f"{SCENARIO_TEXT[cfg.scenario]}{noise}; {describe_controller(cfg, model)}; {outcome}. "
+        "Green: end-effector path; magenta: end-effector goal."
+    )
+    return viewer.write_html(
+        arm,
+        res.times,
+        Q,
+        path,
+        ee_path=arm.ee_frame,
+        title=title,
+        caption=caption,
+        goal=np.asarray(res.x_goal)[: arm.nq],
+    )
 
 
 def show_meshcat(

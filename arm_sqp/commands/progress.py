@@ -20,12 +20,12 @@ ENV = "ARM_SQP_PROGRESS"
 class Progress:
     """Overwrite one status line on ``stream`` (see the module docstring)."""
 
-    def __init__(self, stream: TextIO | None = None, *, delay: float = DELAY_S) -> None:
+    def __init__(self, stream: TextIO | None = None, *, delay: float | None = None) -> None:
         self.stream = sys.stderr if stream is None else stream
         forced = os.environ.get(ENV, "")
         tty = bool(getattr(self.stream, "isatty", lambda: False)())
         self.enabled = forced == "1" or (tty and forced != "0")
-        self.delay = delay
+        self.delay = DELAY_S if delay is None else delay
         self._t0 = time.perf_counter()
         self._width = 0
 

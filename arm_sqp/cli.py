@@ -27,12 +27,13 @@ import re
 import signal
 import sys
 import threading
+import warnings
 from collections.abc import Callable, Sequence
 
 import numpy as np
 
 from . import __version__
-from .commands import closed_loop, compare, demo, solve
+from .commands import closed_loop, compare, demo, reproduce, solve
 from .errors import ArmSQPError, InputError
 
 PROG = "arm-sqp"
@@ -365,6 +366,7 @@ COMMANDS: list[Callable] = [
     compare.add_parser,
     closed_loop.add_parser,
     demo.add_parser,
+    reproduce.add_parser,
 ]
 """Sub-parser builders, one per command, in the order ``--help`` lists them."""
 
@@ -392,8 +394,20 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _one_line_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    """Warnings on the command line: one line ``arm-sqp: warning: ...``, no source lines."""
+    print(f"{PROG}: warning: {' '.join(str(message).split())}", file=sys.stderr)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run the command line; returns the exit code (see module docstring)."""
+    """Run the command line; returns the exit code (see module docstring).  Warnings (e.g. a
+    URDF's ``effort="0"`` read as "no bound") are printed as one line each."""
+    with warnings.catch_warnings():
+        warnings.showwarning = _one_line_warning
+        return _main(argv)
+
+
+def _main(argv: Sequence[str] | None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     with _terminating_signals():
         return _main(argv)

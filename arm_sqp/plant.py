@@ -18,7 +18,7 @@ import numpy as np
 
 from .errors import InputError
 from .integrators import Integrator
-from .model import ArmModel, as_count, as_scalar, as_vector
+from .model import ArmModel, as_count, as_float_array, as_scalar, as_vector
 
 
 @dataclass
@@ -32,9 +32,10 @@ class Plant:
     x0 : array (nx,)
         Initial state.
     dt : float
-        Sampling time [s] (input held constant over a sample).
+        How long each input of :meth:`step` is held [s]: the controller interval ``h``
+        (a sample of ``m`` intervals passes ``m`` inputs to :meth:`step`).
     substeps : int
-        RK4 steps per sample (``method="rk4"``).
+        RK4 steps per ``dt`` (``method="rk4"``).
     method : {"rk4", "adaptive"}
         Fixed-step RK4 or scipy's adaptive DOP853 (rtol 1e-10).
     noise_std : float
@@ -56,9 +57,9 @@ class Plant:
         if not isinstance(self.model, ArmModel):
             raise InputError(f"plant model must be an ArmModel, got {self.model!r:.80}")
         self.x0 = as_vector(self.x0, self.model.nx, "plant x0")
-        self.dt = as_scalar(self.dt, "plant sampling time dt [s]")
+        self.dt = as_scalar(self.dt, "plant input duration dt [s]")
         if not self.dt > 0:
-            raise InputError(f"sampling time must be positive, got {self.dt}")
+            raise InputError(f"plant input duration dt must be positive [s], got {self.dt}")
         self.substeps = as_count(self.substeps, "plant substeps")
         self.noise_std = as_scalar(self.noise_std, "noise_std")
         if self.seed is not None:
@@ -73,6 +74,7 @@ class Plant:
     def reset(self) -> None:
         """Back to ``x0`` with the noise generator re-seeded."""
         self.x = self.x0.copy()
+        self.last_path = self.x[None].copy()
         self.rng = np.random.default_rng(self.seed)
 
     def measure(self) -> np.ndarray:
@@ -82,25 +84,48 @@ class Plant:
         return self.x + self.noise_std * self.rng.standard_normal(self.x.shape)
 
     def step(self, u: np.ndarray) -> np.ndarray:
-        """Apply ``u`` (shape (nu,), finite [Nm]) for one sample; returns the new true state.
+        """Apply the inputs ``u`` in turn, each held for ``dt``; returns the new (true) state.
+
+        The state after each input is kept in :attr:`last_path` ``(m, nx)``.
+
+        Parameters
+        ----------
+        u : array (nu,) or (m, nu)
+            One input [Nm], or ``m`` inputs applied one after the other (one sample of ``m``
+            controller intervals).
 
         Raises InputError for a wrong shape or a non-finite input (a NaN torque would make
         the plant's state NaN silently).
         """
         m = self.model
-        u = as_vector(u, m.nu, "plant input u [Nm]").reshape(1, m.nu)
-        if self.method == "rk4":
-            self.x = self._integrator._step(m, self.x[None], u, np.array([self.dt]))[0]
-        else:
-            from scipy.integrate import solve_ivp
-
-            sol = solve_ivp(
-                lambda _t, x: m._f(x[None], u)[0],
-                (0.0, self.dt),
-                self.x,
-                method="DOP853",
-                rtol=1e-10,
-                atol=1e-12,
+        U = as_float_array(u, "plant input u [Nm]")
+        if U.ndim == 1:
+            U = U[None]
+        if U.ndim != 2 or U.shape[1] != m.nu or U.shape[0] < 1:
+            raise InputError(
+                f"plant input u [Nm] must have shape ({m.nu},) or (m, {m.nu}), got {U.shape}"
             )
-            self.x = sol.y[:, -1]
+        if not np.all(np.isfinite(U)):
+            raise InputError(f"plant input u [Nm] must be finite, got {U.tolist()}")
+        path = np.empty((U.shape[0], m.nx))
+        for i, ui in enumerate(U):
+            self.x = self._advance(ui[None])
+            path[i] = self.x
+        self.last_path = path
         return self.x.copy()
+
+    def _advance(self, u: np.ndarray) -> np.ndarray:
+        m = self.model
+        if self.method == "rk4":
+            return self._integrator._step(m, self.x[None], u, np.array([self.dt]))[0]
+        from scipy.integrate import solve_ivp
+
+        sol = solve_ivp(
+            lambda _t, x: m._f(x[None], u)[0],
+            (0.0, self.dt),
+            self.x,
+            method="DOP853",
+            rtol=1e-10,
+            atol=1e-12,
+        )
+        return sol.y[:, -1]

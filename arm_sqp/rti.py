@@ -3,11 +3,17 @@
 Per sample (Diehl, Bock, Schloeder 2005; the scheme acados implements):
 
 * :meth:`RTIController.prepare` -- before the measurement arrives: shift the previous solution
-  one interval (warm start), linearise the dynamics at it and load the QP's values (Hessian,
+  by one sample (warm start), linearise the dynamics at it and load the QP's values (Hessian,
   gradient, constraint Jacobian, right-hand sides), everything but the initial state.
 * :meth:`RTIController.feedback` -- when ``x`` is measured: put it into the initial-state
   constraint ``x_0 = x``, solve the one prepared QP (warm-started), take the full step and
-  return ``u_0``.  This is the only work between measurement and actuation.
+  return ``u_0`` (and the plan's first ``m`` inputs).  This is the only work between
+  measurement and actuation.
+
+Sampling time: the controller's interval is the OCP's ``h``; the sampling time is
+``sample_time = m h`` with a positive integer ``m`` (:func:`sample_multiple`).  Between two
+samples the plant gets the plan's first ``m`` inputs (:attr:`FeedbackResult.u_plan`), and
+:meth:`RTIController.shift` moves the plan by ``m`` intervals.  ``m = 1`` is the classic RTI.
 
 With ``sqp_iterations > 1`` the feedback phase goes on with further SQP iterations (merit line
 search) on the same measurement, up to a converged NMPC.
@@ -24,12 +30,52 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from .errors import InputError
+from .errors import InputError, ProblemError
 from .model import as_float_array
 from .ocp import OCP
 from .sqp import SQPOptions, SQPResult, SQPSolver
 
 SHIFT_STRATEGIES = ("shift", "none")
+SAMPLE_RTOL = 1e-9
+"""Relative tolerance on ``sample_time / h`` being an integer."""
+
+
+def sample_multiple(h: float, sample_time: float) -> int:
+    """The integer ``m`` with ``sample_time = m h``.
+
+    Parameters
+    ----------
+    h : float
+        Controller interval [s].
+    sample_time : float
+        Sampling time [s].
+
+    Raises
+    ------
+    InputError
+        If either is not a positive finite number, or ``sample_time`` is not a positive integer
+        multiple of ``h`` (to :data:`SAMPLE_RTOL`); the message names both values.
+    """
+    try:
+        h, sample_time = float(h), float(sample_time)
+    except (TypeError, ValueError):
+        raise InputError(
+            f"interval h and sampling time must be numbers [s], got h = {h!r}, "
+            f"sample time = {sample_time!r}"
+        ) from None
+    if not (np.isfinite(h) and h > 0 and np.isfinite(sample_time) and sample_time > 0):
+        raise InputError(
+            f"interval h and sampling time must be positive [s], got h = {h:g} s, "
+            f"sample time = {sample_time:g} s"
+        )
+    ratio = sample_time / h
+    m = round(ratio)
+    if m < 1 or abs(ratio - m) > SAMPLE_RTOL * max(1.0, ratio):
+        raise InputError(
+            f"sampling time {sample_time:g} s must be a positive integer multiple of the "
+            f"controller interval h = {h:g} s (their ratio is {ratio:.6g})"
+        )
+    return int(m)
 
 
 @dataclass(frozen=True)
@@ -42,8 +88,8 @@ class RTIOptions:
         QPs per sample: 1 is pure RTI; more iterate on the same measurement toward the
         converged NMPC (with line search).
     shift : {"shift", "none"}
-        Warm start: move the previous solution one interval forward (last interval repeated)
-        or reuse it as it is.
+        Warm start: move the previous solution one sample (``m`` intervals) forward (the last
+        node and input repeated) or reuse it as it is.
     qp_solver : str
         QP backend name (``osqp`` default).
     qp_settings : dict
@@ -75,7 +121,9 @@ class FeedbackResult:
     Attributes
     ----------
     u : array (nu,)
-        Input to apply [Nm].
+        First input of the plan [Nm] (clipped into the bounds).
+    u_plan : array (m, nu)
+        The plan's first ``m`` inputs [Nm], each for one controller interval (clipped).
     qp_status : str
         Status of the (last) QP.
     qp_iterations : int
@@ -83,14 +131,20 @@ class FeedbackResult:
     feedback_s : float
         Wall time of the feedback phase [s].
     fallback : str
-        ``""`` normally; ``"nan_measurement"`` or ``"qp_failed"`` when the previous plan was used.
+        ``""`` normally; ``"nan_measurement"`` or ``"qp_failed"`` when the previous plan was
+        used.  ``"qp_failed"`` covers every QP result that is not ``solved``: a ``max_iter`` or
+        ``inaccurate`` QP still carries an ``x``, but of unknown accuracy, so it is not applied.
+    message : str
+        Why the QP was not used (the backend's reason, see :attr:`arm_sqp.qp.QPResult.message`).
     """
 
     u: np.ndarray
+    u_plan: np.ndarray
     qp_status: str
     qp_iterations: int
     feedback_s: float
     fallback: str = ""
+    message: str = ""
 
 
 class RTIController:
@@ -101,9 +155,14 @@ class RTIController:
     ocp : OCP
         The controller's problem (its model may differ from the plant's).
     options : RTIOptions, optional
+    sample_time : float, optional
+        Sampling time [s], a positive integer multiple ``m`` of the OCP's interval ``h``
+        (default ``h``, i.e. ``m = 1``); at most the horizon ``N h``.
     """
 
-    def __init__(self, ocp: OCP, options: RTIOptions | None = None) -> None:
+    def __init__(
+        self, ocp: OCP, options: RTIOptions | None = None, sample_time: float | None = None
+    ) -> None:
         if not isinstance(ocp, OCP):
             raise InputError(f"RTIController needs an OCP, got {ocp!r:.80}")
         if options is not None and not isinstance(options, RTIOptions):
@@ -112,6 +171,13 @@ class RTIController:
             raise InputError("the RTI controller needs a fixed-time OCP (free_time=False)")
         self.ocp = ocp
         self.options = options or RTIOptions()
+        self.sample_time = float(ocp.h if sample_time is None else sample_time)
+        self.m = sample_multiple(ocp.h, self.sample_time)
+        if self.m > ocp.N:
+            raise InputError(
+                f"sampling time {self.sample_time:g} s spans {self.m} intervals, more than the "
+                f"horizon of N = {ocp.N} intervals of h = {ocp.h:g} s"
+            )
         o = self.options
         # the initial solve uses the exact Lagrangian Hessian and a continuation on the
         # terminal weight: from the straight-line guess a Gauss-Newton SQP crawls on this
@@ -141,12 +207,27 @@ class RTIController:
 
     # -- set-up -----------------------------------------------------------------------------
     def initialize(self, x0: np.ndarray) -> SQPResult:
-        """Solve the OCP from ``x0`` to convergence and use it as the first plan."""
+        """Solve the OCP from ``x0`` to convergence and use it as the first plan.
+
+        The first plan is the OCP with ``x0`` as its start (``self.solver.ocp.x0 == x0``; the
+        caller's :attr:`ocp` is left as it is), solved from its default guess so that the
+        terminal-weight continuation runs.  A new solver is made for it: calling
+        ``initialize`` again gives what a fresh controller gives.  A measurement outside the
+        state bounds is no valid OCP start; the transcription has no box on ``x_0`` (it is
+        pinned by ``x_0 = x``), so the caller's OCP is then solved with ``x_0 = x0``, as every
+        feedback does.
+        """
         x0 = as_float_array(x0, "x0")
         if x0.shape != (self.ms.nx,) or not np.all(np.isfinite(x0)):
             raise InputError(f"x0 must be a finite vector of length {self.ms.nx}, got {x0}")
+        try:
+            problem = self.ocp.with_options(x0=x0)
+        except ProblemError:  # only x0 changed: it lies outside the state bounds
+            problem = self.ocp
+        self.solver = SQPSolver(problem, self.solver.options)
+        self.ms = self.solver.ms
         self.ms.set_initial_state(x0)
-        res = self.solver.solve(self.ms.initial_guess())
+        res = self.solver.solve()  # no z0: the default guess, with the continuation
         self.z, self.y_eq, self.y_box = res.z.copy(), res.y_eq.copy(), res.y_box.copy()
         self.initial_result = res
         self.prepare()
@@ -194,14 +275,18 @@ class RTIController:
         s.backend.update(b_eq=b)
         qp = s.backend.solve(self.z / s.D, self.y_eq, self.y_box * s.D)
         iters = qp.iterations
-        if qp.x is None or not np.all(np.isfinite(qp.x)):
-            return self._fallback("qp_failed", t0, qp.status, iters)
+        if not qp.ok:  # no x, or one of unknown accuracy (max_iter, inaccurate)
+            return self._fallback("qp_failed", t0, qp.status, iters, qp.describe())
         self.z = np.clip(qp.x * s.D, ms.lb, ms.ub)
         self.y_eq, self.y_box = qp.y_eq, qp.y_box / s.D
         if self.options.sqp_iterations > 1:
             iters += self._more_iterations()
-        u = np.clip(self.z[ms.iu[0]], self.ocp.u_lower, self.ocp.u_upper)
-        return FeedbackResult(u, qp.status, iters, time.perf_counter() - t0)
+        u_plan = self._first_inputs()
+        return FeedbackResult(u_plan[0], u_plan, qp.status, iters, time.perf_counter() - t0)
+
+    def _first_inputs(self) -> np.ndarray:
+        """The plan's first ``m`` inputs, clipped into the bounds: shape ``(m, nu)``."""
+        return np.clip(self.z[self.ms.iu[: self.m]], self.ocp.u_lower, self.ocp.u_upper)
 
     def _more_iterations(self) -> int:
         """Further SQP iterations on the current measurement (converged-NMPC mode)."""
@@ -215,23 +300,40 @@ class RTIController:
         self.z, self.y_eq, self.y_box = res.z.copy(), res.y_eq.copy(), res.y_box.copy()
         return res.qp_iterations
 
-    def _fallback(self, why: str, t0: float, status: str = "", iters: int = 0):
-        # the warm start already holds the previous plan shifted by one interval
-        u = np.clip(self.z[self.ms.iu[0]], self.ocp.u_lower, self.ocp.u_upper)
-        return FeedbackResult(u, status or why, iters, time.perf_counter() - t0, fallback=why)
+    def _fallback(self, why: str, t0: float, status: str = "", iters: int = 0, message=""):
+        # the warm start already holds the previous plan shifted by one sample
+        u_plan = self._first_inputs()
+        return FeedbackResult(
+            u_plan[0],
+            u_plan,
+            status or why,
+            iters,
+            time.perf_counter() - t0,
+            fallback=why,
+            message=message,
+        )
 
     def shift(self) -> None:
-        """Warm start for the next sample: move the plan (and multipliers) one interval."""
+        """Warm start for the next sample: move the plan (and multipliers) by ``m`` intervals.
+
+        Stages ``m .. N-1`` move to ``0 .. N-m-1``; the last ``m`` stages take the old final
+        node ``x_N`` and the old last input ``u_{N-1}`` (their multipliers the old last
+        stage's); ``x_N`` stays: a resting goal is a fixed point, and the next linearisation
+        corrects the rest.
+        """
         if self.options.shift == "none":
             return
-        ms = self.ms
+        ms, m = self.ms, self.m
         N, nb, na, nx = ms.N, ms.nb, ms.na, ms.nx
         z = self.z
-        z[: (N - 1) * nb] = z[nb : N * nb].copy()
-        z[(N - 1) * nb : (N - 1) * nb + na] = z[N * nb : N * nb + na]  # x_{N-1} <- x_N
-        # u_{N-1} keeps its value (repeat the last input); x_N stays: a resting goal is a
-        # fixed point, and the next linearisation corrects the rest
-        yb = self.y_box
-        yb[: (N - 1) * nb] = yb[nb : N * nb].copy()
+        stages = z[: N * nb].reshape(N, nb)
+        last_u = stages[-1, na:].copy()
+        stages[: N - m] = stages[m:].copy()
+        stages[N - m :, :na] = z[N * nb : N * nb + na]
+        stages[N - m :, na:] = last_u
+        yb = self.y_box[: N * nb].reshape(N, nb)
+        yb[: N - m] = yb[m:].copy()
+        yb[N - m :] = yb[-1]
         cont = self.y_eq[nx : nx + ms.n_cont].reshape(N, na)
-        cont[:-1] = cont[1:].copy()
+        cont[: N - m] = cont[m:].copy()
+        cont[N - m :] = cont[-1]

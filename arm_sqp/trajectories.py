@@ -1,19 +1,22 @@
 """Trajectories of a solve or a closed-loop run as files: ``.npz``, ``.csv`` or ``.json``.
 
-A :class:`Trajectories` holds one time grid ``t`` of ``n + 1`` points and named series on it:
-*node* series have one row per time (states), *interval* series one row per interval, the row
-of interval ``k`` belonging to ``[t_k, t_{k+1})`` (piecewise-constant inputs, measurements
-and timings of sample ``k``).  Every column carries its unit.
+A :class:`Trajectories` holds one or more time grids (``t``; a closed loop also ``t_h``, the
+controller's intervals inside each sample) and named series on them: *node* series have one
+row per time of their grid (states), *interval* series one row per interval, the row of
+interval ``k`` belonging to ``[t_k, t_{k+1})`` (piecewise-constant inputs, and the
+measurement-to-input timings of sample ``k``).  Every column carries its unit.
 
 File layouts (chosen by the extension of the path):
 
-* ``.npz``: arrays ``t`` and one per series (``X``, ``U``, ...), ``<name>_columns`` and
-  ``<name>_units`` (string arrays) and ``meta`` (a JSON string); loads with
-  ``numpy.load(path)`` (no pickle).
-* ``.csv``: ``#`` comment lines with the metadata, then a header ``t [s],q1 [rad],...`` and one
-  row per time; interval series leave the last row empty.
-* ``.json``: ``{"meta", "t", "series": {name: {"columns", "units", "rows", "values"}}}`` with
-  ``rows`` ``"node"`` or ``"interval"``; non-finite numbers become ``null``.
+* ``.npz``: one array per grid (``t``, ...) and per series (``X``, ``U``, ...), with
+  ``<name>_columns``, ``<name>_units`` and ``<name>_grid`` (strings) and ``meta`` (a JSON
+  string); loads with ``numpy.load(path)`` (no pickle).
+* ``.csv``: ``#`` comment lines with the metadata, then a header ``t [s],q_joint1 [rad],...``
+  and one row per time of all grids together; a column is empty on the rows that are not
+  times of its series (and on the last row for interval series).
+* ``.json``: ``{"meta", "grids": {name: times}, "series": {name: {"grid", "rows",
+  "columns", "units", "values"}}}`` with ``rows`` ``"node"`` or ``"interval"``; non-finite
+  numbers become ``null``.
 """
 
 from __future__ import annotations
@@ -36,46 +39,51 @@ SAVE_FORMATS = (".npz", ".csv", ".json")
 
 @dataclass(frozen=True)
 class Series:
-    """One named block of columns on the time grid of a :class:`Trajectories`.
+    """One named block of columns on a time grid of a :class:`Trajectories`.
 
     Attributes
     ----------
     name : str
         Key in the files, e.g. ``"X"``.
     values : np.ndarray, shape (rows, len(columns))
-        ``rows`` is ``n + 1`` (node series) or ``n`` (interval series).
+        ``rows`` is the grid's length (node series) or one less (interval series).
     columns, units : tuple of str
-        Column names and their units, e.g. ``("q1", "dq1")`` and ``("rad", "rad/s")``.
+        Column names and their units, e.g. ``("q_joint1", "dq_joint1")``, ``("rad", "rad/s")``.
+    grid : str
+        Name of the time grid the rows belong to (``"t"`` by default).
     """
 
     name: str
     values: np.ndarray
     columns: tuple[str, ...]
     units: tuple[str, ...]
+    grid: str = "t"
 
 
 @dataclass(frozen=True)
 class Trajectories:
-    """A time grid ``t`` [s] (shape (n + 1,)) with node and interval series and metadata."""
+    """Time grids [s] by name, node and interval series on them, and metadata."""
 
-    t: np.ndarray
+    grids: dict[str, np.ndarray]
     series: tuple[Series, ...]
     meta: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        n = len(self.t) - 1
         for s in self.series:
+            if s.grid not in self.grids:
+                raise InputError(f"series {s.name} is on grid {s.grid!r}, which is not given")
+            n = len(self.grids[s.grid]) - 1
             if s.values.ndim != 2 or s.values.shape[0] not in (n, n + 1):
                 raise InputError(
                     f"series {s.name} has shape {s.values.shape}; it needs {n + 1} rows (one "
-                    f"per time) or {n} (one per interval)"
+                    f"per time of grid {s.grid}) or {n} (one per interval)"
                 )
             if not len(s.columns) == len(s.units) == s.values.shape[1]:
                 raise InputError(f"series {s.name}: one name and one unit per column needed")
 
     def is_node(self, s: Series) -> bool:
-        """True when ``s`` has one row per time (else one per interval)."""
-        return s.values.shape[0] == len(self.t)
+        """True when ``s`` has one row per time of its grid (else one per interval)."""
+        return s.values.shape[0] == len(self.grids[s.grid])
 
 
 def joint_units(model: Any, nq: int | None = None) -> list[tuple[str, str, str]]:
@@ -135,7 +143,7 @@ def from_solve(ocp: Any, res: Any, meta: dict | None = None) -> Trajectories:
     }
     info.update(meta or {})
     return Trajectories(
-        t,
+        {"t": t},
         (
             state_series("X", res.X, model),
             state_series("X_rollout", rollout, model, prefix="rollout_"),
@@ -146,9 +154,11 @@ def from_solve(ocp: Any, res: Any, meta: dict | None = None) -> Trajectories:
 
 
 def from_closed_loop(res: Any, model: Any, meta: dict | None = None) -> Trajectories:
-    """True states, measured states, applied inputs and per-sample timings of a closed loop."""
+    """A closed loop: on the sample grid ``t`` the true states ``X``, the measurements ``Y``
+    (``Y[k]`` of ``X[k]``) and per sample the timings and the fallback flag; on the controller
+    grid ``t_h`` (every ``h``) the true states ``X_path`` and the applied inputs ``U``."""
     cfg = res.config
-    K = res.steps
+    K = res.samples_run
     timings = np.column_stack(
         [res.prepare_s, res.feedback_s, res.prepare_s + res.feedback_s, res.qp_iterations]
     ).reshape(K, 4)
@@ -157,23 +167,24 @@ def from_closed_loop(res: Any, model: Any, meta: dict | None = None) -> Trajecto
         "kind": "closed loop",
         "scenario": cfg.scenario,
         "N": cfg.N,
-        "dt_s": cfg.dt,
+        "h_s": cfg.h,
+        "sample_time_s": cfg.sample_time,
         "noise_std": cfg.noise_std if cfg.has_noise else 0.0,
         "seed": cfg.seed,
         "status": res.status,
         "model": model.name,
         "x0": np.asarray(cfg.x0, float),
         "x_goal": np.asarray(res.x_goal, float),
-        "samples": "row k of Y, U and the timings belongs to sample k at t_k",
+        "samples": "row k of timing and fallback belongs to sample k, measured at t_k",
         "fallback_reasons": list(res.fallback),
     }
     info.update(meta or {})
+    t_h = np.arange(res.X_path.shape[0]) * float(cfg.h)
     return Trajectories(
-        np.asarray(res.times, float),
+        {"t": np.asarray(res.times, float), "t_h": t_h},
         (
             state_series("X", res.X, model),
             state_series("Y", res.Y, model, prefix="measured_"),
-            input_series("U", res.U, model),
             Series(
                 "timing",
                 timings,
@@ -181,9 +192,15 @@ def from_closed_loop(res: Any, model: Any, meta: dict | None = None) -> Trajecto
                 ("s", "s", "s", "1"),
             ),
             Series("fallback", fallback, ("fallback",), ("1",)),
+            Series("X_path", *_columns(state_series("X_path", res.X_path, model)), "t_h"),
+            Series("U", *_columns(input_series("U", res.U, model)), "t_h"),
         ),
         info,
     )
+
+
+def _columns(s: Series) -> tuple[np.ndarray, tuple[str, ...], tuple[str, ...]]:
+    return s.values, s.columns, s.units
 
 
 def check_save_path(path: str | Path, option: str = "path") -> str:
@@ -204,24 +221,26 @@ def save(traj: Trajectories, path: str | Path) -> Path:
     suffix = check_save_path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     if suffix == ".npz":
-        arrays: dict[str, np.ndarray] = {"t": np.asarray(traj.t, float)}
+        arrays: dict[str, np.ndarray] = {k: np.asarray(v, float) for k, v in traj.grids.items()}
         for s in traj.series:
             arrays[s.name] = s.values
             arrays[f"{s.name}_columns"] = np.array(s.columns, dtype=str)
             arrays[f"{s.name}_units"] = np.array(s.units, dtype=str)
+            arrays[f"{s.name}_grid"] = np.array(s.grid, dtype=str)
         arrays["meta"] = np.array(json.dumps(_plain(traj.meta)))
         with path.open("wb") as fh:
             np.savez(fh, **arrays)
     elif suffix == ".json":
         doc = {
             "meta": _plain(traj.meta),
-            "t": _plain(traj.t),
-            "t_unit": "s",
+            "grids": {k: _plain(v) for k, v in traj.grids.items()},
+            "time_unit": "s",
             "series": {
                 s.name: {
+                    "grid": s.grid,
+                    "rows": "node" if traj.is_node(s) else "interval",
                     "columns": list(s.columns),
                     "units": list(s.units),
-                    "rows": "node" if traj.is_node(s) else "interval",
                     "values": _plain(s.values),
                 }
                 for s in traj.series
@@ -234,23 +253,31 @@ def save(traj: Trajectories, path: str | Path) -> Path:
 
 
 def _csv_text(traj: Trajectories) -> str:
+    """One row per time of all grids together (times within 1e-9 s are one row)."""
+    times = np.unique(np.concatenate([np.asarray(g, float) for g in traj.grids.values()]))
+    keep = np.concatenate([[True], np.diff(times) > 1e-9])
+    times = times[keep]
+    table = np.full((len(times), sum(len(s.columns) for s in traj.series)), np.nan)
+    filled = np.zeros(table.shape, dtype=bool)
+    col = 0
+    for s in traj.series:
+        grid = np.asarray(traj.grids[s.grid], float)[: s.values.shape[0]]
+        rows = np.clip(np.searchsorted(times, grid - 1e-9), 0, len(times) - 1)
+        table[rows, col : col + s.values.shape[1]] = s.values
+        filled[rows, col : col + s.values.shape[1]] = True
+        col += s.values.shape[1]
     buf = io.StringIO()
     for key, value in traj.meta.items():
         buf.write(f"# {key}: {json.dumps(_plain(value), allow_nan=False)}\n")
-    buf.write("# interval columns (inputs, measurements, timings) hold for [t_k, t_k+1)\n")
+    buf.write("# interval columns (inputs, timings) hold for [t_k, t_k+1); empty: no value\n")
     writer = csv.writer(buf, lineterminator="\n")
     header = ["t [s]"]
     for s in traj.series:
         header += [f"{c} [{u}]" for c, u in zip(s.columns, s.units, strict=True)]
     writer.writerow(header)
-    for k, t in enumerate(traj.t):
-        row = [repr(float(t))]
-        for s in traj.series:
-            if k < s.values.shape[0]:
-                row += [repr(float(v)) for v in s.values[k]]
-            else:
-                row += [""] * s.values.shape[1]
-        writer.writerow(row)
+    for t, row, has in zip(times, table, filled, strict=True):
+        cells = [repr(float(v)) if f else "" for v, f in zip(row, has, strict=True)]
+        writer.writerow([repr(float(t)), *cells])
     return buf.getvalue()
 
 

@@ -37,6 +37,7 @@ from .plots import (
     _runs,
     _style,
     _units,
+    format_error,
     plot_states_inputs,
 )
 
@@ -62,8 +63,10 @@ def _label(res) -> str:
 
 
 def errors_text(res) -> str:
-    """``true e, measured e`` of the final sample (for titles)."""
-    return f"final error true {res.final_error:.1e}, measured {res.final_measured_error:.1e}"
+    """``true e, measured e`` of the final sample (for titles; never rounded across tol)."""
+    tol = res.config.tol
+    true, measured = (format_error(e, tol) for e in (res.final_error, res.final_measured_error))
+    return f"final error true {true}, measured {measured}"
 
 
 def outcome_text(res) -> str:

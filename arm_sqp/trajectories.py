@@ -192,7 +192,7 @@ def from_closed_loop(res: Any, model: Any, meta: dict | None = None) -> Trajecto
                 ("s", "s", "s", "1"),
             ),
             Series("fallback", fallback, ("fallback",), ("1",)),
-            Series("X_path", *_columns(state_series("X_path", res.X_path, model)), "t_h"),
+            Series("X_path", *_columns(state_series("X_path", res.X_path, model, "path_")), "t_h"),
             Series("U", *_columns(input_series("U", res.U, model)), "t_h"),
         ),
         info,

@@ -107,9 +107,9 @@ def test_plant_refuses_a_negative_seed():
         ({"x0": (1.0, np.nan, 0.0, 0.0)}, "x0"),
         ({"x_goal": {"a": 1}}, "x_goal"),
         ({"x0": (0.0, 0.0)}, "x0 has 2 entries"),
-        ({"samples": "abc"}, "samples"),
-        ({"dt": "0.1"}, "dt"),
-        ({"dt": -1.0}, "dt"),
+        ({"max_samples": "abc"}, "max_samples"),
+        ({"sample_time": "0.1"}, "sample_time"),
+        ({"h": [0.05]}, "h"),
         ({"N": 0}, "N"),
         ({"P": "1e8"}, "P"),
         ({"mismatch_scale": 0.0}, "mismatch_scale"),
@@ -124,6 +124,6 @@ def test_closed_loop_config_refuses_bad_settings(kw, named):
 
 
 def test_closed_loop_config_normalises_numbers():
-    cfg = ClosedLoopConfig(x0=np.array([-5, -4, 0, 0]), seed=np.int64(3), samples=10.0)
+    cfg = ClosedLoopConfig(x0=np.array([-5, -4, 0, 0]), seed=np.int64(3), max_samples=10.0)
     assert cfg.x0 == (-5.0, -4.0, 0.0, 0.0) and all(type(v) is float for v in cfg.x0)
-    assert cfg.seed == 3 and cfg.samples == 10 and type(cfg.samples) is int
+    assert cfg.seed == 3 and cfg.max_samples == 10 and type(cfg.max_samples) is int

@@ -3,7 +3,7 @@ every command give exit code 0, 1 or 2, at most one error line and never a trace
 
 The options are read from the parser itself, so a new option is fuzzed without touching this
 file.  Examples stay small and fast: the options that set a problem's size (``--N``,
-``--samples``, ``--dt``, ...) draw from a hostile but small set (negative, zero, fractional,
+``--max-samples``, ``--dt``, ...) draw from a hostile but small set (negative, zero, fractional,
 text, non-finite, tiny), each command starts from small fixed settings that a fuzzed option may
 override, ``--meshcat`` (a live server that waits for the animation) is left to
 ``test_viewer.py``, and ``demo``'s minute of solving is replaced by nothing (its options are
@@ -27,13 +27,13 @@ BASE = {
     "model": [],
     "solve": ["--ocp", "terminal-penalty", "--N", "4", "--max-iter", "3"],
     "compare": ["--what", "integrators", "--max-iter", "1"],
-    "closed-loop": ["--model", "closed-form", "--N", "5", "--samples", "2"],
+    "closed-loop": ["--model", "closed-form", "--N", "5", "--max-samples", "2"],
     "demo": [],
 }
 SKIPPED = {"--meshcat", "--help", "-h"}
 SIZE_OPTIONS = {
-    "--N", "--samples", "--dt", "--substeps", "--max-iter", "--sqp-iterations", "--tf-min",
-    "--tf-max", "--tf-guess", "--time-limit", "--max-size",
+    "--N", "--max-samples", "--dt", "--sample-time", "--stay-time", "--substeps", "--max-iter",
+    "--sqp-iterations", "--tf-min", "--tf-max", "--tf-guess", "--time-limit",
 }  # fmt: skip
 SMALL = ["-1", "0", "1", "2", "3", "0.5", "1e-3", "abc", "nan", "-inf", "1e400", "", "2,3"]
 HOSTILE = [

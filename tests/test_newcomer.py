@@ -72,12 +72,12 @@ def test_time_limit_has_its_own_status(capsys):
 
 
 def test_closed_loop_verbose_prints_one_line_per_sample(capsys):
-    argv = ["closed-loop", "--model", "closed-form", "--N", "20", "--samples", "5"]
+    argv = ["closed-loop", "--model", "closed-form", "--N", "20", "--max-samples", "5"]
     code, out, err = run_main(capsys, *argv, "--verbose", "--json")
     assert code == 1
     res = last_json(out)
     lines = [line for line in err.splitlines() if line.startswith("sample ")]
-    assert len(lines) == res["steps"] == 5
+    assert len(lines) == res["samples_run"] == 5
     assert lines[0].startswith("sample    1  t =   0.10 s  ||x - x_goal|| = ")
     last_error = float(lines[-1].split("= ")[2].split()[0])
     assert last_error == pytest.approx(res["final_error"], rel=1e-3)
@@ -145,12 +145,14 @@ def test_errors_are_never_rounded_across_the_tolerance(value, tol, shown):
     assert (float(text) < tol) == (value < tol)
 
 
-def test_closed_loop_title_uses_the_tolerance_safe_format():
+def test_closed_loop_titles_use_the_tolerance_safe_format():
+    from arm_sqp import plots_closed_loop
+
     class Cfg:
-        scenario, dt, noise_std, has_noise, tol = "nominal", 0.1, 0.0, False, 1e-3
+        tol = 1e-3
 
     class Res:
-        config, converged, steps, final_error = Cfg, True, 80, 9.955e-4
+        config, final_error, final_measured_error = Cfg, 9.955e-4, 1.2e-3
 
-    title = plots._closed_loop_title(Res)
-    assert "9.96e-04" in title and "1.0e-03" not in title
+    text = plots_closed_loop.errors_text(Res)
+    assert "true 9.96e-04" in text and "1.0e-03" not in text and "measured 1.2e-03" in text

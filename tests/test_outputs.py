@@ -20,7 +20,7 @@ from arm_sqp.sqp import SQPSolver
 from cli_helpers import last_json, run_main
 
 SOLVE = ["solve", "--ocp", "terminal-penalty", "--model", "closed-form", "--N", "20"]
-LOOP = ["closed-loop", "--model", "closed-form", "--N", "20", "--samples", "30"]
+LOOP = ["closed-loop", "--model", "closed-form", "--N", "20", "--max-samples", "30"]
 
 
 @pytest.fixture
@@ -129,8 +129,8 @@ def test_closed_loop_failing_page_keeps_figures_save_and_json(capsys, tmp_path, 
     )  # fmt: skip
     assert code == 1
     res = last_json(out)
-    assert res["steps"] == 30
-    assert sorted(p.name for p in plot.iterdir()) == ["closed_loop.png", "states_inputs.png"]
+    assert res["samples_run"] == 30
+    assert sorted(p.name for p in plot.iterdir()) == sorted(closed_loop_command.PLOT_FILES)
     assert save.is_file()
     assert res["write_errors"] == [
         f"--html loop.html ({tmp_path / 'loop.html'}): No space left on device"
@@ -150,20 +150,21 @@ def test_compare_failing_figure_is_named(capsys, tmp_path):
 
 # -- --save ------------------------------------------------------------------------------------
 def _load(path):
-    """``(t, {series: (values, columns, units)}, meta)`` from any of the three formats."""
+    """``(grids, {series: (values, columns, units)}, meta)`` from any of the three formats;
+    for the CSV ``grids = {"t": time column}`` and one series ``"header"``."""
     if path.suffix == ".npz":
         with np.load(path) as f:
-            names = [k for k in f.files if k not in ("t", "meta") and "_" not in k[:1]]
-            names = [k for k in names if not k.endswith(("_columns", "_units"))]
+            names = [k for k in f.files if f"{k}_grid" in f.files]
+            grids = {str(f[f"{k}_grid"]) for k in names}
             series = {k: (f[k], list(f[f"{k}_columns"]), list(f[f"{k}_units"])) for k in names}
-            return f["t"], series, json.loads(str(f["meta"]))
+            return {g: f[g] for g in grids}, series, json.loads(str(f["meta"]))
     if path.suffix == ".json":
         doc = json.loads(path.read_text())
         series = {
             k: (np.array(v["values"], float), v["columns"], v["units"])
             for k, v in doc["series"].items()
         }
-        return np.array(doc["t"]), series, doc["meta"]
+        return {k: np.array(v) for k, v in doc["grids"].items()}, series, doc["meta"]
     lines = path.read_text().splitlines()
     meta = {
         line[2:].split(": ", 1)[0]: line[2:].split(": ", 1)[1]
@@ -173,7 +174,7 @@ def _load(path):
     rows = list(csv.reader(line for line in lines if not line.startswith("#")))
     header, body = rows[0], rows[1:]
     table = np.array([[float(c) if c else np.nan for c in r] for r in body])
-    return table[:, 0], {"header": (table[:, 1:], header[1:], None)}, meta
+    return {"t": table[:, 0]}, {"header": (table[:, 1:], header[1:], None)}, meta
 
 
 def _columns(series, prefix):
@@ -189,8 +190,8 @@ def test_solve_save_holds_nodes_inputs_and_rollout_with_units(capsys, tmp_path, 
     code, out, err = run_main(capsys, *SOLVE, "--save", str(path), "--json")
     assert code == 0, err
     res = last_json(out)
-    t, series, meta = _load(path)
-    np.testing.assert_allclose(t, np.linspace(0.0, 3.0, 21))
+    grids, series, meta = _load(path)
+    np.testing.assert_allclose(grids["t"], np.linspace(0.0, 3.0, 21))
     if ext == ".csv":
         X, names = _columns(series, "q_")
         X = np.hstack([X, _columns(series, "dq_")[0]])
@@ -217,30 +218,43 @@ def test_solve_save_holds_nodes_inputs_and_rollout_with_units(capsys, tmp_path, 
 @pytest.mark.parametrize("ext", [".npz", ".json", ".csv"])
 def test_closed_loop_save_holds_true_and_measured_states_inputs_timings(capsys, tmp_path, ext):
     path = tmp_path / f"loop{ext}"
-    argv = [*LOOP, "--scenario", "noise", "--seed", "2", "--samples", "8"]
+    argv = [*LOOP, "--scenario", "noise", "--seed", "2", "--max-samples", "8"]
     code, out, err = run_main(capsys, *argv, "--save", str(path), "--json")
     assert code == 1  # 8 samples do not reach the goal
     res = last_json(out)
-    K = res["steps"]
-    t, series, meta = _load(path)
-    np.testing.assert_allclose(t, 0.1 * np.arange(K + 1))
+    K = res["samples_run"]
+    grids, series, meta = _load(path)
+    t_s = 0.1 * np.arange(K + 1)  # samples every 0.1 s, controller intervals every 0.05 s
     if ext == ".csv":
-        X = np.hstack([_columns(series, "q_")[0], _columns(series, "dq_")[0]])
+        t = grids["t"]
+        np.testing.assert_allclose(t, 0.05 * np.arange(2 * K + 1), atol=1e-12)
+        on_samples = np.isin(np.round(t / 0.05).astype(int) % 2, [0])
+        X = np.hstack([_columns(series, "q_")[0], _columns(series, "dq_")[0]])[on_samples]
         Y = np.hstack([_columns(series, "measured_q_")[0], _columns(series, "measured_dq_")[0]])
+        Y = Y[on_samples]
         fb, names = _columns(series, "feedback")
         assert names == ["feedback [s]"]
-        Y, fb = Y[:-1], fb[:-1, 0]
+        fb = fb[on_samples][:-1, 0]
+        U, unames = _columns(series, "tau_")
+        assert unames[0] == "tau_joint1 [Nm]" and np.isnan(U[-1]).all()
+        U = U[:-1]
+        path_q = _columns(series, "path_q_")[0]
+        assert not np.isnan(path_q).any()  # the path has a value at every controller interval
     else:
-        X, Y = series["X"][0], series["Y"][0]
+        np.testing.assert_allclose(grids["t"], t_s)
+        np.testing.assert_allclose(grids["t_h"], 0.05 * np.arange(2 * K + 1))
+        X, Y, U = series["X"][0], series["Y"][0], series["U"][0]
         timing, tnames, tunits = series["timing"]
         assert tnames[:3] == ["prepare", "feedback", "rti_step"] and tunits[:3] == ["s"] * 3
         fb = timing[:, 1]
+        np.testing.assert_allclose(series["X_path"][0][::2], X, atol=1e-12)
         assert meta["scenario"] == "noise" and meta["seed"] == 2
-    assert X.shape == (K + 1, 4) and Y.shape == (K, 4) and fb.shape == (K,)
+    assert X.shape == (K + 1, 4) and Y.shape == (K + 1, 4) and fb.shape == (K,)
+    assert U.shape == (2 * K, 2)
     np.testing.assert_allclose(X[-1], res["x_final"], atol=1e-12)
     assert np.all(fb > 0)
     np.testing.assert_allclose(np.median(fb) * 1e3, res["feedback_ms"]["median"], rtol=1e-9)
-    noise = Y - X[:-1]  # measurements = true state + noise of std 1e-3
+    noise = Y - X  # measurements = true state + noise of std 1e-3
     assert 3e-4 < noise.std() < 3e-3
 
 

@@ -404,11 +404,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     URDF's ``effort="0"`` read as "no bound") are printed as one line each."""
     with warnings.catch_warnings():
         warnings.showwarning = _one_line_warning
-        return _main(argv)
+        return _with_signals(list(sys.argv[1:] if argv is None else argv))
 
 
-def _main(argv: Sequence[str] | None) -> int:
-    argv = list(sys.argv[1:] if argv is None else argv)
+def _with_signals(argv: list[str]) -> int:
     with _terminating_signals():
         return _main(argv)
 

@@ -126,17 +126,18 @@ def test_every_option_keeps_the_exit_code_contract(capsys, in_tmp, command):
 
 
 @pytest.mark.parametrize(
-    "argv",
+    "argv, message",
     [
-        ["model", "--q", "(" * 2000 + "1" + ")" * 2000 + ",0"],
-        ["model", "--q=" + "-" * 5000 + "1,0"],
-        ["closed-loop", "--scenario", "noise", "--seed", "-1"],
-        ["closed-loop", "--seed", "5"],
-        ["solve", "--ocp", "terminal-penalty", "--N", "nan"],
+        (["model", "--q", "(" * 2000 + "1" + ")" * 2000 + ",0"], "deeper than 100 levels"),
+        (["model", "--q=" + "-" * 5000 + "1,0"], "deeper than 100 levels"),
+        (["closed-loop", "--scenario", "noise", "--seed", "-1"], "--seed must be >= 0"),
+        (["closed-loop", "--seed", "5"], "scenario nominal measures the exact state"),
+        (["solve", "--ocp", "terminal-penalty", "--N", "nan"], "is not an integer"),
     ],
 )
-def test_known_hostile_inputs_are_one_line(capsys, argv):
+def test_known_hostile_inputs_are_one_line(capsys, argv, message):
     code = cli.main(argv)
     out, err = capsys.readouterr()
     assert code == 2
     assert len(err.strip().splitlines()) == 1 and err.startswith("arm-sqp: error:"), err
+    assert message in err

@@ -422,24 +422,21 @@ def build_config(args: argparse.Namespace, model: ArmModel, report_arm: bool) ->
         if not args.stay_time >= 0:
             raise InputError(f"--stay-time must be >= 0 [s], got {args.stay_time:g}")
         kw["stay_time"] = args.stay_time
-    if args.noise_std is not None:
-        if args.noise_std < 0:
-            raise InputError(f"--noise-std must be >= 0, got {args.noise_std:g}")
+    # the noise options are refused alike where there is no noise (nothing is silently ignored)
+    for option, key, value, what in (
+        ("--noise-std", "noise_std", args.noise_std, "sets"),
+        ("--seed", "seed", args.seed, "seeds"),
+    ):
+        if value is None:
+            continue
+        if value < 0:
+            raise InputError(f"{option} must be >= 0, got {value:g}")
         if "noise" not in args.scenario:
             raise InputError(
-                f"--noise-std is used by the noise scenarios only (noise, mismatch+noise); "
-                f"scenario {args.scenario} measures the exact state"
-            )
-        kw["noise_std"] = args.noise_std
-    if args.seed is not None:
-        if args.seed < 0:
-            raise InputError(f"--seed must be an integer >= 0, got {args.seed}")
-        if "noise" not in args.scenario:
-            raise InputError(
-                f"--seed seeds the measurement noise of the noise scenarios only (noise, "
+                f"{option} {what} the measurement noise of the noise scenarios only (noise, "
                 f"mismatch+noise); scenario {args.scenario} measures the exact state"
             )
-        kw["seed"] = args.seed
+        kw[key] = value
     x0, xg = _state(args, model, report_arm)
     kw.update(x0=tuple(float(v) for v in x0), x_goal=tuple(float(v) for v in xg))
     kw.update(apply=args.apply, stop_on=args.stop_on, converge=args.converge)

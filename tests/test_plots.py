@@ -155,7 +155,8 @@ def test_comparison_has_planes_inputs_and_a_table(runs, arm):
     assert len(fig.axes) == 2 + 2 + 1
     ax_q, ax_ee, ax_u1, ax_u2, ax_t = fig.axes
     assert ax_q.get_xlabel() == "$q_{1}$ [rad]" and ax_ee.get_ylabel() == "world z [m]"
-    assert len(ax_u1.lines) == 2 and len(ax_u2.lines) == 2
+    # one stair line per run, then the model's torque bounds (+-1000 Nm, dashed)
+    assert len(ax_u1.lines) == 2 + 2 and len(ax_u2.lines) == 2 + 2
     (table,) = ax_t.tables
     cells = table.get_celld()
     assert cells[(0, 0)].get_text().get_text() == "run"

@@ -153,13 +153,15 @@ def test_html_page_shows_the_arm_and_blank_page_does_not(arm, tmp_path):
     assert max(blank_counts.values()) < 20, blank_counts
 
     # The animation has played to its end: q = (pi/2, 0), the arm straight up, blue above
-    # orange, near the middle column, and well inside the picture.
+    # orange in one column, and well inside the picture (the camera frames the whole motion,
+    # so that column is where the base is, not necessarily the middle one).
     rows = {name: np.nonzero(mask)[0] for name, mask in drawn.items()}
     cols = {name: np.nonzero(mask)[1] for name, mask in drawn.items()}
     height, width = drawn["blue"].shape
     assert rows["blue"].mean() < rows["orange"].mean()
+    assert abs(cols["blue"].mean() - cols["orange"].mean()) < 0.05 * width
     for name in drawn:
-        assert abs(cols[name].mean() - width / 2) < 0.1 * width
+        assert 0.1 * width < cols[name].mean() < 0.9 * width
         assert rows[name].min() > 0.02 * height and rows[name].max() < 0.98 * height
 
 

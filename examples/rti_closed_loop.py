@@ -1,0 +1,106 @@
+"""The real-time-iteration (RTI) loop written out: prepare, measure, feedback, plant step.
+
+The controller solves the report's OCP (16) (terminal penalty) over a receding horizon; RTI
+takes one Gauss-Newton QP per sample, split into two phases (acados' scheme):
+
+* ``prepare()`` before the measurement: shift the plan, linearise the dynamics along it and
+  factorise the QP -- everything except the initial state;
+* ``feedback(y)`` when the measurement ``y`` arrives: put ``x_0 = y`` into the QP, solve it
+  (usually one back-substitution) and return the input.
+
+The plant is the packaged URDF arm through Pinocchio, integrated here by RK4 with 10 substeps
+per sample; the controller's model is the closed-form eq. 8, with the report's mismatch
+b1 = 180, b2 = 45 for ``--scenario mismatch``.  Writes a figure and an offline Meshcat page.
+
+    python examples/rti_closed_loop.py --scenario mismatch+noise
+    python examples/rti_closed_loop.py --quick          # 40 samples
+    python examples/rti_closed_loop.py --meshcat        # also a live view (prints its URL)
+"""
+
+import argparse
+import time
+from pathlib import Path
+
+import numpy as np
+from matplotlib.figure import Figure
+
+import arm_sqp
+from arm_sqp import plots
+from arm_sqp.viewer import ArmViewer, write_html
+
+parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+parser.add_argument("--scenario", choices=arm_sqp.SCENARIOS, default="mismatch+noise")
+parser.add_argument("--noise-std", type=float, default=1e-3, help="std of the measurement noise")
+parser.add_argument("--samples", type=int, default=150)
+parser.add_argument("--quick", action="store_true", help="40 samples")
+parser.add_argument("--meshcat", action="store_true", help="live Meshcat view while running")
+parser.add_argument("--out", type=Path, default=Path("arm_sqp_out"))
+args = parser.parse_args()
+samples = 40 if args.quick else args.samples
+noise_std = args.noise_std if "noise" in args.scenario else 0.0
+
+dt = 0.1  # sampling time [s] = controller interval length
+plant_arm = arm_sqp.Arm.from_urdf()  # the "true" arm
+plant_rk4 = arm_sqp.Integrator("rk4", substeps=10)  # the plant's own, finer integration
+model = arm_sqp.LagrangianArm.exact()  # the controller's model ...
+if "mismatch" in args.scenario:
+    model = model.with_parameters(b1=180.0, b2=45.0)  # ... 10 % lighter in b1, b2
+ocp = arm_sqp.make_ocp("terminal-penalty", model, N=60, h=dt, substeps=2)  # x0, goal: report's
+ctrl = arm_sqp.RTIController(ocp)
+rng = np.random.default_rng(1)
+viewer = ArmViewer(plant_arm) if args.meshcat else None
+if viewer:
+    print("live view:", viewer.url)
+
+x = ocp.x0.copy()  # true plant state
+first = ctrl.initialize(x + noise_std * rng.standard_normal(x.size))  # SQP to convergence
+print(f"initial solve: {first.status}, {first.iterations} SQP iterations")
+X, Y, U, t_prep, t_fb, t_plant = [x], [], [], [ctrl.prepare_s], [], []
+for _k in range(samples):
+    if np.linalg.norm(x - ocp.x_goal) < 1e-3:  # stop on the true state
+        break
+    y = x + noise_std * rng.standard_normal(x.size)  # measurement = state + white noise
+    fb = ctrl.feedback(y)  # x_0 = y, one QP -> input for this sample
+    t0 = time.perf_counter()
+    x = plant_rk4.step(plant_arm, x, fb.u, dt)  # the plant moves, input held for dt
+    t_plant.append(time.perf_counter() - t0)
+    if viewer:
+        viewer.display(x[:2])
+    ctrl.shift()  # warm start: plan (and multipliers) one interval forward
+    t_prep.append(ctrl.prepare())  # linearise and factorise before the next measurement
+    X.append(x), Y.append(y), U.append(fb.u), t_fb.append(fb.feedback_s)
+X, Y, U = np.array(X), np.array(Y), np.array(U)
+times = dt * np.arange(len(X))
+err = np.linalg.norm(X - ocp.x_goal, axis=1)
+print(f"{args.scenario}: {len(U)} samples ({times[-1]:.1f} s), final error {err[-1]:.2e}, "
+      f"max |u| {np.abs(U).max():.1f} Nm")  # fmt: skip
+print(f"{'phase':<12}{'median ms':>11}{'p99 ms':>9}{'max ms':>9}")
+for name, t in (("prepare", t_prep[: len(U)]), ("feedback", t_fb), ("plant step", t_plant)):
+    t = 1e3 * np.array(t)
+    print(f"{name:<12}{np.median(t):11.3f}{np.percentile(t, 99):9.3f}{t.max():9.3f}")
+
+# -- figures and the offline page ------------------------------------------------------------
+Xp, Up = first.X, first.U  # the first plan, drawn dashed against what happened
+fig = plots.plot_states_inputs(
+    {"closed loop": plots.Trajectory(times, X, U)}, plant_arm, f"RTI, {args.scenario}",
+    prediction={"first plan": plots.Trajectory(first.times, Xp, Up)},
+    u_bounds=(ocp.u_lower, ocp.u_upper),
+)  # fmt: skip
+plots.save(fig, args.out / "rti_closed_loop_states.png")
+fig = Figure(figsize=(11, 4), layout="constrained")
+ax_e, ax_t = fig.subplots(1, 2)
+ax_e.semilogy(times, err, label="true state")
+ax_e.semilogy(times[1:], np.linalg.norm(Y - ocp.x_goal, axis=1), ":", label="measured")
+ax_e.axhline(1e-3, color="0.5", ls="--", label="tolerance")
+ax_e.set(xlabel="time [s]", ylabel="||x - x_goal||", title="Distance to the goal")
+for name, t in (("prepare", t_prep[: len(U)]), ("feedback", t_fb)):
+    ax_t.semilogy(1e3 * np.array(t), label=name)
+ax_t.set(xlabel="sample", ylabel="time [ms]", title="Time per phase")
+for ax in (ax_e, ax_t):
+    ax.grid(alpha=0.3)
+    ax.legend()
+fig.savefig(args.out / "rti_closed_loop_timing.png", dpi=110)
+page = write_html(plant_arm, times, X[:, :2], args.out / "rti_closed_loop.html", ee_path="ee")
+print(f"figures: {args.out}/rti_closed_loop_*.png; offline page: {page}")
+if viewer:
+    viewer.close()

@@ -56,24 +56,32 @@ x = ocp.x0.copy()  # true plant state
 first = ctrl.initialize(x + noise_std * rng.standard_normal(x.size))  # SQP to convergence
 print(f"initial solve: {first.status}, {first.iterations} SQP iterations")
 X, Y, U, t_prep, t_fb, t_plant = [x], [], [], [ctrl.prepare_s], [], []
-for _k in range(samples):
+fallbacks = []  # samples where the QP failed and the previous plan's input was used
+for k in range(samples):
     if np.linalg.norm(x - ocp.x_goal) < 1e-3:  # stop on the true state
         break
     y = x + noise_std * rng.standard_normal(x.size)  # measurement = state + white noise
     fb = ctrl.feedback(y)  # x_0 = y, one QP -> input for this sample
+    if fb.fallback:
+        fallbacks.append(f"sample {k}: {fb.fallback} {fb.message}")
     t0 = time.perf_counter()
     x = plant_rk4.step(plant_arm, x, fb.u, dt)  # the plant moves, input held for dt
     t_plant.append(time.perf_counter() - t0)
     if viewer:
         viewer.display(x[:2])
+        time.sleep(dt)  # roughly real time, for the eye (outside the timed phases)
     ctrl.shift()  # warm start: plan (and multipliers) one interval forward
     t_prep.append(ctrl.prepare())  # linearise and factorise before the next measurement
-    X.append(x), Y.append(y), U.append(fb.u), t_fb.append(fb.feedback_s)
+    X.append(x)
+    Y.append(y)
+    U.append(fb.u)
+    t_fb.append(fb.feedback_s)
 X, Y, U = np.array(X), np.array(Y), np.array(U)
 times = dt * np.arange(len(X))
 err = np.linalg.norm(X - ocp.x_goal, axis=1)
 print(f"{args.scenario}: {len(U)} samples ({times[-1]:.1f} s), final error {err[-1]:.2e}, "
       f"max |u| {np.abs(U).max():.1f} Nm")  # fmt: skip
+print(f"fallback samples (QP not used, previous plan applied): {len(fallbacks)}", *fallbacks)
 print(f"{'phase':<12}{'median ms':>11}{'p99 ms':>9}{'max ms':>9}")
 for name, t in (("prepare", t_prep[: len(U)]), ("feedback", t_fb), ("plant step", t_plant)):
     t = 1e3 * np.array(t)

@@ -71,9 +71,8 @@ print(f"solve: {res.status}, {res.iterations} SQP iterations, objective {res.obj
 
 # -- 4. A short RTI closed loop (the loop itself is written out in rti_closed_loop.py) ------------
 config = arm_sqp.ClosedLoopConfig(
-    x0=tuple(x0), x_goal=tuple(x_goal), N=N, dt=2.0 / N, substeps=1,
-    samples=2 * N if args.quick else 4 * N, tol=1e-3,
-)  # fmt: skip
+    x0=tuple(x0), x_goal=tuple(x_goal), N=N, dt=2.0 / N, substeps=1, samples=5 * N, tol=1e-3
+)
 loop = arm_sqp.run_closed_loop(config, arm)
 rti_ms = 1e3 * (loop.prepare_s + loop.feedback_s)
 print(f"closed loop: {loop.status} after {loop.steps} samples, final error {loop.final_error:.2e}, "

@@ -114,6 +114,7 @@ def test_rti_closed_loop(tmp_path):
     m = re.search(rf"mismatch\+noise: (\d+) samples .* final error ({NUMBER})", out)
     assert int(m.group(1)) == 40  # quick mode: 40 samples, not yet at the goal
     assert float(m.group(2)) < 7.0  # closer than the start (|x0 - x_goal| = 7.6)
+    assert "fallback samples (QP not used, previous plan applied): 0" in out
     for phase in ("prepare", "feedback", "plant step"):
         median, p99, worst = map(float, re.search(rf"{phase}\s+({NUMBER})\s+({NUMBER})\s+"
                                                   rf"({NUMBER})", out).groups())  # fmt: skip

@@ -1,7 +1,8 @@
 """The real-time-iteration (RTI) loop written out: prepare, measure, feedback, plant step.
 
-The controller solves the report's OCP (16) (terminal penalty) over a receding horizon; RTI
-takes one Gauss-Newton QP per sample, split into two phases (acados' scheme):
+The controller solves the report's OCP (16) (terminal penalty, 60 intervals of h = 0.05 s) over
+a receding horizon, sampled every 0.1 s = 2 intervals: the plant gets the plan's first two
+inputs, 0.05 s each.  RTI takes one Gauss-Newton QP per sample, in two phases (acados' scheme):
 
 * ``prepare()`` before the measurement: shift the plan, linearise the dynamics along it and
   factorise the QP -- everything except the initial state;
@@ -9,11 +10,11 @@ takes one Gauss-Newton QP per sample, split into two phases (acados' scheme):
   (usually one back-substitution) and return the input.
 
 The plant is the packaged URDF arm through Pinocchio, integrated here by RK4 with 10 substeps
-per sample; the controller's model is the closed-form eq. 8, with the report's mismatch
+per interval; the controller's model is the closed-form eq. 8, with the report's mismatch
 b1 = 180, b2 = 45 for ``--scenario mismatch``.  Writes a figure and an offline Meshcat page.
 
     python examples/rti_closed_loop.py --scenario mismatch+noise
-    python examples/rti_closed_loop.py --quick          # 40 samples
+    python examples/rti_closed_loop.py --quick          # 40 samples (4 s)
     python examples/rti_closed_loop.py --meshcat        # also a live view (prints its URL)
 """
 
@@ -39,14 +40,14 @@ args = parser.parse_args()
 samples = 40 if args.quick else args.samples
 noise_std = args.noise_std if "noise" in args.scenario else 0.0
 
-dt = 0.1  # sampling time [s] = controller interval length
+h, sample_time = 0.05, 0.1  # controller interval and sampling time [s] (Table III)
 plant_arm = arm_sqp.Arm.from_urdf()  # the "true" arm
 plant_rk4 = arm_sqp.Integrator("rk4", substeps=10)  # the plant's own, finer integration
 model = arm_sqp.LagrangianArm.exact()  # the controller's model ...
 if "mismatch" in args.scenario:
     model = model.with_parameters(b1=180.0, b2=45.0)  # ... 10 % lighter in b1, b2
-ocp = arm_sqp.make_ocp("terminal-penalty", model, N=60, h=dt, substeps=2)  # x0, goal: report's
-ctrl = arm_sqp.RTIController(ocp)
+ocp = arm_sqp.make_ocp("terminal-penalty", model, N=60, h=h)  # x0 and goal: the report's
+ctrl = arm_sqp.RTIController(ocp, sample_time=sample_time)
 rng = np.random.default_rng(1)
 viewer = ArmViewer(plant_arm) if args.meshcat else None
 if viewer:
@@ -56,34 +57,35 @@ x = ocp.x0.copy()  # true plant state
 first = ctrl.initialize(x + noise_std * rng.standard_normal(x.size))  # SQP to convergence
 print(f"initial solve: {first.status}, {first.iterations} SQP iterations")
 X, Y, U, t_prep, t_fb, t_plant = [x], [], [], [ctrl.prepare_s], [], []
-fallbacks = []  # samples where the QP failed and the previous plan's input was used
+fallbacks = []  # samples where the QP failed and the previous plan's inputs were used
 for k in range(samples):
     if np.linalg.norm(x - ocp.x_goal) < 1e-3:  # stop on the true state
         break
     y = x + noise_std * rng.standard_normal(x.size)  # measurement = state + white noise
-    fb = ctrl.feedback(y)  # x_0 = y, one QP -> input for this sample
+    fb = ctrl.feedback(y)  # x_0 = y, one QP -> the plan's first inputs
     if fb.fallback:
         fallbacks.append(f"sample {k}: {fb.fallback} {fb.message}")
     t0 = time.perf_counter()
-    x = plant_rk4.step(plant_arm, x, fb.u, dt)  # the plant moves, input held for dt
+    for u in fb.u_plan:  # the plant moves one sample: two intervals, each with its input
+        x = plant_rk4.step(plant_arm, x, u, h)
+        X.append(x)
+        U.append(u)
     t_plant.append(time.perf_counter() - t0)
     if viewer:
         viewer.display(x[:2])
-        time.sleep(dt)  # roughly real time, for the eye (outside the timed phases)
-    ctrl.shift()  # warm start: plan (and multipliers) one interval forward
+        time.sleep(sample_time)  # roughly real time, for the eye (outside the timed phases)
+    ctrl.shift()  # warm start: plan (and multipliers) one sample forward
     t_prep.append(ctrl.prepare())  # linearise and factorise before the next measurement
-    X.append(x)
     Y.append(y)
-    U.append(fb.u)
     t_fb.append(fb.feedback_s)
 X, Y, U = np.array(X), np.array(Y), np.array(U)
-times = dt * np.arange(len(X))
+times = h * np.arange(len(X))  # X holds the state after every controller interval
 err = np.linalg.norm(X - ocp.x_goal, axis=1)
-print(f"{args.scenario}: {len(U)} samples ({times[-1]:.1f} s), final error {err[-1]:.2e}, "
+print(f"{args.scenario}: {len(Y)} samples ({times[-1]:.1f} s), final error {err[-1]:.2e}, "
       f"max |u| {np.abs(U).max():.1f} Nm")  # fmt: skip
 print(f"fallback samples (QP not used, previous plan applied): {len(fallbacks)}", *fallbacks)
 print(f"{'phase':<12}{'median ms':>11}{'p99 ms':>9}{'max ms':>9}")
-for name, t in (("prepare", t_prep[: len(U)]), ("feedback", t_fb), ("plant step", t_plant)):
+for name, t in (("prepare", t_prep[: len(Y)]), ("feedback", t_fb), ("plant step", t_plant)):
     t = 1e3 * np.array(t)
     print(f"{name:<12}{np.median(t):11.3f}{np.percentile(t, 99):9.3f}{t.max():9.3f}")
 
@@ -98,10 +100,11 @@ plots.save(fig, args.out / "rti_closed_loop_states.png")
 fig = Figure(figsize=(11, 4), layout="constrained")
 ax_e, ax_t = fig.subplots(1, 2)
 ax_e.semilogy(times, err, label="true state")
-ax_e.semilogy(times[1:], np.linalg.norm(Y - ocp.x_goal, axis=1), ":", label="measured")
+t_y = sample_time * np.arange(len(Y))  # measurement times
+ax_e.semilogy(t_y, np.linalg.norm(Y - ocp.x_goal, axis=1), ":", label="measured")
 ax_e.axhline(1e-3, color="0.5", ls="--", label="tolerance")
 ax_e.set(xlabel="time [s]", ylabel="||x - x_goal||", title="Distance to the goal")
-for name, t in (("prepare", t_prep[: len(U)]), ("feedback", t_fb)):
+for name, t in (("prepare", t_prep[: len(Y)]), ("feedback", t_fb)):
     ax_t.semilogy(1e3 * np.array(t), label=name)
 ax_t.set(xlabel="sample", ylabel="time [ms]", title="Time per phase")
 for ax in (ax_e, ax_t):

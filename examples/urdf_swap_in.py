@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 import arm_sqp
-from arm_sqp import plots
+from arm_sqp import plots, plots_closed_loop
 from arm_sqp.robots import robot_urdf
 
 parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -70,12 +70,14 @@ print(f"solve: {res.status}, {res.iterations} SQP iterations, objective {res.obj
       f"{1e3 * res.timings['total']:.0f} ms")  # fmt: skip
 
 # -- 4. A short RTI closed loop (the loop itself is written out in rti_closed_loop.py) ------------
-config = arm_sqp.ClosedLoopConfig(
-    x0=tuple(x0), x_goal=tuple(x_goal), N=N, dt=2.0 / N, substeps=1, samples=5 * N, tol=1e-3
+config = arm_sqp.ClosedLoopConfig(  # sampling time = controller interval here (m = 1)
+    x0=tuple(x0), x_goal=tuple(x_goal), N=N, h=2.0 / N, sample_time=2.0 / N, max_samples=5 * N
 )
 loop = arm_sqp.run_closed_loop(config, arm)
-rti_ms = 1e3 * (loop.prepare_s + loop.feedback_s)
-print(f"closed loop: {loop.status} after {loop.steps} samples, final error {loop.final_error:.2e}, "
-      f"RTI step median {np.median(rti_ms):.2f} ms")  # fmt: skip
-fig = plots.plot_closed_loop(loop, arm, f"{arm.name}: RTI closed loop against its first plan")
+step_ms = 1e3 * np.median(loop.step_s)  # preparation + feedback
+print(f"closed loop: {loop.status} after {loop.samples_run} samples, "
+      f"final error {loop.final_error:.2e}, RTI step median {step_ms:.2f} ms")  # fmt: skip
+fig = plots_closed_loop.plot_closed_loop(
+    loop, arm, f"{arm.name}: RTI closed loop against its first plan"
+)
 print("figure:", plots.save(fig, args.out / f"urdf_swap_in_{arm.name}.png"))

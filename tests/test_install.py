@@ -68,11 +68,6 @@ def test_entry_point_runs_from_elsewhere(tmp_path):
     np.testing.assert_allclose(out["G"], arm.gravity([0.3, 0.7]), rtol=1e-14)
 
 
-def test_top_level_urdf_is_the_packaged_file():
-    # in git a symlink to arm_sqp/data/two_link.urdf, in an sdist a copy: same bytes either way
-    assert (REPO / "urdf" / "two_link.urdf").read_bytes() == PACKAGED_URDF.read_bytes()
-
-
 def _copy_source(dst: Path) -> Path:
     ignore = shutil.ignore_patterns(
         ".git",

@@ -3,7 +3,8 @@
 Each problem is plain data (``arm_sqp.OCP``, built by ``make_ocp`` with the report's settings:
 horizon, integrator, weights, bounds from the URDF); ``SQPSolver`` owns the transcription
 (direct multiple shooting) and the QP backend (OSQP) and returns a result that says how it
-ended.  The same calls then run on another arm: only the line that loads the arm changes.
+ended.  The same calls then run on another arm: the line that loads the arm changes, and the
+task (the report's start and goal belong to its two-link arm).
 
     python examples/library_calls.py                       # packaged arm, then ur5
     python examples/library_calls.py --robot panda         # any name of arm_sqp.robot_names()
@@ -50,14 +51,15 @@ first = solve_all(arm)
 fig = plots.plot_comparison(first, arm, "The report's four OCPs", goal=arm_sqp.ocp.REPORT_GOAL)
 print("figure:", plots.save(fig, args.out / "library_calls_ocps.png"))
 
-# Another arm: only the loading line differs.  The report's start and goal are for a two-link
-# arm; for this one, move every joint by 0.5 rad from the middle of its range, at rest.
+# Another arm, the same solve_all: only the loading line differs, and the task -- here every
+# joint moves by 0.5 rad from the middle of its range, rest to rest.
 other = arm_sqp.Arm.from_urdf(args.urdf) if args.urdf else arm_sqp.load_robot(args.robot)
 lo, hi = np.maximum(other.position_lower, -np.pi), np.minimum(other.position_upper, np.pi)
 q0 = (lo + hi) / 2
 q_goal = np.clip(q0 + 0.5, lo, hi)
-# The free-time problems (20) and (22) are slow for the SQP on a light arm whose optimum rides
-# its velocity limits (UR5, min-time: 60 iterations, about a minute, not converged); --all.
+# The free-time problems (20) and (22) are hard for the SQP on a light arm whose optimum rides
+# its velocity limits (UR5's minimum time did not converge in 60 SQP iterations, 100 s here);
+# --all runs them too, and the table says how each ended.
 problems = arm_sqp.OCP_NAMES if args.all else ("terminal-constraint", "terminal-penalty")
 second = solve_all(other, problems, x0=np.r_[q0, 0 * q0], x_goal=np.r_[q_goal, 0 * q_goal])
 fig = plots.plot_comparison(second, other, f"{other.name}: the same calls", goal=q_goal)

@@ -54,8 +54,9 @@ def test_interpreter_elsewhere_imports_the_tested_package(tmp_path):
 
 
 def test_entry_point_runs_from_elsewhere(tmp_path):
-    (ep,) = [e for e in metadata.entry_points(group="console_scripts") if e.name == "arm-sqp"]
-    assert ep.value == "arm_sqp.cli:main"
+    # an editable install leaves arm_sqp.egg-info in the repository: the same entry seen twice
+    eps = {e.value for e in metadata.entry_points(group="console_scripts") if e.name == "arm-sqp"}
+    assert eps == {"arm_sqp.cli:main"}
     search = os.pathsep.join([str(Path(sys.executable).parent), os.environ.get("PATH", "")])
     script = shutil.which("arm-sqp", path=search)
     assert script, "the arm-sqp entry point is not on PATH: install the package"

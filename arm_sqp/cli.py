@@ -27,7 +27,7 @@ from collections.abc import Callable, Sequence
 import numpy as np
 
 from . import __version__
-from .commands import closed_loop, compare, demo, solve
+from .commands import closed_loop, compare, demo, solve, sweep
 from .errors import ArmSQPError, InputError
 
 PROG = "arm-sqp"
@@ -316,6 +316,7 @@ COMMANDS: list[Callable] = [
     compare.add_parser,
     closed_loop.add_parser,
     demo.add_parser,
+    sweep.add_parser,
 ]
 """Sub-parser builders, one per command, in the order ``--help`` lists them."""
 

@@ -236,20 +236,29 @@ def run_closed_loop(
     plant_model: ArmModel,
     controller_model: ArmModel | None = None,
     ocp_overrides: dict | None = None,
+    controller: RTIController | None = None,
 ) -> ClosedLoopResult:
-    """Run the closed loop of ``config`` against a plant simulated with ``plant_model``."""
-    ctrl_model = controller_model or scenario_models(config, plant_model)
-    ocp = controller_ocp(config, ctrl_model, **(ocp_overrides or {}))
+    """Run the closed loop of ``config`` against a plant simulated with ``plant_model``.
+
+    ``controller`` is an already built controller for ``config`` (reset by the caller), used
+    instead of building one: the loop starts at ``config.x0`` and initialises it from there.
+    """
+    if controller is None:
+        ctrl_model = controller_model or scenario_models(config, plant_model)
+        ocp = controller_ocp(config, ctrl_model, **(ocp_overrides or {}))
+        ctrl, x_start = RTIController(ocp, config.rti), ocp.x0
+    else:
+        ctrl, ocp = controller, controller.ocp
+        x_start = np.asarray(config.x0, dtype=float)
     plant = Plant(
         plant_model,
-        ocp.x0,
+        x_start,
         dt=config.dt,
         substeps=config.plant_substeps,
         method=config.plant_method,
         noise_std=config.noise_std if config.has_noise else 0.0,
         seed=config.seed,
     )
-    ctrl = RTIController(ocp, config.rti)
     nx, nu, K = ocp.model.nx, ocp.model.nu, config.samples
     X = np.empty((K + 1, nx))
     Y = np.empty((K, nx))

@@ -25,3 +25,7 @@ class ProblemError(ArmSQPError, ValueError):
 
 class SolverError(ArmSQPError):
     """A QP backend cannot be created or used (unknown name, not installed, ...)."""
+
+
+class DependencyError(ArmSQPError):
+    """An optional dependency is missing; the message says which extra installs it."""

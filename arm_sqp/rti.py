@@ -135,6 +135,20 @@ class RTIController:
         self.initial_result: SQPResult | None = None
 
     # -- set-up -----------------------------------------------------------------------------
+    def reset(self) -> None:
+        """Back to the state right after construction, so that a controller reused for another
+        run behaves as a new one (the sweep engine reuses controllers per worker)."""
+        self.solver.reset()
+        ms = self.ms
+        ms.set_initial_state(self.ocp.x0)
+        self.z = ms.initial_guess()
+        self.y_eq = np.zeros(ms.neq)
+        self.y_box = np.zeros(ms.nz)
+        self._lin = None
+        self._b_eq = None
+        self.prepare_s = 0.0
+        self.initial_result = None
+
     def initialize(self, x0: np.ndarray) -> SQPResult:
         """Solve the OCP from ``x0`` to convergence and use it as the first plan."""
         x0 = np.asarray(x0, dtype=float)

@@ -35,7 +35,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from .errors import InputError
+from .errors import InputError, SolverError
 from .ocp import OCP
 from .qp import QPBackend, make_backend
 from .transcription import Linearization, MultipleShooting
@@ -250,10 +250,23 @@ class SQPSolver:
             scale = np.where(np.isfinite(half) & (half > 0), half, 1.0)
             self.D[ms.iu] = scale
         self.H_obj = ms.objective_hessian_blocks()
+        self._own_backend = backend is None
         self.backend = backend or make_backend(opts.qp_solver, **opts.qp_settings)
         self._P_scale = self.D[ms.P_rows] * self.D[ms.P_cols]
         self._A_scale = self.D[ms.A_cols]
         self._lb_s, self._ub_s = ms.lb / self.D, ms.ub / self.D
+        self._setup_done = False
+        self._nu = 0.0
+
+    def reset(self) -> None:
+        """Forget what earlier solves left behind: a new QP backend (OSQP keeps its warm start
+        and adapted step size), the merit penalty and the Hessian choice back to their initial
+        values.  The next solve then gives the same result as on a newly built solver."""
+        if not self._own_backend:
+            raise SolverError("a solver built on a caller's backend cannot be reset")
+        opts = self.options
+        self.backend = make_backend(opts.qp_solver, **opts.qp_settings)
+        self.exact = self._exact0
         self._setup_done = False
         self._nu = 0.0
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import os
 import tempfile
 import xml.etree.ElementTree as ET
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping
 from pathlib import Path
 
 import numpy as np
@@ -42,10 +42,57 @@ def scale_inertia(
     -------
     Path of the written URDF.
     """
-    import yourdfpy
-
     if not (np.isfinite(factor) and factor > 0):
         raise InputError(f"inertia scale factor must be positive, got {factor}")
+    chosen = None if links is None else set(links)
+
+    def scale(name: str) -> float:
+        return factor if chosen is None or name in chosen else 1.0
+
+    armature_factor = factor if scale_armature else 1.0
+    return _rewrite(path, out, scale, scale, armature_factor, chosen, f"x{factor:g}")
+
+
+def scale_inertials(
+    path: str | os.PathLike,
+    *,
+    mass: Mapping[str, float] | None = None,
+    inertia: Mapping[str, float] | None = None,
+    out: str | os.PathLike | None = None,
+) -> Path:
+    """Write a copy of a URDF with each link's mass and rotational inertia scaled separately.
+
+    Parameters
+    ----------
+    path : URDF to read.
+    mass : link name -> positive factor of its mass (missing links keep theirs).
+    inertia : link name -> positive factor of its inertia tensor (about its centre of mass).
+    out : where to write; default a new temporary file.
+
+    The ``<armature>`` elements are written back unchanged (``Arm.from_urdf(..., armature=)``
+    overrides them).  Scaling the mass alone keeps the centre of mass and the tensor, so the
+    spatial inertia stays physically valid for every positive factor.
+
+    Returns
+    -------
+    Path of the written URDF.
+    """
+    mass, inertia = dict(mass or {}), dict(inertia or {})
+    for label, table in (("mass", mass), ("inertia", inertia)):
+        for name, value in table.items():
+            if not (np.isfinite(value) and value > 0):
+                raise InputError(f"{label} scale of link {name!r} must be positive, got {value}")
+    named = set(mass) | set(inertia)
+    return _rewrite(
+        path, out, lambda n: mass.get(n, 1.0), lambda n: inertia.get(n, 1.0), 1.0, named, "scaled"
+    )
+
+
+def _rewrite(path, out, mass_of, inertia_of, armature_factor, links, tag) -> Path:
+    """The URDF at ``path`` with link ``n``'s mass times ``mass_of(n)`` and its inertia times
+    ``inertia_of(n)``, armature times ``armature_factor``; written to ``out`` (or a temp file)."""
+    import yourdfpy
+
     src = Path(path)
     _, armature = _prepare_urdf(src)  # validates the file and reads <armature>
     try:
@@ -57,19 +104,18 @@ def scale_inertia(
     if chosen is not None and not chosen <= known:
         raise ModelError(f"unknown links {sorted(chosen - known)}; links are {sorted(known)}")
     for link in urdf.robot.links:
-        if link.inertial is None or (chosen is not None and link.name not in chosen):
+        if link.inertial is None:
             continue
-        link.inertial.mass = float(link.inertial.mass) * factor
-        link.inertial.inertia = np.asarray(link.inertial.inertia) * factor
+        link.inertial.mass = float(link.inertial.mass) * mass_of(link.name)
+        link.inertial.inertia = np.asarray(link.inertial.inertia) * inertia_of(link.name)
     text = urdf.write_xml_string()
     root = ET.fromstring(text)
     for joint in root.iter("joint"):
         name = joint.get("name")
         if name in armature:
-            value = armature[name] * (factor if scale_armature else 1.0)
-            ET.SubElement(joint, "armature", value=repr(value))
+            ET.SubElement(joint, "armature", value=repr(armature[name] * armature_factor))
     if out is None:
-        fd, out = tempfile.mkstemp(suffix=".urdf", prefix=f"{src.stem}_x{factor:g}_")
+        fd, out = tempfile.mkstemp(suffix=".urdf", prefix=f"{src.stem}_{tag}_")
         os.close(fd)
     out = Path(out)
     ET.ElementTree(root).write(out, encoding="unicode", xml_declaration=True)

@@ -1,0 +1,210 @@
+"""Running a sweep on Dask: an embedded ``LocalCluster`` or an existing scheduler.
+
+:func:`prepare_sweep` checks everything (spec, names, every planned configuration) before
+anything runs.  :func:`run_sweep` submits one Dask task per unfinished run
+(:func:`~arm_sqp.sweep.runner.execute_on_worker`), records each row as it finishes
+(:class:`~arm_sqp.sweep.table.ResultTable`) and draws a progress bar.  Worker processes keep
+their models and controllers between runs (:class:`~arm_sqp.sweep.runner.WorkerCache`).
+
+Faults: a run that raises is a row with its error (the worker catches it).  A worker process
+that dies takes its running tasks with it; the scheduler moves them to another worker (up to
+``distributed.scheduler.allowed-failures`` times), and a task that still comes back as lost is
+submitted again here, up to ``retries`` times.  Rows are keyed by run number, so each run is
+recorded exactly once.
+
+Determinism: the plan is fixed by the spec's seed and every run starts from a reset controller,
+so tables agree bit for bit whatever the number of workers, except the measured times
+(:data:`~arm_sqp.sweep.runner.TIMING_COLUMNS`).  Worker processes are single-threaded
+(``threads_per_worker=1``; distributed also sets ``OMP_NUM_THREADS=1`` in them).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import sys
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, TextIO
+
+from ..errors import DependencyError, InputError
+from .mismatch import mismatch_names
+from .progress import ProgressBar
+from .runner import METRIC_COLUMNS, ArmSpec, RunTask, execute_on_worker, failed_metrics
+from .spec import PlannedRun, SweepSpec, base_config, check_names, plan_runs
+from .table import METRIC_TYPES, ResultTable, value_type
+
+EXTRA = "pip install 'arm-sqp[sweep]'"
+
+
+def require_sweep_extra() -> None:
+    """One-line error naming the missing package and the extra that installs it."""
+    import importlib
+
+    for name in ("dask", "distributed", "pandas", "pyarrow"):
+        try:
+            importlib.import_module(name)
+        except ImportError:
+            raise DependencyError(f"sweeps need {name}, which is not installed: {EXTRA}") from None
+
+
+@dataclass
+class PreparedSweep:
+    """A checked sweep: spec, base configuration, arm, plan, column types."""
+
+    spec: SweepSpec
+    base: Any
+    arm: ArmSpec
+    plan: list[PlannedRun]
+    types: dict
+
+    def task(self, run: int) -> RunTask:
+        if not 0 <= run < len(self.plan):
+            raise InputError(f"run {run} is not in the plan (runs 0..{len(self.plan) - 1})")
+        return RunTask(self.base, self.arm, self.plan[run])
+
+    def meta(self) -> dict:
+        return {
+            "fingerprint": self.spec.fingerprint(),
+            "spec": self.spec.to_dict(),
+            "runs": len(self.plan),
+            "columns": self.types,
+        }
+
+
+def prepare_sweep(spec: SweepSpec) -> PreparedSweep:
+    """Validate ``spec`` completely and draw its plan (nothing runs)."""
+    base = base_config(spec)
+    arm = ArmSpec(spec.model, spec.robot, spec.urdf)
+    model = arm.load()
+    check_names(spec, base, mismatch_names(model))
+    plan = plan_runs(spec, base)
+    types = {"run": "int"}
+    for name in spec.params:
+        types[name] = value_type([r.values[name] for r in plan])
+    types.update({c: METRIC_TYPES[c] for c in METRIC_COLUMNS})
+    return PreparedSweep(spec, base, arm, plan, types)
+
+
+@contextlib.contextmanager
+def dask_client(
+    workers: int | None = None, scheduler: str | None = None, scheduler_file: str | None = None
+) -> Iterator:
+    """A ``distributed.Client``: on an existing scheduler (address or scheduler file), or on
+    an embedded ``LocalCluster`` of ``workers`` single-threaded worker processes."""
+    require_sweep_extra()
+    from distributed import Client, LocalCluster
+
+    if scheduler or scheduler_file:
+        where = scheduler or scheduler_file
+        try:
+            client = Client(address=scheduler, scheduler_file=scheduler_file, timeout="10s")
+        except (OSError, TimeoutError, ValueError) as exc:
+            raise InputError(f"cannot reach the Dask scheduler {where}: {exc}") from None
+        try:
+            yield client
+        finally:
+            client.close()
+        return
+    if workers is not None and workers < 1:
+        raise InputError(f"--workers must be a positive integer, got {workers}")
+    cluster = LocalCluster(
+        n_workers=workers or 1,
+        threads_per_worker=1,
+        processes=True,
+        dashboard_address=":0",
+        silence_logs=logging.ERROR,
+    )
+    try:
+        with Client(cluster) as client:
+            yield client
+    finally:
+        cluster.close()
+
+
+def dashboard_address(client) -> str | None:
+    """The dashboard URL, or None when the scheduler runs none (bokeh missing)."""
+    services = client.scheduler_info().get("services", {})
+    return client.dashboard_link if "dashboard" in services else None
+
+
+@dataclass
+class SweepOutcome:
+    """What :func:`run_sweep` did: the table, where it is, how many runs were new."""
+
+    table: Any  # pandas.DataFrame
+    directory: Path
+    prepared: PreparedSweep
+    new_runs: int
+    dashboard: str | None
+
+
+def run_sweep(
+    prepared: PreparedSweep,
+    directory: str | Path,
+    *,
+    workers: int | None = None,
+    scheduler: str | None = None,
+    scheduler_file: str | None = None,
+    resume: bool = False,
+    progress: TextIO | None = sys.stderr,
+    on_row: Callable[[dict], None] | None = None,
+    on_start: Callable[[str | None], None] | None = None,
+    retries: int = 3,
+) -> SweepOutcome:
+    """Run every unfinished run of ``prepared`` on Dask, writing results into ``directory``.
+
+    Parameters
+    ----------
+    workers : worker processes of the embedded LocalCluster (default 1).
+    scheduler, scheduler_file : an existing Dask scheduler instead.
+    resume : continue the sweep already in ``directory`` (its finished runs are kept).
+    progress : stream of the progress bar (None: none).
+    on_row : called with each new row (after it is on disk).
+    on_start : called with the dashboard address (None if none) once the client is up.
+    retries : resubmissions of a run whose worker was lost beyond the scheduler's own retries.
+    """
+    require_sweep_extra()
+    from distributed import as_completed
+
+    table = ResultTable(directory, prepared.types, prepared.meta(), resume)
+    todo = [r for r in prepared.plan if r.run not in table.done]
+    bar = ProgressBar(len(prepared.plan), len(table.done), progress)
+    fp = prepared.spec.fingerprint()
+    dashboard = None
+    try:
+        if todo:
+            with dask_client(workers, scheduler, scheduler_file) as client:
+                dashboard = dashboard_address(client)
+                if on_start is not None:
+                    on_start(dashboard)
+                attempts = {r.run: 0 for r in todo}
+
+                def submit(run: PlannedRun):
+                    key = f"arm-sqp-run-{fp}-{run.run}-{attempts[run.run]}"
+                    fut = client.submit(execute_on_worker, prepared.task(run.run), key=key)
+                    owner[fut.key] = run
+                    return fut
+
+                owner: dict[str, PlannedRun] = {}
+                pending = as_completed([submit(r) for r in todo])
+                for fut in pending:
+                    run = owner.pop(fut.key)
+                    try:
+                        row = fut.result()
+                    except Exception as exc:  # the worker was lost (KilledWorker, ...)
+                        attempts[run.run] += 1
+                        if attempts[run.run] <= retries:
+                            pending.add(submit(run))
+                            continue
+                        row = {"run": run.run, **run.values, **failed_metrics(exc), "wall_s": 0.0}
+                    fut.release()
+                    table.add(row)
+                    bar.update(bool(row["converged"]))
+                    if on_row is not None:
+                        on_row(row)
+    finally:
+        bar.close()
+        frame = table.close()
+    return SweepOutcome(frame, Path(directory), prepared, len(todo), dashboard)

@@ -1,0 +1,226 @@
+"""One run of a sweep, as a worker does it: models and controllers cached, one row out.
+
+Each worker process keeps the plant model per arm and, per controller key, the controller's
+model and its :class:`~arm_sqp.rti.RTIController` (a small LRU cache).  The controller key is
+every :class:`~arm_sqp.closed_loop.ClosedLoopConfig` field except those that only concern the
+plant and the loop (:data:`LOOP_FIELDS`), plus the arm and the mismatch values: a new field
+lands in the key (a rebuild, never a wrong reuse).  A reused controller is
+:meth:`~arm_sqp.rti.RTIController.reset` first, so a run's row does not depend on what the
+worker ran before (``tests/test_sweep.py`` checks a run alone against the same run after
+others).
+
+:func:`run_metrics` is the one place that reads a
+:class:`~arm_sqp.closed_loop.ClosedLoopResult` into table columns.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from collections import OrderedDict
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..closed_loop import ClosedLoopConfig, ClosedLoopResult, run_closed_loop, scenario_models
+from ..model import ArmModel
+from .mismatch import controller_model
+from .spec import PlannedRun, apply_values
+
+LOOP_FIELDS = ("x0", "samples", "tol", "noise_std", "seed", "plant_substeps", "plant_method")
+"""Config fields that do not change the controller (a reused one is re-initialised)."""
+TIMING_COLUMNS = ("rti_median_ms", "rti_p99_ms", "wall_s")
+"""Measured times: the only columns that differ between repeated sweeps."""
+METRIC_COLUMNS = (
+    "status",
+    "converged",
+    "convergence_time_s",
+    "final_error",
+    "final_error_measured",
+    "max_violation",
+    "saturation_fraction",
+    "fallbacks",
+    "steps",
+    *TIMING_COLUMNS[:2],
+    "error",
+    "wall_s",
+)
+"""Columns every row has after the run number and the swept inputs."""
+CACHE_SIZE = 8
+
+
+@dataclass(frozen=True)
+class ArmSpec:
+    """Which arm: ``kind`` pinocchio or closed-form, an example-robot-data name or a URDF."""
+
+    kind: str = "pinocchio"
+    robot: str | None = None
+    urdf: str | None = None
+
+    def load(self) -> ArmModel:
+        if self.kind == "closed-form":
+            from ..lagrangian import LagrangianArm
+
+            return LagrangianArm.exact()
+        if self.robot:
+            from ..robots import load_robot
+
+            return load_robot(self.robot)
+        from ..arm import Arm
+
+        return Arm.from_urdf(self.urdf)
+
+
+@dataclass(frozen=True)
+class RunTask:
+    """Everything a worker needs for one run (pickled to it)."""
+
+    base: ClosedLoopConfig
+    arm: ArmSpec
+    run: PlannedRun
+
+
+class WorkerCache:
+    """Plant models per arm and controllers per key, in one worker process."""
+
+    def __init__(self, size: int = CACHE_SIZE) -> None:
+        self.size = size
+        self.plants: dict[ArmSpec, ArmModel] = {}
+        self.controllers: OrderedDict[str, tuple] = OrderedDict()
+        self.built = 0
+        self.reused = 0
+
+    def plant(self, arm: ArmSpec) -> ArmModel:
+        if arm not in self.plants:
+            self.plants[arm] = arm.load()
+        return self.plants[arm]
+
+    def controller(self, arm: ArmSpec, config: ClosedLoopConfig, values: dict):
+        """``(controller, key)`` for ``config``: a cached one reset, or a new one."""
+        from ..closed_loop import controller_ocp
+        from ..rti import RTIController
+
+        key = controller_key(arm, config, values)
+        hit = self.controllers.get(key)
+        if hit is not None:
+            self.controllers.move_to_end(key)
+            hit.reset()
+            self.reused += 1
+            return hit
+        plant = self.plant(arm)
+        mismatch = {k: v for k, v in values.items() if k.startswith("mismatch.")}
+        model = controller_model(plant, mismatch) if mismatch else scenario_models(config, plant)
+        ctrl = RTIController(controller_ocp(config, model), config.rti)
+        self.controllers[key] = ctrl
+        while len(self.controllers) > self.size:
+            self.controllers.popitem(last=False)
+        self.built += 1
+        return ctrl
+
+
+def controller_key(arm: ArmSpec, config: ClosedLoopConfig, values: dict) -> str:
+    """What determines the controller: the arm, the mismatch and the non-loop config fields."""
+    parts = [repr(arm)]
+    parts += [f"{k}={v!r}" for k, v in sorted(values.items()) if k.startswith("mismatch.")]
+    for f in dataclasses.fields(config):
+        if f.name not in LOOP_FIELDS:
+            parts.append(f"{f.name}={getattr(config, f.name)!r}")
+    return ";".join(parts)
+
+
+_CACHE = WorkerCache()
+"""The cache of this process (each Dask worker process has its own)."""
+
+
+def run_metrics(res: ClosedLoopResult, plant: ArmModel) -> dict:
+    """The table columns of one finished closed loop (see :data:`METRIC_COLUMNS`).
+
+    ``final_error`` is ``||x - x_goal||`` of the last true state, ``final_error_measured`` of
+    the last measurement; ``max_violation`` the largest excess of the true states over the
+    plant's joint limits and of the inputs over their bounds (0 when inside); the saturation
+    fraction is the share of samples with an input component within 1e-6 of its range of a
+    bound; RTI times are preparation + feedback per sample [ms].
+    """
+    X, U = res.X, res.U
+    finite = bool(np.all(np.isfinite(X)))
+    goal = res.x_goal
+    x_lo = np.concatenate([plant.position_lower, -np.asarray(plant.velocity_limit)])
+    x_hi = np.concatenate([plant.position_upper, np.asarray(plant.velocity_limit)])
+    with np.errstate(invalid="ignore"):
+        viol = max(
+            float(np.max(X - x_hi, initial=0.0)),
+            float(np.max(x_lo - X, initial=0.0)),
+            res.max_input_violation,
+        )
+        span = np.where(np.isfinite(res.u_upper - res.u_lower), res.u_upper - res.u_lower, 1.0)
+        at_bound = (np.abs(U - res.u_upper) <= 1e-6 * span) | (
+            np.abs(U - res.u_lower) <= 1e-6 * span
+        )
+    rti = (res.prepare_s + res.feedback_s) * 1e3
+    status = "converged" if res.converged else ("not_converged" if finite else "diverged")
+    return {
+        "status": status,
+        "converged": bool(res.converged),
+        "convergence_time_s": res.steps * res.config.dt if res.converged else np.nan,
+        "final_error": float(np.linalg.norm(X[-1] - goal)),
+        "final_error_measured": float(np.linalg.norm(res.Y[-1] - goal))
+        if res.steps
+        else float(np.linalg.norm(X[-1] - goal)),
+        "max_violation": viol,
+        "saturation_fraction": float(np.mean(np.any(at_bound, axis=1))) if res.steps else 0.0,
+        "fallbacks": int(sum(1 for f in res.fallback if f)),
+        "steps": int(res.steps),
+        "rti_median_ms": float(np.median(rti)) if rti.size else np.nan,
+        "rti_p99_ms": float(np.percentile(rti, 99)) if rti.size else np.nan,
+        "error": "",
+    }
+
+
+def failed_metrics(exc: BaseException) -> dict:
+    """The columns of a run that raised: status ``error`` and the message."""
+    text = str(exc).strip().splitlines()
+    row = {c: np.nan for c in METRIC_COLUMNS}
+    row.update(
+        status="error",
+        converged=False,
+        fallbacks=0,
+        steps=0,
+        error=f"{type(exc).__name__}: {text[0] if text else ''}",
+    )
+    return row
+
+
+def execute(task: RunTask, cache: WorkerCache | None = None) -> dict:
+    """Run one planned closed loop; a row (never raises for a failing run)."""
+    return _execute(task, _CACHE if cache is None else cache)[0]
+
+
+def _execute(task: RunTask, cache: WorkerCache) -> tuple[dict, ClosedLoopResult | None]:
+    t0 = time.perf_counter()
+    values = task.run.values
+    res = None
+    try:
+        config = apply_values(task.base, values)
+        ctrl = cache.controller(task.arm, config, values)
+        dataclasses.replace(ctrl.ocp, x0=np.asarray(config.x0, float))  # x0 within bounds
+        res = run_closed_loop(config, cache.plant(task.arm), controller=ctrl)
+        metrics = run_metrics(res, cache.plant(task.arm))
+    except Exception as exc:  # a failing run is a row with its error, not a crashed sweep
+        metrics = failed_metrics(exc)
+    metrics["wall_s"] = time.perf_counter() - t0
+    row = {"run": task.run.run, **values}
+    row.update({c: metrics[c] for c in METRIC_COLUMNS})
+    return row, res
+
+
+def execute_on_worker(task: RunTask) -> dict:
+    """What Dask calls: :func:`execute` with this process's cache."""
+    return execute(task)
+
+
+def run_alone(task: RunTask) -> tuple[dict, ClosedLoopResult | None, ArmModel]:
+    """One run on a fresh cache: its row, the closed-loop result (None if it raised), the
+    plant model (for figures)."""
+    cache = WorkerCache()
+    row, res = _execute(task, cache)
+    return row, res, cache.plant(task.arm)

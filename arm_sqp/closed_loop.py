@@ -231,6 +231,19 @@ def controller_ocp(config: ClosedLoopConfig, model: ArmModel, **overrides) -> OC
     return terminal_penalty_ocp(model, **opts)
 
 
+def build_controller(
+    config: ClosedLoopConfig,
+    plant_model: ArmModel,
+    controller_model: ArmModel | None = None,
+    ocp_overrides: dict | None = None,
+) -> RTIController:
+    """The RTI controller of ``config``: on ``controller_model``, by default the scenario's
+    model of ``plant_model`` (:func:`scenario_models`)."""
+    ctrl_model = controller_model or scenario_models(config, plant_model)
+    ocp = controller_ocp(config, ctrl_model, **(ocp_overrides or {}))
+    return RTIController(ocp, config.rti)
+
+
 def run_closed_loop(
     config: ClosedLoopConfig,
     plant_model: ArmModel,
@@ -244,12 +257,11 @@ def run_closed_loop(
     instead of building one: the loop starts at ``config.x0`` and initialises it from there.
     """
     if controller is None:
-        ctrl_model = controller_model or scenario_models(config, plant_model)
-        ocp = controller_ocp(config, ctrl_model, **(ocp_overrides or {}))
-        ctrl, x_start = RTIController(ocp, config.rti), ocp.x0
+        ctrl = build_controller(config, plant_model, controller_model, ocp_overrides)
+        x_start = ctrl.ocp.x0
     else:
-        ctrl, ocp = controller, controller.ocp
-        x_start = np.asarray(config.x0, dtype=float)
+        ctrl, x_start = controller, np.asarray(config.x0, dtype=float)
+    ocp = ctrl.ocp
     plant = Plant(
         plant_model,
         x_start,

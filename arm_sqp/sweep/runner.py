@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..closed_loop import ClosedLoopConfig, ClosedLoopResult, run_closed_loop, scenario_models
+from ..closed_loop import ClosedLoopConfig, ClosedLoopResult, build_controller, run_closed_loop
 from ..model import ArmModel
 from .mismatch import controller_model
 from .spec import PlannedRun, apply_values
@@ -97,9 +97,6 @@ class WorkerCache:
 
     def controller(self, arm: ArmSpec, config: ClosedLoopConfig, values: dict):
         """``(controller, key)`` for ``config``: a cached one reset, or a new one."""
-        from ..closed_loop import controller_ocp
-        from ..rti import RTIController
-
         key = controller_key(arm, config, values)
         hit = self.controllers.get(key)
         if hit is not None:
@@ -109,8 +106,8 @@ class WorkerCache:
             return hit
         plant = self.plant(arm)
         mismatch = {k: v for k, v in values.items() if k.startswith("mismatch.")}
-        model = controller_model(plant, mismatch) if mismatch else scenario_models(config, plant)
-        ctrl = RTIController(controller_ocp(config, model), config.rti)
+        model = controller_model(plant, mismatch) if mismatch else None
+        ctrl = build_controller(config, plant, model)
         self.controllers[key] = ctrl
         while len(self.controllers) > self.size:
             self.controllers.popitem(last=False)

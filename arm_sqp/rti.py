@@ -124,30 +124,27 @@ class RTIController:
             ),
         )
         self.ms = self.solver.ms
-        ms = self.ms
-        self.z = ms.initial_guess()
-        self.y_eq = np.zeros(ms.neq)
-        self.y_box = np.zeros(ms.nz)
-        self._lin = None
-        self._b_eq = None
-        self.prepare_s = 0.0
-        self._x0_rows = np.arange(ms.nx)
-        self.initial_result: SQPResult | None = None
+        self._x0_rows = np.arange(self.ms.nx)
+        self._clear()
 
     # -- set-up -----------------------------------------------------------------------------
     def reset(self) -> None:
         """Back to the state right after construction, so that a controller reused for another
         run behaves as a new one (the sweep engine reuses controllers per worker)."""
         self.solver.reset()
+        self.ms.set_initial_state(self.ocp.x0)
+        self._clear()
+
+    def _clear(self) -> None:
+        """Plan and multipliers from the default guess; no prepared QP, no initial solve."""
         ms = self.ms
-        ms.set_initial_state(self.ocp.x0)
         self.z = ms.initial_guess()
         self.y_eq = np.zeros(ms.neq)
         self.y_box = np.zeros(ms.nz)
         self._lin = None
         self._b_eq = None
         self.prepare_s = 0.0
-        self.initial_result = None
+        self.initial_result: SQPResult | None = None
 
     def initialize(self, x0: np.ndarray) -> SQPResult:
         """Solve the OCP from ``x0`` to convergence and use it as the first plan."""

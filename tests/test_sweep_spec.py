@@ -199,3 +199,26 @@ def test_truncated_csv_line_is_dropped_on_resume(tmp_path):
 
 def test_quick_spec_is_valid():
     assert len(prepare_sweep(quick_spec()).plan) == 8
+
+
+def test_run_metrics_read_a_closed_loop_result():
+    from dataclasses import replace
+
+    from arm_sqp import LagrangianArm
+    from arm_sqp.closed_loop import ClosedLoopConfig, run_closed_loop
+    from arm_sqp.sweep.runner import run_metrics
+
+    plant = LagrangianArm.exact()
+    res = run_closed_loop(ClosedLoopConfig(N=10, samples=6, dt=0.2), plant)
+    m = run_metrics(res, plant)
+    assert m["status"] == "not_converged" and m["steps"] == 6
+    assert m["final_error"] == pytest.approx(np.linalg.norm(res.X[-1] - res.x_goal))
+    # the start is far from the goal: the first inputs sit on their bounds
+    at = np.any(np.isclose(np.abs(res.U), 1000.0), axis=1)
+    assert m["saturation_fraction"] == pytest.approx(at.mean()) and at.any()
+    vmax = plant.velocity_limit
+    over = max(0.0, float(np.max(np.abs(res.X[:, 2:]) - vmax)))
+    assert m["max_violation"] == pytest.approx(over)
+    X = res.X.copy()
+    X[-1] = np.nan
+    assert run_metrics(replace(res, X=X), plant)["status"] == "diverged"

@@ -125,9 +125,13 @@ def format_summary(s: dict) -> str:
         lines.append("time to converge [s]  " + ", ".join(f"{k} {v:.2f}" for k, v in q.items()))
     if s["final_error_median"] is not None:
         lines.append(f"final error median {s['final_error_median']:.3e}")
+
+    def num(v) -> str:
+        return "-" if v is None else f"{v:.3g}"
+
     lines.append(
-        f"worst constraint violation {s['max_violation']}, RTI p99 max {s['rti_p99_ms_max']} ms, "
-        f"fallback samples {s['fallbacks']}"
+        f"worst constraint violation {num(s['max_violation'])}, RTI p99 max "
+        f"{num(s['rti_p99_ms_max'])} ms, fallback samples {s['fallbacks']}"
     )
     if s["worst"]:
         lines.append("worst runs:")

@@ -11,7 +11,8 @@ import pytest
 
 from arm_sqp.errors import DependencyError, InputError
 from arm_sqp.sweep import SweepSpec, parse_distribution, prepare_sweep, wilson_interval
-from arm_sqp.sweep.spec import Distribution, read_spec_file, spec_from_dict
+from arm_sqp.sweep.distributions import Distribution
+from arm_sqp.sweep.spec import read_spec_file, spec_from_dict
 from cli_helpers import last_json, run_main
 from sweep_helpers import QUICK_BASE, quick_spec
 
@@ -222,3 +223,14 @@ def test_run_metrics_read_a_closed_loop_result():
     X = res.X.copy()
     X[-1] = np.nan
     assert run_metrics(replace(res, X=X), plant)["status"] == "diverged"
+
+
+def test_base_fields_by_name_and_sub_field():
+    from arm_sqp.sweep.spec import base_config
+
+    spec = SweepSpec(base={"rti.sqp_iterations": 2, "x0": [-5, -4, 0, 0], "Q": 3.0})
+    config = base_config(spec)
+    assert config.rti.sqp_iterations == 2 and config.x0 == (-5.0, -4.0, 0.0, 0.0)
+    assert config.Q == 3.0
+    with pytest.raises(InputError, match="unknown base parameters"):
+        base_config(SweepSpec(base={"Qx": 1.0}))

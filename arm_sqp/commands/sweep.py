@@ -121,7 +121,7 @@ def add_parser(subparsers) -> None:
 
 
 def _value(text: str):
-    from ..sweep.spec import parse_distribution
+    from ..sweep.distributions import parse_distribution
 
     parts = [t for t in text.split(",")]
     if len(parts) > 1 and "(" not in text:

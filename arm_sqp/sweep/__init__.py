@@ -5,9 +5,10 @@ on a worker, its row), ``engine`` (Dask), ``table`` (results on disk), ``summary
 ``figures``, ``progress``.  Dask, pandas and pyarrow are imported only where they are used.
 """
 
+from .distributions import Distribution, parse_distribution
 from .engine import PreparedSweep, SweepOutcome, prepare_sweep, require_sweep_extra, run_sweep
 from .runner import TIMING_COLUMNS, execute, run_alone, run_metrics
-from .spec import Distribution, SweepSpec, parse_distribution, read_spec_file, spec_from_dict
+from .spec import SweepSpec, read_spec_file, spec_from_dict
 from .summary import format_summary, summarize, wilson_interval
 
 __all__ = [

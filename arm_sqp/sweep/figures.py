@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 from matplotlib.figure import Figure
+from matplotlib.ticker import MaxNLocator
 
 from ..plots import save
 
@@ -23,9 +24,13 @@ def convergence_histogram(df) -> Figure:
     fig = Figure(figsize=(6.4, 4.0))
     ax = fig.add_subplot()
     t = df.loc[df["converged"], "convergence_time_s"].to_numpy(float)
-    if t.size:
-        bins = min(30, max(5, int(np.sqrt(t.size)) + 1))
-        ax.hist(t, bins=bins, color="tab:blue", edgecolor="white")
+    values, counts = np.unique(t, return_counts=True)
+    if 0 < values.size <= 40:  # times are whole samples: one bar per sample time
+        step = float(np.min(np.diff(values))) if values.size > 1 else 0.1
+        ax.bar(values, counts, width=0.8 * step, color="tab:blue")
+    elif values.size:
+        ax.hist(t, bins=30, color="tab:blue", edgecolor="white")
+    ax.yaxis.set_major_locator(MaxNLocator(integer=True))
     failed = int((~df["converged"]).sum())
     ax.set_xlabel("time to converge [s]")
     ax.set_ylabel("runs")

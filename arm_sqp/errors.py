@@ -29,3 +29,7 @@ class SolverError(ArmSQPError):
 
 class DependencyError(ArmSQPError):
     """An optional dependency is missing; the message says which extra installs it."""
+
+
+class ModelWarning(UserWarning):
+    """A robot description was read in a way worth knowing (e.g. ``effort="0"`` as "no limit")."""

@@ -35,7 +35,13 @@ from pathlib import Path
 from arm_sqp.sweep import SweepSpec, prepare_sweep, run_sweep
 from arm_sqp.sweep.runner import WorkerCache, execute
 
-BASE = {"scenario": "mismatch+noise", "N": 10, "samples": 15, "dt": 0.2}
+BASE = {
+    "scenario": "mismatch+noise",
+    "N": 10,
+    "h": 0.2,
+    "sample_time": 0.2,
+    "max_samples": 15,
+}
 
 
 def spec(runs: int) -> SweepSpec:

@@ -7,7 +7,13 @@ import pandas as pd
 from arm_sqp.sweep import SweepSpec, prepare_sweep
 from arm_sqp.sweep.runner import TIMING_COLUMNS, WorkerCache, execute
 
-QUICK_BASE = {"scenario": "mismatch+noise", "N": 10, "samples": 15, "dt": 0.2}
+QUICK_BASE = {
+    "scenario": "mismatch+noise",
+    "N": 10,
+    "h": 0.2,
+    "sample_time": 0.2,
+    "max_samples": 15,
+}
 
 
 def quick_spec(runs: int = 4, **params) -> SweepSpec:
@@ -25,7 +31,7 @@ def reference_frame(prepared) -> pd.DataFrame:
 def comparable(df: pd.DataFrame) -> pd.DataFrame:
     """``df`` without the measured times, sorted by run, with plain column dtypes."""
     out = df.drop(columns=list(TIMING_COLUMNS)).sort_values("run").reset_index(drop=True)
-    out = out.astype({"converged": bool, "fallbacks": "int64", "steps": "int64"})
+    out = out.astype({"converged": bool, "fallbacks": "int64", "samples_run": "int64"})
     for c in out.columns:
         if not pd.api.types.is_numeric_dtype(out[c]) and not pd.api.types.is_bool_dtype(out[c]):
             out[c] = out[c].astype(object)

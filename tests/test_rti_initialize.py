@@ -21,7 +21,8 @@ casadi_peer = pytest.importorskip("casadi_peer")
 
 @pytest.fixture(scope="module")
 def mismatch_ocp():
-    config = ClosedLoopConfig(scenario="mismatch")
+    # the 6 s-horizon controller (h = 0.1 s, two RK4 substeps), where the poor minimum was seen
+    config = ClosedLoopConfig(scenario="mismatch", h=0.1, sample_time=0.1, substeps=2)
     model = scenario_models(config, LagrangianArm.exact())
     return config, model, controller_ocp(config, model)
 
@@ -32,7 +33,7 @@ def _ipopt(config, model, x0):
         "terminal-penalty",
         integrator="rk4",
         N=config.N,
-        h=config.dt,
+        h=config.h,
         substeps=config.substeps,
         x_goal=config.x_goal,
         Q=config.Q,

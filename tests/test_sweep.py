@@ -17,7 +17,7 @@ pytest.importorskip("distributed")
 
 from arm_sqp.sweep import prepare_sweep, run_sweep  # noqa: E402
 from arm_sqp.sweep.runner import WorkerCache, execute  # noqa: E402
-from sweep_helpers import assert_same_runs, quick_spec, reference_frame  # noqa: E402
+from sweep_helpers import QUICK_BASE, assert_same_runs, quick_spec, reference_frame  # noqa: E402
 
 
 @pytest.fixture(scope="module")
@@ -32,11 +32,11 @@ def reference(prepared):
 
 def test_reference_runs_are_real_closed_loops(reference):
     assert len(reference) == 8
-    assert set(reference["status"]) <= {"converged", "not_converged"}
-    assert (reference["steps"] > 0).all()
-    assert np.isfinite(reference["final_error"]).all()
+    assert set(reference["status"]) <= {"converged", "max_samples"}
+    assert (reference["samples_run"] > 0).all()
+    assert np.isfinite(reference["final_error_true"]).all()
     # different noise seeds give different loops
-    assert reference["final_error"].nunique() == 8
+    assert reference["final_error_true"].nunique() == 8
 
 
 def test_a_run_is_the_same_first_or_after_others(prepared):
@@ -69,8 +69,7 @@ def test_resume_after_a_killed_sweep(prepared, reference, tmp_path):
     args = [
         sys.executable, "-c", code, "sweep", "--model", "closed-form", "--runs", "4",
         "--param", "mismatch.scale=grid(0.9, 1.1)", "--param", "seed=integers(0, 1000)",
-        *[a for k, v in (("scenario", "mismatch+noise"), ("N", 10), ("samples", 15),
-                         ("dt", 0.2)) for a in ("--set", f"{k}={v}")],
+        *[a for k, v in QUICK_BASE.items() for a in ("--set", f"{k}={v}")],
         "--workers", "1", "--out", str(out), "--no-progress",
     ]  # fmt: skip
     proc = subprocess.Popen(

@@ -83,7 +83,7 @@ def test_spec_files_toml_yaml_json_agree(tmp_path):
         ({"rti.warp": "grid(1)"}, {}, "unknown parameters ['rti.warp']"),
         ({"noise_std": "uniform(0, 1)"}, {"scenario": "mismatch"}, "measures the exact state"),
         ({"mismatch.scale": "uniform(0.8, 1)"}, {"scenario": "noise"}, "has no model error"),
-        ({"samples": "grid(10, 0)"}, {}, "run 2 (samples = 0)"),
+        ({"max_samples": "grid(10, 0)"}, {}, "run 2 (max_samples = 0)"),
     ],
 )
 def test_bad_specs_are_refused_before_anything_runs(params, base, message):
@@ -166,7 +166,7 @@ def test_cli_sweep_writes_table_summary_figures_and_reruns_a_worst_case(capsys, 
     code, stdout, _ = run_main(capsys, *cmd[1:], "--json")
     again = last_json(stdout)
     row = table.set_index("run").loc[worst["run"]]
-    assert again["final_error"] == row["final_error"]  # the rerun is the same loop
+    assert again["final_error_true"] == row["final_error_true"]  # the rerun is the same loop
     assert again["mismatch.scale"] == row["mismatch.scale"]
     assert code == (0 if row["converged"] else 1)
     assert (out / f"run-{worst['run']}" / "closed_loop.png").stat().st_size > 10_000
@@ -210,19 +210,40 @@ def test_run_metrics_read_a_closed_loop_result():
     from arm_sqp.sweep.runner import run_metrics
 
     plant = LagrangianArm.exact()
-    res = run_closed_loop(ClosedLoopConfig(N=10, samples=6, dt=0.2), plant)
+    res = run_closed_loop(ClosedLoopConfig(N=10, max_samples=6, h=0.2, sample_time=0.2), plant)
     m = run_metrics(res, plant)
-    assert m["status"] == "not_converged" and m["steps"] == 6
-    assert m["final_error"] == pytest.approx(np.linalg.norm(res.X[-1] - res.x_goal))
+    assert m["status"] == "max_samples" and m["samples_run"] == 6
+    assert m["final_error_true"] == pytest.approx(np.linalg.norm(res.X[-1] - res.x_goal))
+    assert m["final_error_measured"] == pytest.approx(np.linalg.norm(res.Y[-1] - res.x_goal))
     # the start is far from the goal: the first inputs sit on their bounds
     at = np.any(np.isclose(np.abs(res.U), 1000.0), axis=1)
     assert m["saturation_fraction"] == pytest.approx(at.mean()) and at.any()
     vmax = plant.velocity_limit
-    over = max(0.0, float(np.max(np.abs(res.X[:, 2:]) - vmax)))
+    over = max(0.0, float(np.max(np.abs(res.X_path[:, 2:]) - vmax)))
     assert m["max_violation"] == pytest.approx(over)
-    X = res.X.copy()
+    X = res.X_path.copy()
     X[-1] = np.nan
-    assert run_metrics(replace(res, X=X), plant)["status"] == "diverged"
+    assert run_metrics(replace(res, X_path=X), plant)["status"] == "diverged"
+
+
+@pytest.mark.parametrize(("stop_on", "converge"), [("true", "stay"), ("measured", "first")])
+def test_convergence_columns_agree_with_the_loop_on_its_own_error(stop_on, converge):
+    """The post-hoc rule gives the loop's own convergence sample on the error it watched."""
+    from arm_sqp import LagrangianArm
+    from arm_sqp.closed_loop import ClosedLoopConfig, run_closed_loop
+    from arm_sqp.sweep.runner import run_metrics
+
+    plant = LagrangianArm.exact()
+    cfg = ClosedLoopConfig(
+        scenario="noise", N=20, h=0.1, sample_time=0.1, max_samples=120, tol=2e-2,
+        noise_std=1e-3, stop_on=stop_on, converge=converge, stay_time=0.5,
+    )  # fmt: skip
+    res = run_closed_loop(cfg, plant)
+    assert res.converged
+    m = run_metrics(res, plant)
+    assert m[f"converged_{stop_on}"] and m["converged"]
+    assert m[f"convergence_time_{stop_on}_s"] == pytest.approx(res.convergence_time_s)
+    assert m["convergence_time_s"] == pytest.approx(res.convergence_time_s)
 
 
 def test_base_fields_by_name_and_sub_field():
@@ -234,3 +255,11 @@ def test_base_fields_by_name_and_sub_field():
     assert config.Q == 3.0
     with pytest.raises(InputError, match="unknown base parameters"):
         base_config(SweepSpec(base={"Qx": 1.0}))
+
+
+def test_loop_fields_are_config_fields():
+    """A renamed config field must not silently leave the controller key."""
+    from arm_sqp.sweep.runner import LOOP_FIELDS
+    from arm_sqp.sweep.spec import config_fields
+
+    assert set(LOOP_FIELDS) <= set(config_fields())

@@ -220,7 +220,7 @@ def _one_run(prepared, args: argparse.Namespace) -> int:
     cli = _cli()
     row, res, plant = run_alone(prepared.task(args.run))
     written = []
-    if args.plot and res is not None and res.steps > 0:
+    if args.plot and res is not None and res.samples_run > 0:
         written = write_closed_loop_plots(res, plant, args.plot)
     if args.json:
         print(json_line({**row, "files": [str(p) for p in written]}))

@@ -27,7 +27,20 @@ from ..model import ArmModel
 from .mismatch import controller_model
 from .spec import PlannedRun, apply_values
 
-LOOP_FIELDS = ("x0", "samples", "tol", "noise_std", "seed", "plant_substeps", "plant_method")
+LOOP_FIELDS = (
+    "x0",
+    "max_samples",
+    "tol",
+    "stop_on",
+    "converge",
+    "stay_time",
+    "apply",
+    "plant_substeps",
+    "plant_method",
+    "noise_std",
+    "seed",
+    "max_fallbacks",
+)
 """Config fields that do not change the controller (a reused one is re-initialised)."""
 TIMING_COLUMNS = ("rti_median_ms", "rti_p99_ms", "wall_s")
 """Measured times: the only columns that differ between repeated sweeps."""
@@ -35,12 +48,17 @@ METRIC_COLUMNS = (
     "status",
     "converged",
     "convergence_time_s",
-    "final_error",
+    "converged_true",
+    "convergence_time_true_s",
+    "converged_measured",
+    "convergence_time_measured_s",
+    "final_error_true",
     "final_error_measured",
     "max_violation",
     "saturation_fraction",
     "fallbacks",
-    "steps",
+    "deadline_misses",
+    "samples_run",
     *TIMING_COLUMNS[:2],
     "error",
     "wall_s",
@@ -129,20 +147,36 @@ _CACHE = WorkerCache()
 """The cache of this process (each Dask worker process has its own)."""
 
 
+def converged_at(errors: np.ndarray, tol: float, stay: int) -> int | None:
+    """First sample of the first stretch of ``errors < tol`` that lasts ``stay`` more samples
+    (the loop's convergence rule, :attr:`ClosedLoopConfig.stay_samples`), or None."""
+    streak = 0
+    for k, inside in enumerate(np.asarray(errors) < tol):
+        streak = streak + 1 if inside else 0
+        if streak > stay:
+            return k - stay
+    return None
+
+
 def run_metrics(res: ClosedLoopResult, plant: ArmModel) -> dict:
     """The table columns of one finished closed loop (see :data:`METRIC_COLUMNS`).
 
-    ``final_error`` is ``||x - x_goal||`` of the last true state, ``final_error_measured`` of
-    the last measurement; ``max_violation`` the largest excess of the true states over the
-    plant's joint limits and of the inputs over their bounds (0 when inside); the saturation
-    fraction is the share of samples with an input component within 1e-6 of its range of a
-    bound; RTI times are preparation + feedback per sample [ms].
+    ``status`` is the loop's (``converged``, ``max_samples``, ``initial_solve_failed``,
+    ``controller_failed``), or ``diverged`` when a plant state is not finite; ``converged`` and
+    ``convergence_time_s`` follow the config's ``stop_on``; ``*_true`` and ``*_measured`` apply
+    the same rule (``tol``, ``converge``, ``stay_time``) to the true and the measured error of
+    the samples the loop ran.  ``max_violation`` is the largest excess of the true states
+    (every controller interval) over the plant's joint limits and of the inputs over their
+    bounds (0 when inside); the saturation fraction is the share of applied inputs with a
+    component within 1e-6 of its range of a bound; RTI times are preparation + feedback per
+    sample [ms].
     """
-    X, U = res.X, res.U
+    cfg = res.config
+    X = res.X_path
     finite = bool(np.all(np.isfinite(X)))
-    goal = res.x_goal
     x_lo = np.concatenate([plant.position_lower, -np.asarray(plant.velocity_limit)])
     x_hi = np.concatenate([plant.position_upper, np.asarray(plant.velocity_limit)])
+    U = res.U
     with np.errstate(invalid="ignore"):
         viol = max(
             float(np.max(X - x_hi, initial=0.0)),
@@ -153,24 +187,39 @@ def run_metrics(res: ClosedLoopResult, plant: ArmModel) -> dict:
         at_bound = (np.abs(U - res.u_upper) <= 1e-6 * span) | (
             np.abs(U - res.u_lower) <= 1e-6 * span
         )
-    rti = (res.prepare_s + res.feedback_s) * 1e3
-    status = "converged" if res.converged else ("not_converged" if finite else "diverged")
+    stay = cfg.stay_samples
+    at = {
+        "true": converged_at(res.errors, cfg.tol, stay),
+        "measured": converged_at(res.measured_errors, cfg.tol, stay),
+    }
+    rti = res.step_s * 1e3
     return {
-        "status": status,
+        "status": res.status if finite else "diverged",
         "converged": bool(res.converged),
-        "convergence_time_s": res.steps * res.config.dt if res.converged else np.nan,
-        "final_error": float(np.linalg.norm(X[-1] - goal)),
-        "final_error_measured": float(np.linalg.norm(res.Y[-1] - goal))
-        if res.steps
-        else float(np.linalg.norm(X[-1] - goal)),
+        "convergence_time_s": _or_nan(res.convergence_time_s),
+        "converged_true": at["true"] is not None,
+        "convergence_time_true_s": _time(at["true"], cfg.sample_time),
+        "converged_measured": at["measured"] is not None,
+        "convergence_time_measured_s": _time(at["measured"], cfg.sample_time),
+        "final_error_true": res.final_error,
+        "final_error_measured": res.final_measured_error,
         "max_violation": viol,
-        "saturation_fraction": float(np.mean(np.any(at_bound, axis=1))) if res.steps else 0.0,
-        "fallbacks": int(sum(1 for f in res.fallback if f)),
-        "steps": int(res.steps),
+        "saturation_fraction": float(np.mean(np.any(at_bound, axis=1))) if U.size else 0.0,
+        "fallbacks": res.fallback_samples,
+        "deadline_misses": res.deadline_misses,
+        "samples_run": res.samples_run,
         "rti_median_ms": float(np.median(rti)) if rti.size else np.nan,
         "rti_p99_ms": float(np.percentile(rti, 99)) if rti.size else np.nan,
         "error": "",
     }
+
+
+def _or_nan(value: float | None) -> float:
+    return np.nan if value is None else float(value)
+
+
+def _time(sample: int | None, sample_time: float) -> float:
+    return np.nan if sample is None else float(sample * sample_time)
 
 
 def failed_metrics(exc: BaseException) -> dict:
@@ -180,8 +229,11 @@ def failed_metrics(exc: BaseException) -> dict:
     row.update(
         status="error",
         converged=False,
+        converged_true=False,
+        converged_measured=False,
         fallbacks=0,
-        steps=0,
+        deadline_misses=0,
+        samples_run=0,
         error=f"{type(exc).__name__}: {text[0] if text else ''}",
     )
     return row

@@ -246,6 +246,19 @@ def controller_ocp(config: ClosedLoopConfig, model: ArmModel, **overrides) -> OC
     return terminal_penalty_ocp(model, **opts)
 
 
+def build_controller(
+    config: ClosedLoopConfig,
+    plant_model: ArmModel,
+    controller_model: ArmModel | None = None,
+    ocp_overrides: dict | None = None,
+) -> RTIController:
+    """The RTI controller of ``config``: on ``controller_model``, by default the scenario's
+    model of ``plant_model`` (:func:`scenario_models`)."""
+    ctrl_model = controller_model or scenario_models(config, plant_model)
+    ocp = controller_ocp(config, ctrl_model, **(ocp_overrides or {}))
+    return RTIController(ocp, config.rti, sample_time=config.sample_time)
+
+
 INITIAL_SOLVE_USABLE = ("converged", "max_iter")
 """Initial-solve statuses whose plan the loop starts from (``max_iter``: close to converged,
 still a dynamically consistent warm start); any other status stops the loop at once."""
@@ -257,12 +270,17 @@ def run_closed_loop(
     controller_model: ArmModel | None = None,
     ocp_overrides: dict | None = None,
     on_sample: Callable[[int, FeedbackResult, np.ndarray], None] | None = None,
+    controller: RTIController | None = None,
 ) -> ClosedLoopResult:
     """Run the closed loop of ``config`` against a plant simulated with ``plant_model``.
 
     Per sample ``k`` (time ``k * sample_time``): measure, record the true and the measured
     error, check the stopping rule, run the RTI feedback, apply its inputs to the plant for one
     sample, shift the plan by ``m`` intervals and prepare the next QP.
+
+    ``controller`` is an already built controller for ``config`` (:func:`build_controller`,
+    reset by the caller), used instead of building one: the loop starts at ``config.x0`` and
+    initialises it from there.
 
     Returns
     -------
@@ -277,18 +295,21 @@ def run_closed_loop(
     """
     cfg = config
     m = cfg.m
-    ctrl_model = controller_model or scenario_models(cfg, plant_model)
-    ocp = controller_ocp(cfg, ctrl_model, **(ocp_overrides or {}))
+    if controller is None:
+        ctrl = build_controller(cfg, plant_model, controller_model, ocp_overrides)
+        x_start = ctrl.ocp.x0
+    else:
+        ctrl, x_start = controller, np.asarray(cfg.x0, dtype=float)
+    ocp = ctrl.ocp
     plant = Plant(
         plant_model,
-        ocp.x0,
+        x_start,
         dt=cfg.h,
         substeps=cfg.plant_substeps,
         method=cfg.plant_method,
         noise_std=cfg.noise_std if cfg.has_noise else 0.0,
         seed=cfg.seed,
     )
-    ctrl = RTIController(ocp, cfg.rti, sample_time=cfg.sample_time)
     nx, nu, K = ocp.model.nx, ocp.model.nu, cfg.max_samples
     X = np.empty((K + 1, nx))
     Y = np.empty((K + 1, nx))

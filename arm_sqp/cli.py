@@ -33,7 +33,7 @@ from collections.abc import Callable, Sequence
 import numpy as np
 
 from . import __version__
-from .commands import closed_loop, compare, demo, reproduce, solve
+from .commands import closed_loop, compare, demo, reproduce, solve, sweep
 from .errors import ArmSQPError, InputError
 
 PROG = "arm-sqp"
@@ -367,6 +367,7 @@ COMMANDS: list[Callable] = [
     closed_loop.add_parser,
     demo.add_parser,
     reproduce.add_parser,
+    sweep.add_parser,
 ]
 """Sub-parser builders, one per command, in the order ``--help`` lists them."""
 

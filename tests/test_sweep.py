@@ -100,9 +100,14 @@ def test_resume_after_a_killed_sweep(prepared, reference, tmp_path):
 def test_a_killed_worker_loses_no_run(prepared, reference, tmp_path):
     from distributed import Client, LocalCluster
 
+    sched = tmp_path / "scheduler.json"  # an existing cluster, found by its scheduler file
     with (
         LocalCluster(
-            n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0"
+            n_workers=2,
+            threads_per_worker=1,
+            processes=True,
+            dashboard_address=":0",
+            scheduler_kwargs={"scheduler_file": str(sched)},
         ) as cluster,
         Client(cluster) as client,
     ):
@@ -118,7 +123,7 @@ def test_a_killed_worker_loses_no_run(prepared, reference, tmp_path):
         out = run_sweep(
             prepared,
             tmp_path / "kill",
-            scheduler=cluster.scheduler_address,
+            scheduler_file=str(sched),
             progress=None,
             on_row=kill_once,
         )
@@ -140,3 +145,16 @@ def test_a_failing_run_is_a_row(tmp_path):
     assert bad["status"] == "error"
     assert "outside the state bounds" in bad["error"]
     assert out.table.set_index("run").loc[0, "status"] != "error"
+
+
+def test_an_unreachable_scheduler_is_one_line_and_writes_nothing(capsys, tmp_path):
+    from cli_helpers import run_main
+
+    out = tmp_path / "nowhere"
+    code, _, err = run_main(
+        capsys, "sweep", "--model", "closed-form", "--scheduler", "tcp://127.0.0.1:9",
+        "--out", str(out), "--no-progress",
+    )  # fmt: skip
+    assert code == 2 and err.count("\n") == 1
+    assert "cannot reach the Dask scheduler tcp://127.0.0.1:9" in err
+    assert not out.exists()

@@ -33,7 +33,7 @@ from .mismatch import mismatch_names
 from .progress import ProgressBar
 from .runner import METRIC_COLUMNS, ArmSpec, RunTask, execute_on_worker, failed_metrics
 from .spec import PlannedRun, SweepSpec, base_config, check_names, plan_runs
-from .table import METRIC_TYPES, ResultTable, value_type
+from .table import METRIC_TYPES, ResultTable, refuse_existing, value_type
 
 EXTRA = "pip install 'arm-sqp[sweep]'"
 
@@ -99,7 +99,7 @@ def dask_client(
     if scheduler or scheduler_file:
         where = scheduler or scheduler_file
         try:
-            client = Client(address=scheduler, scheduler_file=scheduler_file, timeout="10s")
+            client = Client(address=scheduler, scheduler_file=scheduler_file, timeout="5s")
         except (OSError, TimeoutError, ValueError) as exc:
             raise InputError(f"cannot reach the Dask scheduler {where}: {exc}") from None
         try:
@@ -166,45 +166,62 @@ def run_sweep(
     retries : resubmissions of a run whose worker was lost beyond the scheduler's own retries.
     """
     require_sweep_extra()
-    from distributed import as_completed
-
-    table = ResultTable(directory, prepared.types, prepared.meta(), resume)
-    todo = [r for r in prepared.plan if r.run not in table.done]
-    bar = ProgressBar(len(prepared.plan), len(table.done), progress)
+    table = None
+    if resume:
+        table = ResultTable(directory, prepared.types, prepared.meta(), resume=True)
+        todo = [r for r in prepared.plan if r.run not in table.done]
+    else:
+        refuse_existing(directory)  # before a cluster is started
+        todo = list(prepared.plan)
+    bar = ProgressBar(len(prepared.plan), len(prepared.plan) - len(todo), progress)
     fp = prepared.spec.fingerprint()
     dashboard = None
     try:
-        if todo:
-            with dask_client(workers, scheduler, scheduler_file) as client:
+        with contextlib.ExitStack() as stack:
+            client = (
+                stack.enter_context(dask_client(workers, scheduler, scheduler_file))
+                if todo
+                else None
+            )
+            if table is None:  # the client is up: now the files are created
+                table = ResultTable(directory, prepared.types, prepared.meta(), resume=False)
+            if client is not None:
                 dashboard = dashboard_address(client)
                 if on_start is not None:
                     on_start(dashboard)
-                attempts = {r.run: 0 for r in todo}
-
-                def submit(run: PlannedRun):
-                    key = f"arm-sqp-run-{fp}-{run.run}-{attempts[run.run]}"
-                    fut = client.submit(execute_on_worker, prepared.task(run.run), key=key)
-                    owner[fut.key] = run
-                    return fut
-
-                owner: dict[str, PlannedRun] = {}
-                pending = as_completed([submit(r) for r in todo])
-                for fut in pending:
-                    run = owner.pop(fut.key)
-                    try:
-                        row = fut.result()
-                    except Exception as exc:  # the worker was lost (KilledWorker, ...)
-                        attempts[run.run] += 1
-                        if attempts[run.run] <= retries:
-                            pending.add(submit(run))
-                            continue
-                        row = {"run": run.run, **run.values, **failed_metrics(exc), "wall_s": 0.0}
-                    fut.release()
-                    table.add(row)
-                    bar.update(bool(row["converged"]))
-                    if on_row is not None:
-                        on_row(row)
+                _collect(client, prepared, todo, table, bar, fp, retries, on_row)
     finally:
         bar.close()
-        frame = table.close()
+        frame = table.close() if table is not None else None
     return SweepOutcome(frame, Path(directory), prepared, len(todo), dashboard)
+
+
+def _collect(client, prepared, todo, table, bar, fp: str, retries: int, on_row) -> None:
+    """Submit ``todo``, record rows as they finish, resubmit runs whose worker was lost."""
+    from distributed import as_completed
+
+    attempts = {r.run: 0 for r in todo}
+    owner: dict[str, PlannedRun] = {}
+
+    def submit(run: PlannedRun):
+        key = f"arm-sqp-run-{fp}-{run.run}-{attempts[run.run]}"
+        fut = client.submit(execute_on_worker, prepared.task(run.run), key=key)
+        owner[fut.key] = run
+        return fut
+
+    pending = as_completed([submit(r) for r in todo])
+    for fut in pending:
+        run = owner.pop(fut.key)
+        try:
+            row = fut.result()
+        except Exception as exc:  # the worker was lost (KilledWorker, ...)
+            attempts[run.run] += 1
+            if attempts[run.run] <= retries:
+                pending.add(submit(run))
+                continue
+            row = {"run": run.run, **run.values, **failed_metrics(exc), "wall_s": 0.0}
+        fut.release()
+        table.add(row)
+        bar.update(bool(row["converged"]))
+        if on_row is not None:
+            on_row(row)

@@ -24,12 +24,12 @@ def convergence_histogram(df) -> Figure:
     fig = Figure(figsize=(6.4, 4.0))
     ax = fig.add_subplot()
     t = df.loc[df["converged"], "convergence_time_s"].to_numpy(float)
-    values, counts = np.unique(t, return_counts=True)
-    if 0 < values.size <= 40:  # times are whole samples: one bar per sample time
+    values = np.unique(t)
+    if values.size:  # times are whole samples: bins of whole samples, at most ~30 of them
         step = float(np.min(np.diff(values))) if values.size > 1 else 0.1
-        ax.bar(values, counts, width=0.8 * step, color="tab:blue")
-    elif values.size:
-        ax.hist(t, bins=30, color="tab:blue", edgecolor="white")
+        width = step * max(1, int(np.ceil((values[-1] - values[0]) / step / 30)))
+        edges = np.arange(values[0] - width / 2, values[-1] + width, width)
+        ax.hist(t, bins=edges, color="tab:blue", edgecolor="white")
     ax.yaxis.set_major_locator(MaxNLocator(integer=True))
     failed = int((~df["converged"]).sum())
     ax.set_xlabel("time to converge [s]")

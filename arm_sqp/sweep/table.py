@@ -76,6 +76,15 @@ def _parse(text: str, kind: str):
     return text
 
 
+def refuse_existing(directory: str | Path) -> None:
+    """A new sweep must not write over an earlier one (``--resume`` continues it)."""
+    d = Path(directory)
+    if (d / CSV_NAME).exists() or (d / META_NAME).exists():
+        raise InputError(
+            f"{d} already holds a sweep: add --resume to continue it, or choose another --out"
+        )
+
+
 class ResultTable:
     """Finished rows of one sweep, kept on disk as they arrive.
 
@@ -99,11 +108,7 @@ class ResultTable:
         if resume:
             self._resume(meta)
         else:
-            if self.csv_path.exists() or self.meta_path.exists():
-                raise InputError(
-                    f"{self.dir} already holds a sweep: add --resume to continue it, or choose "
-                    "another --out"
-                )
+            refuse_existing(self.dir)
             self.dir.mkdir(parents=True, exist_ok=True)
             self.meta_path.write_text(json.dumps(meta, indent=1))
             with self.csv_path.open("w", newline="") as f:

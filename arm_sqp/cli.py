@@ -12,23 +12,28 @@ Adding a command means writing the pair and appending ``_add_<cmd>_parser`` to
 :func:`add_vector_argument` so that values starting with ``-`` are not taken for options.
 
 Errors: every :class:`arm_sqp.errors.ArmSQPError`, usage error and bad value becomes one line
-``arm-sqp: error: <message>`` on stderr and exit code 2; Ctrl-C exits with 130.
+``arm-sqp: error: <message>`` on stderr and exit code 2; Ctrl-C exits with 130, SIGTERM and
+SIGHUP with 128 + the signal number, after the ``finally`` blocks and context managers have
+run (so a live Meshcat server is ended; it also ends by itself if this process is killed).
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import re
+import signal
 import sys
+import threading
 import warnings
 from collections.abc import Callable, Sequence
 
 import numpy as np
 
 from . import __version__
-from .commands import closed_loop, compare, demo, reproduce, solve
+from .commands import closed_loop, compare, demo, reproduce, solve, sweep
 from .errors import ArmSQPError, InputError
 
 PROG = "arm-sqp"
@@ -38,6 +43,34 @@ EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
 # -- errors and the parser --------------------------------------------------------------------
 class UsageError(Exception):
     """A command-line usage error (unknown option, bad value, ...)."""
+
+
+class Terminated(BaseException):
+    """SIGTERM or SIGHUP arrived (a BaseException, like KeyboardInterrupt, so that no
+    ``except Exception`` swallows it on the way out)."""
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(signum)
+        self.signum = signum
+
+
+def _raise_terminated(signum, _frame) -> None:
+    raise Terminated(signum)
+
+
+@contextlib.contextmanager
+def _terminating_signals():
+    """SIGTERM and SIGHUP raise :class:`Terminated` while the command runs (main thread)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    names = [n for n in ("SIGTERM", "SIGHUP") if hasattr(signal, n)]
+    old = {n: signal.signal(getattr(signal, n), _raise_terminated) for n in names}
+    try:
+        yield
+    finally:
+        for n, handler in old.items():
+            signal.signal(getattr(signal, n), handler)
 
 
 class _Parser(argparse.ArgumentParser):
@@ -52,6 +85,8 @@ _TOKEN = re.compile(
     r"\s*(?:(\d+\.?\d*(?:[eE][+-]?\d+)?|\.\d+(?:[eE][+-]?\d+)?)|([A-Za-z_]\w*)|(.))"
 )
 _NAMES = {"pi": math.pi}
+MAX_NESTING = 100
+"""Deepest nesting of parentheses and unary signs :func:`parse_number` accepts."""
 
 
 def parse_number(text: str) -> float:
@@ -106,7 +141,21 @@ def parse_number(text: str) -> float:
             value = value * rhs if op == "*" else value / rhs
         return value
 
+    depth = 0
+
     def factor() -> float:
+        nonlocal depth
+        depth += 1
+        if depth > MAX_NESTING:
+            raise InputError(
+                f"{text[:40]!r}... nests parentheses or signs deeper than {MAX_NESTING} levels"
+            )
+        try:
+            return _factor()
+        finally:
+            depth -= 1
+
+    def _factor() -> float:
         token = take()
         if token[0] == "num":
             return float(token[1])
@@ -318,6 +367,7 @@ COMMANDS: list[Callable] = [
     closed_loop.add_parser,
     demo.add_parser,
     reproduce.add_parser,
+    sweep.add_parser,
 ]
 """Sub-parser builders, one per command, in the order ``--help`` lists them."""
 
@@ -355,11 +405,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     URDF's ``effort="0"`` read as "no bound") are printed as one line each."""
     with warnings.catch_warnings():
         warnings.showwarning = _one_line_warning
+        return _with_signals(list(sys.argv[1:] if argv is None else argv))
+
+
+def _with_signals(argv: list[str]) -> int:
+    with _terminating_signals():
         return _main(argv)
 
 
-def _main(argv: Sequence[str] | None) -> int:
-    argv = list(sys.argv[1:] if argv is None else argv)
+def _main(argv: list[str]) -> int:
     try:
         parser = build_parser()
         try:
@@ -373,6 +427,9 @@ def _main(argv: Sequence[str] | None) -> int:
     except KeyboardInterrupt:
         print(f"{PROG}: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
+    except Terminated as exc:
+        print(f"{PROG}: terminated by {signal.Signals(exc.signum).name}", file=sys.stderr)
+        return 128 + exc.signum
     except (ArmSQPError, UsageError, OSError) as exc:
         message = " ".join(str(exc).split()) or type(exc).__name__
         print(f"{PROG}: error: {message}", file=sys.stderr)

@@ -31,6 +31,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from .errors import InputError, ProblemError
+from .model import as_float_array
 from .ocp import OCP
 from .sqp import SQPOptions, SQPResult, SQPSolver
 
@@ -166,6 +167,10 @@ class RTIController:
     def __init__(
         self, ocp: OCP, options: RTIOptions | None = None, sample_time: float | None = None
     ) -> None:
+        if not isinstance(ocp, OCP):
+            raise InputError(f"RTIController needs an OCP, got {ocp!r:.80}")
+        if options is not None and not isinstance(options, RTIOptions):
+            raise InputError(f"options must be RTIOptions or None, got {options!r:.80}")
         if ocp.free_time:
             raise InputError("the RTI controller needs a fixed-time OCP (free_time=False)")
         self.ocp = ocp
@@ -194,6 +199,18 @@ class RTIController:
             ),
         )
         self.ms = self.solver.ms
+        self._clear()
+
+    # -- set-up -----------------------------------------------------------------------------
+    def reset(self) -> None:
+        """Back to the state right after construction, so that a controller reused for another
+        run behaves as a new one (the sweep engine reuses controllers per worker)."""
+        self.solver.reset()
+        self.ms.set_initial_state(self.ocp.x0)
+        self._clear()
+
+    def _clear(self) -> None:
+        """Plan and multipliers from the default guess; no prepared QP, no initial solve."""
         self.subproblem = self.solver.subproblem
         ms = self.ms
         self.z = ms.initial_guess()
@@ -203,7 +220,6 @@ class RTIController:
         self.prepare_s = 0.0
         self.initial_result: SQPResult | None = None
 
-    # -- set-up -----------------------------------------------------------------------------
     def initialize(self, x0: np.ndarray) -> SQPResult:
         """Solve the OCP from ``x0`` to convergence and use it as the first plan.
 
@@ -215,7 +231,7 @@ class RTIController:
         pinned by ``x_0 = x``), so the caller's OCP is then solved with ``x_0 = x0``, as every
         feedback does.
         """
-        x0 = np.asarray(x0, dtype=float)
+        x0 = as_float_array(x0, "x0")
         if x0.shape != (self.ms.nx,) or not np.all(np.isfinite(x0)):
             raise InputError(f"x0 must be a finite vector of length {self.ms.nx}, got {x0}")
         try:
@@ -259,9 +275,14 @@ class RTIController:
 
     def feedback(self, x_measured) -> FeedbackResult:
         """Embed the measured state, solve the prepared QP, return the input to apply."""
+        if self.initial_result is None:
+            raise InputError(
+                "RTIController.feedback before initialize: call initialize(x0) once with the "
+                "first measurement (it solves the first plan and prepares the QP)"
+            )
         t0 = time.perf_counter()
         ms = self.ms
-        x = np.asarray(x_measured, dtype=float)
+        x = as_float_array(x_measured, "measured state")
         if x.shape != (ms.nx,):
             raise InputError(f"measured state must have shape ({ms.nx},), got {x.shape}")
         if not np.isfinite(x).all():

@@ -16,12 +16,22 @@ import time
 from pathlib import Path
 from typing import TYPE_CHECKING, TextIO
 
+import numpy as np
+
 from ..closed_loop import APPLY_MODES, CONVERGE_RULES, SCENARIOS, STOP_ON
 from ..errors import InputError
-from .closed_loop_text import closed_loop_summary, status_text, text_report
+from .closed_loop_text import (
+    SCENARIO_TEXT,
+    closed_loop_summary,
+    describe_controller,
+    status_text,
+    text_report,
+)
 from .solve import (
     _state,
     add_model_option,
+    add_save_option,
+    check_save,
     integer,
     json_line,
     load_model,
@@ -78,8 +88,10 @@ def write_closed_loop_plots(
     model: ArmModel,
     directory: str | Path,
     names: tuple[str, ...] = PLOT_FILES,
+    artifacts=None,
 ) -> list[Path]:
-    """The four figures of :data:`PLOT_FILES` for one run, written into ``directory``."""
+    """The four figures of :data:`PLOT_FILES` for one run, written into ``directory`` (each
+    on its own through ``artifacts`` when given)."""
     from .. import plots
     from .. import plots_closed_loop as cl
 
@@ -91,7 +103,10 @@ def write_closed_loop_plots(
         cl.plot_approach(runs, model),
         cl.plot_convergence(runs, f"Closed-loop NMPC (RTI), {res.config.scenario}"),
     )
-    return [plots.save(fig, directory / n) for fig, n in zip(figures, names, strict=True)]
+    pairs = zip(figures, names, strict=True)
+    if artifacts is None:
+        return [plots.save(fig, directory / n) for fig, n in pairs]
+    return [p for fig, n in pairs for p in artifacts.figure("--plot", fig, directory / n)]
 
 
 def closed_loop_html(res: ClosedLoopResult, model: ArmModel, path: str | Path) -> Path:
@@ -100,11 +115,31 @@ def closed_loop_html(res: ClosedLoopResult, model: ArmModel, path: str | Path) -
 
     arm = display_arm(model)
     traj = res.trajectory()
-    return viewer.write_html(arm, traj.times, traj.X[:, : arm.nq], path, ee_path=arm.ee_frame)
+    cfg = res.config
+    title = f"{model.name}: closed-loop NMPC, scenario {cfg.scenario}"
+    caption = (
+        f"{SCENARIO_TEXT[cfg.scenario]}; {describe_controller(cfg, model)}; "
+        f"{status_text(res)}. Green: end-effector path; magenta: end-effector goal."
+    )
+    return viewer.write_html(
+        arm,
+        traj.times,
+        traj.X[:, : arm.nq],
+        path,
+        ee_path=arm.ee_frame,
+        title=title,
+        caption=caption,
+        goal=np.asarray(res.x_goal)[: arm.nq],
+    )
 
 
 def show_meshcat(
-    res: ClosedLoopResult, model: ArmModel, *, wait: bool | None = None, out: TextIO | None = None
+    res: ClosedLoopResult,
+    model: ArmModel,
+    *,
+    wait: bool | None = None,
+    out: TextIO | None = None,
+    host: str = "127.0.0.1",
 ) -> str:
     """Play the closed loop in a live Meshcat viewer; returns its URL.
 
@@ -118,6 +153,8 @@ def show_meshcat(
         ended, so that a script or CI job never hangs.
     out : file, optional
         Where the URL and prompts are printed (default stdout).
+    host : str
+        Address the viewer's web page listens on (default 127.0.0.1: this machine only).
     """
     from .. import viewer
 
@@ -127,7 +164,7 @@ def show_meshcat(
     arm = display_arm(model)
     traj = res.trajectory()
     Q = traj.X[:, : arm.nq]
-    with viewer.ArmViewer(arm) as live:
+    with viewer.ArmViewer(arm, host=host) as live:
         url = live.url
         print(f"meshcat viewer at {url}", file=out, flush=True)
         live.show_path(viewer.frame_positions(arm, Q, arm.ee_frame))
@@ -245,18 +282,100 @@ def add_parser(subparsers) -> None:
         "--json", action="store_true", help="last line of stdout: one JSON object with the result"
     )
     out.add_argument(
+        "--verbose",
+        action="store_true",
+        help="print one line per sample: time, true error, RTI time, QP iterations, fallback "
+        "(on stderr with --json)",
+    )
+    out.add_argument(
         "--plot", metavar="DIR", help=f"write {' and '.join(PLOT_FILES)} into DIR (created)"
     )
     out.add_argument(
         "--html", metavar="FILE", help="write an offline Meshcat page of the closed-loop motion"
     )
+    add_save_option(out, "the true and measured states, inputs and per-sample timings")
     out.add_argument(
         "--meshcat",
         action="store_true",
         help="play the motion in a live Meshcat viewer (prints its URL; waits for Enter when "
         "stdin is a terminal, otherwise closes once the animation has played)",
     )
+    out.add_argument(
+        "--host",
+        metavar="ADDR",
+        help="address the --meshcat page listens on (default 127.0.0.1, this machine only); "
+        "0.0.0.0 or a LAN address lets other machines see it (a warning is printed)",
+    )
     p.set_defaults(func=run)
+
+
+def _run_with_progress(
+    config: ClosedLoopConfig, model: ArmModel, verbose: bool, log: TextIO
+) -> ClosedLoopResult:
+    """:func:`~arm_sqp.closed_loop.run_closed_loop` with ``--verbose`` lines on ``log`` and,
+    on a terminal, a progress line."""
+    from ..closed_loop import run_closed_loop
+    from .progress import Progress
+
+    progress = Progress()
+    goal = np.asarray(config.x_goal, float)
+    t0 = time.perf_counter()
+    if verbose:
+        print(
+            "initial solve (SQP to convergence from the first measurement), then one line per "
+            "sample:",
+            file=log,
+            flush=True,
+        )
+    progress.update("closed-loop: initial solve ...")
+
+    def on_sample(k: int, fb, x) -> None:
+        err = float(np.linalg.norm(x - goal))
+        t = (k + 1) * config.sample_time
+        if verbose:
+            flag = f"  fallback: {fb.fallback}" if fb.fallback else ""
+            print(
+                f"sample {k + 1:4d}  t = {t:6.2f} s  ||x - x_goal|| = {err:.3e}  feedback "
+                f"{1e3 * fb.feedback_s:6.2f} ms  QP iterations {fb.qp_iterations}{flag}",
+                file=log,
+                flush=True,
+            )
+        progress.update(
+            f"closed-loop: sample {k + 1}/{config.max_samples}, t = {t:.1f} s, "
+            f"||x - x_goal|| = {err:.2e}, {time.perf_counter() - t0:.0f} s"
+        )
+
+    try:
+        return run_closed_loop(config, model, on_sample=on_sample)
+    finally:
+        progress.done()
+
+
+def check_host(host: str | None, meshcat: bool) -> str:
+    """``--host`` as an IP address (default loopback); warns when it opens the page."""
+    import ipaddress
+
+    from ..viewer_server import LOOPBACK
+
+    if host is None:
+        return LOOPBACK
+    if not meshcat:
+        raise InputError("--host is the address of the live viewer: give it with --meshcat")
+    try:
+        address = ipaddress.ip_address(host.strip("[]"))
+    except ValueError:
+        raise InputError(
+            f"--host {host!r} is not an IP address (e.g. 127.0.0.1, 0.0.0.0, 192.168.1.5)"
+        ) from None
+    if not address.is_loopback:
+        print(
+            f"arm-sqp: warning: the Meshcat page will listen on {address} "
+            f"({'every interface' if address.is_unspecified else 'a network address'}): other "
+            "machines that reach this one can open it; the scene control port stays on "
+            "127.0.0.1",
+            file=sys.stderr,
+        )
+    return str(address)
 
 
 def _positive_int(value: int | None, option: str, default: int) -> int:
@@ -303,17 +422,21 @@ def build_config(args: argparse.Namespace, model: ArmModel, report_arm: bool) ->
         if not args.stay_time >= 0:
             raise InputError(f"--stay-time must be >= 0 [s], got {args.stay_time:g}")
         kw["stay_time"] = args.stay_time
-    if args.noise_std is not None:
-        if args.noise_std < 0:
-            raise InputError(f"--noise-std must be >= 0, got {args.noise_std:g}")
+    # the noise options are refused alike where there is no noise (nothing is silently ignored)
+    for option, key, value, what in (
+        ("--noise-std", "noise_std", args.noise_std, "sets"),
+        ("--seed", "seed", args.seed, "seeds"),
+    ):
+        if value is None:
+            continue
+        if value < 0:
+            raise InputError(f"{option} must be >= 0, got {value:g}")
         if "noise" not in args.scenario:
             raise InputError(
-                f"--noise-std is used by the noise scenarios only (noise, mismatch+noise); "
-                f"scenario {args.scenario} measures the exact state"
+                f"{option} {what} the measurement noise of the noise scenarios only (noise, "
+                f"mismatch+noise); scenario {args.scenario} measures the exact state"
             )
-        kw["noise_std"] = args.noise_std
-    if args.seed is not None:
-        kw["seed"] = args.seed
+        kw[key] = value
     x0, xg = _state(args, model, report_arm)
     kw.update(x0=tuple(float(v) for v in x0), x_goal=tuple(float(v) for v in xg))
     kw.update(apply=args.apply, stop_on=args.stop_on, converge=args.converge)
@@ -325,12 +448,18 @@ def build_config(args: argparse.Namespace, model: ArmModel, report_arm: bool) ->
 
 def run(args: argparse.Namespace) -> int:
     """Run ``arm-sqp closed-loop``; 0 if the loop converged, 1 if not (reason on stderr)."""
-    from ..closed_loop import run_closed_loop
+    from .. import trajectories
+    from .outputs import Artifacts, check_dir, check_file, same_targets
 
     cli = _cli()
+    host = check_host(args.host, args.meshcat)
+    plot_dir = check_dir(args.plot, "--plot")
+    html_path = check_file(args.html, "--html")
+    save_path = check_save(args.save)
+    same_targets(**{"--html": html_path, "--save": save_path})
     model, report_arm = load_model(args)
     config = build_config(args, model, report_arm)
-    res = run_closed_loop(config, model)
+    res = _run_with_progress(config, model, args.verbose, sys.stderr if args.json else sys.stdout)
     summary = closed_loop_summary(res, model)
     drawable = res.samples_run > 0
     if not drawable and (args.plot or args.html or args.meshcat):
@@ -343,20 +472,27 @@ def run(args: argparse.Namespace) -> int:
             f"arm-sqp: closed-loop: {why}, so the loop ran no sample: no figure, page or animation",
             file=sys.stderr,
         )
-    written = write_closed_loop_plots(res, model, args.plot) if args.plot and drawable else []
-    if args.html and drawable:
-        written.append(closed_loop_html(res, model, args.html))
-    summary["files"] = [str(p) for p in written]
+    artifacts = Artifacts()
+    if plot_dir is not None and drawable:
+        write_closed_loop_plots(res, model, plot_dir, artifacts=artifacts)
+    if html_path is not None and drawable:
+        artifacts.write("--html", html_path.name, closed_loop_html, res, model, html_path)
+    if save_path is not None:
+        traj = trajectories.from_closed_loop(res, model)
+        artifacts.write("--save", save_path.name, trajectories.save, traj, save_path)
+    summary["files"] = [str(p) for p in artifacts.written]
+    summary["write_errors"] = artifacts.failed
     if not args.json:
         print(text_report(res, model, summary))
-        for path in written:
+        for path in artifacts.written:
             print(f"wrote {path}")
     if args.meshcat and drawable:
         summary["meshcat_url"] = show_meshcat(
-            res, model, out=sys.stderr if args.json else sys.stdout
+            res, model, out=sys.stderr if args.json else sys.stdout, host=host
         )
     if args.json:
         print(json_line(summary))
+    delivered = artifacts.report()
     if not res.converged:
         print(
             f"arm-sqp: closed-loop did not converge: {status_text(res)}; true error "
@@ -364,4 +500,4 @@ def run(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
         return cli.EXIT_FAILED
-    return cli.EXIT_OK
+    return cli.EXIT_OK if delivered else cli.EXIT_FAILED

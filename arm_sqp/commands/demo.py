@@ -59,15 +59,16 @@ from .closed_loop_text import (
     status_text,
 )
 from .compare import comparisons
+from .outputs import Artifacts, check_dir
 from .solve import (
     REPORT_EQUATION,
     RESULT_HEADER,
     add_model_option,
-    describe_ocp,
     format_table,
     json_line,
     model_description,
     ocp_summary,
+    plot_title,
     result_row,
     write_plots,
 )
@@ -143,9 +144,12 @@ def _preferred(spec) -> bool:
 
 
 def _open_loop(
-    model: ArmModel, qp_solver: str, out: Path, say: Callable[[str], None]
+    model: ArmModel, qp_solver: str, out: Path, say: Callable[[str], None], artifacts: Artifacts
 ) -> tuple[list, list, list[str], list[Path]]:
-    """The comparisons and one solve figure set per OCP; ``(rows, summaries, failed, files)``."""
+    """The comparisons and one solve figure set per OCP; ``(rows, summaries, failed, files)``.
+
+    Each file is written through ``artifacts`` (a failure is recorded, the rest still written).
+    """
     from .. import plots
     from ..ocp import make_ocp
     from ..sqp import SQPOptions, SQPSolver
@@ -172,21 +176,23 @@ def _open_loop(
                 failed.append(f"open-loop {label}: {res.status}")
             if spec.ocp not in shown or (_preferred(spec) and not shown[spec.ocp][2]):
                 shown[spec.ocp] = (ocp, res, _preferred(spec))
-        fig = plots.plot_comparison(results, model, comparison.title, goal=ocp.x_goal)
-        written.append(plots.save(fig, out / comparison.filename))
+        fig = plots.plot_comparison(
+            results, model, comparison.title, goal=ocp.x_goal, u_bounds=(ocp.u_lower, ocp.u_upper)
+        )
+        written.extend(artifacts.figure("--out", fig, out / comparison.filename))
     for name, (ocp, res, _) in shown.items():
-        title = f"OCP {REPORT_EQUATION[name]} {name}: {describe_ocp(ocp)}"
-        if not res.converged:
-            title += f"  [{res.status}]"
-        written.extend(write_plots(ocp, res, out / f"ocp_{name}", title))
+        title = plot_title(ocp, res)
+        written.extend(write_plots(ocp, res, out / f"ocp_{name}", title, artifacts, "--out"))
     return rows, summaries, failed, written
 
 
 def _closed_loop(
-    model: ArmModel, qp_solver: str, out: Path, say: Callable[[str], None]
+    model: ArmModel, qp_solver: str, out: Path, say: Callable[[str], None], artifacts: Artifacts
 ) -> tuple[dict, list[str], list[Path]]:
-    """The four scenarios, their figures and the Meshcat page; ``(results, failed, files)``."""
-    from .. import plots
+    """The four scenarios, their figures and the Meshcat page; ``(results, failed, files)``.
+
+    Each file is written through ``artifacts`` (a failure is recorded, the rest still written).
+    """
     from .. import plots_closed_loop as cl
     from ..closed_loop import SCENARIOS, ClosedLoopConfig, run_closed_loop
     from ..rti import RTIOptions
@@ -201,7 +207,8 @@ def _closed_loop(
         failed.extend(f"closed loop {scenario}: {p}" for p in scenario_problems(res))
         if res.samples_run:
             name = f"closed_loop_{scenario.replace('+', '_')}.png"
-            written.append(plots.save(cl.plot_closed_loop(res, model), out / name))
+            fig = cl.plot_closed_loop(res, model)
+            written.extend(artifacts.figure("--out", fig, out / name))
     drawable = {k: r for k, r in results.items() if r.samples_run}
     if drawable:
         for fig, name in (
@@ -212,11 +219,13 @@ def _closed_loop(
                 "closed_loop_convergence.png",
             ),
         ):
-            written.append(plots.save(fig, out / name))
+            written.extend(artifacts.figure("--out", fig, out / name))
     nominal = results["nominal"]
     if nominal.samples_run:
         say("  Meshcat page of the nominal closed loop")
-        written.append(closed_loop_html(nominal, model, out / HTML_FILE))
+        html = out / HTML_FILE
+        page = artifacts.write("--out", HTML_FILE, closed_loop_html, nominal, model, html)
+        written.extend([page] if page else [])
     return results, failed, written
 
 
@@ -227,11 +236,11 @@ def run(args: argparse.Namespace) -> int:
     from ..lagrangian import LagrangianArm
 
     t_start = time.perf_counter()
+    out = check_dir(args.out, "--out")
     qp_solver = check_qp_solver(args.qp_solver)
     model = LagrangianArm.exact() if args.model == "closed-form" else Arm.from_urdf()
     display_arm(model)  # the packaged URDF must load before a minute of solving
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    artifacts = Artifacts()
 
     def say(line: str) -> None:
         if not args.json:
@@ -239,9 +248,9 @@ def run(args: argparse.Namespace) -> int:
 
     say(f"arm-sqp demo: {model_description(model)}, QP solver {qp_solver}, output in {out}/")
     say("open-loop OCPs and comparisons")
-    rows, ol_summaries, failed, written = _open_loop(model, qp_solver, out, say)
+    rows, ol_summaries, failed, written = _open_loop(model, qp_solver, out, say, artifacts)
     say("closed-loop NMPC scenarios")
-    results, cl_failed, cl_written = _closed_loop(model, qp_solver, out, say)
+    results, cl_failed, cl_written = _closed_loop(model, qp_solver, out, say, artifacts)
     failed += cl_failed
     written += cl_written
     if args.reproduce:
@@ -264,6 +273,7 @@ def run(args: argparse.Namespace) -> int:
                     "open_loop": ol_summaries,
                     "closed_loop": [closed_loop_summary(r, model) for r in results.values()],
                     "files": [str(p) for p in written],
+                    "write_errors": artifacts.failed,
                     "ok": not failed,
                     "failures": failed,
                     "wall_time_s": wall,
@@ -281,11 +291,12 @@ def run(args: argparse.Namespace) -> int:
         )
         print(format_table(SCENARIO_HEADER, [scenario_row(r) for r in results.values()]))
         print()
-        print(f"{len(written)} files in {out.resolve()}/:")
+        print(f"{len(written)} files in {out.resolve()}/:" if written else "no files written")
         for path in written:
             print(f"  {path.relative_to(out)}")
         print(f"done in {wall:.1f} s")
+    delivered = artifacts.report()
     if failed:
         print(f"arm-sqp: demo: {len(failed)} checks failed: " + "; ".join(failed), file=sys.stderr)
         return cli.EXIT_FAILED
-    return cli.EXIT_OK
+    return cli.EXIT_OK if delivered else cli.EXIT_FAILED

@@ -83,6 +83,13 @@ def add_solver_options(parser: argparse.ArgumentParser) -> None:
         "--max-iter", type=integer, metavar="K", help="SQP iterations at most (default 200)"
     )
     group.add_argument(
+        "--time-limit",
+        type=number,
+        metavar="S",
+        help="stop a solve after S seconds of wall time with status time_limit (exit 1); "
+        "default none",
+    )
+    group.add_argument(
         "--tol",
         type=number,
         metavar="T",
@@ -116,6 +123,10 @@ def solver_options(args: argparse.Namespace):
         if args.max_iter < 1:
             raise InputError(f"--max-iter must be a positive integer, got {args.max_iter}")
         kw["max_iter"] = args.max_iter
+    if args.time_limit is not None:
+        if not args.time_limit > 0:
+            raise InputError(f"--time-limit must be positive [s], got {args.time_limit:g}")
+        kw["time_limit"] = args.time_limit
     if args.tol is not None:
         if not args.tol > 0:
             raise InputError(f"--tol must be positive, got {args.tol}")
@@ -295,6 +306,7 @@ def add_parser(subparsers) -> None:
         metavar="DIR",
         help=f"write {', '.join(PLOT_FILES)} into DIR (created if needed)",
     )
+    add_save_option(out, "the nodes X, inputs U and the input rollout")
     out.add_argument("--verbose", action="store_true", help="print the per-iteration SQP log")
     p.set_defaults(func=run)
 
@@ -434,13 +446,26 @@ def build_ocp(args: argparse.Namespace, model, report_arm: bool):
 
 def describe_ocp(ocp) -> str:
     """One line: integrator, grid, final time."""
+    from ..integrators import INTEGRATOR_LABELS
+
     sub = f" x {ocp.substeps} substeps" if ocp.substeps > 1 else ""
     if ocp.free_time:
         lo, hi = ocp.tf_bounds
         grid = f"N = {ocp.N}, t_f free in [{lo:g}, {hi:g}] s (guess {ocp.tf_guess:g} s)"
     else:
         grid = f"N = {ocp.N}, h = {ocp.h:g} s, t_f = {ocp.N * ocp.h:g} s fixed"
-    return f"{ocp.integrator}{sub}, {grid}"
+    return f"{INTEGRATOR_LABELS[ocp.integrator]}{sub}, {grid}"
+
+
+def plot_title(ocp, res) -> str:
+    """Figure title of one solve: the OCP, its grid, the optimal ``t_f`` of a free-time
+    problem, and the status when it did not converge."""
+    title = f"OCP {REPORT_EQUATION.get(ocp.name, '')} {ocp.name}: {describe_ocp(ocp)}"
+    if ocp.free_time:
+        title += f"; optimal t_f = {res.t_final:.4g} s"
+    if not res.converged:
+        title += f"  [{res.status}]"
+    return title
 
 
 def ocp_summary(ocp, res, qp_solver: str) -> dict:
@@ -458,20 +483,50 @@ def ocp_summary(ocp, res, qp_solver: str) -> dict:
         model=ocp.model.name,
         x0=ocp.x0,
         x_goal=ocp.x_goal,
-        # from the simulated inputs: an unconverged iterate's last node proves nothing
-        terminal_error=float(np.linalg.norm(res.x_final_simulated - ocp.x_goal)),
+        # the solution's last node; the inputs simulated from x0 ("input rollout") are reported
+        # apart: on an open-loop unstable arm (panda) the rollout leaves the nodes however
+        # well the solve converged, while an unconverged iterate's nodes need not connect
+        terminal_error=float(np.linalg.norm(res.X[-1] - ocp.x_goal)),
+        rollout_terminal_error=float(np.linalg.norm(res.x_final_simulated - ocp.x_goal)),
     )
     return out
 
 
-def write_plots(ocp, res, directory: str | Path, title: str) -> list[Path]:
-    """The three figures of one solve, written into ``directory``."""
+def add_save_option(group, what: str) -> None:
+    """``--save FILE``: trajectories as .npz, .csv or .json (by extension)."""
+    group.add_argument(
+        "--save",
+        metavar="FILE",
+        help=f"write {what} with units to FILE: .npz, .csv or .json by its extension",
+    )
+
+
+def check_save(path: str | None) -> Path | None:
+    """``--save`` after checking its format and that it can be written."""
+    from ..trajectories import check_save_path
+    from .outputs import check_file
+
+    if path is None:
+        return None
+    check_save_path(path, "--save")
+    return check_file(path, "--save")
+
+
+def write_plots(
+    ocp, res, directory: str | Path, title: str, artifacts=None, option: str = "--plot"
+) -> list[Path]:
+    """The three figures of one solve, written into ``directory``.
+
+    With an :class:`~arm_sqp.commands.outputs.Artifacts`, each figure is written on its own
+    (a failure is recorded there under ``option`` and the others are still written).
+    """
     from .. import plots
+    from ..integrators import INTEGRATOR_LABELS
 
     directory = Path(directory)
     title = title.replace("t_f", "$t_f$")
     nq = ocp.model.nq
-    runs = {f"{ocp.name}, {ocp.integrator}": res}
+    runs = {f"{ocp.name}, {INTEGRATOR_LABELS[ocp.integrator]}": res}
     figures = (
         plots.plot_states_inputs(
             runs,
@@ -479,37 +534,61 @@ def write_plots(ocp, res, directory: str | Path, title: str) -> list[Path]:
             title,
             u_bounds=(ocp.u_lower, ocp.u_upper),
             dq_bounds=(ocp.x_lower[nq:], ocp.x_upper[nq:]),
+            goal=ocp.x_goal,
         ),
         plots.plot_joint_plane(runs, ocp.model, goal=ocp.x_goal, title=title),
         plots.plot_ee_plane(runs, ocp.model, "auto", goal=ocp.x_goal, title=title),
     )
     pairs = zip(figures, PLOT_FILES, strict=True)
-    return [plots.save(fig, directory / name) for fig, name in pairs]
+    if artifacts is None:
+        return [plots.save(fig, directory / name) for fig, name in pairs]
+    return [p for fig, name in pairs for p in artifacts.figure(option, fig, directory / name)]
 
 
 def run(args: argparse.Namespace) -> int:
     """Run ``arm-sqp solve``; 0 if the SQP converged, 1 if not (reason on stderr)."""
+    from .. import trajectories
     from ..sqp import SQPSolver
+    from .outputs import Artifacts, check_dir, same_targets
+    from .progress import Progress
 
     cli = _cli()
+    plot_dir = check_dir(args.plot, "--plot")
+    save_path = check_save(args.save)
+    same_targets(**{"--save": save_path})
     options = solver_options(args)
     model, report_arm = load_model(args)
     ocp = build_ocp(args, model, report_arm)
-    res = SQPSolver(ocp, options).solve()
+    progress = Progress()
+
+    def show(entry, elapsed: float) -> None:
+        progress.update(
+            f"solve: iteration {entry.iteration}/{options.max_iter}, f = {entry.objective:.6g}, "
+            f"constraint {entry.primal:.1e}, {elapsed:.0f} s"
+        )
+
+    try:
+        res = SQPSolver(ocp, options).solve(callback=show)
+    finally:
+        progress.done()
     if args.verbose:
         for entry in res.log:
             print(entry.line())
     eq = REPORT_EQUATION.get(ocp.name, "")
-    title = f"OCP {eq} {ocp.name}: {describe_ocp(ocp)}"
-    if not res.converged:
-        title += f"  [{res.status}]"
-    written = write_plots(ocp, res, args.plot, title) if args.plot else []
+    title = plot_title(ocp, res)
+    artifacts = Artifacts()
+    written = write_plots(ocp, res, plot_dir, title, artifacts) if plot_dir else []
+    if save_path is not None:
+        traj = trajectories.from_solve(ocp, res, {"qp_solver": options.qp_solver})
+        artifacts.write("--save", save_path.name, trajectories.save, traj, save_path)
     summary = ocp_summary(ocp, res, options.qp_solver)
     summary["plots"] = [str(p) for p in written]
+    summary["files"] = [str(p) for p in artifacts.written]
+    summary["write_errors"] = artifacts.failed
     if args.json:
         print(json_line(summary))
     else:
-        err = summary["terminal_error"]
+        err, err_rollout = summary["terminal_error"], summary["rollout_terminal_error"]
         with np.printoptions(precision=6, suppress=True, linewidth=100):
             rows = [
                 ("OCP", f"{ocp.name} {eq}"),
@@ -524,15 +603,17 @@ def run(args: argparse.Namespace) -> int:
                 ("x0", str(ocp.x0)),
                 ("x_final", str(res.X[-1])),
                 ("goal", str(ocp.x_goal)),
-                ("|x_final - goal|", f"{err:.3e}"),
+                ("|x_N - goal|", f"{err:.3e} (last node of the solution)"),
+                ("|rollout - goal|", f"{err_rollout:.3e} (inputs U simulated from x0)"),
                 ("max constraint violation", f"{res.max_constraint_violation:.3e}"),
             ]
             width = max(len(k) for k, _ in rows)
             for key, value in rows:
                 print(f"{key.ljust(width)}  {value}")
-        for path in written:
+        for path in artifacts.written:
             print(f"wrote {path}")
+    delivered = artifacts.report()
     if not res.converged:
         _fail_line("solve", res)
         return cli.EXIT_FAILED
-    return cli.EXIT_OK
+    return cli.EXIT_OK if delivered else cli.EXIT_FAILED

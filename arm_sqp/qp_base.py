@@ -137,7 +137,7 @@ class QPBackend(ABC):
         self.P, self.A_eq = P.copy(), A_eq.copy()
         self.q, self.b_eq = np.array(q, float), np.array(b_eq, float)
         self.lb, self.ub = np.array(lb, float), np.array(ub, float)
-        self._refiner = ActiveSetRefiner(self.P, self.A_eq) if self.refine else None
+        self._band = None  # the band-LU polish, built when first needed (see _band_lu)
         self._stage = None
         if not self.refine:
             self.stage_reason = "no polish (refine=False)"
@@ -178,6 +178,13 @@ class QPBackend(ABC):
         self.b_eq[rows] = values
         self._update(False, False, False, True)
 
+    def _band_lu(self) -> ActiveSetRefiner:
+        """The band-LU polish of this pattern (its band ordering costs milliseconds, so it is
+        made only when a QP needs it: no stage-wise path, or a numerical failure there)."""
+        if self._band is None:
+            self._band = ActiveSetRefiner(self.P, self.A_eq)
+        return self._band
+
     def _either(self, call):
         """``(call(polisher), polish)``: the Riccati first, the band LU when there is no stage
         path or the Riccati failed numerically (an active set that does not settle would not
@@ -189,14 +196,14 @@ class QPBackend(ABC):
             self._why = self._stage.last_failure
             if not self._stage.numerical_failure:
                 return None, ""
-        out = call(self._refiner)
+        out = call(self._band_lu())
         return out, ("band-lu" if out is not None else "")
 
     def _polish(self, x, y_box, max_steps: int | None = None, stage_steps: int | None = None):
         """``(x, y_eq, y_box, steps)`` exact on the active set suggested by ``(x, y_box)`` and
         the polish that found it, or ``(None, "")``.  ``stage_steps`` corrections (default
         ``max_steps``) on the Riccati path, ``max_steps`` on the band LU."""
-        if self._refiner is None or x is None:
+        if not self.refine or x is None:
             return None, ""
         args = (self.P.data, self.q, self.A_eq.data, self.b_eq, self.lb, self.ub, x, y_box)
         stage_steps = stage_steps or max_steps
@@ -210,7 +217,7 @@ class QPBackend(ABC):
         correction costs tens of microseconds, so the stage-wise path tries up to
         ``stage_polish_steps`` of them (a band-LU one costs about as much as 20 ADMM
         iterations, hence only ``warm_polish_steps``)."""
-        if self._refiner is None or self.warm_polish_steps < 1:
+        if not self.refine or self.warm_polish_steps < 1:
             return None
         if x0 is None or y_box0 is None:
             self._why = self._why or "no warm start to take an active set from"
@@ -226,7 +233,7 @@ class QPBackend(ABC):
         """Factorise now, for the active set predicted by ``(x, y_box)``, so that the next
         :meth:`solve` (after only ``q``, ``b_eq`` or the box changed) can finish with one
         back-substitution.  Any change of P or A cancels it.  Returns whether it worked."""
-        if self._refiner is None:
+        if not self.refine:
             return False
         args = (self.P.data, self.A_eq.data, x, y_box, self.lb, self.ub)
         ok, how = self._either(lambda r: r.prepare(*args) or None)
@@ -275,7 +282,7 @@ class QPBackend(ABC):
             if out is None:
                 self._why = self._stage.last_failure
             return _polished(out, t0, "prepared", "riccati", "")
-        out = self._refiner.solve_prepared(*args)
+        out = self._band_lu().solve_prepared(*args)
         return _polished(out, t0, "prepared", "band-lu", self._why)
 
     def polish_with(self, P_data, q, x, y_box):
@@ -285,7 +292,7 @@ class QPBackend(ABC):
         The SQP uses it to take the Newton step of an indefinite Lagrangian Hessian on the
         active set that the convexified QP found.  Returns ``(x, y_eq, y_box, steps)`` or None.
         """
-        if self._refiner is None:
+        if not self.refine:
             return None
         self._prepared_ok = False
         args = (P_data, q, self.A_eq.data, self.b_eq, self.lb, self.ub, x, y_box)

@@ -21,6 +21,11 @@ a *converged* NMPC solve.  Its first, cold, step is left out of the statistics, 
 solve is for RTI.  The ratio ``ours / IPOPT`` compares median steps; ``ours / acados`` divides
 our median RTI step by the 0.25-0.4 ms that acados' RTI needs on this problem (N = 60; quoted in
 the issue, not measured here).
+
+For N = 60 it also runs the report's loop on the compiled path (stage-wise Riccati QP path,
+default dynamics) and on the interpreted path (band-LU polish, Pinocchio from Python), gives
+their ratios, the time per piece of the compiled step (``rti_profile.py``: linearise,
+factorise, solve, Python glue), the panda (7 DoF) at N = 40, and issue 10's targets.
 """
 
 from __future__ import annotations

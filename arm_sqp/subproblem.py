@@ -180,8 +180,12 @@ class Subproblem:
 
 
 def _sensitivities(ms: MultipleShooting, X, U, h, out):
-    """``(F, Fx, Fu, Fh)`` of all intervals, written into ``out``."""
-    F, Fx, Fu, Fh = ms.integrator._step_sens(ms.model, X, U, h)
-    for dst, src in zip(out, (F, Fx, Fu, Fh), strict=True):
+    """``(F, Fx, Fu, Fh)`` of all intervals, written into ``out``: the transcription's step
+    kernel (issue 10's compiled model where it is built) when it has one, else its
+    integrator on the model."""
+    kernel = getattr(ms, "kernel", None)
+    if kernel is not None:
+        return kernel.sensitivities(X, U, h, out=out)
+    for dst, src in zip(out, ms.integrator._step_sens(ms.model, X, U, h), strict=True):
         np.copyto(dst, src)
     return out

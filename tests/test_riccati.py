@@ -20,7 +20,7 @@ from arm_sqp.rti import RTIOptions
 from arm_sqp.sqp import SQPOptions, SQPSolver
 from arm_sqp.transcription import MultipleShooting
 
-pytestmark = pytest.mark.skipif(
+needs_cc = pytest.mark.skipif(
     ric.load_library(4, 2)[0] is None, reason="no C compiler: the stage-wise path is off"
 )
 
@@ -94,6 +94,7 @@ def close(a, b, tol=1e-10) -> bool:
     return float(np.max(np.abs(a - b))) <= tol * (1.0 + float(np.max(np.abs(b))))
 
 
+@needs_cc
 @pytest.mark.parametrize("name", ["terminal-penalty", "terminal-constraint"])
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_riccati_equals_the_sparse_kkt_solve_without_bounds(name, seed) -> None:
@@ -105,6 +106,7 @@ def test_riccati_equals_the_sparse_kkt_solve_without_bounds(name, seed) -> None:
     assert close(x, xr) and close(y_eq, yr)
 
 
+@needs_cc
 @pytest.mark.parametrize("name", ["terminal-penalty", "terminal-constraint"])
 @pytest.mark.parametrize("seed", [0, 1, 2, 3])
 def test_riccati_with_active_bounds_equals_kkt_band_lu_and_clarabel(name, seed) -> None:
@@ -138,6 +140,7 @@ def test_riccati_with_active_bounds_equals_kkt_band_lu_and_clarabel(name, seed) 
     assert ref.found and close(x, ref.x, 1e-7)
 
 
+@needs_cc
 def test_riccati_for_a_seven_dof_arm() -> None:
     """The kernel is compiled per (nx, nu): the panda's 14 states and 7 inputs."""
     ms, P, q, A, b, lb, ub = random_stage_qp(load_robot("panda"), "terminal-penalty", 10, 4)
@@ -152,6 +155,7 @@ def test_riccati_for_a_seven_dof_arm() -> None:
     assert fixed.any() and close(x, xr) and close(y_eq, yr) and close(y_box, ybr)
 
 
+@needs_cc
 def test_repeated_prepared_solves_agree() -> None:
     ms, P, q, A, b, lb, ub = random_stage_qp(LagrangianArm.exact(), "terminal-penalty", 25, 5)
     solver = solver_for(ms, P, A)
@@ -166,6 +170,7 @@ def test_repeated_prepared_solves_agree() -> None:
     assert all(np.array_equal(o[0], outs[0][0]) for o in outs)
 
 
+@needs_cc
 def test_indefinite_stage_falls_back_to_the_band_lu_with_a_reason() -> None:
     ms, P, q, A, b, lb, ub = random_stage_qp(
         LagrangianArm.exact(), "terminal-penalty", 25, 6, indefinite=True
@@ -180,6 +185,7 @@ def test_indefinite_stage_falls_back_to_the_band_lu_with_a_reason() -> None:
     assert close(res.x, xr)
 
 
+@needs_cc
 def test_sqp_on_the_stage_path_equals_the_general_path() -> None:
     """OCP (16), RK4, N = 60 on the Pinocchio arm: same iterates, and every QP solved on the
     stage-wise path says so."""
@@ -214,6 +220,7 @@ def test_free_time_stays_on_the_general_path_and_says_why() -> None:
     assert all(not r.path.endswith("riccati") for r in seen)
 
 
+@needs_cc
 def test_rti_inputs_equal_across_paths_on_the_nominal_loop() -> None:
     """The report's nominal loop (Pinocchio arm, N = 60, h = 0.05 s, sample 0.1 s): the Riccati
     feedback gives the inputs of the band-LU path to 1e-8, and every sample used it."""
@@ -248,6 +255,7 @@ def test_no_compiler_falls_back_and_says_why(monkeypatch, tmp_path) -> None:
     assert close(res.x, xr)
 
 
+@needs_cc
 def test_rti_hot_path_loads_the_same_qp_as_the_general_assembly() -> None:
     """The one-call preparation writes the A values and right-hand sides that
     Subproblem.values computes, and factorises for the same active set."""

@@ -127,9 +127,9 @@ static int riccati_matrices(ws_t *ws) {
                 PB[i * nu + j] = s;
             }
         }
-        /* Qxx = Hxx + A'PA (into Pc) */
+        /* Qxx = Hxx + A'PA (into Pc; upper triangle, the lower one is mirrored below) */
         for (int i = 0; i < nx; i++)
-            for (int j = 0; j < nx; j++) {
+            for (int j = i; j < nx; j++) {
                 double s = Hk[i * nb + j];
                 for (int l = 0; l < nx; l++) s += AB[l * nb + i] * PA[l * nx + j];
                 Pc[i * nx + j] = s;
@@ -158,18 +158,15 @@ static int riccati_matrices(ws_t *ws) {
             chol_solve(Lk, nf, col);
             for (int a = 0; a < nf; a++) Kk[a * nx + j] = col[a];
         }
-        /* P = Qxx + Qux' K, symmetrised */
+        /* P = Qxx + Qux' K (symmetric: the upper triangle, then mirrored) */
         for (int i = 0; i < nx; i++)
-            for (int j = 0; j < nx; j++) {
+            for (int j = i; j < nx; j++) {
                 double s = 0.0;
                 for (int a = 0; a < nf; a++) s += Qux[a * nx + i] * Kk[a * nx + j];
                 Pc[i * nx + j] += s;
             }
         for (int i = 0; i < nx; i++)
-            for (int j = i + 1; j < nx; j++) {
-                double s = 0.5 * (Pc[i * nx + j] + Pc[j * nx + i]);
-                Pc[i * nx + j] = Pc[j * nx + i] = s;
-            }
+            for (int j = 0; j < i; j++) Pc[i * nx + j] = Pc[j * nx + i];
     }
     return 0;
 }

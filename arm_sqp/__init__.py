@@ -12,6 +12,7 @@ from .qp import available_backends, make_backend
 from .robots import load_robot, robot_names
 from .rti import RTIController, RTIOptions
 from .sqp import SQPOptions, SQPResult, SQPSolver
+from .subproblem import Subproblem
 
 __version__ = "0.1.0"
 
@@ -38,6 +39,7 @@ __all__ = [
     "SQPResult",
     "SQPSolver",
     "SolverError",
+    "Subproblem",
     "__version__",
     "available_backends",
     "get_integrator",

@@ -16,8 +16,9 @@ samples.  The initial solve (to convergence, before the loop) is not part of the
 
 In the same run, the independent CasADi + IPOPT peer (``tests/casadi_peer.py``,
 :class:`CasadiNMPC`: closed form with the exact parameters, ``nlpsol`` built once, primal and
-dual solution shifted as IPOPT's warm start) runs the same closed loop for each N; its step is
-a *converged* NMPC solve.  Its first, cold, step is left out of the statistics, as the initial
+dual solution shifted as IPOPT's warm start) runs the same closed loop for each N, once before
+and once after our runs of that N (pooled: the machine's load changes); its step is a
+*converged* NMPC solve.  Its first, cold, step is left out of the statistics, as the initial
 solve is for RTI.  The ratio ``ours / IPOPT`` compares median steps; ``ours / acados`` divides
 our median RTI step by the 0.25-0.4 ms that acados' RTI needs on this problem (N = 60; quoted in
 the issue, not measured here).
@@ -102,6 +103,7 @@ def bench_ipopt(N: int, dual_warm_start: bool = True) -> dict:
         "steps": len(run.step_times),
         "final_error": err,
         "step": stats_ms(steps),
+        "raw_s": steps,
         "first_step_ms": 1e3 * run.step_times[0],
         "iterations_median": float(np.median(run.iterations[1:])),
         "statuses": sorted(set(run.statuses)),
@@ -145,26 +147,11 @@ def main() -> None:
         f"until ||x - x_g|| < {TOL:g} or {SAMPLES} samples; times in ms (median / p99 over "
         "the samples)\n"
     )
-    ipopt = {}
+    ipopt, results = {}, []
     for N in horizons:
-        ipopt[N] = bench_ipopt(N)
-        r = ipopt[N]
-        print(
-            f"IPOPT NMPC N = {N:3d}: {r['steps']} steps, converged {r['converged']}, step "
-            f"median {r['step']['median']:.2f} ms, p99 {r['step']['p99']:.2f} ms, first (cold) "
-            f"{r['first_step_ms']:.0f} ms, {r['iterations_median']:.0f} iterations (median), "
-            f"{', '.join(r['statuses'])}",
-            flush=True,
-        )
-    primal_only = bench_ipopt(60, dual_warm_start=False) if 60 in horizons else None
-    if primal_only:
-        print(
-            f"IPOPT NMPC N =  60, primal warm start only: step median "
-            f"{primal_only['step']['median']:.2f} ms, p99 {primal_only['step']['p99']:.2f} ms",
-            flush=True,
-        )
-    results = []
-    for N in horizons:
+        # two IPOPT runs bracket the RTI runs of the same N: the ratio compares times taken in
+        # the same stretch of a machine whose load changes
+        before = bench_ipopt(N)
         for model_name, model in models.items():
             for qp in backends:
                 r = bench_rti(model, N, qp)
@@ -176,6 +163,28 @@ def main() -> None:
                     f"({r['wall_s']:.1f} s)",
                     flush=True,
                 )
+        after = bench_ipopt(N)
+        r = dict(before)
+        r["step"] = stats_ms(np.concatenate([before.pop("raw_s"), after.pop("raw_s")]))
+        r.pop("raw_s", None)
+        r["median_before_after_ms"] = [before["step"]["median"], after["step"]["median"]]
+        ipopt[N] = r
+        print(
+            f"IPOPT NMPC N = {N:3d}: {r['steps']} steps, converged {r['converged']}, step "
+            f"median {r['step']['median']:.2f} ms (before / after the RTI runs "
+            f"{before['step']['median']:.2f} / {after['step']['median']:.2f}), p99 "
+            f"{r['step']['p99']:.2f} ms, first (cold) {r['first_step_ms']:.0f} ms, "
+            f"{r['iterations_median']:.0f} iterations (median), {', '.join(r['statuses'])}",
+            flush=True,
+        )
+    primal_only = bench_ipopt(60, dual_warm_start=False) if 60 in horizons else None
+    if primal_only:
+        primal_only.pop("raw_s")
+        print(
+            f"IPOPT NMPC N =  60, primal warm start only: step median "
+            f"{primal_only['step']['median']:.2f} ms, p99 {primal_only['step']['p99']:.2f} ms",
+            flush=True,
+        )
     header = [
         "model", "N", "QP", "samples", "prepare", "feedback", "RTI step", "IPOPT step",
         "ours/IPOPT", "ours/acados",

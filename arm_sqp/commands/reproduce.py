@@ -88,9 +88,10 @@ def _table_i(model) -> list[list[str]]:
     rows += _lengths(model)
     rows.insert(5, [
         "c1", "-25.0", f"{c1:+.3f}", src,
-        f"sign: unforced energy drift over 3 s from (-5, -4, 1, -2) is {drift['physical']:.1e} "
-        f"(relative) with +25 and {drift['table']:.2f} with Table I's -25 [here]; only +25 "
-        "conserves energy",
+        f"sign: unforced energy drift of the closed form over 3 s from (-5, -4, 1, -2) is "
+        f"{drift['physical']:.1e} (relative) with +25 and {drift['table']:.2f} with Table I's "
+        "-25 [here]"
+        + ("; only +25 conserves energy" if drift["physical"] < 1e-8 < drift["table"] else ""),
     ])  # fmt: skip
     return rows
 

@@ -332,4 +332,5 @@ def run_closed_loop(
         x_goal=goal,
         init_status=init.status,
         init_iterations=init.iterations,
+        init_message=init.message,
     )

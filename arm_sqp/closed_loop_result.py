@@ -49,6 +49,7 @@ class ClosedLoopResult:
     x_goal : (nx,)
     init_status : status of the initial SQP solve
     init_iterations : its SQP iterations
+    init_message : its message (why it ended so)
     """
 
     config: ClosedLoopConfig
@@ -69,6 +70,7 @@ class ClosedLoopResult:
     x_goal: np.ndarray
     init_status: str
     init_iterations: int = 0
+    init_message: str = ""
 
     @property
     def samples_run(self) -> int:
@@ -175,7 +177,11 @@ class ClosedLoopResult:
             "fallback_samples": self.fallback_samples,
             "noise_std": cfg.noise_std if cfg.has_noise else 0.0,
             "seed": cfg.seed,
-            "initial_solve": {"status": self.init_status, "sqp_iterations": self.init_iterations},
+            "initial_solve": {
+                "status": self.init_status,
+                "sqp_iterations": self.init_iterations,
+                "message": self.init_message,
+            },
         }
 
 

@@ -3,10 +3,11 @@
 Run ``python benchmarks/bench_long_run.py`` (a few minutes; ``--samples`` for another length,
 ``--json FILE`` to save the numbers).
 
-Noise scenario around the goal: the report's controller (OCP (16), RK4 x 2 substeps, N = 60,
-sampling time 0.1 s, RTI with OSQP) on the report's arm (closed form ``LagrangianArm.exact()``
-by default, ``--model pinocchio`` for the packaged URDF), measurement noise of standard
-deviation 1e-3, starting 1e-2 rad from the goal with ``tol = 1e-12`` so the loop never stops.
+Noise scenario around the goal: the report's controller (Table III: OCP (16), RK4, N = 60
+intervals of 0.05 s, sampling time 0.1 s, RTI with OSQP) on the report's arm (closed form
+``LagrangianArm.exact()`` by default, ``--model pinocchio`` for the packaged URDF), measurement
+noise of standard deviation 1e-3, starting 1e-2 rad from the goal with ``tol = 1e-12`` so the
+loop never stops.
 
 Two passes of the same run (same seed, so the same samples):
 

@@ -170,6 +170,9 @@ def test_the_noise_run_crosses_the_tolerance_but_does_not_stay(arm):
     assert np.median(stay.measured_errors[-30:]) > np.median(stay.errors[-30:])
     assert s["final_measured_error"] == pytest.approx(np.linalg.norm(stay.Y[-1] - stay.x_goal))
 
+    from arm_sqp.commands.closed_loop_text import status_text
+
+    assert f"first at {t_true:.1f} s, but never for 1 s" in status_text(stay)
     first = run_closed_loop(ClosedLoopConfig(scenario="noise", converge="first"), arm)
     assert first.converged and first.convergence_time_s == pytest.approx(t_true)
     np.testing.assert_array_equal(first.X, stay.X[: first.samples_run + 1])  # same run up to it
@@ -193,6 +196,7 @@ def test_an_infeasible_initial_solve_stops_before_any_sample(arm, capsys):
     res = run_closed_loop(ClosedLoopConfig(scenario="noise", noise_std=10.0), arm)
     assert res.status == "initial_solve_failed" and res.samples_run == 0
     assert res.init_status not in ("converged", "max_iter") and res.U.shape == (0, 2)
+    assert res.init_message and res.summary()["initial_solve"]["message"] == res.init_message
     code, out, err = run_main(
         capsys, "closed-loop", "--model", "closed-form", "--scenario", "noise",
         "--noise-std", "10", "--json",

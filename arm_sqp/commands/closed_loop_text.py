@@ -121,16 +121,25 @@ def status_text(res: ClosedLoopResult) -> str:
             f"{cfg.tol:g}{rule}; {n} samples run)"
         )
     if res.status == "initial_solve_failed":
+        why = f" ({res.init_message})" if res.init_message else ""
         return (
-            f"stopped before the first sample: the initial solve ended '{res.init_status}', so "
-            "there is no plan to apply"
+            f"stopped before the first sample: the initial solve ended '{res.init_status}'"
+            f"{why}, so there is no plan to apply"
         )
     if res.status == "controller_failed":
         return (
             f"stopped after {n} samples: {cfg.max_fallbacks} samples in a row fell back to the "
             "previous plan (no usable QP solution)"
         )
-    return f"not converged after {n} of at most {cfg.max_samples} samples"
+    text = f"not converged in {n} samples"
+    errors = res.errors if cfg.stop_on == "true" else res.measured_errors
+    below = np.flatnonzero(errors < cfg.tol)
+    if cfg.converge == "stay" and below.size:
+        text += (
+            f" (the {cfg.stop_on} error was below {cfg.tol:g} first at "
+            f"{below[0] * cfg.sample_time:.1f} s, but never for {cfg.stay_time:g} s)"
+        )
+    return text
 
 
 def text_report(res: ClosedLoopResult, model: ArmModel, summary: dict) -> str:
@@ -165,6 +174,9 @@ def text_report(res: ClosedLoopResult, model: ArmModel, summary: dict) -> str:
             ("x0", str(np.asarray(cfg.x0))),
             ("x_final", str(res.X[-1])),
             ("goal", str(res.x_goal)),
+        ]
+    if res.samples_run:
+        rows += [
             ("RTI step", ms(summary["rti_ms"])),
             ("  preparation", ms(summary["prepare_ms"])),
             ("  feedback", ms(summary["feedback_ms"])),
@@ -175,13 +187,15 @@ def text_report(res: ClosedLoopResult, model: ArmModel, summary: dict) -> str:
             ),
             (
                 "QP (ADMM) iterations",
-                f"median {qp['median']}, max {qp['max']} per sample; "
+                f"median {qp['median']:g}, max {qp['max']} per sample; "
                 f"{qp['back_substitution_only_samples']} of {res.samples_run} samples needed "
                 "none (one back-substitution on the predicted active set)",
             ),
             ("input bounds", f"max violation {summary['max_input_violation']:.3g}"),
             ("fallbacks", f"{summary['fallback_samples']} samples"),
-            ("initial solve", f"{init['status']} after {init['sqp_iterations']} SQP iterations"),
         ]
+    rows.append(
+        ("initial solve", f"{init['status']} after {init['sqp_iterations']} SQP iterations")
+    )
     width = max(len(k) for k, _ in rows)
     return "\n".join(f"{k.ljust(width)}  {v}" for k, v in rows)

@@ -20,22 +20,50 @@ Backends (:func:`make_backend`):
 * any solver of ``qpsolvers`` by name (``piqp``, ``proxqp``, ``clarabel``, ``daqp``, ...) --
   the whole problem is handed over per solve (these solvers have no update interface through
   qpsolvers), with tight default tolerances, then polished the same way.
+
+Two paths (``QPResult.path`` says which one solved each QP, ``fallback_reason`` why the
+stage-wise path did not):
+
+* **stage-wise** (``"riccati"``): when :meth:`QPBackend.setup` gets a
+  :class:`~arm_sqp.riccati.StageLayout` (fixed-time multiple shooting) and a C compiler is
+  there, the polish is the compiled Riccati recursion of :mod:`arm_sqp.riccati`; a prepared
+  factorisation or the warm start's active set then solves the QP without the backend at all.
+* **general** (the backend's name, e.g. ``"osqp+riccati"`` when ADMM ran and the Riccati
+  polished its active set, ``"osqp+band-lu"`` with the band-LU polish of
+  :mod:`arm_sqp.active_set`): any QP, and the fallback when the stage-wise path cannot be
+  built (no compiler, free final time) or fails (reduced Hessian not positive definite,
+  predicted active set wrong).  A numerical failure of the Riccati polish falls back to the
+  band LU on the same active set.
 """
 
 from __future__ import annotations
 
 import time
 import warnings
-from abc import ABC, abstractmethod
-from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.sparse as sp
 
-from .active_set import ActiveSetRefiner
 from .errors import SolverError
+from .qp_base import QP_STATUSES, QPBackend, QPResult
 
-QP_STATUSES = ("solved", "inaccurate", "infeasible", "max_iter", "failed")
+__all__ = [
+    "QP_STATUSES",
+    "OSQPBackend",
+    "QPBackend",
+    "QPResult",
+    "QpsolversBackend",
+    "available_backends",
+    "make_backend",
+]
+
+
+def _exception_text(exc: Exception, limit: int = 300) -> str:
+    """``"Type: first line of the message"``, at most ``limit`` characters."""
+    text = str(exc).strip().splitlines()
+    line = f"{type(exc).__name__}: {text[0] if text else ''}".rstrip(": ")
+    return line if len(line) <= limit else line[: limit - 3] + "..."
+
 
 _OSQP_STATUS = {1: "solved", 2: "inaccurate", 3: "infeasible", 4: "infeasible", 7: "max_iter"}
 
@@ -46,170 +74,6 @@ _QPSOLVERS_DEFAULTS = {
     "clarabel": dict(tol_gap_abs=1e-10, tol_gap_rel=1e-10, tol_feas=1e-10),
     "osqp": dict(eps_abs=1e-9, eps_rel=1e-9, max_iter=100000, polishing=True),
 }
-
-
-@dataclass
-class QPResult:
-    """How one QP solve ended.
-
-    Attributes
-    ----------
-    status : str
-        One of ``solved``, ``inaccurate``, ``infeasible``, ``max_iter``, ``failed``.
-    x, y_eq, y_box : arrays
-        Primal solution and multipliers (``None`` when the backend returned none).
-    iterations : int
-        Backend iterations (ADMM or interior-point), 0 when the backend does not say.
-    solve_time_s : float
-        Wall time of the solve, polishing included [s].
-    info : dict
-        Backend details (``refined``: polished to an exact KKT point).
-    message : str
-        Why the solve did not end ``solved``: the backend's own error (exception type and
-        text) or what stopped it; ``""`` when solved.
-
-    Only an :attr:`ok` result may be used: ``max_iter`` and ``inaccurate`` results carry an
-    ``x`` that solves the QP to no known accuracy, so the SQP stops on them and the RTI
-    controller falls back (and says so) instead of applying them.
-    """
-
-    status: str
-    x: np.ndarray | None
-    y_eq: np.ndarray | None
-    y_box: np.ndarray | None
-    iterations: int = 0
-    solve_time_s: float = 0.0
-    info: dict = field(default_factory=dict)
-    message: str = ""
-
-    @property
-    def ok(self) -> bool:
-        """Solved, with a finite ``x``: the only result the SQP steps on or the RTI applies."""
-        return self.status == "solved" and self.x is not None and bool(np.all(np.isfinite(self.x)))
-
-    def describe(self) -> str:
-        """``status`` and, when there is one, the reason: ``"failed (TypeError: ...)"``."""
-        return f"{self.status} ({self.message})" if self.message else self.status
-
-
-def _exception_text(exc: Exception, limit: int = 300) -> str:
-    """``"Type: first line of the message"``, at most ``limit`` characters."""
-    text = str(exc).strip().splitlines()
-    line = f"{type(exc).__name__}: {text[0] if text else ''}".rstrip(": ")
-    return line if len(line) <= limit else line[: limit - 3] + "..."
-
-
-def _polished(out, t0: float, how: str) -> QPResult | None:
-    """The result of a polish that settled without the solver (``None`` passes through)."""
-    if out is None:
-        return None
-    x, y_eq, y_box, steps = out
-    info = {how: True, "refined": True, "active_set_steps": steps}
-    return QPResult("solved", x, y_eq, y_box, 0, time.perf_counter() - t0, info)
-
-
-class QPBackend(ABC):
-    """A QP solver kept alive across solves with a fixed sparsity pattern.
-
-    Parameters
-    ----------
-    refine : bool
-        Polish every solution on its active set (exact KKT solve).
-    warm_polish_steps : int
-        Active-set corrections tried from the warm start's active set before running the
-        solver at all (0: always run the solver).
-    """
-
-    name = "abstract"
-
-    def __init__(self, refine: bool = True, warm_polish_steps: int = 6) -> None:
-        self.refine = refine
-        self.warm_polish_steps = warm_polish_steps if refine else 0
-
-    def setup(self, P: sp.csc_matrix, q, A_eq: sp.csc_matrix, b_eq, lb, ub) -> None:
-        """Fix the pattern (``P`` upper triangle, ``A_eq``) and set the first values."""
-        self.n, self.m = P.shape[0], A_eq.shape[0]
-        self.P, self.A_eq = P.copy(), A_eq.copy()
-        self.q, self.b_eq = np.array(q, float), np.array(b_eq, float)
-        self.lb, self.ub = np.array(lb, float), np.array(ub, float)
-        self._refiner = ActiveSetRefiner(self.P, self.A_eq) if self.refine else None
-        self._setup()
-
-    def update(self, *, Px=None, q=None, Ax=None, b_eq=None, lb=None, ub=None) -> None:
-        """Refresh values; ``Px``/``Ax`` are the ``.data`` arrays in the setup pattern."""
-        for new, old in (
-            (Px, self.P.data),
-            (Ax, self.A_eq.data),
-            (q, self.q),
-            (b_eq, self.b_eq),
-            (lb, self.lb),
-            (ub, self.ub),
-        ):
-            if new is not None:
-                old[:] = new
-        if Px is not None or Ax is not None:
-            self._prepared_ok = False
-        self._update(
-            Px is not None,
-            Ax is not None,
-            q is not None,
-            b_eq is not None or lb is not None or ub is not None,
-        )
-
-    def _polish(self, x, y_box, max_steps: int | None = None):
-        """Exact KKT point on the active set suggested by ``(x, y_box)``, or ``None``."""
-        if self._refiner is None or x is None:
-            return None
-        return self._refiner.refine(
-            self.P.data, self.q, self.A_eq.data, self.b_eq, self.lb, self.ub, x, y_box, max_steps
-        )
-
-    def _warm_polish(self, x0, y_box0, t0: float) -> QPResult | None:
-        """Try the warm start's active set first: in SQP the active set of one subproblem is
-        mostly that of the last, and a successful polish is the exact QP solution."""
-        if self._refiner is None or x0 is None or y_box0 is None or self.warm_polish_steps < 1:
-            return None
-        return _polished(self._polish(x0, y_box0, self.warm_polish_steps), t0, "warm_polish")
-
-    def prepare_active_set(self, x, y_box) -> bool:
-        """Factorise now, for the active set predicted by ``(x, y_box)``, so that the next
-        :meth:`solve` (after only ``q``, ``b_eq`` or the box changed) can finish with one
-        back-substitution.  Any change of P or A cancels it.  Returns whether it worked."""
-        if self._refiner is None:
-            return False
-        ok = self._refiner.prepare(self.P.data, self.A_eq.data, x, y_box, self.lb, self.ub)
-        self._prepared_ok = ok
-        return ok
-
-    def _solve_prepared(self, t0: float) -> QPResult | None:
-        if not getattr(self, "_prepared_ok", False):
-            return None
-        self._prepared_ok = False
-        out = self._refiner.solve_prepared(self.q, self.b_eq, self.lb, self.ub)
-        return _polished(out, t0, "prepared")
-
-    def polish_with(self, P_data, q, x, y_box):
-        """Exact KKT point of the QP with Hessian ``P_data`` and gradient ``q`` instead of the
-        loaded ones (same constraints), on the active set suggested by ``(x, y_box)``.
-
-        The SQP uses it to take the Newton step of an indefinite Lagrangian Hessian on the
-        active set that the convexified QP found.  Returns ``(x, y_eq, y_box, steps)`` or None.
-        """
-        if self._refiner is None:
-            return None
-        return self._refiner.refine(
-            P_data, q, self.A_eq.data, self.b_eq, self.lb, self.ub, x, y_box
-        )
-
-    @abstractmethod
-    def _setup(self) -> None: ...
-
-    def _update(self, Px: bool, Ax: bool, q: bool, bounds: bool) -> None:  # noqa: B027
-        """Push changed values to the solver (default: nothing, data is read at solve)."""
-
-    @abstractmethod
-    def solve(self, x0: np.ndarray | None = None, y_eq0=None, y_box0=None) -> QPResult:
-        """Solve with the current values, warm-started from ``x0``/``y`` where supported."""
 
 
 class OSQPBackend(QPBackend):
@@ -225,7 +89,7 @@ class OSQPBackend(QPBackend):
         ADMM iterations before the first polish attempt; chunks then double.
     refine : bool
         Polish on the active set (``False``: plain OSQP with its own polishing).
-    warm_polish_steps : int
+    warm_polish_steps, stage_path, stage_polish_steps
         See :class:`QPBackend`.
     **settings
         Any other OSQP setting (``rho``, ``sigma``, ``alpha``, ``scaling``, ...).
@@ -241,9 +105,11 @@ class OSQPBackend(QPBackend):
         first_chunk: int = 100,
         refine: bool = True,
         warm_polish_steps: int = 6,
+        stage_path: bool = True,
+        stage_polish_steps: int = 40,
         **settings,
     ) -> None:
-        super().__init__(refine, warm_polish_steps)
+        super().__init__(refine, warm_polish_steps, stage_path, stage_polish_steps)
         self.max_iter, self.first_chunk = max_iter, first_chunk
         self.settings = dict(
             eps_abs=eps_abs,
@@ -329,6 +195,10 @@ class OSQPBackend(QPBackend):
 
     def solve(self, x0=None, y_eq0=None, y_box0=None) -> QPResult:
         t0 = time.perf_counter()
+        self._begin()
+        prepared = self._solve_prepared(t0)  # first: the RTI feedback's one back-substitution
+        if prepared is not None:
+            return prepared
         if not (
             np.all(np.isfinite(self.q))
             and np.all(np.isfinite(self.b_eq))
@@ -344,8 +214,10 @@ class OSQPBackend(QPBackend):
                 time.perf_counter() - t0,
                 {"error": "non-finite QP data"},
                 "non-finite QP data (NaN or inf in P, q, A or b)",
+                path=self.name,
+                fallback_reason="non-finite QP data",
             )
-        prepared = self._solve_prepared(t0) or self._warm_polish(x0, y_box0, t0)
+        prepared = self._warm_polish(x0, y_box0, t0)
         if prepared is not None:
             return prepared
         self._push()
@@ -362,7 +234,7 @@ class OSQPBackend(QPBackend):
             status = _OSQP_STATUS.get(res.info.status_val, "failed")
             if status in ("infeasible", "failed") or res.x is None:
                 break
-            polished = self._polish(res.x, res.y[self.m :])
+            polished, how = self._polish(res.x, res.y[self.m :])
             if polished is not None or iters >= self.max_iter or status == "solved":
                 break
             chunk *= 2
@@ -375,7 +247,7 @@ class OSQPBackend(QPBackend):
         if polished is not None:
             x, y_eq, y_box, steps = polished
             info["active_set_steps"] = steps
-            return QPResult("solved", x, y_eq, y_box, iters, dt, info)
+            return self._general(QPResult("solved", x, y_eq, y_box, iters, dt, info), how)
         if status == "inaccurate" and res.info.status_polish == 1:
             status = "solved"
         message = ""
@@ -384,16 +256,20 @@ class OSQPBackend(QPBackend):
             if self.refine:
                 message += "; the active-set polish did not settle"
         if status in ("infeasible", "failed") or res.x is None:
-            return QPResult(status, None, None, None, iters, dt, info, message)
-        return QPResult(
-            status,
-            np.array(res.x),
-            np.array(res.y[: self.m]),
-            np.array(res.y[self.m :]),
-            iters,
-            dt,
-            info,
-            message,
+            res_ = QPResult(status, None, None, None, iters, dt, info, message)
+            return self._general(res_, "")
+        return self._general(
+            QPResult(
+                status,
+                np.array(res.x),
+                np.array(res.y[: self.m]),
+                np.array(res.y[self.m :]),
+                iters,
+                dt,
+                info,
+                message,
+            ),
+            "",
         )
 
 
@@ -406,16 +282,24 @@ class QpsolversBackend(QPBackend):
         A name in ``qpsolvers.available_solvers``.
     refine : bool
         Polish the solution on its active set.
+    warm_polish_steps, stage_path, stage_polish_steps
+        See :class:`QPBackend`.
     **settings
         Passed to the solver (defaults: tight tolerances, see ``_QPSOLVERS_DEFAULTS``).
     """
 
     def __init__(
-        self, solver: str, refine: bool = True, warm_polish_steps: int = 6, **settings
+        self,
+        solver: str,
+        refine: bool = True,
+        warm_polish_steps: int = 6,
+        stage_path: bool = True,
+        stage_polish_steps: int = 40,
+        **settings,
     ) -> None:
         import qpsolvers
 
-        super().__init__(refine, warm_polish_steps)
+        super().__init__(refine, warm_polish_steps, stage_path, stage_polish_steps)
         if solver not in qpsolvers.available_solvers:
             raise SolverError(
                 f"QP solver {solver!r} is not installed; available here: "
@@ -431,6 +315,7 @@ class QpsolversBackend(QPBackend):
         from qpsolvers import Problem, solve_problem
 
         t0 = time.perf_counter()
+        self._begin()
         prepared = self._solve_prepared(t0) or self._warm_polish(x0, y_box0, t0)
         if prepared is not None:
             return prepared
@@ -441,40 +326,47 @@ class QpsolversBackend(QPBackend):
             try:
                 sol = solve_problem(problem, solver=self.name, initvals=x0, **self.settings)
             except Exception as exc:  # a backend error is a failed solve, not a crash
-                return QPResult(
-                    "failed",
+                return self._general(
+                    QPResult(
+                        "failed",
+                        None,
+                        None,
+                        None,
+                        0,
+                        time.perf_counter() - t0,
+                        {"error": f"{type(exc).__name__}: {exc}"},
+                        f"{self.name} raised {_exception_text(exc)}",
+                    ),
+                    "",
+                )
+        notes = [str(w.message) for w in caught]
+        if not sol.found or sol.x is None or not np.all(np.isfinite(sol.x)):
+            status = "infeasible" if _says_infeasible(sol, notes) else "failed"
+            return self._general(
+                QPResult(
+                    status,
                     None,
                     None,
                     None,
                     0,
                     time.perf_counter() - t0,
-                    {"error": f"{type(exc).__name__}: {exc}"},
-                    f"{self.name} raised {_exception_text(exc)}",
-                )
-        notes = [str(w.message) for w in caught]
-        if not sol.found or sol.x is None or not np.all(np.isfinite(sol.x)):
-            status = "infeasible" if _says_infeasible(sol, notes) else "failed"
-            return QPResult(
-                status,
-                None,
-                None,
-                None,
-                0,
-                time.perf_counter() - t0,
-                {"found": bool(sol.found), "warnings": notes},
-                f"{self.name} found no solution" + (f": {notes[0]}" if notes else ""),
+                    {"found": bool(sol.found), "warnings": notes},
+                    f"{self.name} found no solution" + (f": {notes[0]}" if notes else ""),
+                ),
+                "",
             )
         x = np.asarray(sol.x, float)
         y_eq = np.zeros(self.m) if sol.y is None else np.asarray(sol.y, float)
         y_box = np.zeros(self.n) if sol.z_box is None else np.asarray(sol.z_box, float)
         info = {"refined": False}
-        polished = self._polish(x, y_box)
+        polished, how = self._polish(x, y_box)
         if polished is not None:
             x, y_eq, y_box, steps = polished
             info.update(refined=True, active_set_steps=steps)
         extras = getattr(sol, "extras", {}) or {}
         iters = next((int(extras[k]) for k in ("iter", "iterations") if k in extras), 0)
-        return QPResult("solved", x, y_eq, y_box, iters, time.perf_counter() - t0, info)
+        res = QPResult("solved", x, y_eq, y_box, iters, time.perf_counter() - t0, info)
+        return self._general(res, how)
 
 
 def _says_infeasible(sol, notes: list[str]) -> bool:

@@ -42,9 +42,11 @@ elif args.arm == "panda" and not args.lock:  # locking spelt out for the default
     arm = arm_sqp.load_robot(  # example-robot-data's panda: meshes and TCP frame set up
         "panda", locked_joints=fingers, reference_configuration=dict.fromkeys(fingers, 0.04)
     )
-else:  # example-robot-data by name (grippers are locked by default)
+else:  # example-robot-data by name (its gripper joints are locked by default)
     kw = {"locked_joints": args.lock} if args.lock else {}
-    arm = arm_sqp.load_robot(args.arm, **kw, **({"end_effector": args.ee} if args.ee else {}))
+    if args.ee:
+        kw["end_effector"] = args.ee
+    arm = arm_sqp.load_robot(args.arm, **kw)
 print(f"{arm.name}: {arm.nq} joints {list(arm.joint_names)}, end effector {arm.ee_frame!r}")
 print(f"locked joints: {list(arm.locked_joints) or 'none'}")
 print("effort limits [Nm]:", arm.effort_limit, " velocity limits [rad/s]:", arm.velocity_limit)

@@ -30,6 +30,7 @@ report's b1, b2 for the packaged arm), written by :func:`arm_sqp.urdf_tools.scal
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -38,10 +39,10 @@ from .arm import Arm
 from .closed_loop_result import ClosedLoopResult
 from .errors import InputError
 from .lagrangian import LagrangianArm
-from .model import ArmModel
+from .model import ArmModel, as_count, as_float_array, as_scalar
 from .ocp import OCP, REPORT_GOAL, REPORT_X0, terminal_penalty_ocp
 from .plant import Plant
-from .rti import RTIController, RTIOptions, sample_multiple
+from .rti import FeedbackResult, RTIController, RTIOptions, sample_multiple
 
 SCENARIOS = ("nominal", "mismatch", "noise", "mismatch+noise")
 APPLY_MODES = ("plan", "hold")
@@ -52,18 +53,8 @@ CONVERGE_RULES = ("first", "stay")
 """``first``: first sample within tol; ``stay``: within tol for ``stay_time`` seconds."""
 
 
-def _positive_int(value, name: str) -> int:
-    try:
-        ok = int(value) == value and value >= 1
-    except (TypeError, ValueError, OverflowError):
-        ok = False
-    if not ok:
-        raise InputError(f"{name} must be a positive integer, got {value!r}")
-    return int(value)
-
-
 def _choice(value, choices: tuple, name: str) -> None:
-    if value not in choices:
+    if not isinstance(value, str) or value not in choices:
         raise InputError(f"unknown {name} {value!r}; choose one of {', '.join(choices)}")
 
 
@@ -107,7 +98,7 @@ class ClosedLoopConfig:
     noise_std : float
         Measurement noise standard deviation of the noise scenarios (1e-3).
     seed : int
-        Noise seed.
+        Noise seed (an integer >= 0).
     Q, R, P : float
         Weights of OCP (16).
     mismatch : dict
@@ -146,18 +137,40 @@ class ClosedLoopConfig:
     rti: RTIOptions = field(default_factory=RTIOptions)
 
     def __post_init__(self) -> None:
+        setv = object.__setattr__
         _choice(self.scenario, SCENARIOS, "scenario")
         _choice(self.apply, APPLY_MODES, "apply mode")
         _choice(self.stop_on, STOP_ON, "stop_on")
         _choice(self.converge, CONVERGE_RULES, "converge rule")
+        for key in ("x0", "x_goal"):
+            arr = as_float_array(getattr(self, key), key)
+            if arr.ndim != 1 or arr.size < 2 or not np.all(np.isfinite(arr)):
+                raise InputError(
+                    f"{key} must be a finite state vector [q, dq], got {getattr(self, key)!r:.80}"
+                )
+            setv(self, key, tuple(float(v) for v in arr))
+        if len(self.x0) != len(self.x_goal):
+            raise InputError(
+                f"x0 has {len(self.x0)} entries but x_goal has {len(self.x_goal)}: both are "
+                "states [q, dq] of the same arm"
+            )
         for name in ("max_samples", "N", "substeps", "plant_substeps", "max_fallbacks"):
-            _positive_int(getattr(self, name), name)
+            setv(self, name, as_count(getattr(self, name), name))
+        setv(self, "seed", as_count(self.seed, "seed (of the measurement noise)", minimum=0))
+        floats = ("tol", "stay_time", "h", "sample_time", "noise_std", "Q", "R", "P")
+        for key in (*floats, "mismatch_scale"):
+            setv(self, key, as_scalar(getattr(self, key), key, finite=False))
         if not (np.isfinite(self.tol) and self.tol > 0):
             raise InputError(f"tol must be positive, got {self.tol}")
         if not (np.isfinite(self.stay_time) and self.stay_time >= 0):
             raise InputError(f"stay_time must be a non-negative time [s], got {self.stay_time}")
         if not (np.isfinite(self.noise_std) and self.noise_std >= 0):
             raise InputError(f"noise_std must be a non-negative number, got {self.noise_std}")
+        if not (np.isfinite(self.mismatch_scale) and self.mismatch_scale > 0):
+            raise InputError(f"mismatch_scale must be positive, got {self.mismatch_scale}")
+        _choice(self.plant_method, ("rk4", "adaptive"), "plant_method")
+        if not isinstance(self.mismatch, dict):
+            raise InputError(f"mismatch must be a dict of parameters, got {self.mismatch!r:.80}")
         m = sample_multiple(self.h, self.sample_time)
         if m > self.N:
             raise InputError(
@@ -233,6 +246,19 @@ def controller_ocp(config: ClosedLoopConfig, model: ArmModel, **overrides) -> OC
     return terminal_penalty_ocp(model, **opts)
 
 
+def build_controller(
+    config: ClosedLoopConfig,
+    plant_model: ArmModel,
+    controller_model: ArmModel | None = None,
+    ocp_overrides: dict | None = None,
+) -> RTIController:
+    """The RTI controller of ``config``: on ``controller_model``, by default the scenario's
+    model of ``plant_model`` (:func:`scenario_models`)."""
+    ctrl_model = controller_model or scenario_models(config, plant_model)
+    ocp = controller_ocp(config, ctrl_model, **(ocp_overrides or {}))
+    return RTIController(ocp, config.rti, sample_time=config.sample_time)
+
+
 INITIAL_SOLVE_USABLE = ("converged", "max_iter")
 """Initial-solve statuses whose plan the loop starts from (``max_iter``: close to converged,
 still a dynamically consistent warm start); any other status stops the loop at once."""
@@ -243,6 +269,8 @@ def run_closed_loop(
     plant_model: ArmModel,
     controller_model: ArmModel | None = None,
     ocp_overrides: dict | None = None,
+    on_sample: Callable[[int, FeedbackResult, np.ndarray], None] | None = None,
+    controller: RTIController | None = None,
 ) -> ClosedLoopResult:
     """Run the closed loop of ``config`` against a plant simulated with ``plant_model``.
 
@@ -250,27 +278,38 @@ def run_closed_loop(
     error, check the stopping rule, run the RTI feedback, apply its inputs to the plant for one
     sample, shift the plan by ``m`` intervals and prepare the next QP.
 
+    ``controller`` is an already built controller for ``config`` (:func:`build_controller`,
+    reset by the caller), used instead of building one: the loop starts at ``config.x0`` and
+    initialises it from there.
+
     Returns
     -------
     ClosedLoopResult
         With ``status`` one of ``converged``, ``max_samples``, ``initial_solve_failed`` (the
         first plan could not be computed: nothing was applied), ``controller_failed``
         (``max_fallbacks`` consecutive samples without a usable QP solution).
+
+    ``on_sample(k, feedback, x)`` is called after each sample ``k`` with the controller's
+    :class:`~arm_sqp.rti.FeedbackResult` and the plant's new true state ``x`` (progress
+    displays use it).
     """
     cfg = config
     m = cfg.m
-    ctrl_model = controller_model or scenario_models(cfg, plant_model)
-    ocp = controller_ocp(cfg, ctrl_model, **(ocp_overrides or {}))
+    if controller is None:
+        ctrl = build_controller(cfg, plant_model, controller_model, ocp_overrides)
+        x_start = ctrl.ocp.x0
+    else:
+        ctrl, x_start = controller, np.asarray(cfg.x0, dtype=float)
+    ocp = ctrl.ocp
     plant = Plant(
         plant_model,
-        ocp.x0,
+        x_start,
         dt=cfg.h,
         substeps=cfg.plant_substeps,
         method=cfg.plant_method,
         noise_std=cfg.noise_std if cfg.has_noise else 0.0,
         seed=cfg.seed,
     )
-    ctrl = RTIController(ocp, cfg.rti, sample_time=cfg.sample_time)
     nx, nu, K = ocp.model.nx, ocp.model.nu, cfg.max_samples
     X = np.empty((K + 1, nx))
     Y = np.empty((K + 1, nx))
@@ -308,6 +347,8 @@ def run_closed_loop(
         prep[k], fb[k], qpi[k] = prep_time, res.feedback_s, res.qp_iterations
         fallback.append(res.fallback)
         streak = streak + 1 if res.fallback else 0
+        if on_sample is not None:
+            on_sample(k, res, X[k + 1])
         ctrl.shift()
         prep_time = ctrl.prepare()
         k += 1

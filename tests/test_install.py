@@ -85,7 +85,7 @@ def _copy_source(dst: Path) -> Path:
 
 
 @pytest.mark.slow
-def test_wheel_built_from_the_sdist_carries_the_urdf_and_entry_point(tmp_path):
+def test_wheel_built_from_the_sdist_carries_every_package_file_and_entry_point(tmp_path):
     pytest.importorskip("build", reason="needs the 'build' package (the test extra has it)")
     src = _copy_source(tmp_path)  # build writes egg-info into the source folder: not ours
     proc = _run([sys.executable, "-m", "build", "--outdir", str(tmp_path / "dist"), str(src)],
@@ -101,8 +101,15 @@ def test_wheel_built_from_the_sdist_carries_the_urdf_and_entry_point(tmp_path):
         for needed in ("arm_sqp/data/two_link.urdf", "tests/conftest.py", "tests/fd.py"):
             assert needed in members, needed
         assert any(name.startswith("examples/") for name in members)
+    package_files = {
+        f.relative_to(src).as_posix()
+        for f in (src / "arm_sqp").rglob("*")
+        if f.is_file() and "__pycache__" not in f.parts
+    }  # every module and data file (URDF, C sources of the compiled kernels)
+    assert package_files - set(members) == set(), "missing from the sdist"
     with zipfile.ZipFile(wheel) as whl:
         names = whl.namelist()
+        assert package_files - set(names) == set(), "missing from the wheel"
         assert whl.read("arm_sqp/data/two_link.urdf") == PACKAGED_URDF.read_bytes()
         (entry,) = [n for n in names if n.endswith(".dist-info/entry_points.txt")]
         assert "arm-sqp = arm_sqp.cli:main" in whl.read(entry).decode()

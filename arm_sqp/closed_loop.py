@@ -22,6 +22,7 @@ import numpy as np
 
 from .arm import Arm
 from .errors import InputError
+from .kernels import DYNAMICS
 from .lagrangian import LagrangianArm
 from .model import ArmModel
 from .ocp import OCP, REPORT_GOAL, REPORT_X0, terminal_penalty_ocp
@@ -52,6 +53,7 @@ class ClosedLoopConfig:
     mismatch : dict, closed-form parameters of the mismatched controller model
     mismatch_scale : float, inertia scale of the mismatched URDF controller model
     rti : RTIOptions
+    dynamics : "compiled" or "interpreted", the controller OCP's ``dynamics``
     """
 
     scenario: str = "nominal"
@@ -72,8 +74,11 @@ class ClosedLoopConfig:
     mismatch: dict = field(default_factory=lambda: {"b1": 180.0, "b2": 45.0})
     mismatch_scale: float = 0.9
     rti: RTIOptions = field(default_factory=RTIOptions)
+    dynamics: str = "compiled"
 
     def __post_init__(self) -> None:
+        if self.dynamics not in DYNAMICS:
+            raise InputError(f"unknown dynamics {self.dynamics!r}; choose one of {DYNAMICS}")
         if self.scenario not in SCENARIOS:
             raise InputError(f"unknown scenario {self.scenario!r}; choose one of {SCENARIOS}")
         if int(self.samples) != self.samples or self.samples < 1:
@@ -135,6 +140,7 @@ class ClosedLoopResult:
     fallback : list of str, one per sample ("" when the QP solution was used)
     converged : bool, ``||x - x_goal|| < tol`` was reached
     prediction : (X, U) open-loop prediction of the first solve (for figures)
+    dynamics : what evaluated the controller's integrator steps (see ``SQPResult.dynamics``)
     """
 
     config: ClosedLoopConfig
@@ -152,6 +158,7 @@ class ClosedLoopResult:
     u_upper: np.ndarray
     x_goal: np.ndarray
     init_status: str
+    dynamics: str = ""
 
     @property
     def steps(self) -> int:
@@ -210,6 +217,7 @@ class ClosedLoopResult:
             "noise_std": self.config.noise_std if self.config.has_noise else 0.0,
             "seed": self.config.seed,
             "initial_solve": self.init_status,
+            "dynamics": self.dynamics,
         }
 
 
@@ -226,6 +234,7 @@ def controller_ocp(config: ClosedLoopConfig, model: ArmModel, **overrides) -> OC
         R=config.R,
         P=config.P,
         name="closed-loop",
+        dynamics=config.dynamics,
     )
     opts.update(overrides)
     return terminal_penalty_ocp(model, **opts)
@@ -293,4 +302,5 @@ def run_closed_loop(
         u_upper=ocp.u_upper,
         x_goal=goal,
         init_status=init.status,
+        dynamics=init.dynamics,
     )

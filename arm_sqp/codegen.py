@@ -26,6 +26,7 @@ import shutil
 import subprocess
 import tempfile
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -80,22 +81,29 @@ def compiler() -> list[str]:
     return words
 
 
-def source_key(source: str, key: str = "") -> str:
-    """Hash of the source, the compiler command, the flags and the caller's key."""
+def source_key(source: str | Callable[[], str], key: str = "") -> str:
+    """Hash of the source, the compiler command, the flags and the caller's key.
+
+    For a ``source`` given as a callable (generated on demand) only the key is hashed.
+    """
     h = hashlib.sha256()
-    for part in (_FORMAT, " ".join(compiler()), " ".join(CFLAGS), key, source):
+    text = "" if callable(source) else source
+    for part in (_FORMAT, " ".join(compiler()), " ".join(CFLAGS), key, text):
         h.update(part.encode())
         h.update(b"\0")
     return h.hexdigest()[:24]
 
 
-def build_library(name: str, source: str, key: str = "") -> tuple[ctypes.CDLL, BuildInfo]:
+def build_library(
+    name: str, source: str | Callable[[], str], key: str = ""
+) -> tuple[ctypes.CDLL, BuildInfo]:
     """Compile ``source`` (C) into a shared library, or load it from the cache.
 
     Parameters
     ----------
     name: a short file-name stem for the library (letters, digits, ``_``).
-    source: the complete C source.
+    source: the complete C source, or a function returning it: then it is generated only on
+        a cache miss and ``key`` alone must determine it (a cache hit skips the generation).
     key: anything else that determines the binary and is not in ``source``.
 
     Returns
@@ -120,7 +128,7 @@ def build_library(name: str, source: str, key: str = "") -> tuple[ctypes.CDLL, B
             pass  # refused by dlopen: rebuild below
     path.unlink(missing_ok=True)
     stamp.unlink(missing_ok=True)
-    _compile(source, path)
+    _compile(source() if callable(source) else source, path)
     _write_atomic(stamp, _digest(path).encode())
     lib = ctypes.CDLL(str(path))
     return lib, BuildInfo(path, False, time.perf_counter() - t0)

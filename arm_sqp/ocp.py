@@ -28,6 +28,7 @@ import numpy as np
 
 from .errors import InputError, ProblemError
 from .integrators import INTEGRATORS, Integrator
+from .kernels import DYNAMICS
 from .model import ArmModel, as_vector
 
 REPORT_X0 = np.array([-5.0, -4.0, 0.0, 0.0])
@@ -96,6 +97,11 @@ class OCP:
         Bounds; default from the model's limits (``inf`` entries mean unbounded).
     name : str
         Label used in logs and figures.
+    dynamics : {"compiled", "interpreted"}
+        How the integrator steps are evaluated: generated C of the model (an ``Arm``; falls
+        back to the interpreted path with a warning when no C compiler is found) or the
+        model's Python path (Pinocchio calls, or numpy for the closed form).  Same results
+        to 1e-10; see :mod:`arm_sqp.kernels`.
     """
 
     model: ArmModel
@@ -119,11 +125,14 @@ class OCP:
     u_lower: np.ndarray | None = None
     u_upper: np.ndarray | None = None
     name: str = "ocp"
+    dynamics: str = "compiled"
 
     def __post_init__(self) -> None:
         m = self.model
         if not isinstance(m, ArmModel):
             raise InputError(f"model must be an ArmModel (Arm or LagrangianArm), got {type(m)}")
+        if self.dynamics not in DYNAMICS:
+            raise InputError(f"unknown dynamics {self.dynamics!r}; choose one of {DYNAMICS}")
         nx, nu = m.nx, m.nu
         setv = object.__setattr__
         setv(self, "x0", as_vector(self.x0, nx, "x0"))

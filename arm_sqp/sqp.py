@@ -175,6 +175,9 @@ class SQPResult:
         Final state of the inputs ``U`` simulated from ``x0`` (differs from ``X[-1]`` when the
         solve did not converge: an infeasible result's nodes need not follow the dynamics).
     message : str
+    dynamics : str
+        What evaluated the integrator steps (``compiled``, ``pinocchio`` or ``closed-form``)
+        and, after a fallback from the compiled path, why.
     """
 
     status: str
@@ -193,6 +196,7 @@ class SQPResult:
     qp_iterations: int
     message: str = ""
     x_final_simulated: np.ndarray | None = None
+    dynamics: str = ""
 
     @property
     def converged(self) -> bool:
@@ -220,7 +224,13 @@ class SQPResult:
             "qp_iterations": self.qp_iterations,
             "timings_s": dict(self.timings),
             "message": self.message,
+            "dynamics": self.dynamics,
         }
+
+
+def dynamics_label(kernel) -> str:
+    """``kernel.path``, followed by the reason of a fallback when there was one."""
+    return f"{kernel.path} ({kernel.note})" if kernel.note else kernel.path
 
 
 class SQPSolver:
@@ -497,6 +507,7 @@ class SQPSolver:
             qp_iterations=qp_iters,
             message=message,
             x_final_simulated=x_sim,
+            dynamics=dynamics_label(ms.kernel),
         )
 
     def _line_search(self, z, d, lin: Linearization, y_eq_qp, b_eq) -> tuple[float, np.ndarray]:

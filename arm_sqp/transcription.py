@@ -16,6 +16,10 @@ Equality constraints ``c(z) = 0``, in row order::
 
 The sparsity pattern of the constraint Jacobian and of the (upper-triangular) Hessian is built
 once; :meth:`MultipleShooting.linearize` only computes values, in the order of those patterns.
+
+The integrator steps of all intervals are evaluated by one :class:`~arm_sqp.kernels.StepKernel`
+(:attr:`MultipleShooting.kernel`): generated C for an :class:`~arm_sqp.Arm` when
+``ocp.dynamics == "compiled"`` (the default) and it can be built, else the interpreted path.
 """
 
 from __future__ import annotations
@@ -25,6 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
+from .kernels import StepKernel, make_step_kernel
 from .ocp import OCP
 
 
@@ -54,12 +59,21 @@ class Linearization:
 
 
 class MultipleShooting:
-    """The transcription of ``ocp``; holds the layout and the fixed sparsity patterns."""
+    """The transcription of ``ocp``; holds the layout and the fixed sparsity patterns.
 
-    def __init__(self, ocp: OCP) -> None:
+    Parameters
+    ----------
+    ocp : OCP
+    kernel : StepKernel, optional
+        Evaluates the integrator steps; default :func:`~arm_sqp.kernels.make_step_kernel` of
+        the OCP's model, integrator and ``dynamics`` choice.
+    """
+
+    def __init__(self, ocp: OCP, kernel: StepKernel | None = None) -> None:
         self.ocp = ocp
         self.model = ocp.model
         self.integrator = ocp.make_integrator()
+        self.kernel = kernel or make_step_kernel(self.model, self.integrator, ocp.dynamics)
         m = self.model
         self.nx, self.nu, self.N = m.nx, m.nu, ocp.N
         self.free_time = ocp.free_time
@@ -227,7 +241,7 @@ class MultipleShooting:
 
     def constraints(self, z: np.ndarray) -> np.ndarray:
         """Equality residuals ``c(z)`` (see the module docstring for the row order)."""
-        F = self.integrator._step(self.model, z[self.ix[:-1]], z[self.iu], self.interval_lengths(z))
+        F = self.kernel.step(z[self.ix[:-1]], z[self.iu], self.interval_lengths(z))
         return self._fill_constraints(z, F)
 
     def merit_terms(self, z: np.ndarray) -> tuple[float, np.ndarray]:
@@ -237,7 +251,7 @@ class MultipleShooting:
     def linearize(self, z: np.ndarray) -> Linearization:
         """Objective, gradient, constraints and constraint Jacobian values at ``z``."""
         h = self.interval_lengths(z)
-        F, Fx, Fu, Fh = self.integrator._step_sens(self.model, z[self.ix[:-1]], z[self.iu], h)
+        F, Fx, Fu, Fh = self.kernel.sensitivities(z[self.ix[:-1]], z[self.iu], h)
         Ft = Fh / self.N if self.free_time else np.zeros_like(F)
         self._write_jac(Fx, Fu, Ft)
         return Linearization(
@@ -299,8 +313,8 @@ class MultipleShooting:
                 hp[j] += step[:, j] / N
             else:
                 Up[j, :, j - self.na] += step[:, j]
-        _, Fx, Fu, Fh = self.integrator._step_sens(
-            self.model, Xp.reshape(-1, nx), Up.reshape(-1, nu), hp.reshape(-1)
+        _, Fx, Fu, Fh = self.kernel.sensitivities(
+            Xp.reshape(-1, nx), Up.reshape(-1, nu), hp.reshape(-1)
         )
         Fx, Fu, Fh = Fx.reshape(nb, N, nx, nx), Fu.reshape(nb, N, nx, nu), Fh.reshape(nb, N, nx)
         base = self._stage_grad(lin.Fx, lin.Fu, lin.Ft, y_cont)  # (N, nb)

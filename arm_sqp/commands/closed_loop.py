@@ -22,6 +22,7 @@ from ..errors import InputError
 from .solve import (
     _state,
     add_model_option,
+    dynamics_of,
     integer,
     json_line,
     load_model,
@@ -346,6 +347,7 @@ def build_config(args: argparse.Namespace, model: ArmModel, report_arm: bool) ->
         kw["seed"] = args.seed
     x0, xg = _state(args, model, report_arm)
     kw.update(x0=tuple(float(v) for v in x0), x_goal=tuple(float(v) for v in xg))
+    kw["dynamics"] = dynamics_of(args)
     rti = RTIOptions(
         sqp_iterations=sqp_iterations, shift=args.shift, qp_solver=check_qp_solver(args.qp_solver)
     )
@@ -371,6 +373,7 @@ def _text_report(res: ClosedLoopResult, model: ArmModel, summary: dict) -> str:
             ("scenario", f"{cfg.scenario} ({SCENARIO_TEXT[cfg.scenario]}{noise})"),
             ("plant", model_description(model)),
             ("controller", describe_controller(cfg, model)),
+            ("dynamics", res.dynamics),
             ("status", status),
             ("final error", f"{res.final_error:.3e} (tol {cfg.tol:g})"),
             ("x0", str(np.asarray(cfg.x0))),

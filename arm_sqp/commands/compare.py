@@ -21,6 +21,7 @@ from .solve import (
     RESULT_HEADER,
     add_model_option,
     add_solver_options,
+    dynamics_of,
     format_table,
     json_line,
     ocp_summary,
@@ -136,7 +137,7 @@ def run(args: argparse.Namespace) -> int:
     for comparison in comparisons(args.what):
         results = {}
         for spec in comparison.runs:
-            ocp = make_ocp(spec.ocp, model, **spec.options)
+            ocp = make_ocp(spec.ocp, model, dynamics=dynamics_of(args), **spec.options)
             res = SQPSolver(ocp, options).solve()
             results[spec.label] = res
             label = spec.label

@@ -56,6 +56,7 @@ from .solve import (
     RESULT_HEADER,
     add_model_option,
     describe_ocp,
+    dynamics_of,
     format_table,
     json_line,
     model_description,
@@ -129,7 +130,7 @@ def _preferred(spec) -> bool:
 
 
 def _open_loop(
-    model: ArmModel, qp_solver: str, out: Path, say: Callable[[str], None]
+    model: ArmModel, dynamics: str, qp_solver: str, out: Path, say: Callable[[str], None]
 ) -> tuple[list, list, list[str], list[Path]]:
     """The comparisons and one solve figure set per OCP; ``(rows, summaries, failed, files)``."""
     from .. import plots
@@ -142,7 +143,7 @@ def _open_loop(
     for comparison in comparisons("integrators") + comparisons("ocps"):
         results = {}
         for spec in comparison.runs:
-            ocp = make_ocp(spec.ocp, model, **spec.options)
+            ocp = make_ocp(spec.ocp, model, dynamics=dynamics, **spec.options)
             t0 = time.perf_counter()
             res = SQPSolver(ocp, options).solve()
             label = spec.label
@@ -169,7 +170,7 @@ def _open_loop(
 
 
 def _closed_loop(
-    model: ArmModel, qp_solver: str, out: Path, say: Callable[[str], None]
+    model: ArmModel, dynamics: str, qp_solver: str, out: Path, say: Callable[[str], None]
 ) -> tuple[dict, list[str], list[Path]]:
     """The four scenarios, their figures and the Meshcat page; ``(results, failed, files)``."""
     from .. import plots
@@ -179,7 +180,9 @@ def _closed_loop(
     results, failed, written = {}, [], []
     for scenario in SCENARIOS:
         t0 = time.perf_counter()
-        config = ClosedLoopConfig(scenario=scenario, rti=RTIOptions(qp_solver=qp_solver))
+        config = ClosedLoopConfig(
+            scenario=scenario, rti=RTIOptions(qp_solver=qp_solver), dynamics=dynamics
+        )
         res = run_closed_loop(config, model)
         results[scenario] = res
         state = f"converged in {res.steps * config.dt:.1f} s" if res.converged else "not converged"
@@ -223,9 +226,10 @@ def run(args: argparse.Namespace) -> int:
 
     say(f"arm-sqp demo: {model_description(model)}, QP solver {qp_solver}, output in {out}/")
     say("open-loop OCPs and comparisons")
-    rows, ol_summaries, failed, written = _open_loop(model, qp_solver, out, say)
+    dynamics = dynamics_of(args)
+    rows, ol_summaries, failed, written = _open_loop(model, dynamics, qp_solver, out, say)
     say("closed-loop NMPC scenarios")
-    results, cl_failed, cl_written = _closed_loop(model, qp_solver, out, say)
+    results, cl_failed, cl_written = _closed_loop(model, dynamics, qp_solver, out, say)
     failed += cl_failed
     written += cl_written
     wall = time.perf_counter() - t_start

@@ -58,14 +58,20 @@ def integer(text: str) -> int:
 
 # -- shared options ---------------------------------------------------------------------------
 def add_model_option(parser: argparse.ArgumentParser) -> None:
-    """``--model pinocchio|closed-form``."""
+    """``--model compiled|pinocchio|closed-form``."""
     parser.add_argument(
         "--model",
-        choices=("pinocchio", "closed-form"),
-        default="pinocchio",
-        help="dynamics: Pinocchio on the URDF (default) or the report's eq. 8 in closed form "
-        "with unrounded parameters (LagrangianArm.exact(), two-link arm only)",
+        choices=("compiled", "pinocchio", "closed-form"),
+        default="compiled",
+        help="dynamics: the URDF's model as generated C (default; needs a C compiler, else "
+        "Pinocchio with a warning), Pinocchio called from Python, or the report's eq. 8 in "
+        "closed form with unrounded parameters (LagrangianArm.exact(), two-link arm only)",
     )
+
+
+def dynamics_of(args: argparse.Namespace) -> str:
+    """``OCP.dynamics`` for the ``--model`` option: ``compiled`` or ``interpreted``."""
+    return "compiled" if args.model == "compiled" else "interpreted"
 
 
 def add_solver_options(parser: argparse.ArgumentParser) -> None:
@@ -429,7 +435,7 @@ def build_ocp(args: argparse.Namespace, model, report_arm: bool):
             kw[key] = value
     if args.wT is not None:
         kw["w_T"] = args.wT
-    return make_ocp(name, model, **kw)
+    return make_ocp(name, model, dynamics=dynamics_of(args), **kw)
 
 
 def describe_ocp(ocp) -> str:
@@ -515,6 +521,7 @@ def run(args: argparse.Namespace) -> int:
                 ("OCP", f"{ocp.name} {eq}"),
                 ("discretisation", describe_ocp(ocp)),
                 ("model", model_description(model)),
+                ("dynamics", res.dynamics),
                 ("QP solver", options.qp_solver),
                 ("status", f"{res.status} ({res.message})" if res.message else res.status),
                 ("iterations", f"{res.iterations} SQP, {res.qp_iterations} QP"),

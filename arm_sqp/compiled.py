@@ -175,14 +175,13 @@ static void f_eval(const double* x, const double* u, double* f) {{
 static void jac_eval(const double* x, const double* u, double* f, double* J) {{
   const casadi_real* arg[SZ_ARG]; casadi_real* res[SZ_RES];
   casadi_int iw[SZ_IW]; casadi_real w[SZ_W];
-  double L[NQ*NQ], Jq[NQ*NQ], Jv[NQ*NQ]; int r, c;
+  double L[NQ*NQ], Jt[NQ*NX]; int r, c;
   f_chol(x, u, f, L);
-  arg[0] = x; arg[1] = x + NQ; arg[2] = f + NQ; res[0] = Jq; res[1] = Jv;
+  arg[0] = x; arg[1] = f + NQ; res[0] = Jt;
   arm_dyn_jac(arg, res, iw, w, 0);
-  for (r = 0; r < NQ; r++) for (c = 0; c < NQ; c++) {{
-    J[r*NJ + c] = -Jq[r*NQ + c];
-    J[r*NJ + NQ + c] = -Jv[r*NQ + c];
-    J[r*NJ + NX + c] = r == c ? 1.0 : 0.0;
+  for (r = 0; r < NQ; r++) {{
+    for (c = 0; c < NX; c++) J[r*NJ + c] = -Jt[r*NX + c];
+    for (c = 0; c < NU; c++) J[r*NJ + NX + c] = r == c ? 1.0 : 0.0;
   }}
   chol_solve(L, J, NJ);
 }}

@@ -83,47 +83,88 @@ def joint_axes(model: pin.Model) -> list[tuple[str, np.ndarray]]:
     return out
 
 
-def _joint_placement(model: pin.Model, i: int, kind: str, axis: np.ndarray, qi):
-    """``(R, p)`` of joint ``i``'s frame in its parent joint's frame at angle/offset ``qi``."""
-    M0 = model.jointPlacements[i]
-    R0, p0 = ca.DM(M0.rotation), ca.DM(M0.translation)
-    if kind == "prismatic":
-        return R0, p0 + R0 @ ca.DM(axis) * qi
+def _snap(values) -> ca.DM:
+    """Constant ``values`` with entries below 1e-14 in magnitude set to exactly zero.
+
+    Rotations from URDF ``rpy`` angles such as pi/2 carry entries like 6e-17 where the exact
+    value is 0; exact zeros let CasADi drop the products they are part of (the generated code
+    shrinks by about a third on the Panda).  The change is at rounding level, far below the
+    check against Pinocchio.
+    """
+    arr = np.array(values, dtype=float)
+    arr[np.abs(arr) < 1e-14] = 0.0
+    return ca.DM(arr)
+
+
+def _joint_rotation(axis: np.ndarray, qi) -> ca.SX:
+    """Rotation by ``qi`` about the unit ``axis`` (exact entries for coordinate axes)."""
+    c, s = ca.cos(qi), ca.sin(qi)
+    k = np.flatnonzero(axis)
+    if len(k) == 1 and abs(axis[k[0]]) == 1.0:
+        i, j = [(1, 2), (2, 0), (0, 1)][k[0]]  # the plane the axis turns
+        s = s * axis[k[0]]
+        R = ca.SX.eye(3)
+        R[i, i], R[i, j], R[j, i], R[j, j] = c, -s, s, c
+        return R
     K = _skew(ca.DM(axis))
-    RJ = ca.DM.eye(3) + ca.sin(qi) * K + (1 - ca.cos(qi)) * (K @ K)
-    return R0 @ RJ, p0
+    return ca.DM.eye(3) + s * K + (1 - c) * (K @ K)
+
+
+def _inv_motion(R, p, m):
+    """Motion ``m`` of the parent frame expressed in a child frame placed at ``(R, p)``."""
+    lin, ang = m[:3], m[3:]
+    return ca.vertcat(R.T @ (lin - ca.cross(p, ang)), R.T @ ang)
+
+
+def _act_force(R, p, f):
+    """Force ``f`` of a child frame placed at ``(R, p)`` expressed in the parent frame."""
+    Rf = R @ f[:3]
+    return ca.vertcat(Rf, R @ f[3:] + ca.cross(p, Rf))
 
 
 def inverse_dynamics(model: pin.Model, q: ca.SX, v: ca.SX, a: ca.SX) -> ca.SX:
     """Joint torques ``tau = M(q) a + b(q, v)`` [Nm or N] by RNEA, as SX, *without* armature.
 
     Equal to ``pin.rnea(model, data, q, v, a) - model.armature * a`` (gravity included).
+    A joint's frame is placed at ``jointPlacements[i] * M_J(q_i)``; the constant placement
+    and the joint's own motion are applied one after the other, so the constant part keeps
+    its exact zeros.
     """
     axes = joint_axes(model)
     nj = model.njoints
     parents = [int(p) for p in model.parents]
-    X, S, f = [None] * nj, [None] * nj, [None] * nj
+    frames, S, f = [None] * nj, [None] * nj, [None] * nj
     vel, acc = [None] * nj, [None] * nj
     vel[0] = ca.SX.zeros(6)
     acc[0] = ca.SX(ca.DM(np.concatenate([-np.asarray(model.gravity.linear), np.zeros(3)])))
+    zero3 = ca.DM.zeros(3)
     for i in range(1, nj):
         kind, axis = axes[i - 1]
         iv = model.joints[i].idx_v
-        R, p = _joint_placement(model, i, kind, axis, q[iv])
-        Rt = R.T  # motion transform parent -> child: [[R', -R' [p]x], [0, R']]
-        X[i] = ca.vertcat(ca.horzcat(Rt, -Rt @ _skew(p)), ca.horzcat(ca.SX.zeros(3, 3), Rt))
-        zero = np.zeros(3)
-        S[i] = ca.DM(np.concatenate([axis, zero] if kind == "prismatic" else [zero, axis]))
+        M0 = model.jointPlacements[i]
+        R0, p0 = _snap(M0.rotation), _snap(M0.translation)
+        if kind == "prismatic":
+            RJ, pJ = ca.DM.eye(3), ca.DM(axis) * q[iv]
+            S[i] = ca.DM(np.concatenate([axis, np.zeros(3)]))
+        else:
+            RJ, pJ = _joint_rotation(axis, q[iv]), zero3
+            S[i] = ca.DM(np.concatenate([np.zeros(3), axis]))
+        frames[i] = (R0, p0, RJ, pJ)
+
+        def to_child(m, R0=R0, p0=p0, RJ=RJ, pJ=pJ):
+            return _inv_motion(RJ, pJ, _inv_motion(R0, p0, m))
+
         vJ = S[i] * v[iv]
-        vel[i] = X[i] @ vel[parents[i]] + vJ
-        acc[i] = X[i] @ acc[parents[i]] + S[i] * a[iv] + _cross_motion(vel[i], vJ)
-        inertia = ca.DM(_spatial_inertia(model.inertias[i]))
+        vel[i] = to_child(vel[parents[i]]) + vJ
+        acc[i] = to_child(acc[parents[i]]) + S[i] * a[iv] + _cross_motion(vel[i], vJ)
+        inertia = _snap(_spatial_inertia(model.inertias[i]))
         f[i] = inertia @ acc[i] + _cross_force(vel[i], inertia @ vel[i])
     tau = [None] * model.nv
     for i in range(nj - 1, 0, -1):
         tau[model.joints[i].idx_v] = S[i].T @ f[i]
         if parents[i] > 0:
-            f[parents[i]] = f[parents[i]] + X[i].T @ f[i]
+            R0, p0, RJ, pJ = frames[i]
+            f[parents[i]] = f[parents[i]] + _act_force(R0, p0, _act_force(RJ, pJ, f[i]))
     return ca.vertcat(*tau)
 
 
@@ -134,24 +175,25 @@ def dynamics_functions(model: pin.Model) -> tuple[ca.Function, ca.Function]:
     -------
     dyn : ``(q, v) -> (M, b)``: the mass matrix ``M(q)`` with the armature on its diagonal
         [kg m^2] and the bias ``b(q, v) = C(q, v) v + G(q)`` [Nm], so ``ddq = M^-1 (tau - b)``.
-    dyn_jac : ``(q, v, a) -> (Jq, Jv)``: the transposes of ``d tau / dq`` and ``d tau / dv`` of
-        the inverse dynamics at acceleration ``a`` (column-major storage is then row by row).
-        At ``a = ddq``: ``d ddq / dq = -M^-1 dtau/dq``, ``d ddq / dv = -M^-1 dtau/dv`` and
-        ``d ddq / dtau = M^-1`` (Pinocchio's ``computeABADerivatives`` uses the same identity).
+    dyn_jac : ``([q, v], a) -> J'``: the transpose of ``d tau / d[q, v]`` of the inverse
+        dynamics at acceleration ``a``, shape ``(2 nv, nv)`` (its column-major storage is the
+        Jacobian row by row).  At ``a = ddq``: ``d ddq / d[q, v] = -M^-1 d tau / d[q, v]`` and
+        ``d ddq / d tau = M^-1`` (the identity Pinocchio's ``computeABADerivatives`` uses).
 
-    Differentiating the inverse dynamics rather than the articulated-body algorithm gives a
-    quarter of the generated code (panda: 13k against 47k instructions), which is what the
-    C compiler's time grows with.
+    Differentiating the inverse dynamics in reverse mode rather than the articulated-body
+    algorithm gives a sixth of the generated code (Panda: 7.8k against 47k instructions),
+    which is what the C compiler's time grows with.
     """
     n = model.nv
     q, v, a = ca.SX.sym("q", n), ca.SX.sym("v", n), ca.SX.sym("a", n)
+    qv = ca.vertcat(q, v)
     tau = inverse_dynamics(model, q, v, a)
     zeros = ca.SX.zeros(n)
     M = ca.substitute(ca.jacobian(tau, a), ca.vertcat(v, a), ca.vertcat(zeros, zeros))
     M = ca.densify(M + ca.diag(ca.DM(np.asarray(model.armature, dtype=float))))
     b = ca.substitute(tau, a, zeros)
-    Jq = ca.densify(ca.jacobian(tau, q))
-    Jv = ca.densify(ca.jacobian(tau, v))
+    rnea = ca.Function("rnea", [qv, a], [tau], {"ad_weight": 1, "ad_weight_sp": 1})
+    J = ca.densify(rnea.jacobian()(qv, a, tau)[0])  # reverse mode: fewer instructions
     dyn = ca.Function("arm_dyn", [q, v], [M, b])
-    dyn_jac = ca.Function("arm_dyn_jac", [q, v, a], [Jq.T, Jv.T])
+    dyn_jac = ca.Function("arm_dyn_jac", [qv, a], [J.T])
     return dyn, dyn_jac

@@ -22,6 +22,7 @@ import json
 import math
 import re
 import sys
+import warnings
 from collections.abc import Callable, Sequence
 
 import numpy as np
@@ -29,6 +30,7 @@ import numpy as np
 from . import __version__
 from .commands import closed_loop, compare, demo, solve
 from .errors import ArmSQPError, InputError
+from .kernels import FallbackWarning
 
 PROG = "arm-sqp"
 EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
@@ -343,9 +345,26 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _one_line_fallback(message, category, filename, lineno, file=None, line=None) -> None:
+    """Show a :class:`~arm_sqp.kernels.FallbackWarning` as one line on stderr."""
+    if issubclass(category, FallbackWarning):
+        print(f"{PROG}: warning: {message}", file=sys.stderr)
+    else:
+        _SHOW_WARNING(message, category, filename, lineno, file, line)
+
+
+_SHOW_WARNING = warnings.showwarning
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line; returns the exit code (see module docstring)."""
     argv = list(sys.argv[1:] if argv is None else argv)
+    with warnings.catch_warnings():
+        warnings.showwarning = _one_line_fallback
+        return _main(argv)
+
+
+def _main(argv: list[str]) -> int:
     try:
         parser = build_parser()
         try:

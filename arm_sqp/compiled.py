@@ -30,13 +30,12 @@ from __future__ import annotations
 
 import ctypes
 import hashlib
-import time
 from pathlib import Path
 
 import numpy as np
 
 from . import codegen, symbolic
-from .errors import ArmSQPError
+from .errors import ArmSQPError, ModelError
 from .integrators import _TABLEAUS, Integrator
 from .kernels import InterpretedKernel, check_batch, output_arrays, output_state
 
@@ -364,6 +363,24 @@ def compare(kernel, reference, X, U, h) -> float:
     )
 
 
+def verify(kernel: CompiledKernel, model, integrator: Integrator, *, seed: int = 0) -> float:
+    """Hold ``kernel`` against the interpreted path of ``model`` (Pinocchio) on 8 random states.
+
+    Sets ``kernel.check_error`` and returns it; raises :class:`CompiledPathError` when it is
+    above :data:`TOLERANCE` (or not finite).
+    """
+    X, U, h = check_states(model, 8, np.random.default_rng(seed))
+    err = compare(kernel, InterpretedKernel(model, integrator), X, U, h)
+    kernel.check_error = err
+    if not err <= TOLERANCE:
+        raise CompiledPathError(
+            f"the compiled model of {model.name!r} differs from Pinocchio by {err:.3g} "
+            f"(relative, above {TOLERANCE:g}) on random states; refusing it "
+            f"({kernel.build.path})"
+        )
+    return err
+
+
 def compiled_kernel(model, integrator: Integrator, *, seed: int = 0) -> CompiledKernel:
     """Build (or load from the cache) and check the compiled kernel of ``model``.
 
@@ -372,27 +389,18 @@ def compiled_kernel(model, integrator: Integrator, *, seed: int = 0) -> Compiled
     CompiledPathError: no C compiler, the build failed, or the check found a difference to
         Pinocchio above :data:`TOLERANCE` (the message gives it).
     """
-    key = model_key(model, integrator)
-    if key in _LOADED:
-        return _LOADED[key]
     try:
+        key = model_key(model, integrator)
+        if key in _LOADED:
+            return _LOADED[key]
         lib, build = codegen.build_library(
             f"arm_{integrator.name}{integrator.substeps}_{model.nq}dof",
             lambda: generate_source(model, integrator),
             key,
         )
-    except codegen.CompilerUnavailableError as exc:
+    except (codegen.CompilerUnavailableError, ModelError) as exc:
         raise CompiledPathError(str(exc)) from None
     kernel = CompiledKernel(lib, build, model.nx, model.nu)
-    t0 = time.perf_counter()
-    X, U, h = check_states(model, 8, np.random.default_rng(seed))
-    err = compare(kernel, InterpretedKernel(model, integrator), X, U, h)
-    kernel.check_error = err
-    kernel.check_seconds = time.perf_counter() - t0
-    if not err <= TOLERANCE:
-        raise CompiledPathError(
-            f"the compiled model of {model.name!r} differs from Pinocchio by {err:.3g} "
-            f"(relative, above {TOLERANCE:g}) on random states; refusing it ({build.path})"
-        )
+    verify(kernel, model, integrator, seed=seed)
     _LOADED[key] = kernel
     return kernel

@@ -330,6 +330,10 @@ class CompiledKernel:
         )  # fmt: skip
         return F, Fx, Fu, Fh
 
+    def __reduce__(self):
+        # ctypes handles do not pickle: another process loads (or builds) its own copy
+        return compiled_kernel, (self._model, self._integrator)
+
     def __repr__(self) -> str:
         how = "cached" if self.build.cached else "built"
         return f"CompiledKernel({self.build.path.name}, {how} in {self.build.seconds:.2f} s)"
@@ -401,6 +405,7 @@ def compiled_kernel(model, integrator: Integrator, *, seed: int = 0) -> Compiled
     except (codegen.CompilerUnavailableError, ModelError) as exc:
         raise CompiledPathError(str(exc)) from None
     kernel = CompiledKernel(lib, build, model.nx, model.nu)
+    kernel._model, kernel._integrator = model, integrator
     verify(kernel, model, integrator, seed=seed)
     _LOADED[key] = kernel
     return kernel

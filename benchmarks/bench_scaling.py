@@ -11,10 +11,16 @@ R = 0.1, P = 1e8) over a fixed horizon of 2 s, so h = 2 s / N, for N = 20, 40, 8
 
 * **SQP**: ``SQPSolver(ocp).solve()`` from the default guess (straight line, gravity
   compensation) with OSQP; a fresh solver per repeat, so the QP setup counts.  Median wall time
-  ``res.timings["total"]`` and time per SQP iteration.
+  ``res.timings["total"]`` and time per SQP iteration.  Two rows per case: the compiled model
+  path (``dynamics="compiled"``, generated C, built before timing) and the interpreted Pinocchio
+  path (``dynamics="interpreted"``).
+* **IPOPT**: the same OCP as a CasADi multiple-shooting NLP (the arm's dynamics from
+  :mod:`arm_sqp.symbolic`, ``ddq = M^-1 (tau - b)`` in SX, the RK4 step a CasADi function called
+  per interval, exact Hessian), started from the SQP's initial guess; median solve time of the
+  prebuilt solver and its objective, for the ratios ``SQP / IPOPT``.
 * **RTI**: ``run_closed_loop`` (nominal scenario, sampling time h, ``tol = 1e-12`` so that every
   sample runs); median and 99th percentile of the RTI step (preparation + feedback) and the
-  median feedback phase (measurement to input) per sample.
+  median feedback phase (measurement to input) per sample, on both model paths.
 
 At the end: fitted exponents of time per SQP iteration and RTI step against N (per arm) and
 against the DoF (per N), ``time ~ N^a`` and ``time ~ DoF^b``.
@@ -26,15 +32,18 @@ import argparse
 import json
 import platform
 import sys
+import time
 from dataclasses import dataclass
 
+import casadi as ca
 import numpy as np
 
 import arm_sqp
-from arm_sqp import Arm
+from arm_sqp import Arm, symbolic
 from arm_sqp.closed_loop import ClosedLoopConfig, controller_ocp, run_closed_loop
 from arm_sqp.robots import load_robot
 from arm_sqp.sqp import SQPSolver
+from arm_sqp.transcription import MultipleShooting
 
 HORIZON_S = 2.0
 HORIZONS = (20, 40, 80)
@@ -79,8 +88,9 @@ def tasks() -> list[Task]:
     ]
 
 
-def config_for(task: Task, N: int, samples: int) -> ClosedLoopConfig:
+def config_for(task: Task, N: int, samples: int, dynamics: str = "compiled") -> ClosedLoopConfig:
     return ClosedLoopConfig(
+        dynamics=dynamics,
         scenario="nominal",
         x0=tuple(task.x0),
         x_goal=tuple(task.x_goal),
@@ -91,8 +101,8 @@ def config_for(task: Task, N: int, samples: int) -> ClosedLoopConfig:
     )
 
 
-def run_sqp(task: Task, N: int, repeats: int) -> dict:
-    ocp = controller_ocp(config_for(task, N, 1), task.arm)
+def run_sqp(task: Task, N: int, repeats: int, dynamics: str) -> dict:
+    ocp = controller_ocp(config_for(task, N, 1, dynamics), task.arm)
     times, res = [], None
     for _ in range(repeats):
         res = SQPSolver(ocp).solve()
@@ -105,11 +115,66 @@ def run_sqp(task: Task, N: int, repeats: int) -> dict:
         sqp_ms_per_iteration=1e3 * total / max(res.iterations, 1),
         qp_solve_ms=1e3 * res.timings["qp_solve"],
         linearize_ms=1e3 * res.timings["linearize"],
+        objective=res.objective,
     )
 
 
-def run_rti(task: Task, N: int, samples: int) -> dict:
-    res = run_closed_loop(config_for(task, N, samples), task.arm)
+def ipopt_solver(ocp):
+    """CasADi + IPOPT on ``ocp`` (fixed time, quadratic cost): ``(solver, w0, lbw, ubw, lbg)``."""
+    arm, N, nx, nu = ocp.model, ocp.N, ocp.model.nx, ocp.model.nu
+    nq = arm.nq
+    dyn, _ = symbolic.dynamics_functions(arm.model)
+    x, u = ca.SX.sym("x", nx), ca.SX.sym("u", nu)
+    M, b = dyn(x[:nq], x[nq:])
+    f = ca.Function("f", [x, u], [ca.vertcat(x[nq:], ca.solve(M, u - b))])
+    dt = ocp.h / ocp.substeps
+    xe = x
+    for _ in range(ocp.substeps):
+        k1 = f(xe, u)
+        k2 = f(xe + dt / 2 * k1, u)
+        k3 = f(xe + dt / 2 * k2, u)
+        k4 = f(xe + dt * k3, u)
+        xe = xe + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    F = ca.Function("F", [x, u], [xe])
+    ms = MultipleShooting(ocp)
+    w = ca.MX.sym("w", ms.nz)
+    X = [w[ms.ix[k]] for k in range(N + 1)]
+    U = [w[ms.iu[k]] for k in range(N)]
+    Q, R, P = (ca.DM(m) for m in (ocp.Q, ocp.R, ocp.P))
+    J, g = 0, [X[0] - ocp.x0]
+    for k in range(N):
+        e, v = X[k] - ocp.x_goal, U[k] - ocp.u_ref
+        J += ca.bilin(Q, e, e) + ca.bilin(R, v, v)
+        g.append(X[k + 1] - F(X[k], U[k]))
+    e = X[N] - ocp.x_goal
+    J += ca.bilin(P, e, e)
+    opts = {"print_time": False, "ipopt.print_level": 0, "ipopt.sb": "yes", "ipopt.tol": 1e-10}
+    opts["ipopt.bound_relax_factor"] = 0.0
+    solver = ca.nlpsol("ipopt_scaling", "ipopt", {"x": w, "f": J, "g": ca.vertcat(*g)}, opts)
+    lbw = np.where(np.isfinite(ms.lb), ms.lb, -np.inf)
+    ubw = np.where(np.isfinite(ms.ub), ms.ub, np.inf)
+    return solver, ms.initial_guess(), lbw, ubw, np.zeros(ms.neq)
+
+
+def run_ipopt(task: Task, N: int, repeats: int) -> dict:
+    ocp = controller_ocp(config_for(task, N, 1), task.arm)
+    solver, w0, lbw, ubw, lbg = ipopt_solver(ocp)
+    times, sol = [], None
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        sol = solver(x0=w0, lbx=lbw, ubx=ubw, lbg=lbg, ubg=lbg)
+        times.append(time.perf_counter() - t0)
+    stats = solver.stats()
+    return dict(
+        ipopt_ms=1e3 * float(np.median(times)),
+        ipopt_status=stats["return_status"],
+        ipopt_iterations=stats["iter_count"],
+        ipopt_objective=float(sol["f"]),
+    )
+
+
+def run_rti(task: Task, N: int, samples: int, dynamics: str) -> dict:
+    res = run_closed_loop(config_for(task, N, samples, dynamics), task.arm)
     s = res.summary()
     return dict(
         rti_median_ms=s["rti_ms"]["median"],
@@ -138,38 +203,57 @@ def main(argv: list[str] | None = None) -> int:
         f"RK4 x 2 substeps; SQP median of {repeats}, RTI over {samples} samples"
     )
     header = (
-        f"{'arm':<19}{'DoF':>4}{'N':>5}{'SQP status':>12}{'iter':>6}{'SQP [ms]':>10}"
-        f"{'ms/iter':>9}{'RTI med':>9}{'RTI p99':>9}{'feedback':>10}{'fallbacks':>10}"
+        f"{'arm':<19}{'DoF':>4}{'N':>5}{'model':>10}{'SQP status':>12}{'iter':>6}"
+        f"{'SQP [ms]':>10}{'ms/iter':>9}{'/ IPOPT':>8}{'RTI med':>9}{'RTI p99':>9}"
+        f"{'feedback':>10}{'fallbacks':>10}"
     )
     print(header)
-    print(" " * 62 + "[ms]".rjust(9) * 2 + "[ms]".rjust(10))
+    print(" " * 83 + "[ms]".rjust(9) * 2 + "[ms]".rjust(10))
     print("-" * len(header))
     rows = []
     all_tasks = tasks()
-    run_sqp(all_tasks[0], HORIZONS[0], 1)  # warm-up: first-call costs stay out of the table
+    for task in all_tasks:  # build (or load) every compiled kernel before timing
+        SQPSolver(controller_ocp(config_for(task, HORIZONS[0], 1), task.arm))
+    run_sqp(all_tasks[0], HORIZONS[0], 1, "compiled")  # warm-up: first-call costs out
     for task in all_tasks:
         for N in HORIZONS:
-            row = dict(arm=task.label, dof=task.arm.nq, N=N, h=HORIZON_S / N)
-            row.update(run_sqp(task, N, repeats))
-            row.update(run_rti(task, N, samples))
-            rows.append(row)
+            ipopt = run_ipopt(task, N, repeats)
             print(
-                f"{task.label:<19}{task.arm.nq:>4}{N:>5}{row['status']:>12}{row['iterations']:>6}"
-                f"{row['sqp_ms']:>10.1f}{row['sqp_ms_per_iteration']:>9.2f}"
-                f"{row['rti_median_ms']:>9.2f}{row['rti_p99_ms']:>9.2f}"
-                f"{row['feedback_median_ms']:>10.3f}{row['fallback_samples']:>10}",
+                f"{task.label:<19}{task.arm.nq:>4}{N:>5}{'IPOPT':>10}"
+                f"{ipopt['ipopt_status'][:11]:>12}{ipopt['ipopt_iterations']:>6}"
+                f"{ipopt['ipopt_ms']:>10.1f}",
                 flush=True,
             )
+            for dynamics in ("compiled", "interpreted"):
+                row = dict(arm=task.label, dof=task.arm.nq, N=N, h=HORIZON_S / N)
+                row.update(dynamics=dynamics, **ipopt)
+                row.update(run_sqp(task, N, repeats, dynamics))
+                row.update(run_rti(task, N, samples, dynamics))
+                row["ratio_to_ipopt"] = row["sqp_ms"] / row["ipopt_ms"]
+                rows.append(row)
+                label = "compiled" if dynamics == "compiled" else "Pinocchio"
+                print(
+                    f"{task.label:<19}{task.arm.nq:>4}{N:>5}{label:>10}{row['status']:>12}"
+                    f"{row['iterations']:>6}{row['sqp_ms']:>10.1f}"
+                    f"{row['sqp_ms_per_iteration']:>9.2f}{row['ratio_to_ipopt']:>8.2f}"
+                    f"{row['rti_median_ms']:>9.2f}{row['rti_p99_ms']:>9.2f}"
+                    f"{row['feedback_median_ms']:>10.3f}{row['fallback_samples']:>10}",
+                    flush=True,
+                )
+    diffs = [abs(r["objective"] - r["ipopt_objective"]) / abs(r["ipopt_objective"]) for r in rows]
+    print(f"largest relative objective difference SQP vs IPOPT: {max(diffs):.2e}")
     print()
     print("fitted exponents: time ~ N^a (per arm), time ~ DoF^b (per N)")
-    for label in dict.fromkeys(r["arm"] for r in rows):
-        sub = [r for r in rows if r["arm"] == label]
+    rows_c = [r for r in rows if r["dynamics"] == "compiled"]
+    print("(compiled model path)")
+    for label in dict.fromkeys(r["arm"] for r in rows_c):
+        sub = [r for r in rows_c if r["arm"] == label]
         n = [r["N"] for r in sub]
         a_sqp = slope(n, [r["sqp_ms_per_iteration"] for r in sub])
         a_rti = slope(n, [r["rti_median_ms"] for r in sub])
         print(f"  {label:<19} SQP ms/iter a = {a_sqp:5.2f}   RTI step a = {a_rti:5.2f}")
     for N in HORIZONS:
-        sub = [r for r in rows if r["N"] == N]
+        sub = [r for r in rows_c if r["N"] == N]
         d = [r["dof"] for r in sub]
         b_sqp = slope(d, [r["sqp_ms_per_iteration"] for r in sub])
         b_rti = slope(d, [r["rti_median_ms"] for r in sub])

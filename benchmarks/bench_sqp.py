@@ -6,11 +6,13 @@ the numbers).  Two parts:
 1. For each OCP -- (12) RK4 N = 60 h = 0.05 s, (16) Heun N = 30 h = 0.10 s, (16) RK4 N = 60
    h = 0.05 s (the closed-loop target case), (20) and (22) Heun N = 100 -- solve from the
    default guess (straight line + gravity compensation, ``t_f = 3`` s) with ``SQPSolver`` for
-   every backend of :func:`arm_sqp.qp.available_backends` (Pinocchio model of the packaged
-   URDF) and with the independent peer ``tests/casadi_peer.py`` (closed form with the exact
-   parameters, ``nlpsol`` built once with ``expand=True``); the row ``sqp-cf/osqp`` is the SQP
-   on that same closed-form model (the like-for-like comparison).  Runs are interleaved (each
-   repeat runs IPOPT and every SQP once) so that load on the shared machine hits all alike.
+   every backend of :func:`arm_sqp.qp.available_backends` (the packaged URDF's model on the
+   compiled path, generated C built before timing) and with the independent peer
+   ``tests/casadi_peer.py`` (closed form with the exact parameters, ``nlpsol`` built once with
+   ``expand=True``); the row ``sqp-pin/osqp`` is the SQP with the same model on the
+   interpreted Pinocchio path, ``sqp-cf/osqp`` the SQP on the closed-form model in numpy.
+   Runs are interleaved (each repeat runs IPOPT and every SQP once) so that load on the shared
+   machine hits all alike.
    Times are medians over the repeats: SQP ``res.timings["total"]`` (a fresh solver per run,
    so the QP setup counts); IPOPT the ``solver(...)`` call only.  The ratio and the objective
    difference are taken against IPOPT from the same default guess.  For (22) IPOPT from
@@ -59,8 +61,8 @@ SLOW_S = 2.0  # [s] a first run longer than this gets fewer repeats
 QP_SETTINGS: dict[str, dict] = {"proxqp": dict(eps_abs=1e-7)}
 
 
-def build_ocp(model, kind: str, integrator: str, N: int, h: float | None):
-    kw = dict(integrator=integrator, N=N, x0=REPORT_X0, x_goal=REPORT_GOAL)
+def build_ocp(model, kind: str, integrator: str, N: int, h: float | None, **extra):
+    kw = dict(integrator=integrator, N=N, x0=REPORT_X0, x_goal=REPORT_GOAL, **extra)
     if h is not None:
         kw["h"] = h
     return make_ocp(kind, model, **kw)
@@ -152,6 +154,8 @@ def part_comparison(arm, closed_form, backends: list[str], repeats: int) -> list
         )
         ocp = build_ocp(arm, kind, integ, N, h)
         solvers = [(f"sqp/{b}", ocp, b) for b in backends]
+        pin_ocp = build_ocp(arm, kind, integ, N, h, dynamics="interpreted")
+        solvers.append(("sqp-pin/osqp", pin_ocp, "osqp"))
         # the same closed-form model as inside CasADi: the like-for-like comparison
         solvers.append(("sqp-cf/osqp", build_ocp(closed_form, kind, integ, N, h), "osqp"))
         starts = (3.0, 2.0) if kind == "energy-time" else (3.0,)
@@ -239,6 +243,10 @@ def main() -> None:
     print(f"QP backends: {', '.join(backends)}; repeats {repeats}; QP settings {QP_SETTINGS}")
     print()
     arm = Arm.from_urdf()
+    for _, kind, integ, N, h in CASES:  # build (or load) the compiled kernels before timing
+        SQPSolver(build_ocp(arm, kind, integ, N, h))
+    dyn = SQPSolver(build_ocp(arm, *CASES[0][1:])).ms.kernel
+    print(f"model path of the sqp/* rows: {dyn.path} {dyn.note}".rstrip())
     t0 = time.perf_counter()
     comparison = part_comparison(arm, LagrangianArm.exact(), backends, repeats)
     scaling = part_scaling(arm, ["osqp"] + ([ip] if ip else []), scale_repeats)

@@ -273,3 +273,14 @@ def test_cache_hit_miss_invalidation_and_corruption(tmp_path):
     assert rebuilt["cached"] is False and rebuilt["path"] == "compiled"
     assert rebuilt["err"] < 1e-12
     assert _probe(urdf, cache)["cached"] is True
+
+
+@needs_cc
+def test_kernel_survives_pickling():
+    import pickle
+
+    arm = Arm.from_urdf()
+    kernel = make_step_kernel(arm, Integrator("heun", 2))
+    X, U, h = check_states(arm, 4, np.random.default_rng(8))
+    copy = pickle.loads(pickle.dumps(kernel))
+    assert np.array_equal(copy.sensitivities(X, U, h)[1], kernel.sensitivities(X, U, h)[1])

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import sys
 from pathlib import Path
 
@@ -15,3 +16,14 @@ def pytest_configure(config) -> None:
         "markers",
         "slow: takes more than about 5 s; runs by default, deselect with -m 'not slow'",
     )
+    from arm_sqp.codegen import CompilerUnavailableError, compiler
+
+    try:
+        compiler()
+    except CompilerUnavailableError:
+        # No C compiler: every test runs on the interpreted path.  The fallback note is tested
+        # in test_compiled.py (which records it explicitly); elsewhere it is silenced, in this
+        # process and in the CLI subprocesses, so that tests of exact stderr keep their meaning.
+        quiet = "ignore:compiled dynamics unavailable"
+        config.addinivalue_line("filterwarnings", quiet)
+        os.environ["PYTHONWARNINGS"] = quiet

@@ -158,6 +158,7 @@ def test_no_compiler_falls_back_and_says_why_once(monkeypatch, tmp_path):
 def test_no_compiler_cli_prints_one_line_and_reports_the_path(tmp_path):
     env = dict(os.environ, CC="/nonexistent/cc", ARM_SQP_CACHE=str(tmp_path))
     env["PYTHONPATH"] = str(ROOT)
+    env.pop("PYTHONWARNINGS", None)  # conftest silences the note without a compiler
     cmd = [
         sys.executable,
         "-m",

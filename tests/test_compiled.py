@@ -220,7 +220,7 @@ def test_min_time_free_time_path_agrees():
 def test_closed_loop_inputs_equal_across_paths():
     arm = Arm.from_urdf()
     out = {
-        dyn: run_closed_loop(ClosedLoopConfig(samples=15, dynamics=dyn), arm)
+        dyn: run_closed_loop(ClosedLoopConfig(max_samples=15, dynamics=dyn), arm)
         for dyn in ("compiled", "interpreted")
     }
     assert out["compiled"].dynamics == "compiled"

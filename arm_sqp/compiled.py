@@ -1,22 +1,24 @@
 """The compiled model path: the integrator step of an :class:`~arm_sqp.Arm` as generated C.
 
 What is generated
-    CasADi writes C for the joint accelerations ``ddq(x, u)`` of :mod:`arm_sqp.symbolic` and
-    for ``ddq`` with its Jacobian ``d ddq / d [x, u]`` (per state, a few thousand to a few tens
-    of thousands of instructions).  A small hand-written C wrapper applies the explicit
-    Runge-Kutta scheme with substeps to them, with the same forward-mode sensitivity recursion
-    as :mod:`arm_sqp.integrators` (so the sensitivities are the exact derivatives of the
-    discrete map), and loops over the ``n`` intervals given at run time.  Generating one state
-    derivative rather than ``N`` unrolled steps keeps gcc at about a second.
+    CasADi writes C for ``M(q)``, ``b(q, v)`` and ``d tau / d[q, v]`` of :mod:`arm_sqp.symbolic`
+    (about 200 instructions for the two-link arm, 5k for the UR5, 10k for the Panda).  The C
+    of :mod:`arm_sqp.c_step` turns them into ``ddq`` and its Jacobians (Cholesky of ``M``) and
+    applies the explicit Runge-Kutta scheme with substeps, with the same forward-mode
+    sensitivity recursion as :mod:`arm_sqp.integrators` (so the sensitivities are the exact
+    derivatives of the discrete map), looping over the ``n`` intervals given at run time.
+    Generating one state derivative rather than ``N`` unrolled steps keeps gcc at 0.3-1 s for
+    the two-link arm and a few seconds for 6-7 joints (more on a loaded machine).
 
 Cache key
     The numbers the generated code is made of -- the reduced Pinocchio model's joint tree,
     axes, placements, inertias, armature and gravity, i.e. everything the URDF text, the
     armature, the locked joints and their reference configuration determine -- plus the
-    integrator, its substeps, the CasADi version and the source of this module and of
-    :mod:`arm_sqp.symbolic`.  ``N`` is not part of it: the library takes the number of
-    intervals at run time, so one build serves every horizon.  A cache hit skips the symbolic
-    construction and the code generation as well as the compiler (:mod:`arm_sqp.codegen`).
+    integrator, its substeps, the CasADi version and the source of this module, of
+    :mod:`arm_sqp.symbolic` and of :mod:`arm_sqp.c_step`.  ``N`` is not part of it: the
+    library takes the number of intervals at run time, so one build serves every horizon.
+    A cache hit skips the symbolic construction and the code generation as well as the
+    compiler (:mod:`arm_sqp.codegen`).
 
 Check
     Every kernel, built or loaded from the cache, is held against the interpreted path
@@ -34,16 +36,16 @@ from pathlib import Path
 
 import numpy as np
 
-from . import codegen, symbolic
+from . import c_step, codegen, symbolic
 from .errors import ArmSQPError, ModelError
-from .integrators import _TABLEAUS, Integrator
+from .integrators import Integrator
 from .kernels import InterpretedKernel, check_batch, output_arrays, output_state
 
 TOLERANCE = 1e-10
 """Largest relative difference to Pinocchio a compiled kernel may show on the check."""
 
 _GENERATOR = hashlib.sha256(
-    Path(__file__).read_bytes() + Path(symbolic.__file__).read_bytes()
+    b"".join(Path(m).read_bytes() for m in (__file__, symbolic.__file__, c_step.__file__))
 ).hexdigest()
 _LOADED: dict[str, CompiledKernel] = {}
 _DP = ctypes.c_void_p
@@ -78,204 +80,6 @@ def model_key(model, integrator: Integrator) -> str:
     return h.hexdigest()
 
 
-def _terms(coefs, name: str, idx: str) -> str:
-    """``c0*name[0][idx] + ...`` over the non-zero coefficients."""
-    return " + ".join(f"{float(c)!r}*{name}[{j}][{idx}]" for j, c in coefs)
-
-
-def _wrapper(nq: int, integrator: Integrator, sizes: dict[str, int]) -> str:
-    """The C that runs the RK scheme with substeps over n intervals (see the module docs)."""
-    a_rows, b, _ = _TABLEAUS[integrator.name]
-    ns = len(b)
-    bs = list(enumerate(b))
-    stages_val, stages_sens = [], []
-    for i, row in enumerate(a_rows, start=1):
-        t = [(j, a) for j, a in enumerate(row) if a != 0.0]
-        stages_val.append(
-            f"  for (r = 0; r < NX; r++) xi[r] = x[r] + dt*({_terms(t, 'ks', 'r')});\n"
-            f"  f_eval(xi, u, ks[{i}]);\n"
-        )
-        ts = " + ".join(f"{float(a)!r}*(ks[{j}][r] + dt*kt[{j}][r])" for j, a in t)
-        stages_sens.append(
-            f"  for (r = 0; r < NX; r++) xi[r] = x[r] + dt*({_terms(t, 'ks', 'r')});\n"
-            f"  for (r = 0; r < NX*NX; r++) gx[r] = dt*({_terms(t, 'kx', 'r')});\n"
-            "  for (r = 0; r < NX; r++) gx[r*NX + r] += 1.0;\n"
-            f"  for (r = 0; r < NX*NU; r++) gu[r] = dt*({_terms(t, 'ku', 'r')});\n"
-            f"  for (r = 0; r < NX; r++) gt[r] = {ts};\n"
-            f"  jac_eval(xi, u, ks[{i}], J);\n"
-            f"  mul_A(J, gx, NX, kx[{i}]);\n"
-            f"  mul_A(J, gu, NU, ku[{i}]);\n"
-            f"  for (r = 0; r < NQ; r++) for (c = 0; c < NU; c++) ku[{i}][(NQ+r)*NU + c] += "
-            "J[r*NJ + NX + c];\n"
-            f"  mul_A(J, gt, 1, kt[{i}]);\n"
-        )
-    incr = _terms(bs, "ks", "r")
-    return f"""
-#define NQ {nq}
-#define NX (2*NQ)
-#define NU NQ
-#define NJ (NX + NU)
-#define NS {ns}
-#define SUB {integrator.substeps}
-#define SZ_ARG {max(1, sizes["arg"])}
-#define SZ_RES {max(1, sizes["res"])}
-#define SZ_IW {max(1, sizes["iw"])}
-#define SZ_W {max(1, sizes["w"])}
-
-/* M = L L' in place (row-major, lower triangle used and overwritten) */
-static void chol(double* M) {{
-  int i, j, k;
-  for (j = 0; j < NQ; j++) {{
-    double d = M[j*NQ + j];
-    for (k = 0; k < j; k++) d -= M[j*NQ + k]*M[j*NQ + k];
-    d = sqrt(d);
-    M[j*NQ + j] = d;
-    for (i = j + 1; i < NQ; i++) {{
-      double s = M[i*NQ + j];
-      for (k = 0; k < j; k++) s -= M[i*NQ + k]*M[j*NQ + k];
-      M[i*NQ + j] = s/d;
-    }}
-  }}
-}}
-
-/* B = (L L')^-1 B in place, B row-major NQ x m */
-static void chol_solve(const double* L, double* B, int m) {{
-  int i, k, c;
-  for (i = 0; i < NQ; i++) for (c = 0; c < m; c++) {{
-    double s = B[i*m + c];
-    for (k = 0; k < i; k++) s -= L[i*NQ + k]*B[k*m + c];
-    B[i*m + c] = s/L[i*NQ + i];
-  }}
-  for (i = NQ - 1; i >= 0; i--) for (c = 0; c < m; c++) {{
-    double s = B[i*m + c];
-    for (k = i + 1; k < NQ; k++) s -= L[k*NQ + i]*B[k*m + c];
-    B[i*m + c] = s/L[i*NQ + i];
-  }}
-}}
-
-/* state derivative f = [v, M^-1 (tau - b)]; L receives the Cholesky factor of M */
-static void f_chol(const double* x, const double* u, double* f, double* L) {{
-  const casadi_real* arg[SZ_ARG]; casadi_real* res[SZ_RES];
-  casadi_int iw[SZ_IW]; casadi_real w[SZ_W]; double b[NQ]; int r;
-  for (r = 0; r < NQ; r++) f[r] = x[NQ + r];
-  arg[0] = x; arg[1] = x + NQ; res[0] = L; res[1] = b;
-  arm_dyn(arg, res, iw, w, 0);
-  chol(L);
-  for (r = 0; r < NQ; r++) f[NQ + r] = u[r] - b[r];
-  chol_solve(L, f + NQ, 1);
-}}
-
-static void f_eval(const double* x, const double* u, double* f) {{
-  double L[NQ*NQ];
-  f_chol(x, u, f, L);
-}}
-
-/* f and the acceleration Jacobian J (NQ x NJ, row-major: d ddq / d [x, u]) */
-static void jac_eval(const double* x, const double* u, double* f, double* J) {{
-  const casadi_real* arg[SZ_ARG]; casadi_real* res[SZ_RES];
-  casadi_int iw[SZ_IW]; casadi_real w[SZ_W];
-  double L[NQ*NQ], Jt[NQ*NX]; int r, c;
-  f_chol(x, u, f, L);
-  arg[0] = x; arg[1] = f + NQ; res[0] = Jt;
-  arm_dyn_jac(arg, res, iw, w, 0);
-  for (r = 0; r < NQ; r++) {{
-    for (c = 0; c < NX; c++) J[r*NJ + c] = -Jt[r*NX + c];
-    for (c = 0; c < NU; c++) J[r*NJ + NX + c] = r == c ? 1.0 : 0.0;
-  }}
-  chol_solve(L, J, NJ);
-}}
-
-/* out = A G with A = [[0, I], [J_x]] (NX x NX), G row-major NX x m */
-static void mul_A(const double* J, const double* G, int m, double* out) {{
-  int i, j, c;
-  for (i = 0; i < NQ; i++) for (c = 0; c < m; c++) out[i*m + c] = G[(NQ + i)*m + c];
-  for (i = 0; i < NQ; i++) {{
-    double* o = out + (NQ + i)*m;
-    for (c = 0; c < m; c++) o[c] = 0.0;
-    for (j = 0; j < NX; j++) {{
-      double a = J[i*NJ + j];
-      for (c = 0; c < m; c++) o[c] += a*G[j*m + c];
-    }}
-  }}
-}}
-
-/* out = P S, P NX x NX, S NX x m, all row-major */
-static void mul(const double* P, const double* S, int m, double* out) {{
-  int i, j, c;
-  for (i = 0; i < NX; i++) {{
-    double* o = out + i*m;
-    for (c = 0; c < m; c++) o[c] = 0.0;
-    for (j = 0; j < NX; j++) {{
-      double a = P[i*NX + j];
-      for (c = 0; c < m; c++) o[c] += a*S[j*m + c];
-    }}
-  }}
-}}
-
-static void substep(double* x, const double* u, double dt) {{
-  double ks[NS][NX], xi[NX]; int r;
-  (void)xi;
-  f_eval(x, u, ks[0]);
-{"".join(stages_val)}  for (r = 0; r < NX; r++) x[r] = x[r] + dt*({incr});
-}}
-
-static void substep_sens(double* x, const double* u, double dt, int first,
-                         double* Sx, double* Su, double* Sh) {{
-  double ks[NS][NX], kx[NS][NX*NX], ku[NS][NX*NU], kt[NS][NX];
-  double xi[NX], gx[NX*NX], gu[NX*NU], gt[NX], J[NQ*NJ];
-  double Px[NX*NX], Pu[NX*NU], Pt[NX], tmp[NX*NX];
-  int r, c;
-  (void)xi; (void)gx; (void)gu; (void)gt;
-  jac_eval(x, u, ks[0], J);
-  for (r = 0; r < NX*NX; r++) kx[0][r] = 0.0;
-  for (r = 0; r < NQ; r++) kx[0][r*NX + NQ + r] = 1.0;
-  for (r = 0; r < NQ; r++) for (c = 0; c < NX; c++) kx[0][(NQ+r)*NX + c] = J[r*NJ + c];
-  for (r = 0; r < NX*NU; r++) ku[0][r] = 0.0;
-  for (r = 0; r < NQ; r++) for (c = 0; c < NU; c++) ku[0][(NQ+r)*NU + c] = J[r*NJ + NX + c];
-  for (r = 0; r < NX; r++) kt[0][r] = 0.0;
-{"".join(stages_sens)}  for (r = 0; r < NX*NX; r++) Px[r] = dt*({_terms(bs, "kx", "r")});
-  for (r = 0; r < NX; r++) Px[r*NX + r] += 1.0;
-  for (r = 0; r < NX*NU; r++) Pu[r] = dt*({_terms(bs, "ku", "r")});
-  for (r = 0; r < NX; r++) Pt[r] = ({incr}) + dt*({_terms(bs, "kt", "r")});
-  if (first) {{
-    for (r = 0; r < NX*NX; r++) Sx[r] = Px[r];
-    for (r = 0; r < NX*NU; r++) Su[r] = Pu[r];
-    for (r = 0; r < NX; r++) Sh[r] = Pt[r]/SUB;
-  }} else {{
-    mul(Px, Sh, 1, tmp);
-    for (r = 0; r < NX; r++) Sh[r] = tmp[r] + Pt[r]/SUB;
-    mul(Px, Su, NU, tmp);
-    for (r = 0; r < NX*NU; r++) Su[r] = tmp[r] + Pu[r];
-    mul(Px, Sx, NX, tmp);
-    for (r = 0; r < NX*NX; r++) Sx[r] = tmp[r];
-  }}
-  for (r = 0; r < NX; r++) x[r] = x[r] + dt*({incr});
-}}
-
-int arm_step(int n, const double* X, const double* U, const double* H, double* F) {{
-  int k, s, r;
-  for (k = 0; k < n; k++) {{
-    double* x = F + k*NX; double dt = H[k]/SUB;
-    for (r = 0; r < NX; r++) x[r] = X[k*NX + r];
-    for (s = 0; s < SUB; s++) substep(x, U + k*NU, dt);
-  }}
-  return 0;
-}}
-
-int arm_step_sens(int n, const double* X, const double* U, const double* H,
-                  double* F, double* FX, double* FU, double* FH) {{
-  int k, s, r;
-  for (k = 0; k < n; k++) {{
-    double* x = F + k*NX; double dt = H[k]/SUB;
-    for (r = 0; r < NX; r++) x[r] = X[k*NX + r];
-    for (s = 0; s < SUB; s++)
-      substep_sens(x, U + k*NU, dt, s == 0, FX + k*NX*NX, FU + k*NX*NU, FH + k*NX);
-  }}
-  return 0;
-}}
-"""
-
-
 def generate_source(model, integrator: Integrator) -> str:
     """The complete C source of the kernel of ``model`` (an :class:`~arm_sqp.Arm`)."""
     import casadi as ca
@@ -290,7 +94,7 @@ def generate_source(model, integrator: Integrator) -> str:
         "iw": max(f.sz_iw() for f in funs),
         "w": max(f.sz_w() for f in funs),
     }
-    return gen.dump() + _wrapper(model.nq, integrator, sizes)
+    return gen.dump() + c_step.rk_source(model.nq, integrator, sizes)
 
 
 class CompiledKernel:

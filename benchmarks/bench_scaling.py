@@ -16,8 +16,11 @@ R = 0.1, P = 1e8) over a fixed horizon of 2 s, so h = 2 s / N, for N = 20, 40, 8
   path (``dynamics="interpreted"``).
 * **IPOPT**: the same OCP as a CasADi multiple-shooting NLP (the arm's dynamics from
   :mod:`arm_sqp.symbolic`, ``ddq = M^-1 (tau - b)`` in SX, the RK4 step a CasADi function called
-  per interval, exact Hessian), started from the SQP's initial guess; median solve time of the
-  prebuilt solver and its objective, for the ratios ``SQP / IPOPT``.
+  per interval, exact Hessian by CasADi's AD on the MX graph, not expanded: building an SX
+  Hessian of a 7-DoF RK4 x 2 horizon takes minutes), started from the SQP's initial guess;
+  median solve time of the prebuilt solver and its objective, for the ratios
+  ``SQP / IPOPT``.  This is a plain CasADi setup, not a tuned one: for the URDF arms IPOPT
+  spends most of its time in the CasADi virtual machine evaluating that Hessian.
 * **RTI**: ``run_closed_loop`` (nominal scenario, sampling time h, ``tol = 1e-12`` so that every
   sample runs); median and 99th percentile of the RTI step (preparation + feedback) and the
   median feedback phase (measurement to input) per sample, on both model paths.

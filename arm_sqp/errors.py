@@ -27,5 +27,9 @@ class SolverError(ArmSQPError):
     """A QP backend cannot be created or used (unknown name, not installed, ...)."""
 
 
+class DependencyError(ArmSQPError):
+    """An optional dependency is missing; the message says which extra installs it."""
+
+
 class ModelWarning(UserWarning):
     """A robot description was read in a way worth knowing (e.g. ``effort="0"`` as "no limit")."""

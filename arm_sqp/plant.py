@@ -18,7 +18,7 @@ import numpy as np
 
 from .errors import InputError
 from .integrators import Integrator
-from .model import ArmModel, as_vector
+from .model import ArmModel, as_count, as_float_array, as_scalar, as_vector
 
 
 @dataclass
@@ -41,7 +41,8 @@ class Plant:
     noise_std : float
         Standard deviation of the measurement noise on each state component.
     seed : int or None
-        Seed of the noise generator (a fixed seed makes a run repeatable).
+        Seed of the noise generator, an integer >= 0 (a fixed seed makes a run repeatable;
+        None draws fresh entropy).
     """
 
     model: ArmModel
@@ -53,9 +54,16 @@ class Plant:
     seed: int | None = 0
 
     def __post_init__(self) -> None:
+        if not isinstance(self.model, ArmModel):
+            raise InputError(f"plant model must be an ArmModel, got {self.model!r:.80}")
         self.x0 = as_vector(self.x0, self.model.nx, "plant x0")
-        if not (np.isfinite(self.dt) and self.dt > 0):
+        self.dt = as_scalar(self.dt, "plant input duration dt [s]")
+        if not self.dt > 0:
             raise InputError(f"plant input duration dt must be positive [s], got {self.dt}")
+        self.substeps = as_count(self.substeps, "plant substeps")
+        self.noise_std = as_scalar(self.noise_std, "noise_std")
+        if self.seed is not None:
+            self.seed = as_count(self.seed, "noise seed", minimum=0)
         if not (np.isfinite(self.noise_std) and self.noise_std >= 0):
             raise InputError(f"noise_std must be a non-negative number, got {self.noise_std}")
         if self.method not in ("rk4", "adaptive"):
@@ -85,15 +93,20 @@ class Plant:
         u : array (nu,) or (m, nu)
             One input [Nm], or ``m`` inputs applied one after the other (one sample of ``m``
             controller intervals).
+
+        Raises InputError for a wrong shape or a non-finite input (a NaN torque would make
+        the plant's state NaN silently).
         """
         m = self.model
-        U = np.asarray(u, dtype=float)
+        U = as_float_array(u, "plant input u [Nm]")
         if U.ndim == 1:
             U = U[None]
         if U.ndim != 2 or U.shape[1] != m.nu or U.shape[0] < 1:
             raise InputError(
-                f"plant inputs must have shape ({m.nu},) or (m, {m.nu}), got {U.shape}"
+                f"plant input u [Nm] must have shape ({m.nu},) or (m, {m.nu}), got {U.shape}"
             )
+        if not np.all(np.isfinite(U)):
+            raise InputError(f"plant input u [Nm] must be finite, got {U.tolist()}")
         path = np.empty((U.shape[0], m.nx))
         for i, ui in enumerate(U):
             self.x = self._advance(ui[None])

@@ -31,6 +31,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from .errors import InputError, ProblemError
+from .model import as_float_array
 from .ocp import OCP
 from .sqp import SQPOptions, SQPResult, SQPSolver
 
@@ -135,6 +136,9 @@ class FeedbackResult:
         ``inaccurate`` QP still carries an ``x``, but of unknown accuracy, so it is not applied.
     message : str
         Why the QP was not used (the backend's reason, see :attr:`arm_sqp.qp.QPResult.message`).
+    qp_path : str
+        Which path solved the QP (:attr:`arm_sqp.qp.QPResult.path`; ``"riccati"`` for the
+        compiled prepared back-substitution).
     """
 
     u: np.ndarray
@@ -144,6 +148,7 @@ class FeedbackResult:
     feedback_s: float
     fallback: str = ""
     message: str = ""
+    qp_path: str = ""
 
 
 class RTIController:
@@ -162,6 +167,10 @@ class RTIController:
     def __init__(
         self, ocp: OCP, options: RTIOptions | None = None, sample_time: float | None = None
     ) -> None:
+        if not isinstance(ocp, OCP):
+            raise InputError(f"RTIController needs an OCP, got {ocp!r:.80}")
+        if options is not None and not isinstance(options, RTIOptions):
+            raise InputError(f"options must be RTIOptions or None, got {options!r:.80}")
         if ocp.free_time:
             raise InputError("the RTI controller needs a fixed-time OCP (free_time=False)")
         self.ocp = ocp
@@ -190,17 +199,27 @@ class RTIController:
             ),
         )
         self.ms = self.solver.ms
+        self._clear()
+
+    # -- set-up -----------------------------------------------------------------------------
+    def reset(self) -> None:
+        """Back to the state right after construction, so that a controller reused for another
+        run behaves as a new one (the sweep engine reuses controllers per worker)."""
+        self.solver.reset()
+        self.ms.set_initial_state(self.ocp.x0)
+        self._clear()
+
+    def _clear(self) -> None:
+        """Plan and multipliers from the default guess; no prepared QP, no initial solve."""
+        self.subproblem = self.solver.subproblem
         ms = self.ms
         self.z = ms.initial_guess()
         self.y_eq = np.zeros(ms.neq)
         self.y_box = np.zeros(ms.nz)
         self._lin = None
-        self._b_eq = None
         self.prepare_s = 0.0
-        self._x0_rows = np.arange(ms.nx)
         self.initial_result: SQPResult | None = None
 
-    # -- set-up -----------------------------------------------------------------------------
     def initialize(self, x0: np.ndarray) -> SQPResult:
         """Solve the OCP from ``x0`` to convergence and use it as the first plan.
 
@@ -212,7 +231,7 @@ class RTIController:
         pinned by ``x_0 = x``), so the caller's OCP is then solved with ``x_0 = x0``, as every
         feedback does.
         """
-        x0 = np.asarray(x0, dtype=float)
+        x0 = as_float_array(x0, "x0")
         if x0.shape != (self.ms.nx,) or not np.all(np.isfinite(x0)):
             raise InputError(f"x0 must be a finite vector of length {self.ms.nx}, got {x0}")
         try:
@@ -221,6 +240,7 @@ class RTIController:
             problem = self.ocp
         self.solver = SQPSolver(problem, self.solver.options)
         self.ms = self.solver.ms
+        self.subproblem = self.solver.subproblem
         self.ms.set_initial_state(x0)
         res = self.solver.solve()  # no z0: the default guess, with the continuation
         self.z, self.y_eq, self.y_box = res.z.copy(), res.y_eq.copy(), res.y_box.copy()
@@ -238,41 +258,48 @@ class RTIController:
     def prepare(self) -> float:
         """Linearise at the current (shifted) guess and load the QP; returns its time [s]."""
         t0 = time.perf_counter()
-        s, ms = self.solver, self.ms
-        lin = ms.linearize(self.z)
-        Hs, Hf = s.H_obj
-        Px, q, Ax, b_eq = s._qp_values(self.z, lin, Hs, Hf)
-        s._load_qp(Px, q, Ax, b_eq)
+        sub = self.subproblem
         # factorise for the active set of the shifted plan: the feedback then usually needs
-        # one back-substitution (the QP only changes in the initial-state rows)
-        s.backend.prepare_active_set(self.z / s.D, self.y_box * s.D)
-        self._lin, self._b_eq = lin, b_eq
+        # one back-substitution (the QP only changes in the initial-state rows).  Gauss-Newton
+        # Hessian, assumed constant (the objective's own 2Q, 2R, 2P): pushed once, after
+        # which one sensitivity call and one compiled call refresh and factorise the QP
+        if sub.gauss_newton_hot_path:
+            sub.prepare_gauss_newton(self.z, self.y_box)
+        else:
+            lin = self.ms.linearize(self.z)
+            sub.load(self.z, lin)
+            sub.prepare(self.z, self.y_box)
+            self._lin = lin
         self.prepare_s = time.perf_counter() - t0
         return self.prepare_s
 
     def feedback(self, x_measured) -> FeedbackResult:
         """Embed the measured state, solve the prepared QP, return the input to apply."""
+        if self.initial_result is None:
+            raise InputError(
+                "RTIController.feedback before initialize: call initialize(x0) once with the "
+                "first measurement (it solves the first plan and prepares the QP)"
+            )
         t0 = time.perf_counter()
-        s, ms = self.solver, self.ms
-        x = np.asarray(x_measured, dtype=float)
+        ms = self.ms
+        x = as_float_array(x_measured, "measured state")
         if x.shape != (ms.nx,):
             raise InputError(f"measured state must have shape ({ms.nx},), got {x.shape}")
         if not np.all(np.isfinite(x)):
             return self._fallback("nan_measurement", t0)
-        ms.set_initial_state(x)
-        b = self._b_eq
-        b[self._x0_rows] = x  # the initial-state rows: x_0 = x (linear, so the RHS is x)
-        s.backend.update(b_eq=b)
-        qp = s.backend.solve(self.z / s.D, self.y_eq, self.y_box * s.D)
+        sub = self.subproblem
+        sub.set_initial_state(x)
+        qp, z, y_eq, y_box = sub.solve(self.z, self.y_eq, self.y_box)
         iters = qp.iterations
         if not qp.ok:  # no x, or one of unknown accuracy (max_iter, inaccurate)
-            return self._fallback("qp_failed", t0, qp.status, iters, qp.describe())
-        self.z = np.clip(qp.x * s.D, ms.lb, ms.ub)
-        self.y_eq, self.y_box = qp.y_eq, qp.y_box / s.D
+            return self._fallback("qp_failed", t0, qp.status, iters, qp.describe(), qp.path)
+        self.z = np.clip(z, ms.lb, ms.ub)
+        self.y_eq, self.y_box = y_eq, y_box
         if self.options.sqp_iterations > 1:
             iters += self._more_iterations()
         u_plan = self._first_inputs()
-        return FeedbackResult(u_plan[0], u_plan, qp.status, iters, time.perf_counter() - t0)
+        dt = time.perf_counter() - t0
+        return FeedbackResult(u_plan[0], u_plan, qp.status, iters, dt, qp_path=qp.path)
 
     def _first_inputs(self) -> np.ndarray:
         """The plan's first ``m`` inputs, clipped into the bounds: shape ``(m, nu)``."""
@@ -290,7 +317,7 @@ class RTIController:
         self.z, self.y_eq, self.y_box = res.z.copy(), res.y_eq.copy(), res.y_box.copy()
         return res.qp_iterations
 
-    def _fallback(self, why: str, t0: float, status: str = "", iters: int = 0, message=""):
+    def _fallback(self, why: str, t0: float, status: str = "", iters: int = 0, message="", path=""):
         # the warm start already holds the previous plan shifted by one sample
         u_plan = self._first_inputs()
         return FeedbackResult(
@@ -301,6 +328,7 @@ class RTIController:
             time.perf_counter() - t0,
             fallback=why,
             message=message,
+            qp_path=path,
         )
 
     def shift(self) -> None:

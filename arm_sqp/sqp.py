@@ -31,16 +31,25 @@ Mathematical choices (the report leaves them open):
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from .errors import InputError
+from .errors import InputError, SolverError
 from .ocp import OCP
 from .qp import QPBackend, make_backend
+from .subproblem import Subproblem
 from .transcription import Linearization, MultipleShooting
 
-SQP_STATUSES = ("converged", "max_iter", "qp_failed", "infeasible", "line_search_failed")
+SQP_STATUSES = (
+    "converged",
+    "max_iter",
+    "time_limit",
+    "qp_failed",
+    "infeasible",
+    "line_search_failed",
+)
 
 
 @dataclass(frozen=True)
@@ -51,6 +60,10 @@ class SQPOptions:
     ----------
     max_iter : int
         SQP iterations at most.
+    time_limit : float or None
+        Wall-clock budget of one :meth:`SQPSolver.solve` [s]; when an iteration starts past
+        it, the solve stops with status ``time_limit`` (the iterate so far is returned).
+        ``None`` (default): no limit.
     tol_primal : float
         Bound on ``max |c(z)|`` (continuity, initial and terminal constraints).
     tol_stationarity : float
@@ -90,6 +103,7 @@ class SQPOptions:
     """
 
     max_iter: int = 200
+    time_limit: float | None = None
     tol_primal: float = 1e-9
     tol_stationarity: float = 1e-6
     tol_complementarity: float = 1e-6
@@ -114,6 +128,10 @@ class SQPOptions:
             raise InputError(f"hessian must be auto, gauss-newton or exact, got {self.hessian!r}")
         if int(self.max_iter) != self.max_iter or self.max_iter < 1:
             raise InputError(f"max_iter must be a positive integer, got {self.max_iter}")
+        if self.time_limit is not None and not (
+            isinstance(self.time_limit, (int, float)) and self.time_limit > 0
+        ):
+            raise InputError(f"time_limit must be a positive number [s], got {self.time_limit}")
         for key in ("tol_primal", "tol_stationarity", "tol_complementarity", "regularization"):
             v = getattr(self, key)
             if not (np.isfinite(v) and v > 0):
@@ -151,7 +169,8 @@ class SQPResult:
     Attributes
     ----------
     status : str
-        ``converged``, ``max_iter``, ``qp_failed``, ``infeasible`` or ``line_search_failed``.
+        One of :data:`SQP_STATUSES`: ``converged``, ``max_iter``, ``time_limit``,
+        ``qp_failed``, ``infeasible`` or ``line_search_failed``.
     iterations : int
         SQP iterations (QP solves).
     objective : float
@@ -247,6 +266,12 @@ class SQPSolver:
     def __init__(
         self, ocp: OCP, options: SQPOptions | None = None, backend: QPBackend | None = None
     ) -> None:
+        if not isinstance(ocp, OCP):
+            raise InputError(
+                f"SQPSolver needs an OCP (arm_sqp.ocp.make_ocp or OCP(...)), got {ocp!r:.80}"
+            )
+        if options is not None and not isinstance(options, SQPOptions):
+            raise InputError(f"options must be SQPOptions or None, got {options!r:.80}")
         self.ocp = ocp
         self.options = options or SQPOptions()
         self.ms = MultipleShooting(ocp)
@@ -254,17 +279,24 @@ class SQPSolver:
         ms = self.ms
         self._exact0 = opts.hessian == "exact" or (opts.hessian == "auto" and ocp.free_time)
         self.exact = self._exact0
-        self.D = np.ones(ms.nz)
-        if opts.scale_inputs:
-            half = 0.5 * (ocp.u_upper - ocp.u_lower)
-            scale = np.where(np.isfinite(half) & (half > 0), half, 1.0)
-            self.D[ms.iu] = scale
-        self.H_obj = ms.objective_hessian_blocks()
+        self._own_backend = backend is None
         self.backend = backend or make_backend(opts.qp_solver, **opts.qp_settings)
-        self._P_scale = self.D[ms.P_rows] * self.D[ms.P_cols]
-        self._A_scale = self.D[ms.A_cols]
-        self._lb_s, self._ub_s = ms.lb / self.D, ms.ub / self.D
-        self._setup_done = False
+        self.subproblem = Subproblem(ms, self.backend, opts.scale_inputs)
+        self.D = self.subproblem.D
+        self.H_obj = self.subproblem.gauss_newton
+        self._lb_s, self._ub_s = self.subproblem.lb, self.subproblem.ub
+        self._nu = 0.0
+
+    def reset(self) -> None:
+        """Forget what earlier solves left behind: a new QP backend (OSQP keeps its warm start
+        and adapted step size), the merit penalty and the Hessian choice back to their initial
+        values.  The next solve then gives the same result as on a newly built solver."""
+        if not self._own_backend:
+            raise SolverError("a solver built on a caller's backend cannot be reset")
+        opts = self.options
+        self.backend = make_backend(opts.qp_solver, **opts.qp_settings)
+        self.subproblem = Subproblem(self.ms, self.backend, opts.scale_inputs)
+        self.exact = self._exact0
         self._nu = 0.0
 
     # -- QP assembly ------------------------------------------------------------------------
@@ -290,26 +322,11 @@ class SQPSolver:
         return np.einsum("kij,kj,klj->kil", V, w, V) / dd
 
     def _qp_values(self, z, lin: Linearization, Hs, Hf):
-        ms, D = self.ms, self.D
-        Px = ms.hessian_values(Hs, Hf) * self._P_scale
-        q = (lin.gradient - ms.hessian_matvec(Hs, Hf, z)) * D
-        Ax = lin.jac_values * self._A_scale
-        A = ms.A
-        A.data = lin.jac_values
-        b_eq = A @ z - lin.constraints
-        return Px, q, Ax, b_eq
+        return self.subproblem.values(z, lin, (Hs, Hf))
 
     def _load_qp(self, Px, q, Ax, b_eq) -> None:
-        ms = self.ms
-        if not self._setup_done:
-            P = ms.P.copy()
-            P.data = Px
-            A = ms.A.copy()
-            A.data = Ax
-            self.backend.setup(P, q, A, b_eq, self._lb_s, self._ub_s)
-            self._setup_done = True
-        else:
-            self.backend.update(Px=Px if self.exact else None, q=q, Ax=Ax, b_eq=b_eq)
+        # the Gauss-Newton Hessian is constant and pushed once (see Subproblem.push)
+        self.subproblem.push(Px, q, Ax, b_eq, gauss_newton=not self.exact)
 
     def _continuation_stage(self, p_max: float) -> SQPResult:
         """Solve with the terminal weight scaled to ``terminal_continuation`` (a warm start).
@@ -362,8 +379,18 @@ class SQPSolver:
         return primal, stat, comp
 
     # -- main loop --------------------------------------------------------------------------
-    def solve(self, z0: np.ndarray | None = None, y_eq0=None, y_box0=None) -> SQPResult:
+    def solve(
+        self,
+        z0: np.ndarray | None = None,
+        y_eq0=None,
+        y_box0=None,
+        *,
+        callback: Callable[[IterationLog, float], None] | None = None,
+    ) -> SQPResult:
         """Run SQP from ``z0`` (default: :meth:`MultipleShooting.initial_guess`).
+
+        ``callback(entry, elapsed_s)`` is called once per iteration with its log entry and
+        the seconds since the solve started (progress displays use it).
 
         From the default guess, a problem whose terminal weight exceeds
         ``options.terminal_continuation`` is first solved (at most ``continuation_iterations``
@@ -397,12 +424,22 @@ class SQPSolver:
             primal, stat, comp = self._residuals(z, lin, y_eq, y_box)
             entry = IterationLog(it, lin.objective, primal, stat, comp)
             log.append(entry)
+            elapsed = time.perf_counter() - t_start
+            if callback is not None:
+                callback(entry, elapsed)
             if (
                 primal <= opts.tol_primal
                 and stat <= opts.tol_stationarity
                 and comp <= opts.tol_complementarity
             ):
                 status = "converged"
+                break
+            if opts.time_limit is not None and elapsed > opts.time_limit:
+                status = "time_limit"
+                message = (
+                    f"stopped at iteration {it} after {elapsed:.1f} s (time limit "
+                    f"{opts.time_limit:g} s), not converged"
+                )
                 break
             if it == opts.max_iter:
                 message = f"no convergence in {opts.max_iter} iterations"

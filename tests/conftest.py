@@ -21,9 +21,11 @@ def pytest_configure(config) -> None:
     try:
         compiler()
     except CompilerUnavailableError:
-        # No C compiler: every test runs on the interpreted path.  The fallback note is tested
-        # in test_compiled.py (which records it explicitly); elsewhere it is silenced, in this
-        # process and in the CLI subprocesses, so that tests of exact stderr keep their meaning.
-        quiet = "ignore:compiled dynamics unavailable"
-        config.addinivalue_line("filterwarnings", quiet)
-        os.environ["PYTHONWARNINGS"] = quiet
+        # No C compiler: every test runs on the interpreted paths.  The fallback notes are
+        # tested where they are made (test_compiled.py records the model path's explicitly);
+        # elsewhere they are silenced, in this process and in the CLI subprocesses, so that
+        # tests of exact stderr keep their meaning.
+        notes = ("compiled dynamics unavailable", "no compiled stage-wise QP path")
+        for note in notes:
+            config.addinivalue_line("filterwarnings", f"ignore:{note}")
+        os.environ["PYTHONWARNINGS"] = ",".join(f"ignore:{note}" for note in notes)

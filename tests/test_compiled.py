@@ -174,8 +174,9 @@ def test_no_compiler_cli_prints_one_line_and_reports_the_path(tmp_path):
     ]
     proc = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=300)
     assert proc.returncode == 0, proc.stderr
-    lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
-    assert lines == [lines[0]] and lines[0].startswith("arm-sqp: warning: compiled dynamics")
+    lines = [ln for ln in proc.stderr.splitlines() if "compiled dynamics" in ln]
+    assert len(lines) == 1 and lines[0].startswith("arm-sqp: warning: compiled dynamics")
+    assert "Traceback" not in proc.stderr
     summary = json.loads(proc.stdout.strip().splitlines()[-1])
     assert summary["status"] == "converged" and summary["dynamics"].startswith("pinocchio (")
 

@@ -180,8 +180,6 @@ class Subproblem:
 
 
 def _sensitivities(ms: MultipleShooting, X, U, h, out):
-    """``(F, Fx, Fu, Fh)`` of all intervals, written into ``out``."""
-    F, Fx, Fu, Fh = ms.integrator._step_sens(ms.model, X, U, h)
-    for dst, src in zip(out, (F, Fx, Fu, Fh), strict=True):
-        np.copyto(dst, src)
-    return out
+    """``(F, Fx, Fu, Fh)`` of all intervals, written into ``out`` by the transcription's step
+    kernel (one compiled call on the compiled model path)."""
+    return ms.kernel.sensitivities(X, U, h, out=out)

@@ -50,6 +50,7 @@ class ClosedLoopResult:
     init_status : status of the initial SQP solve
     init_iterations : its SQP iterations
     init_message : its message (why it ended so)
+    dynamics : what evaluated the controller's integrator steps (see ``SQPResult.dynamics``)
     """
 
     config: ClosedLoopConfig
@@ -71,6 +72,7 @@ class ClosedLoopResult:
     init_status: str
     init_iterations: int = 0
     init_message: str = ""
+    dynamics: str = ""
 
     @property
     def samples_run(self) -> int:
@@ -182,6 +184,7 @@ class ClosedLoopResult:
                 "sqp_iterations": self.init_iterations,
                 "message": self.init_message,
             },
+            "dynamics": self.dynamics,
         }
 
 

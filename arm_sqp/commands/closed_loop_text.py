@@ -164,6 +164,7 @@ def text_report(res: ClosedLoopResult, model: ArmModel, summary: dict) -> str:
             ("scenario", f"{cfg.scenario} ({SCENARIO_TEXT[cfg.scenario]}{noise})"),
             ("plant", model_description(model)),
             ("controller", describe_controller(cfg, model)),
+            ("dynamics", res.dynamics),
             ("status", status_text(res)),
             (
                 "final error",

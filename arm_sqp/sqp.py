@@ -31,196 +31,20 @@ Mathematical choices (the report leaves them open):
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import replace
 
 import numpy as np
 
+from .elastic import ElasticStep, ElasticSubproblem
 from .errors import InputError
+from .guess import initial_guess
 from .ocp import OCP
 from .qp import QPBackend, make_backend
+from .sqp_options import SQPOptions
+from .sqp_result import SQP_STATUSES, IterationLog, SQPResult
 from .transcription import Linearization, MultipleShooting
 
-SQP_STATUSES = ("converged", "max_iter", "qp_failed", "infeasible", "line_search_failed")
-
-
-@dataclass(frozen=True)
-class SQPOptions:
-    """Settings of :class:`SQPSolver` (defaults reproduce the report to 1e-6).
-
-    Attributes
-    ----------
-    max_iter : int
-        SQP iterations at most.
-    tol_primal : float
-        Bound on ``max |c(z)|`` (continuity, initial and terminal constraints).
-    tol_stationarity : float
-        Bound on the relative stationarity residual.
-    tol_complementarity : float
-        Bound on the complementarity residual of the variable bounds.
-    hessian : {"auto", "gauss-newton", "exact"}
-        See the module docstring.
-    auto_switch : int
-        With ``hessian="auto"``, switch from Gauss-Newton to the exact Hessian after this many
-        iterations without convergence.
-    regularization : float
-        Smallest eigenvalue kept in each (scaled) stage block of the exact Hessian.
-    active_tol : float
-        Distance (scaled) within which a bound counts as active for the KKT residuals.
-    line_search : bool
-        Merit backtracking (``False``: full steps).
-    second_order_correction : bool
-        Try one second-order correction before backtracking a rejected full step.
-    armijo, backtrack, min_step : float
-        Sufficient-decrease constant, step reduction factor, smallest step tried.
-    terminal_continuation : float or None
-        Terminal weights above this are approached by continuation from this value (see
-        :meth:`SQPSolver.solve`); ``None`` (default) disables it.  Off by default because the
-        report's 3 s problems reach IPOPT's minimum directly; the RTI controller's initial
-        solve (6 s horizon) turns it on with 1e4.
-    continuation_iterations : int
-        Iterations of the softened first stage.
-    qp_solver : str
-        ``osqp`` or a qpsolvers name (see :func:`arm_sqp.qp.available_backends`).
-    qp_settings : dict
-        Passed to the backend.
-    scale_inputs : bool
-        Scale inputs by half their range in the QP.
-    verbose : bool
-        Print one line per iteration.
-    """
-
-    max_iter: int = 200
-    tol_primal: float = 1e-9
-    tol_stationarity: float = 1e-6
-    tol_complementarity: float = 1e-6
-    hessian: str = "auto"
-    auto_switch: int = 20
-    regularization: float = 1e-6
-    active_tol: float = 1e-7
-    line_search: bool = True
-    second_order_correction: bool = True
-    armijo: float = 1e-4
-    backtrack: float = 0.5
-    min_step: float = 1e-10
-    terminal_continuation: float | None = None
-    continuation_iterations: int = 2
-    qp_solver: str = "osqp"
-    qp_settings: dict = field(default_factory=dict)
-    scale_inputs: bool = True
-    verbose: bool = False
-
-    def __post_init__(self) -> None:
-        if self.hessian not in ("auto", "gauss-newton", "exact"):
-            raise InputError(f"hessian must be auto, gauss-newton or exact, got {self.hessian!r}")
-        if int(self.max_iter) != self.max_iter or self.max_iter < 1:
-            raise InputError(f"max_iter must be a positive integer, got {self.max_iter}")
-        for key in ("tol_primal", "tol_stationarity", "tol_complementarity", "regularization"):
-            v = getattr(self, key)
-            if not (np.isfinite(v) and v > 0):
-                raise InputError(f"{key} must be a positive number, got {v}")
-        if not (0 < self.backtrack < 1 and 0 < self.armijo < 0.5):
-            raise InputError("need 0 < backtrack < 1 and 0 < armijo < 0.5")
-
-
-@dataclass
-class IterationLog:
-    """One SQP iteration: residuals at the iterate, then the step taken from it."""
-
-    iteration: int
-    objective: float
-    primal: float
-    stationarity: float
-    complementarity: float
-    step: float = 0.0
-    alpha: float = 0.0
-    qp_iterations: int = 0
-    qp_status: str = ""
-
-    def line(self) -> str:
-        return (
-            f"{self.iteration:4d}  f={self.objective:14.8e}  pr={self.primal:8.2e}  "
-            f"st={self.stationarity:8.2e}  co={self.complementarity:8.2e}  "
-            f"|d|={self.step:8.2e}  a={self.alpha:6.4f}  qp={self.qp_status}/{self.qp_iterations}"
-        )
-
-
-@dataclass
-class SQPResult:
-    """How an SQP solve ended, with the trajectories and timings.
-
-    Attributes
-    ----------
-    status : str
-        ``converged``, ``max_iter``, ``qp_failed``, ``infeasible`` or ``line_search_failed``.
-    iterations : int
-        SQP iterations (QP solves).
-    objective : float
-    t_final : float
-        Final time [s].
-    X, U : arrays (N+1, nx), (N, nu)
-        Shooting nodes and inputs.
-    z, y_eq, y_box : arrays
-        Decision vector and multipliers.
-    residuals : dict
-        ``primal``, ``stationarity``, ``complementarity`` at the returned iterate.
-    max_constraint_violation : float
-        Largest violation of any equality constraint or bound.
-    timings : dict
-        Seconds per phase: ``linearize``, ``hessian``, ``qp_update``, ``qp_solve``,
-        ``line_search``, ``total``.
-    log : list of IterationLog
-    qp_iterations : int
-        Sum of the backend's iterations.
-    x_final_simulated : array (nx,)
-        Final state of the inputs ``U`` simulated from ``x0`` (differs from ``X[-1]`` when the
-        solve did not converge: an infeasible result's nodes need not follow the dynamics).
-    message : str
-    """
-
-    status: str
-    iterations: int
-    objective: float
-    t_final: float
-    X: np.ndarray
-    U: np.ndarray
-    z: np.ndarray
-    y_eq: np.ndarray
-    y_box: np.ndarray
-    residuals: dict
-    max_constraint_violation: float
-    timings: dict
-    log: list
-    qp_iterations: int
-    message: str = ""
-    x_final_simulated: np.ndarray | None = None
-
-    @property
-    def converged(self) -> bool:
-        return self.status == "converged"
-
-    @property
-    def times(self) -> np.ndarray:
-        """Node times [s], shape (N+1,)."""
-        return np.linspace(0.0, self.t_final, self.X.shape[0])
-
-    def summary(self) -> dict:
-        """JSON-ready summary (what ``arm-sqp solve --json`` prints)."""
-        return {
-            "status": self.status,
-            "objective": self.objective,
-            "t_final": self.t_final,
-            "iterations": self.iterations,
-            "solve_time_s": self.timings["total"],
-            "x_final": self.X[-1].tolist(),
-            "x_final_simulated": None
-            if self.x_final_simulated is None
-            else self.x_final_simulated.tolist(),
-            "max_constraint_violation": self.max_constraint_violation,
-            "residuals": dict(self.residuals),
-            "qp_iterations": self.qp_iterations,
-            "timings_s": dict(self.timings),
-            "message": self.message,
-        }
+__all__ = ["SQP_STATUSES", "IterationLog", "SQPOptions", "SQPResult", "SQPSolver", "solve_ocp"]
 
 
 class SQPSolver:
@@ -254,8 +78,7 @@ class SQPSolver:
         self._P_scale = self.D[ms.P_rows] * self.D[ms.P_cols]
         self._A_scale = self.D[ms.A_cols]
         self._lb_s, self._ub_s = ms.lb / self.D, ms.ub / self.D
-        self._setup_done = False
-        self._nu = 0.0
+        self._reset()
 
     # -- QP assembly ------------------------------------------------------------------------
     def _hessian(self, z, lin: Linearization, y_eq):
@@ -349,19 +172,86 @@ class SQPSolver:
         comp /= scale
         return primal, stat, comp
 
+    # -- infeasible subproblems ------------------------------------------------------------
+    def _elastic_step(self, z, lin: Linearization, Px, q, Ax, b_eq, y_eq) -> ElasticStep | None:
+        """The step of the elastic QP of this iteration (see :mod:`arm_sqp.elastic`)."""
+        if self._elastic is None:
+            rows = np.arange(self.ms.nx, self.ms.neq)  # x_0 = x0 can always be met
+            backend = make_backend(self.options.qp_solver, **self.options.qp_settings)
+            self._elastic = ElasticSubproblem(self.ms.P, self.ms.A, rows, backend)
+        nu0 = max(
+            self._nu,
+            1.1 * float(np.max(np.abs(y_eq), initial=0.0)),
+            float(np.max(np.abs(lin.gradient * self.D), initial=0.0)),
+            1.0,
+        )
+        return self._elastic.step(Px, q, Ax, b_eq, self._lb_s, self._ub_s, z / self.D, nu0)
+
+    def _elastic_or_stop(self, it, z, lin: Linearization, qp_data, y_eq, entry):
+        """The elastic step of iteration ``it``, or ``(status, message, extra)`` to stop with
+        (``{why}`` in the message stands for what happened to the QP itself)."""
+        Px, q, Ax, b_eq = qp_data
+        t0 = time.perf_counter()
+        elastic = self._elastic_step(z, lin, Px, q, Ax, b_eq, y_eq)
+        self._elastic_time += time.perf_counter() - t0
+        if elastic is None:
+            return "qp_failed", "{why}, and the backend failed on its elastic version too", {}
+        entry.elastic_penalty = elastic.penalty
+        entry.elastic_violation = elastic.violation
+        self._elastic_iters += elastic.qp.iterations
+        c_l1 = float(np.sum(np.abs(lin.constraints)))
+        stuck = c_l1 - elastic.best_violation <= self.options.infeasibility_tol * c_l1
+        if elastic.best_solved and stuck and c_l1 > 0:
+            primal = float(np.max(np.abs(lin.constraints)))
+            message = (
+                f"infeasible: {{why}}, and no step within the bounds reduces the linearised "
+                f"constraint violation (||c||_1 = {c_l1:.3e}, max |c| = {primal:.3e}): the "
+                "iterate is stationary for the violation"
+            )
+            return "infeasible", message, dict(violation_l1=c_l1)
+        return elastic
+
+    def _elastic_point(self, elastic: ElasticStep, y_eq, y_box):
+        """``(x, y_eq, y_box)`` of an elastic step (a restoration step keeps the multipliers)."""
+        if elastic.y_eq is None:
+            return elastic.x, y_eq, y_box
+        return elastic.x, elastic.y_eq, elastic.y_box / self.D
+
+    def _elastic_penalty(self, elastic: ElasticStep, lin: Linearization, d) -> float:
+        """Merit penalty for an elastic step: its own, or enough to make ``d`` a descent
+        direction, ``nu > 2 g'd / (||c||_1 - ||c + J d||_1)``."""
+        A = self.ms.A
+        A.data = lin.jac_values
+        pred = float(np.sum(np.abs(lin.constraints)) - np.sum(np.abs(lin.constraints + A @ d)))
+        need = 2.0 * float(lin.gradient @ d) / pred if pred > 0 else 0.0
+        return max(elastic.penalty, need)
+
     # -- main loop --------------------------------------------------------------------------
+    def _reset(self) -> None:
+        """Per-solve state: nothing of a previous solve may change this one's path."""
+        self.exact = self._exact0 or self.options.hessian == "exact"
+        self._nu = 0.0
+        self._setup_done = False  # the backend is set up afresh: no stale P, no ADMM state
+        self._elastic = None
+        self._elastic_time = 0.0  # [s] in elastic and restoration QPs
+        self._elastic_iters = 0
+
     def solve(self, z0: np.ndarray | None = None, y_eq0=None, y_box0=None) -> SQPResult:
-        """Run SQP from ``z0`` (default: :meth:`MultipleShooting.initial_guess`).
+        """Run SQP from ``z0`` (default: the guess ``options.initial_guess``, see
+        :mod:`arm_sqp.guess`).
 
         From the default guess, a problem whose terminal weight exceeds
         ``options.terminal_continuation`` is first solved (at most ``continuation_iterations``
         iterations, exact Hessian) with the terminal weight scaled down to that value; the full
         problem then starts from there.  Iterations and timings include both stages.
+
+        Every solve starts from the same state (penalty, Hessian choice, QP backend set up
+        afresh), so repeated calls with the same arguments return the same result.
         """
         opts, ms = self.options, self.ms
         t_start = time.perf_counter()
         timings = dict(linearize=0.0, hessian=0.0, qp_update=0.0, qp_solve=0.0, line_search=0.0)
-        self.exact = self._exact0 or opts.hessian == "exact"
+        self._reset()
         pre = None
         p_max = float(np.max(np.abs(self.ocp.P)))
         if z0 is None and opts.terminal_continuation and p_max > opts.terminal_continuation:
@@ -369,7 +259,7 @@ class SQPSolver:
             z0, y_box0 = pre.z, pre.y_box
             for key in timings:
                 timings[key] += pre.timings[key]
-        z = ms.initial_guess() if z0 is None else np.array(z0, dtype=float)
+        z = initial_guess(ms, opts.initial_guess) if z0 is None else np.array(z0, dtype=float)
         if z.shape != (ms.nz,) or not np.all(np.isfinite(z)):
             raise InputError(f"initial guess must be a finite vector of length {ms.nz}")
         z = np.clip(z, ms.lb, ms.ub)
@@ -377,6 +267,7 @@ class SQPSolver:
         y_box = np.zeros(ms.nz) if y_box0 is None else np.array(y_box0, float)
         log: list[IterationLog] = []
         status, message, qp_iters = "max_iter", "", 0
+        extra: dict = {}
         t0 = time.perf_counter()
         lin = ms.linearize(z)
         timings["linearize"] += time.perf_counter() - t0
@@ -412,25 +303,29 @@ class SQPSolver:
             timings["qp_solve"] += qp.solve_time_s
             qp_iters += qp.iterations
             entry.qp_iterations, entry.qp_status = qp.iterations, qp.status
-            if qp.status == "infeasible":
-                status = "infeasible"
-                message = (
-                    f"the QP at iteration {it} is infeasible: the constraints cannot be "
-                    f"met under the bounds (constraint residual {primal:.3e})"
-                )
-                break
+            elastic = None
             if qp.x is None or not np.all(np.isfinite(qp.x)):
-                status = "qp_failed"
-                message = f"QP backend {self.backend.name} failed at iteration {it}: {qp.status}"
-                break
-            d = qp.x * self.D - z
-            y_eq_qp, y_box_qp = qp.y_eq, qp.y_box / self.D
+                why = f"the QP at iteration {it} is {qp.status} ({self.backend.name})"
+                if not opts.elastic:
+                    status = "qp_infeasible" if qp.status == "infeasible" else "qp_failed"
+                    message = f"{why}; the elastic mode is off (SQPOptions.elastic)"
+                    break
+                elastic = self._elastic_or_stop(it, z, lin, (Px, q, Ax, b_eq), y_eq, entry)
+                if not isinstance(elastic, ElasticStep):
+                    status, message, extra = elastic
+                    message = message.replace("{why}", why)
+                    break
+                x_qp, y_eq_qp, y_box_qp = self._elastic_point(elastic, y_eq, y_box)
+            else:
+                x_qp, y_eq_qp, y_box_qp = qp.x, qp.y_eq, qp.y_box / self.D
+            d = x_qp * self.D - z
             # the QP's multipliers are the better estimate at z itself when the step is small;
             # test them before stepping (interpolated multipliers of a short step can hold
             # stationarity far above tolerance while the merit function is at rounding level)
             res_qp = self._residuals(z, lin, y_eq_qp, y_box_qp)
             if (
-                primal <= opts.tol_primal
+                elastic is None
+                and primal <= opts.tol_primal
                 and res_qp[1] <= opts.tol_stationarity
                 and res_qp[2] <= opts.tol_complementarity
             ):
@@ -440,7 +335,7 @@ class SQPSolver:
                 break
             t0 = time.perf_counter()
             alpha = 0.0
-            if H_exact is not None:
+            if H_exact is not None and elastic is None:
                 # Newton step of the true (indefinite) Lagrangian Hessian on the active set the
                 # convexified QP found; block convexification alone converges only linearly
                 newton = self._newton_on_active_set(z, lin, H_exact, qp)
@@ -449,7 +344,21 @@ class SQPSolver:
                     if alpha > 0:
                         d, (y_eq_qp, y_box_qp) = d_n, newton[1:]
             if alpha == 0.0:
-                alpha, d = self._line_search(z, d, lin, y_eq_qp, b_eq)
+                nu_min = 0.0 if elastic is None else self._elastic_penalty(elastic, lin, d)
+                alpha, d = self._line_search(z, d, lin, y_eq_qp, b_eq, nu_min)
+            if alpha == 0.0 and elastic is None and qp.status != "solved" and opts.elastic:
+                # the step of an unreliable QP result (max_iter, inaccurate) is no descent
+                # direction: take the elastic QP's step instead
+                elastic = self._elastic_or_stop(it, z, lin, (Px, q, Ax, b_eq), y_eq, entry)
+                if not isinstance(elastic, ElasticStep):
+                    status, message, extra = elastic
+                    why = f"the QP at iteration {it} is {qp.status} ({self.backend.name})"
+                    message = message.replace("{why}", why)
+                    break
+                x_qp, y_eq_qp, y_box_qp = self._elastic_point(elastic, y_eq, y_box)
+                d = x_qp * self.D - z
+                nu_min = self._elastic_penalty(elastic, lin, d)
+                alpha, d = self._line_search(z, d, lin, y_eq_qp, b_eq, nu_min)
             timings["line_search"] += time.perf_counter() - t0
             entry.step, entry.alpha = float(np.max(np.abs(d))), alpha
             if opts.verbose:
@@ -466,6 +375,9 @@ class SQPSolver:
             timings["linearize"] += time.perf_counter() - t0
         if opts.verbose and log:
             print(log[-1].line())
+        self._elastic = None  # the elastic backend lives for one solve
+        timings["qp_solve"] += self._elastic_time
+        qp_iters += self._elastic_iters
         timings["total"] = time.perf_counter() - t_start
         X, U, tf = ms.unpack(z)
         # where the inputs really take the arm (equals X[-1] when the constraints hold)
@@ -490,7 +402,7 @@ class SQPSolver:
             z=z,
             y_eq=y_eq,
             y_box=y_box,
-            residuals=dict(primal=primal, stationarity=stat, complementarity=comp),
+            residuals=dict(primal=primal, stationarity=stat, complementarity=comp, **extra),
             max_constraint_violation=max(primal, bound_viol),
             timings=timings,
             log=log,
@@ -499,21 +411,31 @@ class SQPSolver:
             x_final_simulated=x_sim,
         )
 
-    def _line_search(self, z, d, lin: Linearization, y_eq_qp, b_eq) -> tuple[float, np.ndarray]:
+    def _line_search(
+        self, z, d, lin: Linearization, y_eq_qp, b_eq, nu_min: float = 0.0
+    ) -> tuple[float, np.ndarray]:
         """Step length along ``d`` (and possibly a corrected ``d``) by l1-merit backtracking.
 
-        When the full step is rejected, one second-order correction is tried first: the same
-        QP re-solved with its constraint right-hand side moved by the constraint curvature seen
-        at ``z + d`` (``b_eq = J (z + d) - c(z + d)``), which avoids the Maratos effect that
-        otherwise stalls the last iterations at tiny step lengths.
+        The predicted decrease is that of the merit function's model,
+        ``g' d - nu (||c||_1 - ||c + J d||_1)``: ``c + J d = 0`` for a solved QP, and the
+        linearised violation an elastic step leaves (``nu_min > 0``: its penalty) counts.
+        When the full step is rejected, one second-order correction is tried first (not for an
+        elastic step, whose QP is infeasible): the same QP re-solved with its constraint
+        right-hand side moved by the constraint curvature seen at ``z + d``
+        (``b_eq = J (z + d) - c(z + d)``), which avoids the Maratos effect that otherwise
+        stalls the last iterations at tiny step lengths.
         """
         opts, ms = self.options, self.ms
         if not opts.line_search:
             return 1.0, d
-        self._nu = max(self._nu, 1.1 * float(np.max(np.abs(y_eq_qp), initial=0.0)))
+        self._nu = max(self._nu, nu_min, 1.1 * float(np.max(np.abs(y_eq_qp), initial=0.0)))
         nu = self._nu
         c_norm = float(np.sum(np.abs(lin.constraints)))
         phi0 = lin.objective + nu * c_norm
+        if nu_min > 0:
+            A = ms.A
+            A.data = lin.jac_values
+            c_norm -= float(np.sum(np.abs(lin.constraints + A @ d)))
         slope = float(lin.gradient @ d) - nu * c_norm
         if slope >= -64 * np.finfo(float).eps * max(1.0, abs(phi0)):
             # the predicted decrease is below rounding of phi: the iterate is as good as the
@@ -530,6 +452,7 @@ class SQPSolver:
         c_scale = max(1.0, float(np.max(np.abs(lin.constraints), initial=0.0)))
         if (
             opts.second_order_correction
+            and nu_min == 0
             and np.all(np.isfinite(c_full))
             and float(np.max(np.abs(c_full), initial=0.0)) < 1e6 * c_scale
         ):

@@ -325,6 +325,10 @@ class CasadiOCP:
         IPOPT options.
     ipopt_options : mapping, optional
         Extra IPOPT options (keys without the ``ipopt.`` prefix), applied last.
+    u_ref : {None, 'gravity'}
+        Input reference of (12)/(16): ``None`` penalises ``u' R u`` (the report), ``'gravity'``
+        penalises ``(u - G(q_goal))' R (u - G(q_goal))`` with ``G`` of eq. 8 (what arm_sqp
+        does by default; equal for the report's upright goal).
     warm_start : bool
         Also build a second solver with IPOPT's warm-start options (used by
         :meth:`solve` when ``lam_x0``/``lam_g0`` are given).
@@ -351,6 +355,7 @@ class CasadiOCP:
         max_iter: int = 3000,
         ipopt_options: Mapping[str, Any] | None = None,
         warm_start: bool = False,
+        u_ref: str | None = None,
     ) -> None:
         if kind not in OCP_KINDS:
             raise ValueError(f"unknown OCP kind {kind!r}; expected one of {OCP_KINDS}")
@@ -388,10 +393,17 @@ class CasadiOCP:
         Qm, Rm, Pm = (ca.DM(m) for m in (self.Q, self.R, self.P))
         J = 0
         g = [xs[0] - x0_p]
+        if u_ref not in (None, "gravity"):
+            raise ValueError(f"u_ref must be None or 'gravity', got {u_ref!r}")
+        ur = 0
+        if u_ref == "gravity":  # G(q_goal) of eq. 8, the goal being the NLP parameter
+            c12 = ca.cos(xg_p[0] + xg_p[1])
+            g2 = self.params["g2"] * c12
+            ur = ca.vertcat(self.params["g1"] * ca.cos(xg_p[0]) + g2, g2)
         for k in range(n):
             if kind in ("terminal-constraint", "terminal-penalty"):
                 e = xs[k] - xg_p
-                J = J + ca.bilin(Qm, e, e) + ca.bilin(Rm, us[k], us[k])
+                J = J + ca.bilin(Qm, e, e) + ca.bilin(Rm, us[k] - ur, us[k] - ur)
             elif kind == "energy-time":
                 J = J + ca.bilin(Rm, us[k], us[k])
             g.append(xs[k + 1] - self.F(xs[k], us[k], hk))

@@ -1,0 +1,66 @@
+"""Initial guesses of the SQP (:attr:`arm_sqp.sqp.SQPOptions.initial_guess`).
+
+* ``"line"`` -- :meth:`~arm_sqp.transcription.MultipleShooting.initial_guess`: the straight
+  line in state space from start to goal at rest, inputs compensating gravity along it.  Its
+  nodes do not follow the dynamics (zero velocities between distinct positions).
+* ``"rollout"`` (default) -- the arm simulated under a gravity-compensated PD law that tracks
+  that line,
+  ``u_k = G(q_k) + B(q_k) (w^2 (q_ref,k+1 - q_k) - 2 zeta w dq_k)`` clipped into the input
+  bounds, with ``w = 3`` rad/s and ``zeta = 1/3`` (so the law is the same for any arm: the
+  gains are those of the unit-inertia system, multiplied by the mass matrix).  The guess then
+  satisfies the dynamics exactly (up to the state boxes, which clip it), and only the
+  terminal condition is violated.
+
+Why the rollout is the default (``benchmarks/bench_random_tasks.py``, two-link arm, random
+tasks, seed 2): from the straight line the SQP's first full steps can throw it into another
+basin than IPOPT's interior-point path (27 % higher objective on one task of (16) and (12));
+from the rollout it reaches IPOPT's minimum on those tasks, and the random-task table of the
+README compares both.  The PD gains were not tuned: 0.5x to 2.5x of them gave the same minima.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .transcription import MultipleShooting
+
+GUESSES = ("line", "rollout")
+ROLLOUT_OMEGA = 3.0  # [rad/s] natural frequency of the tracking law
+ROLLOUT_ZETA = 1.0 / 3.0  # damping ratio of the tracking law
+
+
+def initial_guess(ms: MultipleShooting, kind: str = "rollout") -> np.ndarray:
+    """The decision vector of guess ``kind`` (see the module docstring) for ``ms``."""
+    line = ms.initial_guess()
+    if kind == "line":
+        return line
+    return tracking_rollout(ms, line)
+
+
+def tracking_rollout(
+    ms: MultipleShooting,
+    reference: np.ndarray,
+    omega: float = ROLLOUT_OMEGA,
+    zeta: float = ROLLOUT_ZETA,
+) -> np.ndarray:
+    """Simulate from ``ms.x0`` a PD law with gravity compensation tracking ``reference``'s
+    positions; returns the decision vector (``t_f`` and interval lengths of ``reference``)."""
+    ocp, model = ms.ocp, ms.model
+    nq = model.nq
+    X_ref, _, tf = ms.unpack(reference)
+    h = ms.interval_lengths(reference)
+    X = np.empty_like(X_ref)
+    U = np.empty((ms.N, ms.nu))
+    x = ms.x0.copy()
+    X[0] = x
+    kp, kd = omega**2, 2.0 * zeta * omega
+    for k in range(ms.N):
+        q, dq = x[:nq], x[nq:]
+        acc = kp * (X_ref[k + 1, :nq] - q) - kd * dq
+        u = np.clip(model.gravity(q) + model.mass_matrix(q) @ acc, ocp.u_lower, ocp.u_upper)
+        x = ms.integrator._step(model, x[None], u[None], h[k : k + 1])[0]
+        if not np.all(np.isfinite(x)):  # cannot happen for a regular model; keep the line
+            return reference
+        x = np.clip(x, ocp.x_lower, ocp.x_upper)
+        U[k], X[k + 1] = u, x
+    return ms.pack(X, U, tf if ms.free_time else None)

@@ -1,0 +1,62 @@
+"""Quick version of ``benchmarks/bench_random_tasks.py``: a few random two-link tasks of (12)
+and (16) (fixed seed), SQP against IPOPT in the same run.
+
+Where IPOPT succeeds the SQP must converge, reach IPOPT's objective or a lower one (relative
+1e-6), and never say ``infeasible``.  The full run (200 tasks per problem, UR5, timings) is the
+benchmark; see the README.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import sys
+from pathlib import Path
+
+import pytest
+
+pytest.importorskip("casadi")
+
+ROOT = Path(__file__).resolve().parents[1]
+SEED, TASKS = 2, 3
+
+
+@pytest.fixture(scope="module")
+def bench():
+    spec = importlib.util.spec_from_file_location(
+        "bench_random_tasks", ROOT / "benchmarks" / "bench_random_tasks.py"
+    )
+    module = importlib.util.module_from_spec(spec)
+    sys.modules["bench_random_tasks"] = module
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.mark.parametrize("label", ["12", "16"])
+def test_random_tasks_match_ipopt(bench, label, capsys) -> None:
+    arm = bench.load_arm("two-link")
+    tasks = bench.random_tasks(arm, "two-link", TASKS, SEED)
+    assert len(tasks) == TASKS
+    rows = bench.run_problem("two-link", arm, label, tasks)
+    ok = [r for r in rows if r.ipopt_success]
+    assert ok, "IPOPT solved none of the tasks: the check would mean nothing"
+    for r in ok:
+        assert r.sqp_status == "converged", (r.task, r.sqp_status)
+        assert r.rel_diff <= bench.MATCH_TOL, (r.task, r.sqp_value, r.ipopt_value)
+    summary = bench.summarise(rows)
+    assert summary["sqp_not_converged_where_ipopt"] == 0
+    assert summary["infeasible_where_ipopt"] == 0
+    assert summary["match_or_better_fraction"] == 1.0
+    bench.print_table("two-link", {label: rows})
+    out = capsys.readouterr().out
+    assert f"({label})" in out and "ratio" in out
+
+
+def test_tasks_are_reproducible_and_holdable(bench) -> None:
+    arm = bench.load_arm("two-link")
+    a = bench.random_tasks(arm, "two-link", 5, SEED)
+    b = bench.random_tasks(arm, "two-link", 5, SEED)
+    for (x0, xg), (y0, yg) in zip(a, b, strict=True):
+        assert (x0 == y0).all() and (xg == yg).all()
+        assert (abs(x0[:2]) <= 3).all() and (abs(xg[:2]) <= 3).all()
+        assert (x0[2:] == 0).all() and (xg[2:] == 0).all()
+        assert (abs(arm.gravity(xg[:2])) <= 1000).all()  # the goal can be held

@@ -11,11 +11,10 @@
   satisfies the dynamics exactly (up to the state boxes, which clip it), and only the
   terminal condition is violated.
 
-Why the rollout is the default (``benchmarks/bench_random_tasks.py``, two-link arm, random
-tasks, seed 2): from the straight line the SQP's first full steps can throw it into another
-basin than IPOPT's interior-point path (27 % higher objective on one task of (16) and (12));
-from the rollout it reaches IPOPT's minimum on those tasks, and the random-task table of the
-README compares both.  The PD gains were not tuned: 0.5x to 2.5x of them gave the same minima.
+Why the rollout is the default: on random two-link tasks (``benchmarks/bench_random_tasks.py``)
+the SQP from the straight line ends in another basin than IPOPT more often (its first full
+steps throw it there); from the rollout it reaches IPOPT's minimum on more tasks.  The numbers,
+and a counterexample (the 6 s horizon of (16)), are in the README under "Initial guess".
 """
 
 from __future__ import annotations

@@ -165,3 +165,16 @@ def test_infeasible_only_where_the_violation_is_stationary(arm) -> None:
     c_l1 = res.residuals["violation_l1"]
     assert c_l1 == pytest.approx(np.sum(np.abs(lin.constraints)))
     assert c_l1 - lp.fun <= 1e-3 * c_l1, (c_l1, lp.fun)
+
+
+def test_cli_tiny_velocity_bound_converges(capsys) -> None:
+    """``arm-sqp solve --ocp terminal-penalty --vmax 1e-9``: exit 1 and "infeasible" before."""
+    from cli_helpers import last_json, run_main
+
+    code, out, err = run_main(
+        capsys, "solve", "--ocp", "terminal-penalty", "--vmax", "1e-9", "--json"
+    )
+    assert code == 0, err
+    res = last_json(out)
+    assert res["status"] == "converged"
+    assert res["max_constraint_violation"] < 1e-8

@@ -1,9 +1,9 @@
 """Independent CasADi + IPOPT peer for the tracking OCPs (12)/(16) on any fixed-base URDF arm.
 
-Like :mod:`casadi_peer` (the two-link reference) this module does not import ``arm_sqp``:
-the dynamics come from the URDF through adam-robotics' CasADi rigid-body algorithms (CRBA mass
-matrix and RNEA bias force of the joint rows, base fixed), not through Pinocchio, and the
-transcription is written out here.  Used for the UR5 rows of
+Like :mod:`casadi_peer` (the two-link reference, whose result type it shares) this module
+does not import ``arm_sqp``: the dynamics come from the URDF through adam-robotics' CasADi
+rigid-body algorithms (CRBA mass matrix and RNEA bias force of the joint rows, base fixed),
+not through Pinocchio, and the transcription is written out here.  Used for the UR5 rows of
 ``benchmarks/bench_random_tasks.py``.
 
 Conventions (those of arm_sqp's OCPs (12) and (16)): ``x = [q, dq]``; RK4 with one step per
@@ -17,10 +17,11 @@ from __future__ import annotations
 
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
+
+from casadi_peer import OCPResult
 
 GRAVITY = 9.81
 
@@ -39,19 +40,6 @@ def urdf_dynamics(urdf: str, joints: Sequence[str], gravity: float = GRAVITY):
     x = ca.vertcat(q, dq)
     f = ca.Function("f", [x, u], [ca.vertcat(dq, ca.solve(M, u - h))])
     return f, ca.Function("G", [q], [g])
-
-
-@dataclass
-class PeerResult:
-    """One IPOPT solve: objective, trajectories, IPOPT's status and the solver call's time."""
-
-    objective: float
-    X: np.ndarray
-    U: np.ndarray
-    status: str
-    success: bool
-    iterations: int
-    solve_time_s: float
 
 
 class UrdfOCP:
@@ -95,6 +83,7 @@ class UrdfOCP:
     ) -> None:
         if kind not in ("terminal-constraint", "terminal-penalty"):
             raise ValueError(f"UrdfOCP solves (12) and (16), not {kind!r}")
+        self.kind = kind
         self.f, self.G = urdf_dynamics(urdf, joints)
         n = len(joints)
         nx, nu = 2 * n, n
@@ -146,7 +135,7 @@ class UrdfOCP:
         nlp = {"x": ca.vertcat(*w), "p": p, "f": J, "g": g}
         self.solver = ca.nlpsol("urdf_peer", "ipopt", nlp, opts)
 
-    def solve(self, x0, x_goal) -> PeerResult:
+    def solve(self, x0, x_goal) -> OCPResult:
         """From the straight line in state space with gravity compensation along it."""
         x0, xg = np.asarray(x0, float), np.asarray(x_goal, float)
         nq, N = self.nu, self.N
@@ -171,12 +160,15 @@ class UrdfOCP:
         nb = self.nx + nq
         Xo = np.array([w[k * nb : k * nb + self.nx] for k in range(N + 1)])
         Uo = np.array([w[k * nb + self.nx : (k + 1) * nb] for k in range(N)])
-        return PeerResult(
-            float(sol["f"]),
-            Xo,
-            Uo,
-            str(stats.get("return_status", "")),
-            bool(stats.get("success", False)),
-            int(stats.get("iter_count", -1)),
-            dt,
+        return OCPResult(
+            objective=float(sol["f"]),
+            t_final=N * self.h,
+            X=Xo,
+            U=Uo,
+            status=str(stats.get("return_status", "")),
+            success=bool(stats.get("success", False)),
+            iterations=int(stats.get("iter_count", -1)),
+            solve_time_s=dt,
+            kind=self.kind,
+            w=w,
         )

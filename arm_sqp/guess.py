@@ -3,13 +3,14 @@
 * ``"line"`` -- :meth:`~arm_sqp.transcription.MultipleShooting.initial_guess`: the straight
   line in state space from start to goal at rest, inputs compensating gravity along it.  Its
   nodes do not follow the dynamics (zero velocities between distinct positions).
-* ``"rollout"`` (default) -- the arm simulated under a gravity-compensated PD law that tracks
-  that line,
-  ``u_k = G(q_k) + B(q_k) (w^2 (q_ref,k+1 - q_k) - 2 zeta w dq_k)`` clipped into the input
-  bounds, with ``w = 3`` rad/s and ``zeta = 1/3`` (so the law is the same for any arm: the
-  gains are those of the unit-inertia system, multiplied by the mass matrix).  The guess then
-  satisfies the dynamics exactly (up to the state boxes, which clip it), and only the
-  terminal condition is violated.
+* ``"rollout"`` (default) -- the arm simulated under a computed-torque PD law (gravity and
+  Coriolis compensated) that tracks that line,
+  ``u_k = G(q_k) + C(q_k, dq_k) dq_k + B(q_k) (w^2 (q_ref,k+1 - q_k) - 2 zeta w dq_k)``
+  clipped into the input bounds, with ``w = 3`` rad/s and ``zeta = 1/3`` (the same law for
+  any arm: the gains are those of the unit-inertia system, multiplied by the mass matrix).
+  The guess then satisfies the dynamics exactly (up to the state boxes, which clip it), and
+  only the terminal condition is violated.  A rollout that strays from the line by more than
+  the move itself plus 1 rad is replaced by the line.
 
 Why the rollout is the default: on random two-link tasks (``benchmarks/bench_random_tasks.py``)
 the SQP from the straight line ends in another basin than IPOPT more often (its first full
@@ -53,13 +54,17 @@ def tracking_rollout(
     x = ms.x0.copy()
     X[0] = x
     kp, kd = omega**2, 2.0 * zeta * omega
+    # (a safeguard: a rollout straying farther from the line than the move itself plus 1 rad,
+    # e.g. where the input bounds cannot hold the arm, is abandoned for the line)
+    bound = 1.0 + float(np.max(np.abs(X_ref[-1, :nq] - X_ref[0, :nq])))
     for k in range(ms.N):
         q, dq = x[:nq], x[nq:]
         acc = kp * (X_ref[k + 1, :nq] - q) - kd * dq
-        u = np.clip(model.gravity(q) + model.mass_matrix(q) @ acc, ocp.u_lower, ocp.u_upper)
+        tau = model.gravity(q) + model.coriolis_matrix(q, dq) @ dq + model.mass_matrix(q) @ acc
+        u = np.clip(tau, ocp.u_lower, ocp.u_upper)
         x = ms.integrator._step(model, x[None], u[None], h[k : k + 1])[0]
-        if not np.all(np.isfinite(x)):  # cannot happen for a regular model; keep the line
-            return reference
         x = np.clip(x, ocp.x_lower, ocp.x_upper)
+        if not np.all(np.isfinite(x)) or np.max(np.abs(x[:nq] - X_ref[k + 1, :nq])) > bound:
+            return reference  # the law does not hold this arm on the line: keep the line
         U[k], X[k + 1] = u, x
     return ms.pack(X, U, tf if ms.free_time else None)

@@ -239,11 +239,12 @@ def test_continuous_joints_load_as_unbounded_revolute():
     assert np.all(np.isinf(ocp.x_lower[:2])) and np.all(np.isinf(ocp.x_upper[:2]))
     res = SQPSolver(ocp).solve()
     assert res.converged and res.max_constraint_violation < 1e-8
-    # the angle is not wrapped: a goal one full turn further is a different, real move.  (The
-    # default Gauss-Newton SQP stalls at max_iter on this large move with P = 1e8; the exact
-    # Hessian converges.)
+    # the angle is not wrapped: a goal one full turn further is a different, real move.  (From
+    # the straight-line guess the default Gauss-Newton SQP stalls at max_iter on this large
+    # move with P = 1e8 and the exact Hessian converges; from the default tracking rollout it
+    # is the other way round.)
     far = ocp.with_options(x_goal=[0.3 + 2 * np.pi, -0.2, 0, 0])
-    res_far = SQPSolver(far, SQPOptions(hessian="exact", qp_solver="piqp")).solve()
+    res_far = SQPSolver(far, SQPOptions(qp_solver="piqp")).solve()
     assert res_far.converged and res_far.max_constraint_violation < 1e-8
     assert abs(res_far.X[-1, 0] - (0.3 + 2 * np.pi)) < 1e-5
     assert np.abs(res_far.X[:, 2]).max() > 2.0  # it spins the first joint round

@@ -51,7 +51,7 @@ class Globalisation:
         if elastic.best_solved and stuck and c_l1 > 0:
             primal = float(np.max(np.abs(lin.constraints)))
             message = (
-                f"infeasible: {{why}}, and no step within the bounds reduces the linearised "
+                f"{{why}}, and no step within the bounds reduces the linearised "
                 f"constraint violation (||c||_1 = {c_l1:.3e}, max |c| = {primal:.3e}): the "
                 "iterate is stationary for the violation"
             )

@@ -234,6 +234,50 @@ def print_table(robot: str, results: dict[str, list[TaskResult]]) -> None:
                 )
 
 
+IPOPT_SUCCESS = ("Solve_Succeeded", "Solved_To_Acceptable_Level")  # CasADi's "success"
+
+
+def rows_from_log(path: str, robot: str, seed: int) -> dict[str, list[TaskResult]]:
+    """Rows back from the per-task lines of a ``--verbose`` run (e.g. one stopped early):
+    the start and goal are drawn again from ``seed``; values have nine digits."""
+    parsed: dict[str, list] = {}
+    for line in Path(path).read_text().splitlines():
+        parts = line.split()
+        if len(parts) < 12 or not parts[0].startswith("(") or parts[2] != "sqp":
+            continue
+        label, task = parts[0].strip("()"), int(parts[1])
+        sqp_status, sqp_value, sqp_t = parts[3], float(parts[4]), float(parts[5].rstrip("s"))
+        ip_status, ip_value, ip_t = parts[8], float(parts[9]), float(parts[10].rstrip("s"))
+        parsed.setdefault(label, []).append(
+            (task, sqp_status, sqp_value, sqp_t, ip_status, ip_value, ip_t)
+        )
+    if not parsed:
+        return {}
+    arm = load_arm(robot)
+    n = 1 + max(r[0] for rows in parsed.values() for r in rows)
+    tasks = random_tasks(arm, robot, n, seed)
+    out = {}
+    for label, rows in parsed.items():
+        out[label] = [
+            TaskResult(
+                problem=label,
+                task=t,
+                q0=tasks[t][0][: arm.nq].tolist(),
+                q_goal=tasks[t][1][: arm.nq].tolist(),
+                sqp_status=st,
+                sqp_value=v,
+                sqp_iterations=-1,
+                sqp_time_s=ts,
+                ipopt_status=ist,
+                ipopt_success=ist in IPOPT_SUCCESS,
+                ipopt_value=iv,
+                ipopt_time_s=it,
+            )
+            for t, st, v, ts, ist, iv, it in rows
+        ]
+    return out
+
+
 def load_arm(robot: str):
     if robot == "two-link":
         return Arm.from_urdf()
@@ -259,12 +303,23 @@ def main(argv: list[str] | None = None) -> None:
         help="an SQPOptions field for the SQP runs, e.g. terminal_continuation=1e4 (repeatable)",
     )
     parser.add_argument("--json", metavar="FILE", help="write every task's numbers as JSON")
+    parser.add_argument(
+        "--from-log",
+        metavar="FILE",
+        help="print the table of the per-task lines of an earlier --verbose run (with the same "
+        "--arm and --seed) instead of solving",
+    )
     parser.add_argument("--verbose", action="store_true", help="one line per task")
     args = parser.parse_args(argv)
     labels = [p.strip().strip("()") for p in args.problems.split(",") if p.strip()]
     unknown = [p for p in labels if p not in PROBLEMS]
     if unknown or (args.arm == "ur5" and set(labels) - {"12", "16"}):
         parser.error(f"problems must be among {list(PROBLEMS)} (UR5: 12, 16), got {labels}")
+    if args.from_log:
+        results = rows_from_log(args.from_log, args.arm, args.seed)
+        print(f"arm {args.arm}, seed {args.seed}, from {args.from_log}")
+        print_table(args.arm, results)
+        return
     arm = load_arm(args.arm)
     tasks = random_tasks(arm, args.arm, args.tasks, args.seed)
     extra = {}

@@ -124,7 +124,7 @@ class Globalisation:
             self.backend.update(b_eq=A @ (z + d) - c_full)
             qp = self.backend.solve(z / self.D + d / self.D)
             self.backend.update(b_eq=b_eq)
-            if qp.x is not None and np.all(np.isfinite(qp.x)):
+            if qp.ok:
                 d_soc = qp.x * self.D - z
                 phi_soc, _ = merit(d_soc)
                 if np.isfinite(phi_soc) and phi_soc <= phi0 + opts.armijo * slope:

@@ -36,12 +36,13 @@ Mathematical choices (the report leaves them open):
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import replace
 
 import numpy as np
 
 from .elastic import ElasticStep
-from .errors import InputError
+from .errors import InputError, SolverError
 from .globalisation import Globalisation
 from .guess import initial_guess
 from .ocp import OCP
@@ -67,6 +68,12 @@ class SQPSolver(Globalisation):
     def __init__(
         self, ocp: OCP, options: SQPOptions | None = None, backend: QPBackend | None = None
     ) -> None:
+        if not isinstance(ocp, OCP):
+            raise InputError(
+                f"SQPSolver needs an OCP (arm_sqp.ocp.make_ocp or OCP(...)), got {ocp!r:.80}"
+            )
+        if options is not None and not isinstance(options, SQPOptions):
+            raise InputError(f"options must be SQPOptions or None, got {options!r:.80}")
         self.ocp = ocp
         self.options = options or SQPOptions()
         self.ms = MultipleShooting(ocp)
@@ -80,10 +87,21 @@ class SQPSolver(Globalisation):
             scale = np.where(np.isfinite(half) & (half > 0), half, 1.0)
             self.D[ms.iu] = scale
         self.H_obj = ms.objective_hessian_blocks()
+        self._own_backend = backend is None
         self.backend = backend or make_backend(opts.qp_solver, **opts.qp_settings)
         self._P_scale = self.D[ms.P_rows] * self.D[ms.P_cols]
         self._A_scale = self.D[ms.A_cols]
         self._lb_s, self._ub_s = ms.lb / self.D, ms.ub / self.D
+        self._reset()
+
+    def reset(self) -> None:
+        """Forget what earlier solves left behind: a new QP backend, the merit penalty and the
+        Hessian choice back to their initial values.  (Every :meth:`solve` already starts from
+        that state and sets the backend up afresh; this also drops the backend object.)"""
+        if not self._own_backend:
+            raise SolverError("a solver built on a caller's backend cannot be reset")
+        opts = self.options
+        self.backend = make_backend(opts.qp_solver, **opts.qp_settings)
         self._reset()
 
     # -- QP assembly ------------------------------------------------------------------------
@@ -148,7 +166,9 @@ class SQPSolver(Globalisation):
             max_iter=opts.continuation_iterations,
             verbose=False,
         )
-        return SQPSolver(soft, stage).solve()
+        softened = SQPSolver(soft, stage)
+        softened.ms.set_initial_state(self.ms.x0)  # the start this solve has, not ocp.x0
+        return softened.solve()
 
     def _newton_on_active_set(self, z, lin: Linearization, H_exact, qp):
         """``(d, y_eq, y_box)`` of the exact-Hessian KKT system on ``qp``'s active set."""
@@ -188,9 +208,19 @@ class SQPSolver(Globalisation):
         self._elastic_time = 0.0  # [s] in elastic and restoration QPs
         self._elastic_iters = 0
 
-    def solve(self, z0: np.ndarray | None = None, y_eq0=None, y_box0=None) -> SQPResult:
+    def solve(
+        self,
+        z0: np.ndarray | None = None,
+        y_eq0=None,
+        y_box0=None,
+        *,
+        callback: Callable[[IterationLog, float], None] | None = None,
+    ) -> SQPResult:
         """Run SQP from ``z0`` (default: the guess ``options.initial_guess``, see
         :mod:`arm_sqp.guess`).
+
+        ``callback(entry, elapsed_s)`` is called once per iteration with its log entry and
+        the seconds since the solve started (progress displays use it).
 
         From the default guess, a problem whose terminal weight exceeds
         ``options.terminal_continuation`` is first solved (at most ``continuation_iterations``
@@ -228,12 +258,22 @@ class SQPSolver(Globalisation):
             primal, stat, comp = self._residuals(z, lin, y_eq, y_box)
             entry = IterationLog(it, lin.objective, primal, stat, comp)
             log.append(entry)
+            elapsed = time.perf_counter() - t_start
+            if callback is not None:
+                callback(entry, elapsed)
             if (
                 primal <= opts.tol_primal
                 and stat <= opts.tol_stationarity
                 and comp <= opts.tol_complementarity
             ):
                 status = "converged"
+                break
+            if opts.time_limit is not None and elapsed > opts.time_limit:
+                status = "time_limit"
+                message = (
+                    f"stopped at iteration {it} after {elapsed:.1f} s (time limit "
+                    f"{opts.time_limit:g} s), not converged"
+                )
                 break
             if it == opts.max_iter:
                 message = f"no convergence in {opts.max_iter} iterations"
@@ -256,8 +296,13 @@ class SQPSolver(Globalisation):
             qp_iters += qp.iterations
             entry.qp_iterations, entry.qp_status = qp.iterations, qp.status
             elastic = None
-            if qp.x is None or not np.all(np.isfinite(qp.x)):
-                why = f"the QP at iteration {it} is {qp.status} ({self.backend.name})"
+            if not qp.ok:
+                # infeasible, failed, or max_iter / inaccurate (an x of unknown accuracy, never
+                # stepped on): the elastic QP of this iteration gives the step instead
+                why = (
+                    f"the QP of iteration {it} was not solved by {self.backend.name} "
+                    f"({qp.describe()})"
+                )
                 if not opts.elastic:
                     status = "qp_infeasible" if qp.status == "infeasible" else "qp_failed"
                     message = f"{why}; the elastic mode is off (SQPOptions.elastic)"
@@ -297,19 +342,6 @@ class SQPSolver(Globalisation):
                         d, (y_eq_qp, y_box_qp) = d_n, newton[1:]
             if alpha == 0.0:
                 nu_min = 0.0 if elastic is None else self._elastic_penalty(elastic, lin, d)
-                alpha, d = self._line_search(z, d, lin, y_eq_qp, b_eq, nu_min)
-            if alpha == 0.0 and elastic is None and qp.status != "solved" and opts.elastic:
-                # the step of an unreliable QP result (max_iter, inaccurate) is no descent
-                # direction: take the elastic QP's step instead
-                elastic = self._elastic_or_stop(it, z, lin, (Px, q, Ax, b_eq), y_eq, entry)
-                if not isinstance(elastic, ElasticStep):
-                    status, message, extra = elastic
-                    why = f"the QP at iteration {it} is {qp.status} ({self.backend.name})"
-                    message = message.replace("{why}", why)
-                    break
-                x_qp, y_eq_qp, y_box_qp = self._elastic_point(elastic, y_eq, y_box)
-                d = x_qp * self.D - z
-                nu_min = self._elastic_penalty(elastic, lin, d)
                 alpha, d = self._line_search(z, d, lin, y_eq_qp, b_eq, nu_min)
             timings["line_search"] += time.perf_counter() - t0
             entry.step, entry.alpha = float(np.max(np.abs(d))), alpha

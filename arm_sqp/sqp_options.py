@@ -18,6 +18,10 @@ class SQPOptions:
     ----------
     max_iter : int
         SQP iterations at most.
+    time_limit : float or None
+        Wall-clock budget of one :meth:`SQPSolver.solve` [s]; when an iteration starts past
+        it, the solve stops with status ``time_limit`` (the iterate so far is returned).
+        ``None`` (default): no limit.
     tol_primal : float
         Bound on ``max |c(z)|`` (continuity, initial and terminal constraints).
     tol_stationarity : float
@@ -67,6 +71,7 @@ class SQPOptions:
     """
 
     max_iter: int = 200
+    time_limit: float | None = None
     tol_primal: float = 1e-9
     tol_stationarity: float = 1e-6
     tol_complementarity: float = 1e-6
@@ -98,6 +103,10 @@ class SQPOptions:
             )
         if int(self.max_iter) != self.max_iter or self.max_iter < 1:
             raise InputError(f"max_iter must be a positive integer, got {self.max_iter}")
+        if self.time_limit is not None and not (
+            isinstance(self.time_limit, (int, float)) and self.time_limit > 0
+        ):
+            raise InputError(f"time_limit must be a positive number [s], got {self.time_limit}")
         for key in (
             "tol_primal",
             "tol_stationarity",

@@ -9,6 +9,7 @@ import numpy as np
 SQP_STATUSES = (
     "converged",
     "max_iter",
+    "time_limit",
     "qp_failed",
     "infeasible",
     "qp_infeasible",
@@ -59,9 +60,10 @@ class SQPResult:
     Attributes
     ----------
     status : str
-        ``converged``; ``max_iter``; ``qp_failed`` (the backend failed on a QP and on its
-        elastic version); ``infeasible`` (the iterate is stationary for the constraint
-        violation while the violation is nonzero: the problem is locally infeasible, see
+        One of :data:`SQP_STATUSES`: ``converged``; ``max_iter``; ``time_limit``;
+        ``qp_failed`` (the backend failed on a QP and on its elastic version);
+        ``infeasible`` (the iterate is stationary for the constraint violation while the
+        violation is nonzero: the problem is locally infeasible, see
         ``residuals["violation_l1"]``); ``qp_infeasible`` (a QP was infeasible and
         ``SQPOptions.elastic`` is off: says nothing about the problem); or
         ``line_search_failed``.

@@ -1,8 +1,11 @@
 """Meshcat display of an arm: live viewer, animations and self-contained HTML pages.
 
-All Meshcat code of arm_sqp lives in this module.  It wraps
-:class:`pinocchio.visualize.MeshcatVisualizer` (meshcat 0.3.2) and works around two details
-of that version: ``Visualizer.close()`` is broken, so the server subprocess is ended through
+All Meshcat code of arm_sqp lives in this module and in :mod:`arm_sqp.viewer_server` (the
+server child process).  It wraps :class:`pinocchio.visualize.MeshcatVisualizer` (meshcat
+0.3.2) and works around three details of that version: its server's web page listens on every
+interface and outlives a killed parent, so the server is started by
+:mod:`arm_sqp.viewer_server` (loopback by default, ends with its parent);
+``Visualizer.close()`` is broken, so the server subprocess is ended through
 ``vis.window.server_proc``; and the camera is set through the ``/Cameras/default`` nodes,
 because ``Visualizer`` has no camera helpers.
 
@@ -12,8 +15,6 @@ world x-z plane, which the default camera looks at from -y (x to the right, z up
 
 from __future__ import annotations
 
-import contextlib
-import io
 import subprocess
 from pathlib import Path
 from typing import Any
@@ -28,6 +29,7 @@ from meshcat.visualizer import ViewerWindow
 from numpy.typing import ArrayLike
 from pinocchio.visualize import MeshcatVisualizer
 
+from arm_sqp import viewer_page, viewer_server
 from arm_sqp.errors import InputError, ModelError
 
 __all__ = ["ArmViewer", "frame_positions", "visual_models", "write_html"]
@@ -36,6 +38,8 @@ __all__ = ["ArmViewer", "frame_positions", "visual_models", "write_html"]
 #: from the right and from above, so that a planar x-z arm is seen face on with some depth.
 CAMERA_DIRECTION = np.array([0.15, -1.0, 0.25])
 EE_PATH_COLOR = 0x22AA44
+GOAL_COLOR = 0xCC33CC
+"""Magenta goal marker (a hue far from the links' orange and blue and the path's green)."""
 
 
 def visual_models(arm: Any) -> pin.GeometryModel:
@@ -128,6 +132,9 @@ class ArmViewer:
     zmq_url : str, optional
         ZeroMQ address of a running ``meshcat-server`` (e.g. ``"tcp://127.0.0.1:6000"``).
         When None, a new server subprocess is started and :meth:`close` ends it.
+    host : str
+        Address the web page of a new server listens on: ``"127.0.0.1"`` (default, this
+        machine only); ``"0.0.0.0"`` or a LAN address opens it to other machines.
     open : bool
         Open the page in the default web browser.
     camera_position, camera_target : array_like, shape (3,), optional
@@ -136,9 +143,10 @@ class ArmViewer:
 
     Notes
     -----
-    The web page listens on all network interfaces (meshcat's choice); the ZeroMQ port only
-    on 127.0.0.1.  Use as a context manager, or call :meth:`close`, so that the server
-    subprocess does not outlive its use.
+    The web page of a server started here listens on ``host`` only, its ZeroMQ port on
+    127.0.0.1, and the server ends when this process does, however it ends
+    (:mod:`arm_sqp.viewer_server`).  Use as a context manager, or call :meth:`close`, to end
+    it as soon as it is no longer needed.
     """
 
     def __init__(
@@ -147,16 +155,23 @@ class ArmViewer:
         zmq_url: str | None = None,
         open: bool = False,
         *,
+        host: str = viewer_server.LOOPBACK,
         camera_position: ArrayLike | None = None,
         camera_target: ArrayLike = (0.0, 0.0, 0.0),
     ) -> None:
         self.arm = arm
         visual = visual_models(arm)
         if zmq_url is None:
-            with contextlib.redirect_stdout(io.StringIO()):  # meshcat prints the URL itself
-                self.vis = meshcat.Visualizer()
+            proc, zmq_url, web_url = viewer_server.start(host)
+            try:
+                window = _window(zmq_url, web_url, proc)
+            except BaseException:
+                viewer_server.stop(proc)
+                raise
         else:
-            self.vis = meshcat.Visualizer(window=_connect(zmq_url))
+            window = _connect(zmq_url)
+        self.vis = meshcat.Visualizer(window=window)
+        self.camera_target = np.zeros(3)
         self._closed = False
         try:
             self.viz = MeshcatVisualizer(arm.model, None, visual)
@@ -197,15 +212,16 @@ class ArmViewer:
             raise InputError(
                 f"camera position and target must be finite 3-vectors, got {position} and {target}"
             )
-        # The orbit target is the origin of /Cameras/default; the camera sits in its child
-        # "rotated", which turns three.js' y-up axes into z-up: world (x, y, z) = (x, -z, y).
-        offset = position - target
-        self.vis["/Cameras/default"].set_transform(
-            meshcat.transformations.translation_matrix(target)
-        )
+        # The camera sits in /Cameras/default/rotated, which turns three.js' y-up axes into
+        # z-up: world (x, y, z) = (x, -z, y).  Its orbit controls look at the three.js world
+        # point controls.target, (0, 0, 0) unless set: meshcat 0.3.2 has no command for it,
+        # so the target reaches offline pages through a script (static_html) and the live
+        # page orbits the world origin.
+        self.vis["/Cameras/default"].set_transform(np.eye(4))
         self.vis["/Cameras/default/rotated/<object>"].set_property(
-            "position", [float(offset[0]), float(offset[2]), float(-offset[1])]
+            "position", [float(position[0]), float(position[2]), float(-position[1])]
         )
+        self.camera_target = target
 
     def display(self, q: ArrayLike) -> None:
         """Show the arm at joint positions ``q``, shape (nq,) [rad] (or [m])."""
@@ -272,12 +288,50 @@ class ArmViewer:
             )
         )
 
+    def show_goal(self, point: ArrayLike, *, radius: float = 0.06, name: str = "goal") -> None:
+        """Mark a goal position ``point`` (3,) [m] with a translucent magenta sphere of
+        ``radius`` [m]."""
+        point = np.asarray(point, dtype=float)
+        if point.shape != (3,) or not np.all(np.isfinite(point)):
+            raise InputError(f"goal point must be a finite 3-vector, got {point}")
+        self.vis[name].set_object(
+            mg.Sphere(float(radius)),
+            mg.MeshLambertMaterial(color=GOAL_COLOR, opacity=0.85, transparent=True),
+        )
+        self.vis[name].set_transform(meshcat.transformations.translation_matrix(point))
+
+    def frame_motion(self, Q: ArrayLike) -> float:
+        """Fit the camera to every pose of ``Q`` (n, nq) and put the floor under them.
+
+        The camera looks from :data:`CAMERA_DIRECTION` at the centre of the motion's bounding
+        box (:func:`arm_sqp.viewer_page.camera_for`); the grid moves down to just below the
+        lowest point reached, and a grey pedestal carries the base down to it.  Returns the
+        floor height [m].
+        """
+        Q = _check_Q(self.arm, Q)
+        points = viewer_page.motion_points(self.arm, Q)
+        reach = max(_reach(self.arm.model), 0.3)
+        position, target = viewer_page.camera_for(points, CAMERA_DIRECTION, 0.5 * reach)
+        self.set_camera(position, target)
+        floor = viewer_page.floor_height(points, 0.0)
+        self.vis["/Grid"].set_transform(meshcat.transformations.translation_matrix([0, 0, floor]))
+        if floor < 0.0:
+            width = 0.08 * reach
+            self.vis["pedestal"].set_object(
+                mg.Box([width, width, -floor]), mg.MeshLambertMaterial(color=0x777777)
+            )
+            self.vis["pedestal"].set_transform(
+                meshcat.transformations.translation_matrix([0, 0, 0.5 * floor])
+            )
+        return floor
+
     def static_html(self) -> str:
         """Self-contained HTML page (about 1 MB) of the current scene and animation.
 
-        The page embeds meshcat's viewer script, so it opens offline.
+        The page embeds meshcat's viewer script, so it opens offline; the camera looks at
+        the target of :meth:`set_camera`.
         """
-        return self.vis.static_html()
+        return viewer_page.add_camera_target(self.vis.static_html(), self.camera_target)
 
     def close(self) -> None:
         """Close the connection and end the server subprocess, if this viewer started one."""
@@ -286,18 +340,7 @@ class ArmViewer:
         self._closed = True
         window = self.vis.window
         window.zmq_socket.close(linger=0)
-        proc = window.server_proc
-        if proc is not None and proc.poll() is None:
-            proc.terminate()
-            try:
-                proc.wait(timeout=5.0)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait()
-        if proc is not None:
-            for pipe in (proc.stdout, proc.stderr):
-                if pipe is not None:
-                    pipe.close()
+        viewer_server.stop(window.server_proc)
 
     def __enter__(self) -> ArmViewer:
         return self
@@ -314,10 +357,15 @@ def write_html(
     *,
     ee_path: ArrayLike | str | None = None,
     repeat: int = 1,
+    title: str | None = None,
+    caption: str = "",
+    goal: ArrayLike | None = None,
 ) -> Path:
     """Write a self-contained HTML page animating a joint trajectory.
 
-    A temporary meshcat server is started and ended before returning.
+    A temporary meshcat server is started and ended before returning.  The camera frames the
+    whole motion and the floor lies under it (:meth:`ArmViewer.frame_motion`); with a
+    ``title`` the page shows it, the ``caption`` and a time readout at the top left.
 
     Parameters
     ----------
@@ -334,6 +382,12 @@ def write_html(
         is drawn (e.g. ``"ee"``).
     repeat : int
         Number of times the animation plays when the page opens.
+    title, caption : str, optional
+        Text shown over the scene (e.g. arm, problem and scenario); the title also names the
+        page.
+    goal : array_like, shape (nq,), optional
+        Goal joint positions [rad or m]: the end-effector frame's position there is marked
+        with a magenta sphere.
 
     Returns
     -------
@@ -343,12 +397,21 @@ def write_html(
     times, Q = _check_trajectory(arm, times, Q)
     if isinstance(ee_path, str):
         ee_path = frame_positions(arm, Q, ee_path)
+    goal_point = None
+    if goal is not None:
+        goal_q = np.asarray(goal, dtype=float).reshape(1, -1)
+        goal_point = frame_positions(arm, goal_q, arm.ee_frame)[0]
     path = Path(path)
     with ArmViewer(arm) as viewer:
+        viewer.frame_motion(Q if goal is None else np.vstack([Q, goal_q]))
         if ee_path is not None:
             viewer.show_path(ee_path)
+        if goal_point is not None:
+            viewer.show_goal(goal_point, radius=0.045 * max(_reach(arm.model), 0.3))
         viewer.animate(times, Q, repeat=repeat)
         html = viewer.static_html()
+    if title is not None:
+        html = viewer_page.add_overlay(html, title, caption, times[0], times[-1])
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(html, encoding="utf-8")
     return path
@@ -420,7 +483,12 @@ def _connect(zmq_url: str, timeout: float = 3.0) -> ViewerWindow:
         ) from exc
     finally:
         socket.close()
+    return _window(zmq_url, web_url, None)
+
+
+def _window(zmq_url: str, web_url: str, proc: subprocess.Popen | None) -> ViewerWindow:
+    """A meshcat window on the server at ``zmq_url`` (``proc``: the child that runs it)."""
     window = ViewerWindow.__new__(ViewerWindow)
-    window.server_proc, window.zmq_url, window.web_url = None, zmq_url, web_url
+    window.server_proc, window.zmq_url, window.web_url = proc, zmq_url, web_url
     window.connect_zmq()
     return window

@@ -183,7 +183,10 @@ class RTIController:
         # terminal weight: from the straight-line guess a Gauss-Newton SQP crawls on this
         # problem (the P = 1e8 terminal multipliers make the neglected curvature large) and a
         # direct exact-Hessian solve can land in a poor local minimum (483934 instead of
-        # IPOPT's 28403.9 with the mismatched model).  The RTI steps use Gauss-Newton.
+        # IPOPT's 28403.9 with the mismatched model).  The RTI steps use Gauss-Newton.  The
+        # continuation was tuned from the straight-line guess, which the first plan keeps (the
+        # open-loop default, a tracking rollout, lands on 568,870 instead of 58,745.7 on the
+        # 6 s horizon of (16) without the continuation; see the README, "Initial guess").
         self.solver = SQPSolver(
             ocp,
             SQPOptions(
@@ -192,6 +195,7 @@ class RTIController:
                 hessian="exact",
                 max_iter=o.init_iterations,
                 terminal_continuation=1e4,
+                initial_guess="line",
             ),
         )
         self.ms = self.solver.ms

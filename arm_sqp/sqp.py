@@ -49,6 +49,7 @@ from .ocp import OCP
 from .qp import QPBackend, make_backend
 from .sqp_options import SQPOptions
 from .sqp_result import SQP_STATUSES, IterationLog, SQPResult
+from .subproblem import Subproblem
 from .transcription import Linearization, MultipleShooting
 
 __all__ = ["SQP_STATUSES", "IterationLog", "SQPOptions", "SQPResult", "SQPSolver", "solve_ocp"]
@@ -81,17 +82,12 @@ class SQPSolver(Globalisation):
         ms = self.ms
         self._exact0 = opts.hessian == "exact" or (opts.hessian == "auto" and ocp.free_time)
         self.exact = self._exact0
-        self.D = np.ones(ms.nz)
-        if opts.scale_inputs:
-            half = 0.5 * (ocp.u_upper - ocp.u_lower)
-            scale = np.where(np.isfinite(half) & (half > 0), half, 1.0)
-            self.D[ms.iu] = scale
-        self.H_obj = ms.objective_hessian_blocks()
         self._own_backend = backend is None
         self.backend = backend or make_backend(opts.qp_solver, **opts.qp_settings)
-        self._P_scale = self.D[ms.P_rows] * self.D[ms.P_cols]
-        self._A_scale = self.D[ms.A_cols]
-        self._lb_s, self._ub_s = ms.lb / self.D, ms.ub / self.D
+        self.subproblem = Subproblem(ms, self.backend, opts.scale_inputs)
+        self.D = self.subproblem.D
+        self.H_obj = self.subproblem.gauss_newton
+        self._lb_s, self._ub_s = self.subproblem.lb, self.subproblem.ub
         self._reset()
 
     def reset(self) -> None:
@@ -102,6 +98,7 @@ class SQPSolver(Globalisation):
             raise SolverError("a solver built on a caller's backend cannot be reset")
         opts = self.options
         self.backend = make_backend(opts.qp_solver, **opts.qp_settings)
+        self.subproblem = Subproblem(self.ms, self.backend, opts.scale_inputs)
         self._reset()
 
     # -- QP assembly ------------------------------------------------------------------------
@@ -127,26 +124,11 @@ class SQPSolver(Globalisation):
         return np.einsum("kij,kj,klj->kil", V, w, V) / dd
 
     def _qp_values(self, z, lin: Linearization, Hs, Hf):
-        ms, D = self.ms, self.D
-        Px = ms.hessian_values(Hs, Hf) * self._P_scale
-        q = (lin.gradient - ms.hessian_matvec(Hs, Hf, z)) * D
-        Ax = lin.jac_values * self._A_scale
-        A = ms.A
-        A.data = lin.jac_values
-        b_eq = A @ z - lin.constraints
-        return Px, q, Ax, b_eq
+        return self.subproblem.values(z, lin, (Hs, Hf))
 
     def _load_qp(self, Px, q, Ax, b_eq) -> None:
-        ms = self.ms
-        if not self._setup_done:
-            P = ms.P.copy()
-            P.data = Px
-            A = ms.A.copy()
-            A.data = Ax
-            self.backend.setup(P, q, A, b_eq, self._lb_s, self._ub_s)
-            self._setup_done = True
-        else:
-            self.backend.update(Px=Px if self.exact else None, q=q, Ax=Ax, b_eq=b_eq)
+        # the Gauss-Newton Hessian is constant and pushed once (see Subproblem.push)
+        self.subproblem.push(Px, q, Ax, b_eq, gauss_newton=not self.exact)
 
     def _continuation_stage(self, p_max: float) -> SQPResult:
         """Solve with the terminal weight scaled to ``terminal_continuation`` (a warm start).
@@ -203,7 +185,7 @@ class SQPSolver(Globalisation):
         """Per-solve state: nothing of a previous solve may change this one's path."""
         self.exact = self._exact0 or self.options.hessian == "exact"
         self._nu = 0.0
-        self._setup_done = False  # the backend is set up afresh: no stale P, no ADMM state
+        self.subproblem.restart()  # the backend set up afresh: no stale P, no ADMM state
         self._elastic = None
         self._elastic_time = 0.0  # [s] in elastic and restoration QPs
         self._elastic_iters = 0

@@ -58,6 +58,14 @@ class Subproblem:
         self._nx = ms.nx
         self._hot: dict | None = None
 
+    def restart(self) -> None:
+        """Forget what is loaded: the next :meth:`push` sets the backend up afresh (its ADMM
+        iterate, step size and loaded values dropped).  Every SQP solve starts with this, so
+        that a repeated solve equals a fresh solver's."""
+        self._setup_done = False
+        self._gn_loaded = False
+        self._hot = None
+
     # -- assembly ---------------------------------------------------------------------------
     def values(self, z: np.ndarray, lin: Linearization, H=None, hessian: bool = True):
         """``(Px, q, Ax, b_eq)`` of the scaled subproblem at ``z``.

@@ -16,6 +16,7 @@ import scipy.sparse as sp
 
 from arm_sqp import LagrangianArm
 from arm_sqp.closed_loop import ClosedLoopConfig, controller_ocp
+from arm_sqp.guess import initial_guess
 from arm_sqp.ocp import make_ocp
 from arm_sqp.qp import OSQPBackend, QpsolversBackend, available_backends
 from arm_sqp.rti import RTIController
@@ -60,14 +61,20 @@ def test_sqp_does_not_step_on_an_unfinished_qp(arm):
     """OSQP without the polish and with 20 ADMM iterations ends ``max_iter`` with an x."""
     ocp = make_ocp("terminal-penalty", arm, N=30, h=0.1)
     backend = OSQPBackend(refine=False, max_iter=20)
+    # by default the step of such an iteration is the elastic QP's (issue 14), not the x of
+    # the unfinished QP
     solver = SQPSolver(ocp, backend=backend)
+    out = solver.solve()
+    assert out.log[0].qp_status == "max_iter" and out.log[0].elastic
+    # without the elastic mode the solve stops there
+    solver = SQPSolver(ocp, SQPOptions(elastic=False), backend=backend)
     out = solver.solve()
     first = out.log[0]
     assert first.qp_status == "max_iter"
     assert out.status == "qp_failed", (out.status, out.message)
     assert "max_iter" in out.message
     # nothing was stepped on: the result is the starting point
-    z0 = np.clip(solver.ms.initial_guess(), solver.ms.lb, solver.ms.ub)
+    z0 = np.clip(initial_guess(solver.ms, solver.options.initial_guess), solver.ms.lb, solver.ms.ub)
     np.testing.assert_array_equal(out.z, z0)
     assert out.iterations == 0
 

@@ -32,6 +32,7 @@ from .solve import (
     add_model_option,
     add_save_option,
     check_save,
+    dynamics_of,
     integer,
     json_line,
     load_model,
@@ -439,6 +440,7 @@ def build_config(args: argparse.Namespace, model: ArmModel, report_arm: bool) ->
         kw[key] = value
     x0, xg = _state(args, model, report_arm)
     kw.update(x0=tuple(float(v) for v in x0), x_goal=tuple(float(v) for v in xg))
+    kw["dynamics"] = dynamics_of(args)
     kw.update(apply=args.apply, stop_on=args.stop_on, converge=args.converge)
     rti = RTIOptions(
         sqp_iterations=sqp_iterations, shift=args.shift, qp_solver=check_qp_solver(args.qp_solver)

@@ -351,6 +351,11 @@ class Arm(ArmModel):
         q = as_vector(q, self.nq, "q")
         return pin.computeGeneralizedGravity(self.model, self.data, q).copy()
 
+    def _inverse_dynamics(self, q: np.ndarray, v: np.ndarray, a: np.ndarray) -> np.ndarray:
+        # one RNEA pass (Pinocchio adds armature * a, the armature on B's diagonal): 1 us
+        # against 70 us for the three terms above from Python
+        return pin.rnea(self.model, self.data, q, v, a).copy()
+
     def end_effector(self, q) -> np.ndarray:
         q_b, single = as_batch(q, self.nq, "q")
         out = np.empty((q_b.shape[0], 3))

@@ -37,7 +37,7 @@ from pathlib import Path
 import numpy as np
 
 from . import c_step, codegen, symbolic
-from .errors import ArmSQPError, ModelError
+from .errors import ArmSQPError, InputError, ModelError
 from .integrators import Integrator
 from .kernels import InterpretedKernel, check_batch, output_arrays, output_state
 
@@ -118,21 +118,54 @@ class CompiledKernel:
         self._sens = lib.arm_step_sens
         self._sens.argtypes = [ctypes.c_int, *([_DP] * 7)]
         self.check_error = float("nan")
+        # the last call's arguments and their data addresses, for a caller that passes the
+        # same preallocated arrays again (the RTI preparation): checking them and reading
+        # seven ``.ctypes.data`` costs more than 10 us, against 35 us for the kernel itself
+        self._hot_step: tuple | None = None
+        self._hot_sens: tuple | None = None
 
     def step(self, X, U, h, out=None) -> np.ndarray:
-        X, U, h = check_batch(X, U, h, self.nx, self.nu)
-        F = output_state(X.shape[0], self.nx, out)
-        self._step(X.shape[0], X.ctypes.data, U.ctypes.data, h.ctypes.data, F.ctypes.data)
+        hot = self._hot_step
+        if hot is not None and out is not None and _same(hot[0], (X, U, h, out)):
+            self._step(*hot[1])
+            return out
+        X_c, U_c, h_c = check_batch(X, U, h, self.nx, self.nu)
+        F = output_state(X_c.shape[0], self.nx, out)
+        args = (X_c.shape[0], X_c.ctypes.data, U_c.ctypes.data, h_c.ctypes.data, F.ctypes.data)
+        self._step(*args)
+        if out is not None and X_c is X and U_c is U and h_c is h:
+            self._hot_step = ((X, U, h, out), args)
         return F
 
     def sensitivities(self, X, U, h, out=None):
-        X, U, h = check_batch(X, U, h, self.nx, self.nu)
-        F, Fx, Fu, Fh = output_arrays(X.shape[0], self.nx, self.nu, out)
-        self._sens(
-            X.shape[0], X.ctypes.data, U.ctypes.data, h.ctypes.data,
-            F.ctypes.data, Fx.ctypes.data, Fu.ctypes.data, Fh.ctypes.data,
-        )  # fmt: skip
-        return F, Fx, Fu, Fh
+        hot = self._hot_sens
+        if hot is not None and out is not None and _same(hot[0], (X, U, h, out)):
+            self._sens(*hot[1])
+            return out
+        X_c, U_c, h_c = check_batch(X, U, h, self.nx, self.nu)
+        outs = output_arrays(X_c.shape[0], self.nx, self.nu, out)
+        args = (X_c.shape[0], *(a.ctypes.data for a in (X_c, U_c, h_c, *outs)))
+        self._sens(*args)
+        if out is not None and X_c is X and U_c is U and h_c is h:
+            self._hot_sens = ((X, U, h, out), args)
+        return outs
+
+    def rollout(self, x0, U, h) -> np.ndarray:
+        """States ``(n + 1, nx)`` from ``x0`` under inputs ``U (n, nu)``, one compiled step per
+        interval (as :meth:`arm_sqp.Integrator.simulate`, without a Python step per row)."""
+        x0 = np.asarray(x0, dtype=float)
+        if x0.shape != (self.nx,):
+            raise InputError(f"x0 must have shape ({self.nx},), got {x0.shape}")
+        n = np.shape(U)[0] if np.ndim(U) == 2 else 0
+        X = np.empty((n + 1, self.nx))
+        X[0] = x0
+        _, U, h = check_batch(X[:-1], U, h, self.nx, self.nu)
+        px, pu, ph = X.ctypes.data, U.ctypes.data, h.ctypes.data
+        sx, su = 8 * self.nx, 8 * self.nu  # bytes per row of float64
+        step = self._step
+        for k in range(n):
+            step(1, px + k * sx, pu + k * su, ph + 8 * k, px + (k + 1) * sx)
+        return X
 
     def __reduce__(self):
         # ctypes handles do not pickle: another process loads (or builds) its own copy
@@ -141,6 +174,12 @@ class CompiledKernel:
     def __repr__(self) -> str:
         how = "cached" if self.build.cached else "built"
         return f"CompiledKernel({self.build.path.name}, {how} in {self.build.seconds:.2f} s)"
+
+
+def _same(cached: tuple, args: tuple) -> bool:
+    """Whether ``args`` are the very objects of ``cached`` (then their shapes, dtypes and data
+    addresses are those checked when they were cached: an array keeps its buffer)."""
+    return all(a is b for a, b in zip(cached, args, strict=True))
 
 
 def check_states(model, n: int, rng: np.random.Generator):

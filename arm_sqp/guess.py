@@ -54,15 +54,18 @@ def tracking_rollout(
     x = ms.x0.copy()
     X[0] = x
     kp, kd = omega**2, 2.0 * zeta * omega
+    # one-row buffers reused by every step (the step kernel then skips its argument checks)
+    xb, ub, hb, fb = np.empty((1, ms.nx)), np.empty((1, ms.nu)), np.empty(1), np.empty((1, ms.nx))
     # (a safeguard: a rollout straying farther from the line than the move itself plus 1 rad,
     # e.g. where the input bounds cannot hold the arm, is abandoned for the line)
     bound = 1.0 + float(np.max(np.abs(X_ref[-1, :nq] - X_ref[0, :nq])))
     for k in range(ms.N):
         q, dq = x[:nq], x[nq:]
         acc = kp * (X_ref[k + 1, :nq] - q) - kd * dq
-        tau = model.gravity(q) + model.coriolis_matrix(q, dq) @ dq + model.mass_matrix(q) @ acc
+        tau = model._inverse_dynamics(q, dq, acc)  # G + C dq + B acc
         u = np.clip(tau, ocp.u_lower, ocp.u_upper)
-        x = ms.integrator._step(model, x[None], u[None], h[k : k + 1])[0]
+        xb[0], ub[0], hb[0] = x, u, h[k]
+        x = ms.kernel.step(xb, ub, hb, out=fb)[0]  # the OCP's own step
         x = np.clip(x, ocp.x_lower, ocp.x_upper)
         if not np.all(np.isfinite(x)) or np.max(np.abs(x[:nq] - X_ref[k + 1, :nq])) > bound:
             return reference  # the law does not hold this arm on the line: keep the line

@@ -6,7 +6,9 @@ A *step kernel* is what the transcription calls in its hot path (:class:`StepKer
 * ``step(X, U, h)`` returns the end states ``F (n, nx)``;
 * ``sensitivities(X, U, h)`` returns ``(F, Fx, Fu, Fh)``, shapes ``(n, nx)``, ``(n, nx, nx)``,
   ``(n, nx, nu)``, ``(n, nx)``: the exact derivatives of the discrete map (see
-  :mod:`arm_sqp.integrators`) with respect to the start state, the input and the length.
+  :mod:`arm_sqp.integrators`) with respect to the start state, the input and the length;
+* ``rollout(x0, U, h)`` returns the states ``(n + 1, nx)`` of the step applied in sequence
+  from ``x0`` (:meth:`arm_sqp.Integrator.simulate` of the same map).
 
 Both accept ``out=`` (arrays of those shapes, C-contiguous float64) to write into preallocated
 memory; without it they return fresh arrays, so a caller may keep results across calls.
@@ -67,6 +69,8 @@ class StepKernel(Protocol):
     def sensitivities(
         self, X: np.ndarray, U: np.ndarray, h: np.ndarray, out=None
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]: ...
+
+    def rollout(self, x0: np.ndarray, U: np.ndarray, h: np.ndarray) -> np.ndarray: ...
 
 
 def model_path(model: ArmModel) -> str:
@@ -140,6 +144,9 @@ class InterpretedKernel:
         for dst, src in zip(outs, res, strict=True):
             dst[...] = src
         return outs
+
+    def rollout(self, x0, U, h) -> np.ndarray:
+        return self.integrator.simulate(self.model, x0, U, h)
 
     def __repr__(self) -> str:
         return f"InterpretedKernel({self.path}, {self.integrator.name} x{self.integrator.substeps})"

@@ -145,6 +145,16 @@ class ArmModel(ABC):
     def gravity(self, q) -> np.ndarray:
         """Generalised gravity G(q), shape ``(nv,)``, in [Nm]."""
 
+    def inverse_dynamics(self, q, v, a) -> np.ndarray:
+        """Joint torques ``tau = B(q) a + C(q, dq) dq + G(q)`` [Nm or N] for one state, ``q``
+        [rad or m], ``v`` [rad/s or m/s] and ``a`` [rad/s^2 or m/s^2] of shape ``(nq,)``."""
+        q = as_vector(q, self.nq, "q")
+        return self._inverse_dynamics(q, as_vector(v, self.nv, "v"), as_vector(a, self.nv, "a"))
+
+    def _inverse_dynamics(self, q: np.ndarray, v: np.ndarray, a: np.ndarray) -> np.ndarray:
+        """Unchecked :meth:`inverse_dynamics` (a subclass may have one call for it)."""
+        return self.gravity(q) + self.coriolis_matrix(q, v) @ v + self.mass_matrix(q) @ a
+
     @abstractmethod
     def end_effector(self, q) -> np.ndarray:
         """World position [m] of the end effector: ``(3,)`` for ``(nq,)``, ``(N, 3)`` batched."""

@@ -25,6 +25,7 @@ on; :attr:`FeedbackResult.fallback` says why.
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field, replace
 
@@ -289,7 +290,7 @@ class RTIController:
         x = as_float_array(x_measured, "measured state")
         if x.shape != (ms.nx,):
             raise InputError(f"measured state must have shape ({ms.nx},), got {x.shape}")
-        if not np.isfinite(x).all():
+        if not all(map(math.isfinite, x.tolist())):  # (np.isfinite(x).all() costs 1-5 us)
             return self._fallback("nan_measurement", t0)
         sub = self.subproblem
         sub.set_initial_state(x)

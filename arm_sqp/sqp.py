@@ -83,6 +83,7 @@ class SQPSolver(Globalisation):
         self.ocp = ocp
         self.options = options or SQPOptions()
         self.ms = MultipleShooting(ocp)
+        self._A_cols = np.repeat(np.arange(self.ms.nz), np.diff(self.ms.A.indptr))
         opts = self.options
         ms = self.ms
         self._exact0 = opts.hessian == "exact" or (opts.hessian == "auto" and ocp.free_time)
@@ -178,7 +179,10 @@ class SQPSolver(Globalisation):
         # that bound is active, so a wrong-signed or stray dual shows up in stationarity
         dist = np.where(y_box > 0, ms.ub - z, z - ms.lb) / D
         kept = np.where(dist <= self.options.active_tol, y_box, 0.0)
-        r = lin.gradient + A.T @ y_eq + kept
+        # A' y_eq column by column in CSC order (what A.T @ y_eq sums, without building the
+        # transposed matrix: scipy's transpose costs more than the rest of this function)
+        At_y = np.bincount(self._A_cols, weights=A.data * y_eq[A.indices], minlength=ms.nz)
+        r = lin.gradient + At_y + kept
         scale = max(1.0, float(np.max(np.abs(lin.gradient))))
         stat = float(np.max(np.abs(r))) / scale
         comp = float(np.max(np.abs(kept) * np.where(kept != 0, dist * D, 0.0), initial=0.0))
@@ -352,7 +356,7 @@ class SQPSolver(Globalisation):
         timings["total"] = time.perf_counter() - t_start
         X, U, tf = ms.unpack(z)
         # where the inputs really take the arm (equals X[-1] when the constraints hold)
-        x_sim = ms.integrator.simulate(ms.model, ms.x0, U, ms.interval_lengths(z))[-1]
+        x_sim = ms.kernel.rollout(ms.x0, U, ms.interval_lengths(z))[-1]
         bound_viol = float(max(np.max(ms.lb - z), np.max(z - ms.ub), 0.0))
         primal, stat, comp = log[-1].primal, log[-1].stationarity, log[-1].complementarity
         if pre is not None:  # one log: the softened stage's steps, then this stage's

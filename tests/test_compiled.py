@@ -128,6 +128,66 @@ def test_out_arrays_and_repeated_calls():
 
 
 @needs_cc
+def test_reused_buffers_see_new_values():
+    """The cached addresses of a caller's reused arrays: new values in them give the new
+    results (as fresh arrays would), and a new array is checked again."""
+    arm = Arm.from_urdf()
+    kernel = make_step_kernel(arm, Integrator("rk4", 2))
+    X, U, h = check_states(arm, 5, np.random.default_rng(8))
+    X2, U2, _ = check_states(arm, 5, np.random.default_rng(9))
+    out = (np.empty((5, 4)), np.empty((5, 4, 4)), np.empty((5, 4, 2)), np.empty((5, 4)))
+    F = np.empty((5, 4))
+    Xb, Ub = X.copy(), U.copy()
+    for _ in range(2):  # the second call takes the cached path
+        kernel.sensitivities(Xb, Ub, h, out=out)
+        kernel.step(Xb, Ub, h, out=F)
+    Xb[:], Ub[:] = X2, U2
+    got = kernel.sensitivities(Xb, Ub, h, out=out)
+    for a, b in zip(got, kernel.sensitivities(X2, U2, h), strict=True):
+        assert np.array_equal(a, b)
+    assert np.array_equal(kernel.step(Xb, Ub, h, out=F), kernel.step(X2, U2, h))
+    with pytest.raises(InputError, match="out arrays"):
+        kernel.sensitivities(Xb, Ub, h, out=(out[0], out[1], out[1], out[3]))
+
+
+@needs_cc
+@pytest.mark.parametrize("name", ["two-link", "panda"])
+def test_rollout_matches_the_interpreted_simulation(name):
+    arm = ARMS[name]()
+    integ = Integrator("rk4", 2)
+    kernel = make_step_kernel(arm, integ)
+    assert isinstance(kernel, CompiledKernel)
+    X, U, h = check_states(arm, 8, np.random.default_rng(3))
+    U = 0.1 * U  # a gentle rollout of eight steps from X[0]
+    ref = integ.simulate(arm, X[0], U, h)
+    got = kernel.rollout(X[0], U, h)
+    assert got.shape == (9, arm.nx)
+    assert rel_err(got, ref) < 1e-12
+    assert np.array_equal(InterpretedKernel(arm, integ).rollout(X[0], U, h), ref)
+    with pytest.raises(InputError, match="x0"):
+        kernel.rollout(X[0, :3], U, h)
+    with pytest.raises(InputError, match="U"):
+        kernel.rollout(X[0], U[:, :1], h)
+
+
+@pytest.mark.parametrize("name", ["two-link", "panda", "user-urdf"])
+def test_inverse_dynamics_is_b_a_plus_c_v_plus_g(name):
+    """Arm's one-call RNEA against its own B, C and G terms (Pinocchio's crba, Coriolis
+    matrix and gravity) and against the forward dynamics it inverts."""
+    arm = ARMS[name]()
+    rng = np.random.default_rng(4)
+    for _ in range(5):
+        q = rng.uniform(-1.0, 1.0, arm.nq)
+        v, a = rng.normal(size=arm.nq), rng.normal(size=arm.nq)
+        tau = arm.inverse_dynamics(q, v, a)
+        ref = arm.mass_matrix(q) @ a + arm.coriolis_matrix(q, v) @ v + arm.gravity(q)
+        assert rel_err(tau, ref) < 1e-12
+        assert rel_err(arm.forward_dynamics(q, v, tau), a) < 1e-9
+    with pytest.raises(InputError, match="a"):
+        arm.inverse_dynamics(q, v, a[:1])
+
+
+@needs_cc
 def test_check_refuses_a_kernel_that_disagrees_with_pinocchio():
     arm = Arm.from_urdf()
     integ = Integrator("rk4", 1)

@@ -5,8 +5,10 @@ Run ``python benchmarks/bench_sweep.py`` (about 3 minutes; ``--quick`` for a sho
 ``--runs R`` runs per measurement, ``--big B`` for the large sweep, ``--json FILE``).
 
 The runs are short closed loops of the closed-form arm (mismatch+noise scenario, N = 10
-intervals of 0.2 s, 15 samples, noise seeds drawn, ``mismatch.scale`` on a grid of two values):
-about 0.2 s each, dominated by the initial SQP solve, so that 1,000 runs fit in a few minutes.
+intervals of 0.2 s, 15 samples, noise seeds drawn, ``mismatch.scale`` on a grid of 1.1 and
+1.15): about 50 ms of CPU each, so that the engine's own cost shows and 1,000 runs fit in a
+few minutes.  (With ``mismatch.scale = 0.9`` this short-horizon problem needs ~150 SQP
+iterations for the first plan and a run costs ~0.7 s.)
 Measured in the same run:
 
 1. plain loop: the runs one after the other in this process through the same function the
@@ -47,7 +49,7 @@ BASE = {
 def spec(runs: int) -> SweepSpec:
     """``runs`` runs: two mismatch values x ``runs // 2`` noise seeds."""
     return SweepSpec(
-        params={"mismatch.scale": "grid(0.9, 1.1)", "seed": "integers(0, 1000000)"},
+        params={"mismatch.scale": "grid(1.1, 1.15)", "seed": "integers(0, 1000000)"},
         base=dict(BASE),
         runs=max(1, runs // 2),
         model="closed-form",

@@ -14,12 +14,15 @@ Measured in the same run:
 1. plain loop: the runs one after the other in this process through the same function the
    workers call (:func:`arm_sqp.sweep.runner.execute`), once with one cache (controllers
    reused as on a worker) and once with a fresh cache per run (a controller built per run);
-2. the sweep engine (:func:`arm_sqp.sweep.run_sweep`) on a ``LocalCluster`` with 1 and with 2
-   single-threaded worker processes, started and warmed up (imports, one run per worker) before
-   the clock starts; start-up is reported apart;
+2. the sweep engine (:func:`arm_sqp.sweep.run_sweep`) on the embedded ``LocalCluster``
+   (:func:`arm_sqp.sweep.engine.local_cluster`) with 1 and with 2 worker processes, started
+   and warmed up (imports, one run per worker) before the clock starts; start-up is reported
+   apart;
 3. ``--big`` runs (default 1,000) on 2 workers.
 
-Per-run overhead = (1-worker engine time - plain loop time) / runs.  The machine is shared with
+Per-run overhead = (1-worker engine time - plain loop time) / runs; also printed: the worker
+time per run spent outside the runs (engine time minus the runs' own ``wall_s``), which load on
+the machine disturbs less.  The machine is shared with
 other jobs: the load average is printed, and the ratios are what to read.
 """
 
@@ -35,6 +38,7 @@ import time
 from pathlib import Path
 
 from arm_sqp.sweep import SweepSpec, prepare_sweep, run_sweep
+from arm_sqp.sweep.engine import local_cluster
 from arm_sqp.sweep.runner import WorkerCache, execute
 
 BASE = {
@@ -69,22 +73,19 @@ def _warm(task) -> None:
 
 
 def engine(prepared, workers: int, root: Path) -> tuple[float, float, float]:
-    """``(start-up s, run time s, total s)``: a LocalCluster of ``workers`` processes is started
-    and warmed up (imports, one run each), then the sweep runs on it."""
-    from distributed import Client, LocalCluster
+    """``(start-up s, run time s, time inside the runs s)``: a LocalCluster of ``workers``
+    processes is started and warmed up (imports, one run each), then the sweep runs on it."""
+    from distributed import Client
 
     out = root / f"w{workers}-{len(prepared.plan)}"
     t0 = time.perf_counter()
-    with (
-        LocalCluster(n_workers=workers, threads_per_worker=1, dashboard_address=":0") as cluster,
-        Client(cluster) as client,
-    ):
+    with local_cluster(workers) as cluster, Client(cluster) as client:
         client.run(_warm, prepared.task(0))
         t1 = time.perf_counter()
-        run_sweep(prepared, out, scheduler=cluster.scheduler_address, progress=None)
+        done = run_sweep(prepared, out, scheduler=cluster.scheduler_address, progress=None)
         t2 = time.perf_counter()
     shutil.rmtree(out)
-    return t1 - t0, t2 - t1, t2 - t0
+    return t1 - t0, t2 - t1, float(done.table["wall_s"].sum())
 
 
 def main() -> None:
@@ -110,8 +111,9 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(tmp)
         for w in (1, 2):
-            start, run_s, total = engine(prepared, w, root)
+            start, run_s, inside = engine(prepared, w, root)
             res[f"workers_{w}"] = {"startup_s": start, "run_s": run_s, "runs_per_s": n / run_s}
+            res[f"workers_{w}"]["outside_runs_ms_per_run"] = (run_s * w - inside) / n * 1e3
             print(f"{w} worker(s): start-up {start:.1f} s, {n} runs in {run_s:.1f} s = "
                   f"{n / run_s:.2f} runs/s")  # fmt: skip
         w1, w2 = res["workers_1"], res["workers_2"]
@@ -121,8 +123,10 @@ def main() -> None:
         over = res["engine_overhead_ms_per_run"]
         share = over / (loop_reuse / n * 1e3) * 100
         print(f"engine overhead vs the plain loop: {over:.1f} ms per run ({share:.0f} %)")
+        outside = w1["outside_runs_ms_per_run"]
+        print(f"1 worker: {outside:.1f} ms per run of worker time outside the runs themselves")
         big = prepare_sweep(spec(args.big))
-        start, run_s, total = engine(big, 2, root)
+        start, run_s, _ = engine(big, 2, root)
         res["big"] = {"runs": len(big.plan), "run_s": run_s, "startup_s": start}
         print(f"{len(big.plan)} runs on 2 workers: {run_s:.1f} s (+ start-up {start:.1f} s), "
               f"{len(big.plan) / run_s:.2f} runs/s")  # fmt: skip

@@ -94,7 +94,7 @@ def dask_client(
     """A ``distributed.Client``: on an existing scheduler (address or scheduler file), or on
     an embedded ``LocalCluster`` of ``workers`` single-threaded worker processes."""
     require_sweep_extra()
-    from distributed import Client, LocalCluster
+    from distributed import Client
 
     if scheduler or scheduler_file:
         where = scheduler or scheduler_file
@@ -109,18 +109,25 @@ def dask_client(
         return
     if workers is not None and workers < 1:
         raise InputError(f"--workers must be a positive integer, got {workers}")
-    cluster = LocalCluster(
-        n_workers=workers or 1,
-        threads_per_worker=1,
-        processes=True,
-        dashboard_address=":0",
-        silence_logs=logging.ERROR,
-    )
+    cluster = local_cluster(workers or 1)
     try:
         with Client(cluster) as client:
             yield client
     finally:
         cluster.close()
+
+
+def local_cluster(workers: int):
+    """The embedded ``LocalCluster``: ``workers`` single-threaded worker processes."""
+    from distributed import LocalCluster
+
+    return LocalCluster(
+        n_workers=workers,
+        threads_per_worker=1,
+        processes=True,
+        dashboard_address=":0",
+        silence_logs=logging.ERROR,
+    )
 
 
 def dashboard_address(client) -> str | None:

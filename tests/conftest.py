@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import sys
 from pathlib import Path
 
@@ -15,3 +16,16 @@ def pytest_configure(config) -> None:
         "markers",
         "slow: takes more than about 5 s; runs by default, deselect with -m 'not slow'",
     )
+    from arm_sqp.codegen import CompilerUnavailableError, compiler
+
+    try:
+        compiler()
+    except CompilerUnavailableError:
+        # No C compiler: every test runs on the interpreted paths.  The fallback notes are
+        # tested where they are made (test_compiled.py records the model path's explicitly);
+        # elsewhere they are silenced, in this process and in the CLI subprocesses, so that
+        # tests of exact stderr keep their meaning.
+        notes = ("compiled dynamics unavailable", "no compiled stage-wise QP path")
+        for note in notes:
+            config.addinivalue_line("filterwarnings", f"ignore:{note}")
+        os.environ["PYTHONWARNINGS"] = ",".join(f"ignore:{note}" for note in notes)

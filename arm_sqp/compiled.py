@@ -1,0 +1,215 @@
+"""The compiled model path: the integrator step of an :class:`~arm_sqp.Arm` as generated C.
+
+What is generated
+    CasADi writes C for ``M(q)``, ``b(q, v)`` and ``d tau / d[q, v]`` of :mod:`arm_sqp.symbolic`
+    (about 200 instructions for the two-link arm, 5k for the UR5, 10k for the Panda).  The C
+    of :mod:`arm_sqp.c_step` turns them into ``ddq`` and its Jacobians (Cholesky of ``M``) and
+    applies the explicit Runge-Kutta scheme with substeps, with the same forward-mode
+    sensitivity recursion as :mod:`arm_sqp.integrators` (so the sensitivities are the exact
+    derivatives of the discrete map), looping over the ``n`` intervals given at run time.
+    Generating one state derivative rather than ``N`` unrolled steps keeps gcc at 0.3-1 s for
+    the two-link arm and a few seconds for 6-7 joints (more on a loaded machine).
+
+Cache key
+    The numbers the generated code is made of -- the reduced Pinocchio model's joint tree,
+    axes, placements, inertias, armature and gravity, i.e. everything the URDF text, the
+    armature, the locked joints and their reference configuration determine -- plus the
+    integrator, its substeps, the CasADi version and the source of this module, of
+    :mod:`arm_sqp.symbolic` and of :mod:`arm_sqp.c_step`.  ``N`` is not part of it: the
+    library takes the number of intervals at run time, so one build serves every horizon.
+    A cache hit skips the symbolic construction and the code generation as well as the
+    compiler (:mod:`arm_sqp.codegen`).
+
+Check
+    Every kernel, built or loaded from the cache, is held against the interpreted path
+    (Pinocchio) on random states before it is used; a relative difference above
+    :data:`TOLERANCE` refuses it (:class:`CompiledPathError`, so :func:`make_step_kernel
+    <arm_sqp.kernels.make_step_kernel>` falls back and says why).  Loaded kernels are kept per
+    process, so the check runs once per model and integrator.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import hashlib
+from pathlib import Path
+
+import numpy as np
+
+from . import c_step, codegen, symbolic
+from .errors import ArmSQPError, ModelError
+from .integrators import Integrator
+from .kernels import InterpretedKernel, check_batch, output_arrays, output_state
+
+TOLERANCE = 1e-10
+"""Largest relative difference to Pinocchio a compiled kernel may show on the check."""
+
+_GENERATOR = hashlib.sha256(
+    b"".join(Path(m).read_bytes() for m in (__file__, symbolic.__file__, c_step.__file__))
+).hexdigest()
+_LOADED: dict[str, CompiledKernel] = {}
+_DP = ctypes.c_void_p
+
+
+class CompiledPathError(ArmSQPError):
+    """The compiled path cannot be used here (no compiler, build failed, check failed)."""
+
+
+def model_key(model, integrator: Integrator) -> str:
+    """Hash of everything the generated library depends on (see the module docstring)."""
+    import casadi as ca
+
+    h = hashlib.sha256()
+    h.update(f"{_GENERATOR}|{ca.__version__}|{integrator.name}|{integrator.substeps}".encode())
+    pm = model.model
+    parts = [
+        np.asarray(pm.parents, dtype=float),
+        np.array([j.idx_v for j in pm.joints[1:]], dtype=float),
+        np.asarray(pm.armature, dtype=float),
+        np.asarray(pm.gravity.linear, dtype=float),
+    ]
+    for kind, axis in symbolic.joint_axes(pm):
+        parts.append(np.r_[1.0 if kind == "prismatic" else 0.0, axis])
+    for i in range(1, pm.njoints):
+        parts.append(np.asarray(pm.jointPlacements[i].homogeneous).ravel())
+        inertia = pm.inertias[i]
+        parts.append(np.r_[inertia.mass, inertia.lever, np.asarray(inertia.inertia).ravel()])
+    for part in parts:
+        h.update(np.ascontiguousarray(part, dtype="<f8").tobytes())
+        h.update(b"|")
+    return h.hexdigest()
+
+
+def generate_source(model, integrator: Integrator) -> str:
+    """The complete C source of the kernel of ``model`` (an :class:`~arm_sqp.Arm`)."""
+    import casadi as ca
+
+    funs = symbolic.dynamics_functions(model.model)
+    gen = ca.CodeGenerator("arm_kernel.c", {"with_header": False})
+    for fun in funs:
+        gen.add(fun)
+    sizes = {
+        "arg": max(f.sz_arg() for f in funs),
+        "res": max(f.sz_res() for f in funs),
+        "iw": max(f.sz_iw() for f in funs),
+        "w": max(f.sz_w() for f in funs),
+    }
+    return gen.dump() + c_step.rk_source(model.nq, integrator, sizes)
+
+
+class CompiledKernel:
+    """:class:`~arm_sqp.kernels.StepKernel` on a compiled library (see the module docstring).
+
+    Attributes
+    ----------
+    build : codegen.BuildInfo
+        Where the library is and whether this process compiled it or loaded it from the cache.
+    check_error : float
+        Largest relative difference to the interpreted path found by the check.
+    """
+
+    path = "compiled"
+    note = ""
+
+    def __init__(self, lib: ctypes.CDLL, build: codegen.BuildInfo, nx: int, nu: int) -> None:
+        self._lib, self.build, self.nx, self.nu = lib, build, nx, nu
+        self._step = lib.arm_step
+        self._step.argtypes = [ctypes.c_int, _DP, _DP, _DP, _DP]
+        self._sens = lib.arm_step_sens
+        self._sens.argtypes = [ctypes.c_int, *([_DP] * 7)]
+        self.check_error = float("nan")
+
+    def step(self, X, U, h, out=None) -> np.ndarray:
+        X, U, h = check_batch(X, U, h, self.nx, self.nu)
+        F = output_state(X.shape[0], self.nx, out)
+        self._step(X.shape[0], X.ctypes.data, U.ctypes.data, h.ctypes.data, F.ctypes.data)
+        return F
+
+    def sensitivities(self, X, U, h, out=None):
+        X, U, h = check_batch(X, U, h, self.nx, self.nu)
+        F, Fx, Fu, Fh = output_arrays(X.shape[0], self.nx, self.nu, out)
+        self._sens(
+            X.shape[0], X.ctypes.data, U.ctypes.data, h.ctypes.data,
+            F.ctypes.data, Fx.ctypes.data, Fu.ctypes.data, Fh.ctypes.data,
+        )  # fmt: skip
+        return F, Fx, Fu, Fh
+
+    def __reduce__(self):
+        # ctypes handles do not pickle: another process loads (or builds) its own copy
+        return compiled_kernel, (self._model, self._integrator)
+
+    def __repr__(self) -> str:
+        how = "cached" if self.build.cached else "built"
+        return f"CompiledKernel({self.build.path.name}, {how} in {self.build.seconds:.2f} s)"
+
+
+def check_states(model, n: int, rng: np.random.Generator):
+    """``n`` random ``(X, U, h)``: positions within the limits (at most 3 rad), velocities up to
+    1 rad/s, torques within 1 Nm of gravity compensation, h in [2, 10] ms.
+
+    Gentle on purpose: a light arm (the Z1's smallest mass-matrix eigenvalue is 7e-4) driven
+    hard over 0.1 s leaves every state at 1e20 or beyond, where two correct evaluations differ
+    in the leading digits.
+    """
+    nq = model.nq
+    q = rng.uniform(np.maximum(model.position_lower, -3.0), np.minimum(model.position_upper, 3.0),
+                    (n, nq))  # fmt: skip
+    v = rng.uniform(-1.0, 1.0, (n, nq)) * np.minimum(model.velocity_limit, 1.0)
+    u = np.array([model.gravity(qk) for qk in q])
+    u += rng.uniform(-1.0, 1.0, (n, nq)) * np.minimum(model.effort_limit, 1.0)
+    return np.hstack([q, v]), u, rng.uniform(0.002, 0.01, n)
+
+
+def compare(kernel, reference, X, U, h) -> float:
+    """Largest relative difference ``max|a - b| / max(1, max|b|)`` over F, Fx, Fu, Fh, step."""
+    got = (*kernel.sensitivities(X, U, h), kernel.step(X, U, h))
+    ref = reference.sensitivities(X, U, h)
+    ref = (*ref, ref[0])
+    return max(
+        float(np.max(np.abs(a - b)) / max(1.0, float(np.max(np.abs(b)))))
+        for a, b in zip(got, ref, strict=True)
+    )
+
+
+def verify(kernel: CompiledKernel, model, integrator: Integrator, *, seed: int = 0) -> float:
+    """Hold ``kernel`` against the interpreted path of ``model`` (Pinocchio) on 8 random states.
+
+    Sets ``kernel.check_error`` and returns it; raises :class:`CompiledPathError` when it is
+    above :data:`TOLERANCE` (or not finite).
+    """
+    X, U, h = check_states(model, 8, np.random.default_rng(seed))
+    err = compare(kernel, InterpretedKernel(model, integrator), X, U, h)
+    kernel.check_error = err
+    if not err <= TOLERANCE:
+        raise CompiledPathError(
+            f"the compiled model of {model.name!r} differs from Pinocchio by {err:.3g} "
+            f"(relative, above {TOLERANCE:g}) on random states; refusing it "
+            f"({kernel.build.path})"
+        )
+    return err
+
+
+def compiled_kernel(model, integrator: Integrator, *, seed: int = 0) -> CompiledKernel:
+    """Build (or load from the cache) and check the compiled kernel of ``model``.
+
+    Raises
+    ------
+    CompiledPathError: no C compiler, the build failed, or the check found a difference to
+        Pinocchio above :data:`TOLERANCE` (the message gives it).
+    """
+    try:
+        key = model_key(model, integrator)
+        if key in _LOADED:
+            return _LOADED[key]
+        lib, build = codegen.build_library(
+            f"arm_{integrator.name}{integrator.substeps}_{model.nq}dof",
+            lambda: generate_source(model, integrator),
+            key,
+        )
+    except (codegen.CompilerUnavailableError, ModelError) as exc:
+        raise CompiledPathError(str(exc)) from None
+    kernel = CompiledKernel(lib, build, model.nx, model.nu)
+    kernel._model, kernel._integrator = model, integrator
+    verify(kernel, model, integrator, seed=seed)
+    _LOADED[key] = kernel
+    return kernel

@@ -313,7 +313,8 @@ def main(argv: list[str] | None = None) -> None:
     args = parser.parse_args(argv)
     labels = [p.strip().strip("()") for p in args.problems.split(",") if p.strip()]
     unknown = [p for p in labels if p not in PROBLEMS]
-    if unknown or (args.arm == "ur5" and set(labels) - {"12", "16"}):
+    ur5_wrong = args.arm == "ur5" and set(labels) - {"12", "16"} and not args.from_log
+    if unknown or ur5_wrong:
         parser.error(f"problems must be among {list(PROBLEMS)} (UR5: 12, 16), got {labels}")
     if args.from_log:
         results = rows_from_log(args.from_log, args.arm, args.seed)

@@ -38,6 +38,7 @@ import numpy as np
 from .arm import Arm
 from .closed_loop_result import ClosedLoopResult
 from .errors import InputError
+from .kernels import DYNAMICS
 from .lagrangian import LagrangianArm
 from .model import ArmModel, as_count, as_float_array, as_scalar
 from .ocp import OCP, REPORT_GOAL, REPORT_X0, terminal_penalty_ocp
@@ -109,6 +110,7 @@ class ClosedLoopConfig:
         Stop with status ``controller_failed`` after this many consecutive fallback samples
         (the controller has no usable plan any more).
     rti : RTIOptions
+    dynamics : "compiled" or "interpreted", the controller OCP's ``dynamics``
     """
 
     scenario: str = "nominal"
@@ -135,6 +137,7 @@ class ClosedLoopConfig:
     mismatch_scale: float = 0.9
     max_fallbacks: int = 10
     rti: RTIOptions = field(default_factory=RTIOptions)
+    dynamics: str = "compiled"
 
     def __post_init__(self) -> None:
         setv = object.__setattr__
@@ -160,6 +163,7 @@ class ClosedLoopConfig:
         floats = ("tol", "stay_time", "h", "sample_time", "noise_std", "Q", "R", "P")
         for key in (*floats, "mismatch_scale"):
             setv(self, key, as_scalar(getattr(self, key), key, finite=False))
+        _choice(self.dynamics, DYNAMICS, "dynamics")
         if not (np.isfinite(self.tol) and self.tol > 0):
             raise InputError(f"tol must be positive, got {self.tol}")
         if not (np.isfinite(self.stay_time) and self.stay_time >= 0):
@@ -241,6 +245,7 @@ def controller_ocp(config: ClosedLoopConfig, model: ArmModel, **overrides) -> OC
         R=config.R,
         P=config.P,
         name="closed-loop",
+        dynamics=config.dynamics,
     )
     opts.update(overrides)
     return terminal_penalty_ocp(model, **opts)
@@ -373,4 +378,6 @@ def run_closed_loop(
         x_goal=goal,
         init_status=init.status,
         init_iterations=init.iterations,
+        init_message=init.message,
+        dynamics=init.dynamics,
     )

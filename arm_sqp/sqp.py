@@ -55,6 +55,11 @@ from .transcription import Linearization, MultipleShooting
 __all__ = ["SQP_STATUSES", "IterationLog", "SQPOptions", "SQPResult", "SQPSolver", "solve_ocp"]
 
 
+def dynamics_label(kernel) -> str:
+    """``kernel.path``, followed by the reason of a fallback when there was one."""
+    return f"{kernel.path} ({kernel.note})" if kernel.note else kernel.path
+
+
 class SQPSolver(Globalisation):
     """Solve an :class:`~arm_sqp.ocp.OCP` by SQP; owns the transcription and the QP backend.
 
@@ -375,6 +380,7 @@ class SQPSolver(Globalisation):
             qp_iterations=qp_iters,
             message=message,
             x_final_simulated=x_sim,
+            dynamics=dynamics_label(ms.kernel),
         )
 
 

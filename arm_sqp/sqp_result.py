@@ -92,6 +92,9 @@ class SQPResult:
         Final state of the inputs ``U`` simulated from ``x0`` (differs from ``X[-1]`` when the
         solve did not converge: an infeasible result's nodes need not follow the dynamics).
     message : str
+    dynamics : str
+        What evaluated the integrator steps (``compiled``, ``pinocchio`` or ``closed-form``)
+        and, after a fallback from the compiled path, why.
     """
 
     status: str
@@ -110,6 +113,7 @@ class SQPResult:
     qp_iterations: int
     message: str = ""
     x_final_simulated: np.ndarray | None = None
+    dynamics: str = ""
 
     @property
     def converged(self) -> bool:
@@ -137,4 +141,5 @@ class SQPResult:
             "qp_iterations": self.qp_iterations,
             "timings_s": dict(self.timings),
             "message": self.message,
+            "dynamics": self.dynamics,
         }

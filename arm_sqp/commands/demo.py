@@ -64,6 +64,7 @@ from .solve import (
     REPORT_EQUATION,
     RESULT_HEADER,
     add_model_option,
+    dynamics_of,
     format_table,
     json_line,
     model_description,
@@ -144,7 +145,12 @@ def _preferred(spec) -> bool:
 
 
 def _open_loop(
-    model: ArmModel, qp_solver: str, out: Path, say: Callable[[str], None], artifacts: Artifacts
+    model: ArmModel,
+    dynamics: str,
+    qp_solver: str,
+    out: Path,
+    say: Callable[[str], None],
+    artifacts: Artifacts,
 ) -> tuple[list, list, list[str], list[Path]]:
     """The comparisons and one solve figure set per OCP; ``(rows, summaries, failed, files)``.
 
@@ -160,7 +166,7 @@ def _open_loop(
     for comparison in comparisons("integrators") + comparisons("ocps"):
         results = {}
         for spec in comparison.runs:
-            ocp = make_ocp(spec.ocp, model, **spec.options)
+            ocp = make_ocp(spec.ocp, model, dynamics=dynamics, **spec.options)
             t0 = time.perf_counter()
             res = SQPSolver(ocp, options).solve()
             label = spec.label
@@ -187,7 +193,12 @@ def _open_loop(
 
 
 def _closed_loop(
-    model: ArmModel, qp_solver: str, out: Path, say: Callable[[str], None], artifacts: Artifacts
+    model: ArmModel,
+    dynamics: str,
+    qp_solver: str,
+    out: Path,
+    say: Callable[[str], None],
+    artifacts: Artifacts,
 ) -> tuple[dict, list[str], list[Path]]:
     """The four scenarios, their figures and the Meshcat page; ``(results, failed, files)``.
 
@@ -200,7 +211,9 @@ def _closed_loop(
     results, failed, written = {}, [], []
     for scenario in SCENARIOS:
         t0 = time.perf_counter()
-        config = ClosedLoopConfig(scenario=scenario, rti=RTIOptions(qp_solver=qp_solver))
+        config = ClosedLoopConfig(
+            scenario=scenario, rti=RTIOptions(qp_solver=qp_solver), dynamics=dynamics
+        )
         res = run_closed_loop(config, model)
         results[scenario] = res
         say(f"  closed loop {scenario}: {status_text(res)} ({time.perf_counter() - t0:.1f} s)")
@@ -248,9 +261,12 @@ def run(args: argparse.Namespace) -> int:
 
     say(f"arm-sqp demo: {model_description(model)}, QP solver {qp_solver}, output in {out}/")
     say("open-loop OCPs and comparisons")
-    rows, ol_summaries, failed, written = _open_loop(model, qp_solver, out, say, artifacts)
+    dynamics = dynamics_of(args)
+    rows, ol_summaries, failed, written = _open_loop(
+        model, dynamics, qp_solver, out, say, artifacts
+    )
     say("closed-loop NMPC scenarios")
-    results, cl_failed, cl_written = _closed_loop(model, qp_solver, out, say, artifacts)
+    results, cl_failed, cl_written = _closed_loop(model, dynamics, qp_solver, out, say, artifacts)
     failed += cl_failed
     written += cl_written
     if args.reproduce:

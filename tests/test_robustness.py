@@ -155,7 +155,9 @@ def test_unreachable_goal_is_reported_not_raised(bounds):
     res = SQPSolver(ocp, SQPOptions(max_iter=40)).solve()
     assert res.status in NOT_CONVERGED and not res.converged, res.status
     assert res.message  # says why, e.g. "the QP at iteration 0 is infeasible: ..."
-    assert set(res.residuals) == {"primal", "stationarity", "complementarity"}
+    keys = {"primal", "stationarity", "complementarity"}
+    # "infeasible" (stationary for the violation) also reports the violation it cannot reduce
+    assert set(res.residuals) == keys | ({"violation_l1"} if res.status == "infeasible" else set())
     assert all(np.isfinite(v) for v in res.residuals.values())
     assert res.residuals["primal"] > 1e-3  # the terminal constraint is visibly violated
     assert res.max_constraint_violation >= res.residuals["primal"]

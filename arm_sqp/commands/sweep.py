@@ -92,9 +92,16 @@ def add_parser(subparsers) -> None:
         metavar="FIELD=VALUE",
         help="a ClosedLoopConfig field for every run, e.g. scenario=noise, x0=-5,-4,0,0",
     )
-    what.add_argument("--runs", type=integer, metavar="N", help="runs per grid point")
+    what.add_argument(
+        "--runs",
+        type=integer,
+        metavar="N",
+        help="runs per grid point (default 100 with a random input, else 1)",
+    )
     what.add_argument("--seed", type=integer, metavar="S", help="seed of the plan (default 0)")
-    what.add_argument("--model", choices=("pinocchio", "closed-form"), help="dynamics")
+    what.add_argument(
+        "--model", choices=("pinocchio", "closed-form"), help="dynamics (default pinocchio)"
+    )
     arm = what.add_mutually_exclusive_group()
     arm.add_argument("--robot", metavar="NAME", help="example-robot-data arm")
     arm.add_argument("--urdf", metavar="PATH", help="URDF file (default the packaged arm)")
@@ -109,9 +116,13 @@ def add_parser(subparsers) -> None:
     where.add_argument("--scheduler", metavar="ADDRESS", help="existing Dask scheduler")
     where.add_argument("--scheduler-file", metavar="FILE", help="its scheduler file")
     out = p.add_argument_group("output")
-    out.add_argument("--out", default="sweep_out", metavar="DIR", help="output folder")
+    out.add_argument(
+        "--out", default="sweep_out", metavar="DIR", help="output folder (default sweep_out)"
+    )
     out.add_argument("--resume", action="store_true", help="continue the sweep in --out")
-    out.add_argument("--worst", type=integer, default=5, metavar="K", help="worst runs shown")
+    out.add_argument(
+        "--worst", type=integer, default=5, metavar="K", help="worst runs shown (default 5)"
+    )
     out.add_argument("--no-progress", action="store_true", help="no progress bar")
     out.add_argument("--json", action="store_true", help="last stdout line: summary as JSON")
     one = p.add_argument_group("one run")

@@ -32,12 +32,14 @@ from arm_sqp.viewer import ArmViewer, write_html
 parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
 parser.add_argument("--scenario", choices=arm_sqp.SCENARIOS, default="mismatch+noise")
 parser.add_argument("--noise-std", type=float, default=1e-3, help="std of the measurement noise")
-parser.add_argument("--samples", type=int, default=150)
-parser.add_argument("--quick", action="store_true", help="40 samples")
+parser.add_argument(
+    "--max-samples", type=int, default=150, help="samples to run (as arm-sqp closed-loop)"
+)
+parser.add_argument("--quick", action="store_true", help="at most 40 samples")
 parser.add_argument("--meshcat", action="store_true", help="live Meshcat view while running")
 parser.add_argument("--out", type=Path, default=Path("arm_sqp_out"))
 args = parser.parse_args()
-samples = 40 if args.quick else args.samples
+samples = min(40, args.max_samples) if args.quick else args.max_samples
 noise_std = args.noise_std if "noise" in args.scenario else 0.0
 
 h, sample_time = 0.05, 0.1  # controller interval and sampling time [s] (Table III)

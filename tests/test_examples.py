@@ -109,10 +109,12 @@ def test_urdf_swap_in_by_path(tmp_path):
 
 
 def test_rti_closed_loop(tmp_path):
-    out = run_example("rti_closed_loop.py", tmp_path, "--scenario", "mismatch+noise")
+    out = run_example(
+        "rti_closed_loop.py", tmp_path, "--scenario", "mismatch+noise", "--max-samples", "30"
+    )
     assert "initial solve: converged" in out
     m = re.search(rf"mismatch\+noise: (\d+) samples .* final error ({NUMBER})", out)
-    assert int(m.group(1)) == 40  # quick mode: 40 samples, not yet at the goal
+    assert int(m.group(1)) == 30  # --max-samples 30 (quick mode: at most 40), not at the goal
     assert float(m.group(2)) < 7.0  # closer than the start (|x0 - x_goal| = 7.6)
     assert "fallback samples (QP not used, previous plan applied): 0" in out
     for phase in ("prepare", "feedback", "plant step"):

@@ -259,7 +259,10 @@ def run(args: argparse.Namespace) -> int:
         if not args.json:
             print(line, flush=True)
 
-    say(f"arm-sqp demo: {model_description(model)}, QP solver {qp_solver}, output in {out}/")
+    say(
+        f"arm-sqp demo: {model_description(model)}, model path {args.model}, "
+        f"QP solver {qp_solver}, output in {out}/"
+    )
     say("open-loop OCPs and comparisons")
     dynamics = dynamics_of(args)
     rows, ol_summaries, failed, written = _open_loop(
@@ -298,7 +301,7 @@ def run(args: argparse.Namespace) -> int:
         )
     else:
         print()
-        print("open loop (SQP from the straight-line guess)")
+        print("open loop (SQP from the default rollout guess)")
         print(format_table(RESULT_HEADER, rows))
         print()
         print(

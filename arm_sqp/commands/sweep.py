@@ -100,7 +100,10 @@ def add_parser(subparsers) -> None:
     )
     what.add_argument("--seed", type=integer, metavar="S", help="seed of the plan (default 0)")
     what.add_argument(
-        "--model", choices=("pinocchio", "closed-form"), help="dynamics (default pinocchio)"
+        "--model",
+        choices=("pinocchio", "closed-form"),
+        help="the arm: its URDF through Pinocchio (default; the controller runs its generated "
+        "C unless --set dynamics=interpreted) or the report's eq. 8 in closed form",
     )
     arm = what.add_mutually_exclusive_group()
     arm.add_argument("--robot", metavar="NAME", help="example-robot-data arm")

@@ -98,7 +98,7 @@ def add_parser(subparsers) -> None:
             "(12), (16), (20), (22) and the integrator comparison, run the four closed-loop\n"
             "scenarios (nominal, mismatch, noise, mismatch+noise) by real-time iteration, and\n"
             "write every figure (PNG) and the nominal closed loop as an offline Meshcat page\n"
-            f"into --out (default ./{DEFAULT_OUT}).  Takes about 20-30 s.\n\n"
+            f"into --out (default ./{DEFAULT_OUT}).  Takes 30-70 s on a shared 2-core machine.\n\n"
             "Exit code: 0 when every open-loop solve converged, the nominal and mismatch\n"
             "closed loops converged and the noise scenarios converged or stayed within\n"
             f"{NOISE_BAND:g} noise standard deviations of the goal; 1 otherwise; 2 for bad input."

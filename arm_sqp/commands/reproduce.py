@@ -39,7 +39,8 @@ def add_parser(subparsers) -> None:
             "Recompute every number the report states (Table I, the open-loop claims, the\n"
             "free-time optima, the closed-loop convergence times and the noisy runs) in the\n"
             "report's setting, print the table and write it as Markdown.  Each difference is\n"
-            "explained by a measured number.  Takes about 20 s (--quick: about 15 s).\n\n"
+            "explained by a measured number.  Takes 35-60 s on a shared\n"
+            "2-core machine (--quick is no faster now that the URDF model is compiled C).\n\n"
             "Exit code: 0 when every row was computed; 2 for bad input."
         ),
     )

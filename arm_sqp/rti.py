@@ -192,26 +192,24 @@ class RTIController:
         # continuation was tuned from the straight-line guess, which the first plan keeps (the
         # open-loop default, a tracking rollout, lands on 568,870 instead of 58,745.7 on the
         # 6 s horizon of (16) without the continuation; see the README, "Initial guess").
-        self.solver = SQPSolver(
-            ocp,
-            SQPOptions(
-                qp_solver=o.qp_solver,
-                qp_settings=o.qp_settings,
-                hessian="exact",
-                max_iter=o.init_iterations,
-                terminal_continuation=1e4,
-                initial_guess="line",
-            ),
+        self._init_options = SQPOptions(
+            qp_solver=o.qp_solver,
+            qp_settings=o.qp_settings,
+            hessian="exact",
+            max_iter=o.init_iterations,
+            terminal_continuation=1e4,
+            initial_guess="line",
         )
-        self.ms = self.solver.ms
-        self._clear()
+        self.reset()
 
     # -- set-up -----------------------------------------------------------------------------
     def reset(self) -> None:
         """Back to the state right after construction, so that a controller reused for another
-        run behaves as a new one (the sweep engine reuses controllers per worker)."""
-        self.solver.reset()
-        self.ms.set_initial_state(self.ocp.x0)
+        run behaves as a new one (the sweep engine reuses controllers per worker): a new solver
+        on the controller's own OCP (after :meth:`initialize` the solver is the one built for
+        the first measurement)."""
+        self.solver = SQPSolver(self.ocp, self._init_options)
+        self.ms = self.solver.ms
         self._clear()
 
     def _clear(self) -> None:
@@ -243,7 +241,7 @@ class RTIController:
             problem = self.ocp.with_options(x0=x0)
         except ProblemError:  # only x0 changed: it lies outside the state bounds
             problem = self.ocp
-        self.solver = SQPSolver(problem, self.solver.options)
+        self.solver = SQPSolver(problem, self._init_options)
         self.ms = self.solver.ms
         self.subproblem = self.solver.subproblem
         self.ms.set_initial_state(x0)

@@ -42,7 +42,7 @@ from dataclasses import replace
 import numpy as np
 
 from .elastic import ElasticStep
-from .errors import InputError, SolverError
+from .errors import InputError
 from .globalisation import Globalisation
 from .guess import initial_guess
 from .ocp import OCP
@@ -88,23 +88,11 @@ class SQPSolver(Globalisation):
         ms = self.ms
         self._exact0 = opts.hessian == "exact" or (opts.hessian == "auto" and ocp.free_time)
         self.exact = self._exact0
-        self._own_backend = backend is None
         self.backend = backend or make_backend(opts.qp_solver, **opts.qp_settings)
         self.subproblem = Subproblem(ms, self.backend, opts.scale_inputs)
         self.D = self.subproblem.D
         self.H_obj = self.subproblem.gauss_newton
         self._lb_s, self._ub_s = self.subproblem.lb, self.subproblem.ub
-        self._reset()
-
-    def reset(self) -> None:
-        """Forget what earlier solves left behind: a new QP backend, the merit penalty and the
-        Hessian choice back to their initial values.  (Every :meth:`solve` already starts from
-        that state and sets the backend up afresh; this also drops the backend object.)"""
-        if not self._own_backend:
-            raise SolverError("a solver built on a caller's backend cannot be reset")
-        opts = self.options
-        self.backend = make_backend(opts.qp_solver, **opts.qp_settings)
-        self.subproblem = Subproblem(self.ms, self.backend, opts.scale_inputs)
         self._reset()
 
     # -- QP assembly ------------------------------------------------------------------------

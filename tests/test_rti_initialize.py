@@ -90,3 +90,21 @@ def test_initialize_from_a_measurement_outside_the_state_bounds(mismatch_ocp):
     np.testing.assert_array_equal(ctrl.solver.ms.x0, x)
     assert first.converged, first.message
     np.testing.assert_allclose(first.X[0], x, rtol=0, atol=1e-9)
+
+
+def test_reset_after_initialize_is_a_new_controller(mismatch_ocp):
+    """``reset()`` drops the solver built for the first measurement: the solver's problem and
+    its transcription start at the controller's own ``ocp.x0`` again, and the next
+    ``initialize`` gives what a fresh controller gives."""
+    config, model, ocp = mismatch_ocp
+    x_a = ocp.x0 + np.array([0.05, -0.05, 0.0, 0.0])
+    ctrl = RTIController(ocp)
+    ctrl.initialize(x_a)
+    ctrl.reset()
+    assert ctrl.initial_result is None
+    np.testing.assert_array_equal(ctrl.solver.ocp.x0, ocp.x0)
+    np.testing.assert_array_equal(ctrl.solver.ms.x0, ocp.x0)
+    again = ctrl.initialize(ocp.x0)
+    fresh = RTIController(ocp).initialize(ocp.x0)
+    assert again.objective == fresh.objective
+    np.testing.assert_array_equal(again.z, fresh.z)

@@ -48,8 +48,12 @@ class Globalisation:
         self._elastic_iters += elastic.qp.iterations
         c_l1 = float(np.sum(np.abs(lin.constraints)))
         stuck = c_l1 - elastic.best_violation <= self.options.infeasibility_tol * c_l1
+        primal = float(np.max(np.abs(lin.constraints), initial=0.0))
+        if elastic.best_solved and stuck and primal <= self.options.tol_primal:
+            # a feasible iterate (||c||_1 at rounding level) whose QP the backend could not
+            # solve: that says nothing about the problem's feasibility
+            return "qp_failed", "{why}; the iterate is feasible, and the elastic step is null", {}
         if elastic.best_solved and stuck and c_l1 > 0:
-            primal = float(np.max(np.abs(lin.constraints)))
             message = (
                 f"{{why}}, and no step within the bounds reduces the linearised "
                 f"constraint violation (||c||_1 = {c_l1:.3e}, max |c| = {primal:.3e}): the "
@@ -74,13 +78,20 @@ class Globalisation:
         return max(elastic.penalty, need)
 
     def _line_search(
-        self, z, d, lin: Linearization, y_eq_qp, b_eq, nu_min: float = 0.0
+        self, z, d, lin: Linearization, y_eq_qp, b_eq, nu_min: float = 0.0, newton: bool = False
     ) -> tuple[float, np.ndarray]:
         """Step length along ``d`` (and possibly a corrected ``d``) by l1-merit backtracking.
 
         The predicted decrease is that of the merit function's model,
         ``g' d - nu (||c||_1 - ||c + J d||_1)``: ``c + J d = 0`` for a solved QP, and the
         linearised violation an elastic step leaves (``nu_min > 0``: its penalty) counts.
+        ``newton=True`` marks the Newton step of an indefinite Hessian: an ascent direction
+        of the merit function is then rejected (``alpha = 0``, the caller takes the convexified
+        QP step).  The convexified QP's own step is a descent direction up to the accuracy of
+        the QP solution; one without predicted decrease (in the last iterations of (22) tasks
+        its slope was positive by the QP's inaccuracy, ``|c + J d|`` ~ 1e-6) is taken whole,
+        because it only refines the KKT point (rejecting it stopped such a task
+        ``line_search_failed`` at 6e-8 from IPOPT's objective).
         When the full step is rejected, one second-order correction is tried first (not for an
         elastic step, whose QP is infeasible): the same QP re-solved with its constraint
         right-hand side moved by the constraint curvature seen at ``z + d``
@@ -99,7 +110,12 @@ class Globalisation:
             A.data = lin.jac_values
             c_norm -= float(np.sum(np.abs(lin.constraints + A @ d)))
         slope = float(lin.gradient @ d) - nu * c_norm
-        if slope >= -64 * np.finfo(float).eps * max(1.0, abs(phi0)):
+        rounding = 64 * np.finfo(float).eps * max(1.0, abs(phi0))
+        if newton and slope > rounding:
+            # an ascent direction of the merit function (the Newton step of an indefinite
+            # Hessian can be one): no step length helps
+            return 0.0, d
+        if slope >= -rounding:
             # the predicted decrease is below rounding of phi: the iterate is as good as the
             # merit function can tell; take the full step, which only refines the KKT point
             return 1.0, d

@@ -9,15 +9,25 @@ Mathematical choices (the report leaves them open):
   constraint curvature ``sum_k y_k' d^2 c_k`` (forward differences of the exact sensitivities)
   and convexifies each stage block by clipping its eigenvalues at ``regularization``; the
   Newton step of the unconvexified Hessian is then taken on the active set the convex QP
-  found.  Blocks stay small (``nx + 1 + nu``) because every node carries its own copy of
-  ``t_f``.  ``auto`` picks Gauss-Newton for fixed time and the Lagrangian Hessian for free
-  time, and switches a fixed-time solve to the Lagrangian Hessian when Gauss-Newton has not
-  converged after ``auto_switch`` iterations (large terminal multipliers make the curvature
-  it neglects matter, e.g. long moves with P = 1e8).
+  found, when the l1 merit function accepts it whole (see the next item).  Blocks stay small
+  (``nx + 1 + nu``) because every node carries its own copy of ``t_f``.  ``auto`` picks
+  Gauss-Newton for fixed time and the Lagrangian Hessian for free time, and switches a
+  fixed-time solve to the Lagrangian Hessian when Gauss-Newton has not converged after
+  ``auto_switch`` iterations (large terminal multipliers make the curvature it neglects
+  matter, e.g. long moves with P = 1e8).
 * **Globalisation.**  Backtracking line search on the l1 merit function
   ``phi = f + nu ||c||_1`` with the Armijo condition; ``nu`` grows to stay above
   ``1.1 ||y||_inf`` so the QP step is a descent direction.  This keeps the default straight-line
-  guess from being thrown to a poor local minimum by a full first step.  An iteration whose QP
+  guess from being thrown to a poor local minimum by a full first step.  The Newton step of
+  the unconvexified Hessian is kept only when the line search accepts it with the full step
+  (``alpha = 1``, possibly after its second-order correction) and only when it is a descent
+  direction of the merit function; otherwise the convexified QP's own step is line-searched.
+  Far from a solution the indefinite Newton step is a poor direction that the line search cuts
+  to ``alpha ~ 1e-3`` iteration after iteration (energy-time tasks crawled to ``max_iter``
+  that way), and an ascent direction used to be taken whole, which cycled.  Measured on 30
+  random two-link tasks of (22) (``benchmarks/bench_random_tasks.py --seed 1``, 200
+  iterations at most): tasks that converge to IPOPT's objective or a lower one went from 21
+  to 25, those not converged from 6 to 3; (20) stayed at 29 of 30.  An iteration whose QP
   is infeasible (or failed, or whose unconverged step gives no descent) takes the step of the
   elastic QP instead (:mod:`arm_sqp.elastic`); the solve ends ``infeasible`` only where no step
   reduces the linearised constraint violation.
@@ -316,9 +326,13 @@ class SQPSolver(Globalisation):
                 # convexified QP found; block convexification alone converges only linearly
                 newton = self._newton_on_active_set(z, lin, H_exact, qp)
                 if newton is not None:
-                    alpha, d_n = self._line_search(z, newton[0], lin, newton[1], b_eq)
-                    if alpha > 0:
+                    alpha, d_n = self._line_search(z, newton[0], lin, newton[1], b_eq, newton=True)
+                    if alpha == 1.0:
                         d, (y_eq_qp, y_box_qp) = d_n, newton[1:]
+                    else:
+                        # a Newton step the merit function cuts short is no better than the
+                        # convexified QP step: take that one instead (see the module doc)
+                        alpha = 0.0
             if alpha == 0.0:
                 nu_min = 0.0 if elastic is None else self._elastic_penalty(elastic, lin, d)
                 alpha, d = self._line_search(z, d, lin, y_eq_qp, b_eq, nu_min)

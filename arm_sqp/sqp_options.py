@@ -17,7 +17,11 @@ class SQPOptions:
     Attributes
     ----------
     max_iter : int
-        SQP iterations at most.
+        SQP iterations at most.  400: energy-time (22) tasks whose last iterations converge
+        linearly on the convexified Hessian needed up to 322 (30 random two-link tasks,
+        ``benchmarks/bench_random_tasks.py --seed 1``: 2 of them ended ``max_iter`` at 200 and
+        converged by 322, one to IPOPT's objective, one below it); converging fixed-time solves
+        take 6-30.
     time_limit : float or None
         Wall-clock budget of one :meth:`SQPSolver.solve` [s]; when an iteration starts past
         it, the solve stops with status ``time_limit`` (the iterate so far is returned).
@@ -70,7 +74,7 @@ class SQPOptions:
         Print one line per iteration.
     """
 
-    max_iter: int = 200
+    max_iter: int = 400
     time_limit: float | None = None
     tol_primal: float = 1e-9
     tol_stationarity: float = 1e-6

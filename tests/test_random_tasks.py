@@ -1,5 +1,5 @@
-"""Quick version of ``benchmarks/bench_random_tasks.py``: a few random two-link tasks of (12)
-and (16) (fixed seed), SQP against IPOPT in the same run.
+"""Quick version of ``benchmarks/bench_random_tasks.py``: a few random two-link tasks of (12),
+(16), (20) and (22) (fixed seed), SQP against IPOPT in the same run.
 
 Where IPOPT succeeds the SQP must converge, reach IPOPT's objective or a lower one (relative
 1e-6), and never say ``infeasible``.  The full run (200 tasks per problem, UR5, timings) is the
@@ -31,7 +31,7 @@ def bench():
     return module
 
 
-@pytest.mark.parametrize("label", ["12", "16"])
+@pytest.mark.parametrize("label", ["12", "16", "20", "22"])
 def test_random_tasks_match_ipopt(bench, label, capsys) -> None:
     arm = bench.load_arm("two-link")
     tasks = bench.random_tasks(arm, "two-link", TASKS, SEED)
@@ -49,6 +49,19 @@ def test_random_tasks_match_ipopt(bench, label, capsys) -> None:
     bench.print_table("two-link", {label: rows})
     out = capsys.readouterr().out
     assert f"({label})" in out and "ratio" in out
+
+
+@pytest.mark.parametrize("task", [7, 14])
+def test_energy_time_tasks_that_stalled(bench, task) -> None:
+    """(22) tasks of seed 1 that the SQP did not finish: task 7 cycled (an ascent Newton step
+    taken whole, objective 7.16e6 <-> 8.6e6 until ``max_iter``), task 14 crawled (Newton steps
+    cut to alpha ~ 1e-3 for 170 iterations).  Both must now converge to IPOPT's minimum."""
+    arm = bench.load_arm("two-link")
+    tasks = bench.random_tasks(arm, "two-link", task + 1, 1)
+    (row,) = bench.run_problem("two-link", arm, "22", tasks[task:])
+    assert row.ipopt_success
+    assert row.sqp_status == "converged", (row.sqp_status, row.sqp_iterations)
+    assert abs(row.rel_diff) <= bench.MATCH_TOL, (row.sqp_value, row.ipopt_value)
 
 
 def test_tasks_are_reproducible_and_holdable(bench) -> None:

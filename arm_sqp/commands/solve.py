@@ -86,7 +86,7 @@ def add_solver_options(parser: argparse.ArgumentParser) -> None:
         help=f"QP backend (default osqp); available: {', '.join(available_backends())}",
     )
     group.add_argument(
-        "--max-iter", type=integer, metavar="K", help="SQP iterations at most (default 200)"
+        "--max-iter", type=integer, metavar="K", help="SQP iterations at most (default 400)"
     )
     group.add_argument(
         "--time-limit",

@@ -158,7 +158,15 @@ class MultipleShooting:
         lb[self.ix], ub[self.ix] = ocp.x_lower, ocp.x_upper
         lb[self.iu], ub[self.iu] = ocp.u_lower, ocp.u_upper
         if self.free_time:
-            lb[self.iT], ub[self.iT] = ocp.tf_bounds
+            # t_max sits on the copy T_0 alone (the others get 2 t_max, a safeguard no feasible
+            # point reaches): with it on every copy, a solution at t_f = t_max fixes every copy
+            # in the active-set polish, the rows T_{k+1} = T_k lose all their free columns,
+            # the KKT system is singular and the SQP stalls on unpolished QP steps.  t_min
+            # stays on every copy: min-time QP steps push t_f down to it, and a bound on each
+            # copy lets ADMM settle them locally instead of along the chain (see the README).
+            lo, hi = ocp.tf_bounds
+            lb[self.iT], ub[self.iT] = lo, 2.0 * hi
+            ub[self.iT[0]] = hi
         # x_0 is fixed by its equality constraint; a box on it as well would make the KKT
         # system singular when x0 sits on a bound, and a noisy measurement just outside a
         # bound infeasible (acados leaves x_0 unbounded for the same reason)

@@ -51,11 +51,13 @@ def test_random_tasks_match_ipopt(bench, label, capsys) -> None:
     assert f"({label})" in out and "ratio" in out
 
 
-@pytest.mark.parametrize("task", [7, 14])
+@pytest.mark.parametrize("task", [6, 7, 14])
 def test_energy_time_tasks_that_stalled(bench, task) -> None:
     """(22) tasks of seed 1 that the SQP did not finish: task 7 cycled (an ascent Newton step
     taken whole, objective 7.16e6 <-> 8.6e6 until ``max_iter``), task 14 crawled (Newton steps
-    cut to alpha ~ 1e-3 for 170 iterations).  Both must now converge to IPOPT's minimum."""
+    cut to alpha ~ 1e-3 for 170 iterations), task 6 (solution at t_f = t_max = 10 s) ended
+    ``line_search_failed`` on unpolished QP steps while ``t_max`` bounded every copy of t_f.
+    All three must now converge to IPOPT's minimum."""
     arm = bench.load_arm("two-link")
     tasks = bench.random_tasks(arm, "two-link", task + 1, 1)
     (row,) = bench.run_problem("two-link", arm, "22", tasks[task:])

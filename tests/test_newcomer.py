@@ -52,7 +52,7 @@ def test_progress_line_only_on_a_terminal_or_when_forced(monkeypatch, capsys):
     assert p.enabled
     code, out, err = run_main(capsys, *SOLVE, "--json")
     assert code == 0
-    assert "\rsolve: iteration 1/200, f = " in err
+    assert f"\rsolve: iteration 1/{SQPOptions().max_iter}, f = " in err
     assert err.endswith("\r")  # the line is erased at the end
     assert last_json(out)["status"] == "converged"  # stdout stays clean JSON
 

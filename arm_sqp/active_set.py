@@ -86,6 +86,10 @@ class ActiveSetRefiner:
         self._ab_cols = pc
 
     # -- pieces ---------------------------------------------------------------------------
+    def reset(self) -> None:
+        """Drop the prepared factorisation (the pattern work is kept)."""
+        self._prepared = None
+
     def load(self, P_data, A_data) -> None:
         """Assemble the KKT matrix values for P (upper triangle data) and A."""
         src = np.concatenate([P_data, P_data[self._off], A_data, A_data, np.zeros(self.n)])

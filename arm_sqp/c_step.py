@@ -10,7 +10,12 @@ v]``) in one translation unit:
   and its forward-mode sensitivities, exactly the recursion of :mod:`arm_sqp.integrators`,
   using the structure ``A = [[0, I], [J_x]]`` of the state Jacobian;
 * the exported ``arm_step(n, X, U, H, F)`` and ``arm_step_sens(n, X, U, H, F, FX, FU, FH)``
-  looping over ``n`` intervals of row-major arrays (``FX[k]`` is ``dF_k/dx_k`` row by row).
+  looping over ``n`` intervals of row-major arrays (``FX[k]`` is ``dF_k/dx_k`` row by row),
+  and ``arm_rollout(n, U, H, X)``, the steps in sequence from ``X[0]``;
+* for the initial guess (:mod:`arm_sqp.guess`): the inverse dynamics
+  ``tau = M(q) a + b(q, v)`` from the same ``M`` and ``b``, ``arm_gravity(n, Q, G)``
+  (``G = b(q, 0)``) and ``arm_track``, the whole tracking rollout of
+  :func:`arm_sqp.guess.tracking_rollout` in one call.
 """
 
 from __future__ import annotations
@@ -198,6 +203,65 @@ int arm_step(int n, const double* X, const double* U, const double* H, double* F
     double* x = F + k*NX; double dt = H[k]/SUB;
     for (r = 0; r < NX; r++) x[r] = X[k*NX + r];
     for (s = 0; s < SUB; s++) substep(x, U + k*NU, dt);
+  }}
+  return 0;
+}}
+
+/* the states X (n + 1) rows from X[0] under U: arm_step applied in sequence */
+int arm_rollout(int n, const double* U, const double* H, double* X) {{
+  int k, s, r;
+  for (k = 0; k < n; k++) {{
+    double* x = X + (k + 1)*NX; double dt = H[k]/SUB;
+    for (r = 0; r < NX; r++) x[r] = X[k*NX + r];
+    for (s = 0; s < SUB; s++) substep(x, U + k*NU, dt);
+  }}
+  return 0;
+}}
+
+/* tau = M(q) a + b(q, v), the inverse dynamics with the armature (on M's diagonal) */
+static void inv_dyn(const double* q, const double* v, const double* a, double* tau) {{
+  const casadi_real* arg[SZ_ARG]; casadi_real* res[SZ_RES];
+  casadi_int iw[SZ_IW]; casadi_real w[SZ_W]; double M[NQ*NQ]; int i, j;
+  arg[0] = q; arg[1] = v; res[0] = M; res[1] = tau;
+  arm_dyn(arg, res, iw, w, 0);
+  for (i = 0; i < NQ; i++) for (j = 0; j < NQ; j++) tau[i] += M[i*NQ + j]*a[j];
+}}
+
+/* G(q) = b(q, 0) for n rows of Q (n, NQ) */
+int arm_gravity(int n, const double* Q, double* G) {{
+  double zero[NQ]; int k, r;
+  for (r = 0; r < NQ; r++) zero[r] = 0.0;
+  for (k = 0; k < n; k++) inv_dyn(Q + k*NQ, zero, zero, G + k*NQ);
+  return 0;
+}}
+
+/* np.clip's result, NaN kept (fmin / fmax would drop it) */
+static double clip(double v, double lo, double hi) {{
+  return v < lo ? lo : (v > hi ? hi : v);
+}}
+
+/* The tracking rollout of arm_sqp.guess.tracking_rollout: from X[0], per interval k
+ * u_k = clip(tau(q, v, kp (Qref[k+1] - q) - kd v), ulo, uhi), then one step and the state
+ * clipped into [xlo, xhi].  Returns 0, or k + 1 when the state after interval k is not finite
+ * or strays farther than `bound` from Qref[k+1] (the caller then keeps the reference). */
+int arm_track(int n, const double* Qref, const double* H, double kp, double kd,
+              const double* ulo, const double* uhi, const double* xlo, const double* xhi,
+              double bound, double* X, double* U) {{
+  int k, s, r;
+  for (k = 0; k < n; k++) {{
+    const double* x = X + k*NX; double* xn = X + (k + 1)*NX; double* u = U + k*NU;
+    const double* qr = Qref + (k + 1)*NQ;
+    double acc[NQ], dt = H[k]/SUB;
+    for (r = 0; r < NQ; r++) acc[r] = kp*(qr[r] - x[r]) - kd*x[NQ + r];
+    inv_dyn(x, x + NQ, acc, u);
+    for (r = 0; r < NU; r++) u[r] = clip(u[r], ulo[r], uhi[r]);
+    for (r = 0; r < NX; r++) xn[r] = x[r];
+    for (s = 0; s < SUB; s++) substep(xn, u, dt);
+    for (r = 0; r < NX; r++) {{
+      xn[r] = clip(xn[r], xlo[r], xhi[r]);
+      if (!isfinite(xn[r])) return k + 1;
+    }}
+    for (r = 0; r < NQ; r++) if (fabs(xn[r] - qr[r]) > bound) return k + 1;
   }}
   return 0;
 }}

@@ -117,6 +117,13 @@ class CompiledKernel:
         self._step.argtypes = [ctypes.c_int, _DP, _DP, _DP, _DP]
         self._sens = lib.arm_step_sens
         self._sens.argtypes = [ctypes.c_int, *([_DP] * 7)]
+        self._rollout = lib.arm_rollout
+        self._rollout.argtypes = [ctypes.c_int, _DP, _DP, _DP]
+        self._gravity = lib.arm_gravity
+        self._gravity.argtypes = [ctypes.c_int, _DP, _DP]
+        self._track = lib.arm_track
+        _DB = ctypes.c_double
+        self._track.argtypes = [ctypes.c_int, _DP, _DP, _DB, _DB, *([_DP] * 4), _DB, _DP, _DP]
         self.check_error = float("nan")
         # the last call's arguments and their data addresses, for a caller that passes the
         # same preallocated arrays again (the RTI preparation): checking them and reading
@@ -151,8 +158,8 @@ class CompiledKernel:
         return outs
 
     def rollout(self, x0, U, h) -> np.ndarray:
-        """States ``(n + 1, nx)`` from ``x0`` under inputs ``U (n, nu)``, one compiled step per
-        interval (as :meth:`arm_sqp.Integrator.simulate`, without a Python step per row)."""
+        """States ``(n + 1, nx)`` from ``x0`` under inputs ``U (n, nu)``, the compiled step
+        applied in sequence in one call (as :meth:`arm_sqp.Integrator.simulate`)."""
         x0 = np.asarray(x0, dtype=float)
         if x0.shape != (self.nx,):
             raise InputError(f"x0 must have shape ({self.nx},), got {x0.shape}")
@@ -160,12 +167,51 @@ class CompiledKernel:
         X = np.empty((n + 1, self.nx))
         X[0] = x0
         _, U, h = check_batch(X[:-1], U, h, self.nx, self.nu)
-        px, pu, ph = X.ctypes.data, U.ctypes.data, h.ctypes.data
-        sx, su = 8 * self.nx, 8 * self.nu  # bytes per row of float64
-        step = self._step
-        for k in range(n):
-            step(1, px + k * sx, pu + k * su, ph + 8 * k, px + (k + 1) * sx)
+        self._rollout(n, U.ctypes.data, h.ctypes.data, X.ctypes.data)
         return X
+
+    def gravity(self, Q) -> np.ndarray:
+        """Generalised gravity ``G(q)`` [Nm] of the rows of ``Q (n, nq)``, shape ``(n, nq)``
+        (``b(q, 0)`` of the generated dynamics; equals ``Arm.gravity`` row by row)."""
+        nq = self.nx // 2
+        Q = np.ascontiguousarray(Q, dtype=float)
+        if Q.ndim != 2 or Q.shape[1] != nq:
+            raise InputError(f"Q must have shape (n, {nq}), got {Q.shape}")
+        G = np.empty_like(Q)
+        self._gravity(Q.shape[0], Q.ctypes.data, G.ctypes.data)
+        return G
+
+    def tracking_rollout(self, x0, Q_ref, h, kp: float, kd: float, u_bounds, x_bounds,
+                         bound: float):  # fmt: skip
+        """The tracking rollout of :func:`arm_sqp.guess.tracking_rollout` in one compiled call.
+
+        Parameters
+        ----------
+        x0 : (nx,) start state;  Q_ref : (n + 1, nq) positions tracked [rad or m];
+        h : (n,) interval lengths [s];  kp [1/s^2], kd [1/s] : gains of the law;
+        u_bounds, x_bounds : ``(lower, upper)`` pairs the inputs and states are clipped into;
+        bound : largest distance [rad or m] of a position from ``Q_ref`` before giving up.
+
+        Returns
+        -------
+        ``(X (n + 1, nx), U (n, nu))``, or ``None`` where the rollout was abandoned.
+        """
+        nq, nx = self.nx // 2, self.nx
+        Q_ref = np.ascontiguousarray(Q_ref, dtype=float)
+        n = Q_ref.shape[0] - 1
+        h = np.ascontiguousarray(np.broadcast_to(np.asarray(h, dtype=float), (n,)))
+        if Q_ref.shape != (n + 1, nq):
+            raise InputError(f"Q_ref must have shape (n + 1, {nq}), got {Q_ref.shape}")
+        lims = [np.ascontiguousarray(np.broadcast_to(np.asarray(b, dtype=float), (size,)))
+                for pair, size in ((u_bounds, self.nu), (x_bounds, nx)) for b in pair]  # fmt: skip
+        X = np.empty((n + 1, nx))
+        X[0] = x0
+        U = np.empty((n, self.nu))
+        rc = self._track(
+            n, Q_ref.ctypes.data, h.ctypes.data, float(kp), float(kd),
+            *(b.ctypes.data for b in lims), float(bound), X.ctypes.data, U.ctypes.data,
+        )  # fmt: skip
+        return None if rc else (X, U)
 
     def __reduce__(self):
         # ctypes handles do not pickle: another process loads (or builds) its own copy

@@ -44,30 +44,46 @@ def tracking_rollout(
     zeta: float = ROLLOUT_ZETA,
 ) -> np.ndarray:
     """Simulate from ``ms.x0`` a PD law with gravity compensation tracking ``reference``'s
-    positions; returns the decision vector (``t_f`` and interval lengths of ``reference``)."""
-    ocp, model = ms.ocp, ms.model
-    nq = model.nq
+    positions; returns the decision vector (``t_f`` and interval lengths of ``reference``).
+
+    One compiled call where the transcription's kernel has one (see the module docstring),
+    else :func:`rollout_interpreted`."""
+    ocp, nq = ms.ocp, ms.model.nq
     X_ref, _, tf = ms.unpack(reference)
+    Q_ref = np.ascontiguousarray(X_ref[:, :nq])
     h = ms.interval_lengths(reference)
-    X = np.empty_like(X_ref)
-    U = np.empty((ms.N, ms.nu))
-    x = ms.x0.copy()
-    X[0] = x
     kp, kd = omega**2, 2.0 * zeta * omega
-    # one-row buffers reused by every step (the step kernel then skips its argument checks)
-    xb, ub, hb, fb = np.empty((1, ms.nx)), np.empty((1, ms.nu)), np.empty(1), np.empty((1, ms.nx))
     # (a safeguard: a rollout straying farther from the line than the move itself plus 1 rad,
     # e.g. where the input bounds cannot hold the arm, is abandoned for the line)
-    bound = 1.0 + float(np.max(np.abs(X_ref[-1, :nq] - X_ref[0, :nq])))
+    bound = 1.0 + float(np.max(np.abs(Q_ref[-1] - Q_ref[0])))
+    args = (ms.x0, Q_ref, h, kp, kd, (ocp.u_lower, ocp.u_upper), (ocp.x_lower, ocp.x_upper), bound)
+    track = getattr(ms.kernel, "tracking_rollout", None)
+    out = track(*args) if track is not None else rollout_interpreted(ms, *args)
+    if out is None:
+        return reference  # the law does not hold this arm on the line: keep the line
+    return ms.pack(*out, tf if ms.free_time else None)
+
+
+def rollout_interpreted(ms: MultipleShooting, x0, Q_ref, h, kp, kd, u_bounds, x_bounds, bound):
+    """The rollout of :func:`tracking_rollout` one interval at a time in Python: the model's
+    inverse dynamics and the transcription's step kernel per interval.  Returns ``(X, U)``, or
+    ``None`` where a state is not finite or strays farther than ``bound`` from ``Q_ref``."""
+    model, nq = ms.model, ms.model.nq
+    X = np.empty((ms.N + 1, ms.nx))
+    U = np.empty((ms.N, ms.nu))
+    x = np.array(x0, dtype=float)
+    X[0] = x
+    # one-row buffers reused by every step (the step kernel then skips its argument checks)
+    xb, ub, hb, fb = np.empty((1, ms.nx)), np.empty((1, ms.nu)), np.empty(1), np.empty((1, ms.nx))
     for k in range(ms.N):
         q, dq = x[:nq], x[nq:]
-        acc = kp * (X_ref[k + 1, :nq] - q) - kd * dq
+        acc = kp * (Q_ref[k + 1] - q) - kd * dq
         tau = model._inverse_dynamics(q, dq, acc)  # G + C dq + B acc
-        u = np.clip(tau, ocp.u_lower, ocp.u_upper)
+        u = np.clip(tau, *u_bounds)
         xb[0], ub[0], hb[0] = x, u, h[k]
         x = ms.kernel.step(xb, ub, hb, out=fb)[0]  # the OCP's own step
-        x = np.clip(x, ocp.x_lower, ocp.x_upper)
-        if not np.all(np.isfinite(x)) or np.max(np.abs(x[:nq] - X_ref[k + 1, :nq])) > bound:
-            return reference  # the law does not hold this arm on the line: keep the line
+        x = np.clip(x, *x_bounds)
+        if not np.all(np.isfinite(x)) or np.max(np.abs(x[:nq] - Q_ref[k + 1])) > bound:
+            return None
         U[k], X[k + 1] = u, x
-    return ms.pack(X, U, tf if ms.free_time else None)
+    return X, U

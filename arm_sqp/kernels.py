@@ -117,6 +117,15 @@ def output_arrays(n: int, nx: int, nu: int, out=None):
     return tuple(out)
 
 
+def gravity_rows(kernel, model: ArmModel, Q: np.ndarray) -> np.ndarray:
+    """``G(q)`` [Nm] of every row of ``Q (n, nq)``: one call of the kernel's own ``gravity``
+    where it has one (the compiled kernel), else the model's, row by row."""
+    gravity = getattr(kernel, "gravity", None)
+    if gravity is not None:
+        return gravity(Q)
+    return np.array([model.gravity(q) for q in Q]).reshape(len(Q), model.nq)
+
+
 class InterpretedKernel:
     """:class:`StepKernel` on the model's own Python path (Pinocchio or closed form)."""
 

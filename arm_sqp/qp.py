@@ -125,7 +125,7 @@ class OSQPBackend(QPBackend):
         )
         self.settings.update(settings)
 
-    def _setup(self) -> None:
+    def _setup_pattern(self) -> None:
         import osqp  # noqa: F401  (fail at setup, not mid-solve, if OSQP is missing)
 
         n = self.n
@@ -136,11 +136,14 @@ class OSQPBackend(QPBackend):
         full = sp.vstack([A_ids, eye], format="csc")
         full.sort_indices()
         self._perm = full.data.astype(np.int64) - 1
+        self._A_full = full
+
+    def _setup(self) -> None:
+        full, n = self._A_full, self.n
         self._Avals = np.concatenate([self.A_eq.data, np.ones(n)])
         full.data = self._Avals[self._perm]
         self._l = np.concatenate([self.b_eq, self.lb])
         self._u = np.concatenate([self.b_eq, self.ub])
-        self._A_full = full
         # the OSQP object (and its KKT factorisation) is made at the first ADMM run: solves
         # that finish on the polish alone never pay for it
         self.solver = None

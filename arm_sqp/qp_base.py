@@ -118,6 +118,38 @@ class QPBackend(ABC):
         self.stage_path = bool(stage_path)
         self.stage_polish_steps = int(stage_polish_steps)
 
+    def set_pattern(
+        self, P: sp.csc_matrix, A_eq: sp.csc_matrix, stages: StageLayout | str | None = None
+    ) -> None:
+        """Build what depends only on the sparsity pattern (``P`` upper triangle, ``A_eq``) and
+        on ``stages`` (see :meth:`setup`): the Riccati kernel and its index maps, the backend's
+        own pattern work.  :meth:`setup` with the same pattern then only sets values, so a
+        solver that builds the pattern once (at construction) pays no pattern work per solve.
+        Values are ignored here."""
+        self.n, self.m = P.shape[0], A_eq.shape[0]
+        self.P, self.A_eq = P.copy(), A_eq.copy()
+        Pp, Ap = self.P, self.A_eq
+        self._pattern = (P.shape, A_eq.shape, Pp.indptr, Pp.indices, Ap.indptr, Ap.indices,
+                         stages)  # fmt: skip
+        self._band = None  # the band-LU polish, built when first needed (see _band_lu)
+        self._stage = None
+        if not self.refine:
+            self.stage_reason = "no polish (refine=False)"
+        elif not self.stage_path:
+            self.stage_reason = "stage-wise path switched off (stage_path=False)"
+        elif isinstance(stages, StageLayout):
+            self._stage, self.stage_reason = RiccatiSolver.create(self.P, self.A_eq, stages)
+        else:
+            self.stage_reason = stages or "a general QP (no stage layout given)"
+        self._setup_pattern()
+
+    def _same_pattern(self, P: sp.csc_matrix, A_eq: sp.csc_matrix, stages) -> bool:
+        old = getattr(self, "_pattern", None)
+        if old is None or old[:2] != (P.shape, A_eq.shape) or old[6] != stages:
+            return False
+        new = (P.indptr, P.indices, A_eq.indptr, A_eq.indices)
+        return all(a is b or np.array_equal(a, b) for a, b in zip(old[2:6], new, strict=True))
+
     def setup(
         self,
         P: sp.csc_matrix,
@@ -131,22 +163,21 @@ class QPBackend(ABC):
         """Fix the pattern (``P`` upper triangle, ``A_eq``) and set the first values.
 
         ``stages`` is the block structure of a fixed-time multiple-shooting QP (enables the
-        stage-wise path), or a sentence saying why the QP has none.
+        stage-wise path), or a sentence saying why the QP has none.  The pattern work is done
+        only when the pattern differs from the last one (:meth:`set_pattern`); every value and
+        every piece of solver state (warm starts, factorisations, the solver object of the
+        backend) is set afresh, so a setup with a known pattern equals one on a new backend.
         """
-        self.n, self.m = P.shape[0], A_eq.shape[0]
-        self.P, self.A_eq = P.copy(), A_eq.copy()
+        if not self._same_pattern(P, A_eq, stages):
+            self.set_pattern(P, A_eq, stages)
+        self.P.data[:] = P.data
+        self.A_eq.data[:] = A_eq.data
         self.q, self.b_eq = np.array(q, float), np.array(b_eq, float)
         self.lb, self.ub = np.array(lb, float), np.array(ub, float)
-        self._band = None  # the band-LU polish, built when first needed (see _band_lu)
-        self._stage = None
-        if not self.refine:
-            self.stage_reason = "no polish (refine=False)"
-        elif not self.stage_path:
-            self.stage_reason = "stage-wise path switched off (stage_path=False)"
-        elif isinstance(stages, StageLayout):
-            self._stage, self.stage_reason = RiccatiSolver.create(self.P, self.A_eq, stages)
-        else:
-            self.stage_reason = stages or "a general QP (no stage layout given)"
+        if self._stage is not None:
+            self._stage.reset()
+        if self._band is not None:
+            self._band.reset()
         self._why = self.stage_reason
         self._prepared_ok = False
         self._setup()
@@ -307,8 +338,12 @@ class QPBackend(ABC):
     def _begin(self) -> None:
         self._why = self.stage_reason
 
+    def _setup_pattern(self) -> None:  # noqa: B027
+        """The backend's own pattern-only work (default: none), before :meth:`_setup`."""
+
     @abstractmethod
-    def _setup(self) -> None: ...
+    def _setup(self) -> None:
+        """Set the backend up for the values of :meth:`setup` (its pattern work is done)."""
 
     def _update(self, Px: bool, Ax: bool, q: bool, bounds: bool) -> None:  # noqa: B027
         """Push changed values to the solver (default: nothing, data is read at solve)."""

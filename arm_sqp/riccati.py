@@ -188,15 +188,27 @@ class RiccatiSolver:
             "mu": f64(nsmax), "tmp": f64(2 * nb * nb + 4 * nb), "x": f64(nz), "y": f64(m),
             "ybox": f64(nz), "grad": f64(nz), "dy": f64(m), "mu0": f64(nsmax),
         }  # fmt: skip
+        self._addresses = {name: arr.ctypes.data for name, arr in a.items()}
+        self._values = [arr for name, arr in a.items() if name not in ("pmap1", "pmap2", "amap")]
         ws = _Workspace()
-        for name, arr in a.items():
-            setattr(ws, name, arr.ctypes.data)
         ws.N, ws.nx, ws.nu, ws.nz, ws.m, ws.nterm = N, nx, nu, nz, m, nt
         ws.nP, ws.nA, ws.nsmax, ws.tol, ws.refine = len(pmap1), len(amap), nsmax, tol, 1
         self._ws, self._ref = ws, ctypes.byref(ws)
+        self._pointers: dict[int, tuple[np.ndarray, int]] = {}
+        self.reset()
+
+    def reset(self) -> None:
+        """Back to the state of a new solver (the pattern's maps kept): every value and
+        workspace array zero, nothing bound, nothing factorised."""
+        for arr in self._values:
+            arr.fill(0)
+        ws = self._ws
+        for name, address in self._addresses.items():
+            setattr(ws, name, address)
+        ws.ns = ws.n_bad = ws.n_refined = 0
         self._factored = False
         self._bound: dict[str, np.ndarray] = {}
-        self._pointers: dict[int, tuple[np.ndarray, int]] = {}
+        self._pointers.clear()
         self.last_failure = ""
         self._unsettled = False
 

@@ -52,6 +52,11 @@ class Subproblem:
         self._P_scale = self.D[ms.P_rows] * self.D[ms.P_cols]
         self._A_scale = self.D[ms.A_cols]
         self.layout, self.stage_reason = stage_layout(ms)
+        # the pattern work (Riccati maps, the backend's own) once, here: every solve's setup
+        # then only sets values
+        self._stages = self.layout if self.layout is not None else self.stage_reason
+        self._P, self._A = ms.P.copy(), ms.A.copy()
+        backend.set_pattern(self._P, self._A, self._stages)
         self._setup_done = False
         self._gn_loaded = False
         self._b_eq: np.ndarray | None = None
@@ -60,8 +65,9 @@ class Subproblem:
 
     def restart(self) -> None:
         """Forget what is loaded: the next :meth:`push` sets the backend up afresh (its ADMM
-        iterate, step size and loaded values dropped).  Every SQP solve starts with this, so
-        that a repeated solve equals a fresh solver's."""
+        iterate, step size, factorisations and loaded values dropped; only the pattern work of
+        construction is kept).  Every SQP solve starts with this, so that a repeated solve
+        equals a fresh solver's."""
         self._setup_done = False
         self._gn_loaded = False
         self._hot = None
@@ -94,13 +100,9 @@ class Subproblem:
         A model or weight change needs a new :class:`Subproblem`.
         """
         if not self._setup_done:
-            ms = self.ms
-            P = ms.P.copy()
-            P.data = Px
-            A = ms.A.copy()
-            A.data = Ax
-            stages = self.layout if self.layout is not None else self.stage_reason
-            self.backend.setup(P, q, A, b_eq, self.lb, self.ub, stages=stages)
+            P, A = self._P, self._A
+            P.data, A.data = Px, Ax
+            self.backend.setup(P, q, A, b_eq, self.lb, self.ub, stages=self._stages)
             self._setup_done = True
         else:
             same = gauss_newton and self._gn_loaded

@@ -29,7 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
-from .kernels import StepKernel, make_step_kernel
+from .kernels import StepKernel, gravity_rows, make_step_kernel
 from .ocp import OCP
 
 
@@ -191,14 +191,14 @@ class MultipleShooting:
 
         Both end states are at rest, so the line has zero velocities; ``u_k = G(q_k)`` clipped
         into the input bounds holds each interpolated pose, which starts the SQP near a
-        physically sensible trajectory.
+        physically sensible trajectory.  ``G`` is the kernel's compiled gravity (one call for
+        all nodes) where it has one, else the model's.
         """
         ocp = self.ocp
         s = np.linspace(0.0, 1.0, self.N + 1)[:, None]
         X = (1 - s) * self.x0 + s * ocp.x_goal
         X = np.clip(X, ocp.x_lower, ocp.x_upper)
-        nq = self.model.nq
-        U = np.array([self.model.gravity(q) for q in X[:-1, :nq]])
+        U = gravity_rows(self.kernel, self.model, X[:-1, : self.model.nq])
         U = np.clip(U, ocp.u_lower, ocp.u_upper)
         return self.pack(X, U)
 

@@ -150,8 +150,20 @@ class CompiledKernel:
             self._sens(*hot[1])
             return out
         X_c, U_c, h_c = check_batch(X, U, h, self.nx, self.nu)
-        outs = output_arrays(X_c.shape[0], self.nx, self.nu, out)
-        args = (X_c.shape[0], *(a.ctypes.data for a in (X_c, U_c, h_c, *outs)))
+        n, nx, nu = X_c.shape[0], self.nx, self.nu
+        if out is None:
+            # one buffer for the four results (one data address to read, not four)
+            m = n * nx
+            i1, i2, i3, i4 = m, m * (1 + nx), m * (1 + nx + nu), m * (2 + nx + nu)
+            buf = np.empty(i4)
+            outs = (buf[:i1].reshape(n, nx), buf[i1:i2].reshape(n, nx, nx),
+                    buf[i2:i3].reshape(n, nx, nu), buf[i3:].reshape(n, nx))  # fmt: skip
+            base = buf.ctypes.data
+            pointers = (base, base + 8 * i1, base + 8 * i2, base + 8 * i3)
+        else:
+            outs = output_arrays(n, nx, nu, out)
+            pointers = (a.ctypes.data for a in outs)
+        args = (n, X_c.ctypes.data, U_c.ctypes.data, h_c.ctypes.data, *pointers)
         self._sens(*args)
         if out is not None and X_c is X and U_c is U and h_c is h:
             self._hot_sens = ((X, U, h, out), args)

@@ -21,6 +21,13 @@ Mathematical choices (the report leaves them open):
   is infeasible (or failed, or whose unconverged step gives no descent) takes the step of the
   elastic QP instead (:mod:`arm_sqp.elastic`); the solve ends ``infeasible`` only where no step
   reduces the linearised constraint violation.
+* **First QP's active set.**  The QP polish guesses its active set from the warm start: the
+  bounds the primal point sits on, or whose multipliers push on them.  At iteration 0 without
+  given multipliers (``y_box0``) that guess would be the bounds the initial guess touches
+  (the rollout's inputs clipped at their limits), which say nothing about the QP solution:
+  on (16) from the default guess the Riccati polish then needs 18 one-bound corrections,
+  from the empty set 4.  So the first QP's warm start is moved ``1e-6`` of the box width off
+  every bound it touches, and its active set is guessed empty.
 * **Per-solve state.**  Penalty, Hessian choice and the QP backend's setup are made afresh by
   every :meth:`SQPSolver.solve`, so repeated solves equal a fresh solver's.
 * **Termination** on the KKT residuals at the iterate, with the QP multipliers: primal
@@ -84,6 +91,7 @@ class SQPSolver(Globalisation):
         self.options = options or SQPOptions()
         self.ms = MultipleShooting(ocp)
         self._A_cols = np.repeat(np.arange(self.ms.nz), np.diff(self.ms.A.indptr))
+        self._A_rows = self.ms.A.indices
         opts = self.options
         ms = self.ms
         self._exact0 = opts.hessian == "exact" or (opts.hessian == "auto" and ocp.free_time)
@@ -156,25 +164,42 @@ class SQPSolver(Globalisation):
         x, y_eq, y_box, _ = out
         return x * self.D - z, y_eq, y_box / self.D
 
+    def _search(self, z, d, lin: Linearization, y_eq_qp, b_eq, nu_min: float = 0.0):
+        """:meth:`_line_search`, its first trial point (the full step) linearised at once and
+        kept for the next iterate (:meth:`MultipleShooting.merit_terms`)."""
+        self.ms.linearize_next_merit()
+        try:
+            return self._line_search(z, d, lin, y_eq_qp, b_eq, nu_min)
+        finally:
+            self.ms.linearize_next_merit(False)
+
+    def _off_the_bounds(self, w: np.ndarray) -> np.ndarray:
+        """``w`` (scaled) with every entry on or within ``1e-6`` of its box's width of a bound
+        moved that far inside: the warm start of the first QP, whose active set is then
+        guessed empty (see the module docstring)."""
+        lb, ub = self._lb_s, self._ub_s
+        eps = 1e-6 * np.where(np.isfinite(ub - lb), ub - lb, 1.0)
+        return np.minimum(np.maximum(w, lb + eps), ub - eps)
+
     # -- residuals --------------------------------------------------------------------------
     def _residuals(self, z, lin: Linearization, y_eq, y_box) -> tuple[float, float, float]:
         """KKT residuals at ``z``; bound multipliers are first projected (see module doc)."""
         ms, D = self.ms, self.D
-        A = ms.A
-        A.data = lin.jac_values
-        primal = float(np.max(np.abs(lin.constraints))) if lin.constraints.size else 0.0
+        c = lin.constraints
+        primal = float(np.abs(c).max()) if c.size else 0.0
         # distance (scaled) to the bound each multiplier pushes on; keep a multiplier only where
         # that bound is active, so a wrong-signed or stray dual shows up in stationarity
         dist = np.where(y_box > 0, ms.ub - z, z - ms.lb) / D
-        kept = np.where(dist <= self.options.active_tol, y_box, 0.0)
+        active = dist <= self.options.active_tol
+        kept = np.where(active, y_box, 0.0)
         # A' y_eq column by column in CSC order (what A.T @ y_eq sums, without building the
         # transposed matrix: scipy's transpose costs more than the rest of this function)
-        At_y = np.bincount(self._A_cols, weights=A.data * y_eq[A.indices], minlength=ms.nz)
+        At_y = np.bincount(self._A_cols, lin.jac_values * y_eq[self._A_rows], ms.nz)
         r = lin.gradient + At_y + kept
-        scale = max(1.0, float(np.max(np.abs(lin.gradient))))
-        stat = float(np.max(np.abs(r))) / scale
-        comp = float(np.max(np.abs(kept) * np.where(kept != 0, dist * D, 0.0), initial=0.0))
-        comp /= scale
+        scale = max(1.0, float(np.abs(lin.gradient).max()))
+        stat = float(np.abs(r).max()) / scale
+        # (where a multiplier is kept its distance is finite; elsewhere the product is 0)
+        comp = float((np.abs(kept) * np.where(active, dist * D, 0.0)).max()) / scale
         return primal, stat, comp
 
     # -- main loop --------------------------------------------------------------------------
@@ -267,10 +292,15 @@ class SQPSolver(Globalisation):
             (Hs, Hf), H_exact = self._hessian(z, lin, y_eq)
             timings["hessian"] += time.perf_counter() - t0
             t0 = time.perf_counter()
-            Px, q, Ax, b_eq = self._qp_values(z, lin, Hs, Hf)
+            # (the constant Gauss-Newton Hessian, once loaded, is neither assembled nor pushed)
+            hessian = self.exact or not self.subproblem.gauss_newton_loaded
+            Px, q, Ax, b_eq = self.subproblem.values(z, lin, (Hs, Hf), hessian=hessian)
             self._load_qp(Px, q, Ax, b_eq)
             timings["qp_update"] += time.perf_counter() - t0
-            qp = self.backend.solve(z / self.D, y_eq, y_box * self.D)
+            x_warm = z / self.D
+            if it == 0 and y_box0 is None:
+                x_warm = self._off_the_bounds(x_warm)
+            qp = self.backend.solve(x_warm, y_eq, y_box * self.D)
             timings["qp_solve"] += qp.solve_time_s
             qp_iters += qp.iterations
             entry.qp_iterations, entry.qp_status = qp.iterations, qp.status
@@ -286,6 +316,8 @@ class SQPSolver(Globalisation):
                     status = "qp_infeasible" if qp.status == "infeasible" else "qp_failed"
                     message = f"{why}; the elastic mode is off (SQPOptions.elastic)"
                     break
+                if Px is None:
+                    Px = self._qp_values(z, lin, Hs, Hf)[0]
                 elastic = self._elastic_or_stop(it, z, lin, (Px, q, Ax, b_eq), y_eq, entry)
                 if not isinstance(elastic, ElasticStep):
                     status, message, extra = elastic
@@ -298,11 +330,11 @@ class SQPSolver(Globalisation):
             # the QP's multipliers are the better estimate at z itself when the step is small;
             # test them before stepping (interpolated multipliers of a short step can hold
             # stationarity far above tolerance while the merit function is at rounding level)
-            res_qp = self._residuals(z, lin, y_eq_qp, y_box_qp)
             if (
                 elastic is None
                 and primal <= opts.tol_primal
-                and res_qp[1] <= opts.tol_stationarity
+                and (res_qp := self._residuals(z, lin, y_eq_qp, y_box_qp))[1]
+                <= opts.tol_stationarity
                 and res_qp[2] <= opts.tol_complementarity
             ):
                 y_eq, y_box = y_eq_qp, y_box_qp
@@ -316,12 +348,12 @@ class SQPSolver(Globalisation):
                 # convexified QP found; block convexification alone converges only linearly
                 newton = self._newton_on_active_set(z, lin, H_exact, qp)
                 if newton is not None:
-                    alpha, d_n = self._line_search(z, newton[0], lin, newton[1], b_eq)
+                    alpha, d_n = self._search(z, newton[0], lin, newton[1], b_eq)
                     if alpha > 0:
                         d, (y_eq_qp, y_box_qp) = d_n, newton[1:]
             if alpha == 0.0:
                 nu_min = 0.0 if elastic is None else self._elastic_penalty(elastic, lin, d)
-                alpha, d = self._line_search(z, d, lin, y_eq_qp, b_eq, nu_min)
+                alpha, d = self._search(z, d, lin, y_eq_qp, b_eq, nu_min)
             timings["line_search"] += time.perf_counter() - t0
             entry.step, entry.alpha = float(np.max(np.abs(d))), alpha
             if opts.verbose:

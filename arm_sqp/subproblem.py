@@ -123,6 +123,12 @@ class Subproblem:
         self.ms.set_initial_state(x)
         self.backend.update_rows(slice(0, self._nx), x)
 
+    @property
+    def gauss_newton_loaded(self) -> bool:
+        """Whether the backend holds the (constant) Gauss-Newton Hessian, so that
+        :meth:`values` may skip ``Px`` (``hessian=False``) before the next Gauss-Newton push."""
+        return self._gn_loaded
+
     # -- the RTI hot path -------------------------------------------------------------------
     @property
     def gauss_newton_hot_path(self) -> bool:

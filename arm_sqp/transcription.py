@@ -89,7 +89,10 @@ class MultipleShooting:
         self.neq = nx + self.n_cont + (nx if ocp.terminal_constraint else 0)
         self._build_patterns()
         self._build_bounds()
+        self._build_objective()
         self.x0 = ocp.x0.copy()  # the initial-state constraint; moved by an MPC every sample
+        self._prelinearize = False  # see merit_terms
+        self._kept: tuple | None = None
 
     def set_initial_state(self, x0: np.ndarray) -> None:
         """Change the right-hand side of ``x_0 = x0`` (the measured state in MPC)."""
@@ -203,27 +206,39 @@ class MultipleShooting:
         return self.pack(X, U)
 
     # -- values -----------------------------------------------------------------------------
-    def objective(self, z: np.ndarray) -> float:
+    def _build_objective(self) -> None:
+        """The objective as ``0.5 e' H e + w_T T_0`` with ``e = z - z_ref``: ``H`` the block
+        Hessian ``2Q, 2R, 2P`` (sparse, both triangles), ``z_ref`` the goal state at every node
+        and ``u_ref`` at every input (zero at the ``T`` copies).  One sparse product then gives
+        the gradient ``H e`` and, with one dot product, the objective."""
         ocp = self.ocp
-        X, U = z[self.ix], z[self.iu]
-        E = X - ocp.x_goal
-        V = U - ocp.u_ref
-        val = np.einsum("ki,ij,kj->", E[:-1], ocp.Q, E[:-1]) + np.einsum("ki,ij,kj->", V, ocp.R, V)
-        val += E[-1] @ ocp.P @ E[-1]
+        Hs, Hf = self.objective_hessian_blocks()
+        H = sp.block_diag([*Hs, Hf], format="csr")
+        H.eliminate_zeros()
+        self._H_obj = H
+        z_ref = np.zeros(self.nz)
+        z_ref[self.ix] = ocp.x_goal
+        z_ref[self.iu] = ocp.u_ref
+        self._z_ref = z_ref
+
+    def _objective_gradient(self, z: np.ndarray, gradient: bool = True):
+        """``(objective, gradient or None)`` at ``z`` (see :meth:`_build_objective`)."""
+        e = z - self._z_ref
+        He = self._H_obj @ e
+        val = 0.5 * float(e @ He)
         if self.free_time:
-            val += ocp.w_T * z[self.iT[0]]
-        return float(val)
+            val += self.ocp.w_T * float(z[self.iT[0]])
+            He[self.iT[0]] += self.ocp.w_T
+        return val, He
+
+    def objective(self, z: np.ndarray) -> float:
+        """``sum_k e_k' Q e_k + v_k' R v_k + e_N' P e_N (+ w_T t_f)``, ``e_k = x_k - x_goal``,
+        ``v_k = u_k - u_ref``."""
+        return self._objective_gradient(z)[0]
 
     def gradient(self, z: np.ndarray) -> np.ndarray:
-        ocp = self.ocp
-        g = np.zeros(self.nz)
-        E = z[self.ix] - ocp.x_goal
-        g[self.ix[:-1]] = 2.0 * E[:-1] @ ocp.Q
-        g[self.ix[-1]] = 2.0 * ocp.P @ E[-1]
-        g[self.iu] = 2.0 * (z[self.iu] - ocp.u_ref) @ ocp.R
-        if self.free_time:
-            g[self.iT[0]] = ocp.w_T
-        return g
+        """Gradient of :meth:`objective`, shape ``(nz,)``."""
+        return self._objective_gradient(z)[1]
 
     def _fill_constraints(self, z: np.ndarray, F: np.ndarray) -> np.ndarray:
         ocp, N, nx, na = self.ocp, self.N, self.nx, self.na
@@ -245,20 +260,45 @@ class MultipleShooting:
         return self._fill_constraints(z, F)
 
     def merit_terms(self, z: np.ndarray) -> tuple[float, np.ndarray]:
-        """``(objective, constraint residuals)`` at ``z`` (one batched rollout)."""
+        """``(objective, constraint residuals)`` at ``z`` (one batched rollout).
+
+        After :meth:`linearize_next_merit`, this call computes the whole linearisation at ``z``
+        instead (the sensitivities cost less than twice the step alone) and keeps it for a
+        :meth:`linearize` at the same ``z``: the SQP's full step, once accepted, is the next
+        iterate, which then needs no second evaluation.
+        """
+        if self._prelinearize:
+            self._prelinearize = False
+            lin = self._linearize(z)
+            self._kept = (z.copy(), self.x0.copy(), lin)
+            return lin.objective, lin.constraints.copy()
         return self.objective(z), self.constraints(z)
 
+    def linearize_next_merit(self, on: bool = True) -> None:
+        """Let the next :meth:`merit_terms` linearise (see there); ``on=False`` cancels it."""
+        self._prelinearize = on
+
     def linearize(self, z: np.ndarray) -> Linearization:
-        """Objective, gradient, constraints and constraint Jacobian values at ``z``."""
+        """Objective, gradient, constraints and constraint Jacobian values at ``z``.
+
+        The linearisation kept by :meth:`merit_terms` is returned (once) when ``z`` and the
+        initial state are bit for bit those it was computed at."""
+        kept, self._kept = self._kept, None
+        if kept is not None and np.array_equal(kept[0], z) and np.array_equal(kept[1], self.x0):
+            return kept[2]
+        return self._linearize(z)
+
+    def _linearize(self, z: np.ndarray) -> Linearization:
         h = self.interval_lengths(z)
         F, Fx, Fu, Fh = self.kernel.sensitivities(z[self.ix[:-1]], z[self.iu], h)
         Ft = Fh / self.N if self.free_time else np.zeros_like(F)
         self._write_jac(Fx, Fu, Ft)
+        objective, gradient = self._objective_gradient(z)
         return Linearization(
-            objective=self.objective(z),
-            gradient=self.gradient(z),
+            objective=objective,
+            gradient=gradient,
             constraints=self._fill_constraints(z, F),
-            jac_values=self._A_vals[self._A_perm].copy(),
+            jac_values=self._A_vals[self._A_perm],  # (a fresh array: fancy indexing copies)
             F=F,
             Fx=Fx,
             Fu=Fu,

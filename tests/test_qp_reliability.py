@@ -47,9 +47,10 @@ def test_backend_exception_keeps_its_cause_in_the_qp_result():
 @pytest.mark.skipif("clarabel" not in available_backends(), reason="clarabel not installed")
 def test_sqp_message_names_the_backend_error(arm):
     ocp = make_ocp("terminal-penalty", arm, N=30, h=0.1)
-    # the general path: the stage-wise (Riccati) path would solve every subproblem before
-    # clarabel is ever called
-    settings = {"tol_gapp_abs": 1e-8, "stage_path": False}
+    # the general path without the warm-start polish: the stage-wise (Riccati) path, or the
+    # polish of the warm start's active set, would solve every subproblem before clarabel is
+    # ever called
+    settings = {"tol_gapp_abs": 1e-8, "stage_path": False, "warm_polish_steps": 0}
     res = SQPSolver(ocp, SQPOptions(qp_solver="clarabel", qp_settings=settings))
     out = res.solve()
     assert out.status == "qp_failed"

@@ -356,8 +356,11 @@ def test_pattern_fixed_and_one_osqp_setup_per_solve(arm, monkeypatch, kind) -> N
     monkeypatch.setattr(osqp.OSQP, "update", update)
     N = 30 if kind == "terminal-penalty" else 40
     h = 0.10 if kind == "terminal-penalty" else None
-    # the general path (on the stage-wise path OSQP is not even needed for (16))
-    options = SQPOptions(qp_solver="osqp", qp_settings={"stage_path": False})
+    # the general path with ADMM on every QP (on the stage-wise path, or with the warm-start
+    # polish, OSQP is not even needed for (16))
+    options = SQPOptions(
+        qp_solver="osqp", qp_settings={"stage_path": False, "warm_polish_steps": 0}
+    )
     solver = SQPSolver(report_ocp(kind, arm, "heun", N, h), options)
     ms = solver.ms
     indices, indptr = ms.A.indices.copy(), ms.A.indptr.copy()

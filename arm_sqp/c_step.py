@@ -242,11 +242,13 @@ static double clip(double v, double lo, double hi) {{
 
 /* The tracking rollout of arm_sqp.guess.tracking_rollout: from X[0], per interval k
  * u_k = clip(tau(q, v, kp (Qref[k+1] - q) - kd v), ulo, uhi), then one step and the state
- * clipped into [xlo, xhi].  Returns 0, or k + 1 when the state after interval k is not finite
- * or strays farther than `bound` from Qref[k+1] (the caller then keeps the reference). */
+ * clipped into [xlo, xhi] (lims = [ulo, uhi, xlo, xhi]).  X (n + 1, NX) and U (n, NU) are
+ * consecutive in XU.  Returns 0, or k + 1 when the state after interval k is not finite or
+ * strays farther than `bound` from Qref[k+1] (the caller then keeps the reference). */
 int arm_track(int n, const double* Qref, const double* H, double kp, double kd,
-              const double* ulo, const double* uhi, const double* xlo, const double* xhi,
-              double bound, double* X, double* U) {{
+              const double* lims, double bound, double* XU) {{
+  const double *ulo = lims, *uhi = lims + NU, *xlo = lims + 2*NU, *xhi = lims + 2*NU + NX;
+  double *X = XU, *U = XU + (n + 1)*NX;
   int k, s, r;
   for (k = 0; k < n; k++) {{
     const double* x = X + k*NX; double* xn = X + (k + 1)*NX; double* u = U + k*NU;

@@ -123,7 +123,7 @@ class CompiledKernel:
         self._gravity.argtypes = [ctypes.c_int, _DP, _DP]
         self._track = lib.arm_track
         _DB = ctypes.c_double
-        self._track.argtypes = [ctypes.c_int, _DP, _DP, _DB, _DB, *([_DP] * 4), _DB, _DP, _DP]
+        self._track.argtypes = [ctypes.c_int, _DP, _DP, _DB, _DB, _DP, _DB, _DP]
         self.check_error = float("nan")
         # the last call's arguments and their data addresses, for a caller that passes the
         # same preallocated arrays again (the RTI preparation): checking them and reading
@@ -208,20 +208,21 @@ class CompiledKernel:
         -------
         ``(X (n + 1, nx), U (n, nu))``, or ``None`` where the rollout was abandoned.
         """
-        nq, nx = self.nx // 2, self.nx
+        nq, nx, nu = self.nx // 2, self.nx, self.nu
         Q_ref = np.ascontiguousarray(Q_ref, dtype=float)
         n = Q_ref.shape[0] - 1
-        h = np.ascontiguousarray(np.broadcast_to(np.asarray(h, dtype=float), (n,)))
         if Q_ref.shape != (n + 1, nq):
             raise InputError(f"Q_ref must have shape (n + 1, {nq}), got {Q_ref.shape}")
-        lims = [np.ascontiguousarray(np.broadcast_to(np.asarray(b, dtype=float), (size,)))
-                for pair, size in ((u_bounds, self.nu), (x_bounds, nx)) for b in pair]  # fmt: skip
-        X = np.empty((n + 1, nx))
+        h = np.ascontiguousarray(np.broadcast_to(np.asarray(h, dtype=float), (n,)))
+        lims = np.empty(2 * (nu + nx))  # [u_lower, u_upper, x_lower, x_upper]
+        lims[: 2 * nu].reshape(2, nu)[:] = u_bounds
+        lims[2 * nu :].reshape(2, nx)[:] = x_bounds
+        XU = np.empty((n + 1) * nx + n * nu)
+        X, U = XU[: (n + 1) * nx].reshape(n + 1, nx), XU[(n + 1) * nx :].reshape(n, nu)
         X[0] = x0
-        U = np.empty((n, self.nu))
         rc = self._track(
-            n, Q_ref.ctypes.data, h.ctypes.data, float(kp), float(kd),
-            *(b.ctypes.data for b in lims), float(bound), X.ctypes.data, U.ctypes.data,
+            n, Q_ref.ctypes.data, h.ctypes.data, float(kp), float(kd), lims.ctypes.data,
+            float(bound), XU.ctypes.data,
         )  # fmt: skip
         return None if rc else (X, U)
 

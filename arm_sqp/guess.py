@@ -12,6 +12,17 @@
   only the terminal condition is violated.  A rollout that strays from the line by more than
   the move itself plus 1 rad is replaced by the line.
 
+Where it is computed: on the compiled model path (:class:`~arm_sqp.compiled.CompiledKernel`)
+the whole rollout is one call of generated C (``arm_track`` of :mod:`arm_sqp.c_step`: the
+inverse dynamics ``tau = M(q) a + b(q, v)`` from the generated ``M`` and ``b``, the clipping,
+the OCP's own step and the give-up test, node after node), and the line's gravity inputs one
+batched call (``arm_gravity``): 0.03-0.05 ms for the two-link arm at N = 60 against 1.3 ms
+for the loop over nodes in Python.  Otherwise (interpreted dynamics, the closed-form model,
+no C compiler) :func:`rollout_interpreted` runs the same law with the model's
+``_inverse_dynamics`` (Pinocchio's ``rnea``) and the transcription's step kernel per node;
+``tests/test_guess.py`` holds the two against each other to 1e-12 on the two-link arm and the
+UR5.
+
 Why the rollout is the default: on random two-link tasks (``benchmarks/bench_random_tasks.py``)
 the SQP from the straight line ends in another basin than IPOPT more often (its first full
 steps throw it there); from the rollout it reaches IPOPT's minimum on more tasks.  The numbers,

@@ -164,12 +164,12 @@ class SQPSolver(Globalisation):
         x, y_eq, y_box, _ = out
         return x * self.D - z, y_eq, y_box / self.D
 
-    def _search(self, z, d, lin: Linearization, y_eq_qp, b_eq, nu_min: float = 0.0):
+    def _search(self, *args, **kwargs):
         """:meth:`_line_search`, its first trial point (the full step) linearised at once and
         kept for the next iterate (:meth:`MultipleShooting.merit_terms`)."""
         self.ms.linearize_next_merit()
         try:
-            return self._line_search(z, d, lin, y_eq_qp, b_eq, nu_min)
+            return self._line_search(*args, **kwargs)
         finally:
             self.ms.linearize_next_merit(False)
 

@@ -258,6 +258,7 @@ class SQPSolver(Globalisation):
         lin = ms.linearize(z)
         timings["linearize"] += time.perf_counter() - t0
         it = 0
+        settled = False  # whether the last QP's warm-start active set was its solution's
         for it in range(opts.max_iter + 1):
             primal, stat, comp = self._residuals(z, lin, y_eq, y_box)
             entry = IterationLog(it, lin.objective, primal, stat, comp)
@@ -292,10 +293,22 @@ class SQPSolver(Globalisation):
             (Hs, Hf), H_exact = self._hessian(z, lin, y_eq)
             timings["hessian"] += time.perf_counter() - t0
             t0 = time.perf_counter()
-            # (the constant Gauss-Newton Hessian, once loaded, is neither assembled nor pushed)
-            hessian = self.exact or not self.subproblem.gauss_newton_loaded
-            Px, q, Ax, b_eq = self.subproblem.values(z, lin, (Hs, Hf), hessian=hessian)
-            self._load_qp(Px, q, Ax, b_eq)
+            if settled and not self.exact and self.subproblem.gauss_newton_hot_path:
+                # the Gauss-Newton subproblem on the stage-wise path: only its dynamics rows
+                # change (P and q are constant, see Subproblem.prepare_gauss_newton); one
+                # compiled call writes them from this linearisation's sensitivities and
+                # factorises for the warm start's active set.  Only once the active set has
+                # settled (the last QP's warm start was right): the prepared solve has a short
+                # correction budget, and a failed one is paid again by the general path
+                self.backend.prepare_dynamics(z, *_contiguous(lin.F, lin.Fx, lin.Fu), self.D,
+                                              np.ascontiguousarray(y_box))  # fmt: skip
+                Px = q = Ax = None
+                b_eq = self.backend.b_eq.copy()
+            else:
+                # (the constant Gauss-Newton Hessian, once loaded, is not assembled again)
+                hessian = self.exact or not self.subproblem.gauss_newton_loaded
+                Px, q, Ax, b_eq = self.subproblem.values(z, lin, (Hs, Hf), hessian=hessian)
+                self._load_qp(Px, q, Ax, b_eq)
             timings["qp_update"] += time.perf_counter() - t0
             x_warm = z / self.D
             if it == 0 and y_box0 is None:
@@ -304,6 +317,7 @@ class SQPSolver(Globalisation):
             timings["qp_solve"] += qp.solve_time_s
             qp_iters += qp.iterations
             entry.qp_iterations, entry.qp_status = qp.iterations, qp.status
+            settled = qp.ok and qp.path == "riccati" and qp.info.get("active_set_steps") == 1
             elastic = None
             if not qp.ok:
                 # infeasible, failed, or max_iter / inaccurate (an x of unknown accuracy, never
@@ -316,7 +330,9 @@ class SQPSolver(Globalisation):
                     status = "qp_infeasible" if qp.status == "infeasible" else "qp_failed"
                     message = f"{why}; the elastic mode is off (SQPOptions.elastic)"
                     break
-                if Px is None:
+                if q is None:  # (loaded by the compiled preparation: assemble it here)
+                    Px, q, Ax, b_eq = self._qp_values(z, lin, Hs, Hf)
+                elif Px is None:
                     Px = self._qp_values(z, lin, Hs, Hf)[0]
                 elastic = self._elastic_or_stop(it, z, lin, (Px, q, Ax, b_eq), y_eq, entry)
                 if not isinstance(elastic, ElasticStep):
@@ -406,6 +422,10 @@ class SQPSolver(Globalisation):
             x_final_simulated=x_sim,
             dynamics=dynamics_label(ms.kernel),
         )
+
+
+def _contiguous(*arrays):
+    return (np.ascontiguousarray(a, dtype=float) for a in arrays)
 
 
 def solve_ocp(ocp: OCP, options: SQPOptions | None = None, **kw) -> SQPResult:

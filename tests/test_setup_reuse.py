@@ -88,3 +88,33 @@ def test_setup_on_a_used_backend_equals_a_new_backend(arm, settings) -> None:
     assert got.ok and (got.path, got.iterations) == (want.path, want.iterations)
     for a, b_ in ((got.x, want.x), (got.y_eq, want.y_eq), (got.y_box, want.y_box)):
         np.testing.assert_array_equal(a, b_)
+
+
+@pytest.mark.parametrize("kind", ["terminal-penalty", "terminal-constraint"])
+def test_prepared_gauss_newton_qps_equal_the_assembled_ones(arm, kind, monkeypatch) -> None:
+    """Once the active set has settled, the SQP's Gauss-Newton QPs are written and factorised
+    by the compiled preparation from the linearisation's sensitivities (the RTI's path); the
+    iterates equal those of QPs assembled in Python and pushed, to rounding."""
+    from arm_sqp.subproblem import Subproblem
+
+    ocp = make_ocp(kind, arm, integrator="rk4", N=60, h=0.05)
+    paths: list[dict] = []
+    solver = SQPSolver(ocp)
+    if not solver.backend.has_stage_path:
+        pytest.skip("no compiled stage-wise path here")
+    solve = solver.backend.solve
+
+    def spy(*args, **kwargs):
+        res = solve(*args, **kwargs)
+        paths.append(res.info)
+        return res
+
+    monkeypatch.setattr(solver.backend, "solve", spy)
+    fast = solver.solve()
+    assert sum(bool(info.get("prepared")) for info in paths) >= 2
+    monkeypatch.setattr(Subproblem, "gauss_newton_hot_path", property(lambda self: False))
+    slow = SQPSolver(ocp).solve()
+    assert (fast.status, fast.iterations) == (slow.status, slow.iterations)
+    scale = np.max(np.abs(slow.z))
+    assert np.max(np.abs(fast.z - slow.z)) <= 1e-10 * scale
+    assert abs(fast.objective - slow.objective) <= 1e-12 * slow.objective

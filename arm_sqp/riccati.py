@@ -189,7 +189,10 @@ class RiccatiSolver:
             "ybox": f64(nz), "grad": f64(nz), "dy": f64(m), "mu0": f64(nsmax),
         }  # fmt: skip
         self._addresses = {name: arr.ctypes.data for name, arr in a.items()}
-        self._values = [arr for name, arr in a.items() if name not in ("pmap1", "pmap2", "amap")]
+        # (not S: up to (N nx)^2 entries, of which the kernel writes the leading ns x ns block
+        # before every use; zeroing it all would cost more than a solve)
+        kept = ("pmap1", "pmap2", "amap", "S")
+        self._values = [arr for name, arr in a.items() if name not in kept]
         ws = _Workspace()
         ws.N, ws.nx, ws.nu, ws.nz, ws.m, ws.nterm = N, nx, nu, nz, m, nt
         ws.nP, ws.nA, ws.nsmax, ws.tol, ws.refine = len(pmap1), len(amap), nsmax, tol, 1
@@ -199,7 +202,8 @@ class RiccatiSolver:
 
     def reset(self) -> None:
         """Back to the state of a new solver (the pattern's maps kept): every value and
-        workspace array zero, nothing bound, nothing factorised."""
+        workspace array zero (the Schur block ``S`` is written before it is read), nothing
+        bound, nothing factorised."""
         for arr in self._values:
             arr.fill(0)
         ws = self._ws

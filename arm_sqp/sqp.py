@@ -358,6 +358,7 @@ class SQPSolver(Globalisation):
                 status = "converged"
                 break
             t0 = time.perf_counter()
+            ms.merit_linearize_s = 0.0
             alpha = 0.0
             if H_exact is not None and elastic is None:
                 # Newton step of the true (indefinite) Lagrangian Hessian on the active set the
@@ -370,7 +371,9 @@ class SQPSolver(Globalisation):
             if alpha == 0.0:
                 nu_min = 0.0 if elastic is None else self._elastic_penalty(elastic, lin, d)
                 alpha, d = self._search(z, d, lin, y_eq_qp, b_eq, nu_min)
-            timings["line_search"] += time.perf_counter() - t0
+            # (the linearisation at the full step, kept for the next iterate, is linearisation)
+            timings["line_search"] += time.perf_counter() - t0 - ms.merit_linearize_s
+            timings["linearize"] += ms.merit_linearize_s
             entry.step, entry.alpha = float(np.max(np.abs(d))), alpha
             if opts.verbose:
                 print(entry.line())

@@ -24,6 +24,7 @@ The integrator steps of all intervals are evaluated by one :class:`~arm_sqp.kern
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -92,6 +93,7 @@ class MultipleShooting:
         self._build_objective()
         self.x0 = ocp.x0.copy()  # the initial-state constraint; moved by an MPC every sample
         self._prelinearize = False  # see merit_terms
+        self.merit_linearize_s = 0.0
         self._kept: tuple | None = None
 
     def set_initial_state(self, x0: np.ndarray) -> None:
@@ -265,11 +267,14 @@ class MultipleShooting:
         After :meth:`linearize_next_merit`, this call computes the whole linearisation at ``z``
         instead (the sensitivities cost less than twice the step alone) and keeps it for a
         :meth:`linearize` at the same ``z``: the SQP's full step, once accepted, is the next
-        iterate, which then needs no second evaluation.
+        iterate, which then needs no second evaluation.  The seconds it took are added to
+        :attr:`merit_linearize_s` (the SQP books them as linearisation time).
         """
         if self._prelinearize:
             self._prelinearize = False
+            t0 = time.perf_counter()
             lin = self._linearize(z)
+            self.merit_linearize_s += time.perf_counter() - t0
             self._kept = (z.copy(), self.x0.copy(), lin)
             return lin.objective, lin.constraints.copy()
         return self.objective(z), self.constraints(z)

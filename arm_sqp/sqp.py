@@ -293,8 +293,10 @@ class SQPSolver(Globalisation):
             (Hs, Hf), H_exact = self._hessian(z, lin, y_eq)
             timings["hessian"] += time.perf_counter() - t0
             t0 = time.perf_counter()
-            if settled and not self.exact and self.subproblem.gauss_newton_hot_path:
-                # the Gauss-Newton subproblem on the stage-wise path: only its dynamics rows
+            hot = settled and not (self.exact or ms.free_time)
+            if hot and self.subproblem.gauss_newton_hot_path:
+                # the fixed-time Gauss-Newton subproblem on the stage-wise path (the
+                # preparation writes no d/dT columns): only its dynamics rows
                 # change (P and q are constant, see Subproblem.prepare_gauss_newton); one
                 # compiled call writes them from this linearisation's sensitivities and
                 # factorises for the warm start's active set.  Only once the active set has

@@ -47,6 +47,7 @@ from collections.abc import Callable
 from dataclasses import replace
 
 import numpy as np
+import scipy.sparse as sp
 
 from .elastic import ElasticStep
 from .errors import InputError
@@ -90,8 +91,10 @@ class SQPSolver(Globalisation):
         self.ocp = ocp
         self.options = options or SQPOptions()
         self.ms = MultipleShooting(ocp)
-        self._A_cols = np.repeat(np.arange(self.ms.nz), np.diff(self.ms.A.indptr))
-        self._A_rows = self.ms.A.indices
+        # A' as CSR on A's own index arrays (CSC of A = CSR of A'): A' y for the residuals
+        # with A's values swapped in, no transpose per call
+        A = self.ms.A
+        self._At = sp.csr_matrix((A.data.copy(), A.indices, A.indptr), shape=A.shape[::-1])
         opts = self.options
         ms = self.ms
         self._exact0 = opts.hessian == "exact" or (opts.hessian == "auto" and ocp.free_time)
@@ -192,9 +195,9 @@ class SQPSolver(Globalisation):
         dist = np.where(y_box > 0, ms.ub - z, z - ms.lb) / D
         active = dist <= self.options.active_tol
         kept = np.where(active, y_box, 0.0)
-        # A' y_eq column by column in CSC order (what A.T @ y_eq sums, without building the
-        # transposed matrix: scipy's transpose costs more than the rest of this function)
-        At_y = np.bincount(self._A_cols, lin.jac_values * y_eq[self._A_rows], ms.nz)
+        At = self._At
+        At.data = lin.jac_values
+        At_y = At @ y_eq
         r = lin.gradient + At_y + kept
         scale = max(1.0, float(np.abs(lin.gradient).max()))
         stat = float(np.abs(r).max()) / scale

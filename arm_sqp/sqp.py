@@ -386,9 +386,13 @@ class SQPSolver(Globalisation):
                 status = "line_search_failed"
                 message = f"no sufficient decrease along the QP step at iteration {it}"
                 break
-            z = np.clip(z + alpha * d, ms.lb, ms.ub)
-            y_eq = y_eq + alpha * (y_eq_qp - y_eq)
-            y_box = y_box + alpha * (y_box_qp - y_box)
+            if alpha == 1.0:  # (the full step: the QP's multipliers themselves)
+                z = np.clip(z + d, ms.lb, ms.ub)
+                y_eq, y_box = y_eq_qp, y_box_qp
+            else:
+                z = np.clip(z + alpha * d, ms.lb, ms.ub)
+                y_eq = y_eq + alpha * (y_eq_qp - y_eq)
+                y_box = y_box + alpha * (y_box_qp - y_box)
             t0 = time.perf_counter()
             lin = ms.linearize(z)
             timings["linearize"] += time.perf_counter() - t0

@@ -12,6 +12,9 @@ v]``) in one translation unit:
 * the exported ``arm_step(n, X, U, H, F)`` and ``arm_step_sens(n, X, U, H, F, FX, FU, FH)``
   looping over ``n`` intervals of row-major arrays (``FX[k]`` is ``dF_k/dx_k`` row by row),
   and ``arm_rollout(n, U, H, X)``, the steps in sequence from ``X[0]``;
+* ``arm_linearize``: for a fixed-time transcription, the sensitivities read from the decision
+  vector itself, with the constraint Jacobian's values and the equality residuals written in
+  the transcription's order (:meth:`arm_sqp.transcription.MultipleShooting.linearize`);
 * for the initial guess (:mod:`arm_sqp.guess`): the inverse dynamics
   ``tau = M(q) a + b(q, v)`` from the same ``M`` and ``b``, ``arm_gravity(n, Q, G)``
   (``G = b(q, 0)``) and ``arm_track``, the whole tracking rollout of
@@ -268,15 +271,42 @@ int arm_track(int n, const double* Qref, const double* H, double kp, double kd,
   return 0;
 }}
 
+/* interval k of arm_step_sens from its start state xk and input uk */
+static void sens_one(int k, const double* xk, const double* uk, double hk,
+                     double* F, double* FX, double* FU, double* FH) {{
+  double* x = F + k*NX; double dt = hk/SUB; int s, r;
+  for (r = 0; r < NX; r++) x[r] = xk[r];
+  for (s = 0; s < SUB; s++)
+    substep_sens(x, uk, dt, s == 0, FX + k*NX*NX, FU + k*NX*NU, FH + k*NX);
+}}
+
 int arm_step_sens(int n, const double* X, const double* U, const double* H,
                   double* F, double* FX, double* FU, double* FH) {{
-  int k, s, r;
+  int k;
+  for (k = 0; k < n; k++) sens_one(k, X + k*NX, U + k*NU, H[k], F, FX, FU, FH);
+  return 0;
+}}
+
+/* The linearisation rows of a fixed-time multiple-shooting transcription (stage size nb =
+ * NX + NU, z = [x_0, u_0, ..., x_n]): the sensitivities of every interval read from z, the
+ * Jacobian values -Fx_k, -Fu_k scattered into jac at pos[k*(NX*NX + NX*NU) + ...] (row by
+ * row, Fx before Fu: the transcription's order of its variable entries) and the equality
+  * residuals c = [x_0 - x0, x_(k+1) - F_k, (x_n - xg if terminal)]. */
+int arm_linearize(int n, const double* z, const double* H, const double* x0, const double* xg,
+                  int terminal, const int* pos, double* F, double* FX, double* FU, double* FH,
+                  double* jac, double* c) {{
+  const int nb = NX + NU, per = NX*NX + NX*NU;
+  int k, r;
   for (k = 0; k < n; k++) {{
-    double* x = F + k*NX; double dt = H[k]/SUB;
-    for (r = 0; r < NX; r++) x[r] = X[k*NX + r];
-    for (s = 0; s < SUB; s++)
-      substep_sens(x, U + k*NU, dt, s == 0, FX + k*NX*NX, FU + k*NX*NU, FH + k*NX);
+    const double* zk = z + k*nb;
+    const int* pk = pos + k*per;
+    sens_one(k, zk, zk + NX, H[k], F, FX, FU, FH);
+    for (r = 0; r < NX*NX; r++) jac[pk[r]] = -FX[k*NX*NX + r];
+    for (r = 0; r < NX*NU; r++) jac[pk[NX*NX + r]] = -FU[k*NX*NU + r];
+    for (r = 0; r < NX; r++) c[NX + k*NX + r] = z[(k + 1)*nb + r] - F[k*NX + r];
   }}
+  for (r = 0; r < NX; r++) c[r] = z[r] - x0[r];
+  if (terminal) for (r = 0; r < NX; r++) c[NX + n*NX + r] = z[n*nb + r] - xg[r];
   return 0;
 }}
 """

@@ -121,6 +121,8 @@ class CompiledKernel:
         self._rollout.argtypes = [ctypes.c_int, _DP, _DP, _DP]
         self._gravity = lib.arm_gravity
         self._gravity.argtypes = [ctypes.c_int, _DP, _DP]
+        self._lin = lib.arm_linearize
+        self._lin.argtypes = [ctypes.c_int, *([_DP] * 4), ctypes.c_int, *([_DP] * 7)]
         self._track = lib.arm_track
         _DB = ctypes.c_double
         self._track.argtypes = [ctypes.c_int, _DP, _DP, _DB, _DB, _DP, _DB, _DP]
@@ -181,6 +183,46 @@ class CompiledKernel:
         _, U, h = check_batch(X[:-1], U, h, self.nx, self.nu)
         self._rollout(n, U.ctypes.data, h.ctypes.data, X.ctypes.data)
         return X
+
+    def linearize_plan(self, h, x0, x_goal, terminal: bool, pos, jac_template) -> tuple:
+        """What :meth:`linearize_rows` needs besides ``z``, with its data addresses read once.
+
+        Parameters
+        ----------
+        h : (n,) interval lengths [s];  x0, x_goal : (nx,) start and goal states (``x0`` is
+        read at every call: change it in place);  terminal : rows ``x_n = x_goal`` present;
+        pos : int32 (n (nx^2 + nx nu),), where each entry of ``-Fx_k``, ``-Fu_k`` (row by row)
+        goes in the Jacobian's values;  jac_template : those values with the constant entries.
+        """
+        arrays = [np.ascontiguousarray(h, dtype=float), x0, np.array(x_goal, dtype=float),
+                  np.ascontiguousarray(pos, dtype=np.int32)]  # fmt: skip
+        if not (x0.dtype == np.float64 and x0.flags.c_contiguous and x0.shape == (self.nx,)):
+            raise InputError(f"x0 must be a C-contiguous float64 array of shape ({self.nx},)")
+        n, nx, nu = arrays[0].shape[0], self.nx, self.nu
+        m = n * nx
+        cuts = (m, m * (1 + nx), m * (1 + nx + nu), m * (2 + nx + nu))
+        n_c = nx * (n + 1 + (1 if terminal else 0))
+        pointers = tuple(a.ctypes.data for a in arrays)
+        return (n, terminal, cuts, n_c, np.asarray(jac_template, dtype=float), arrays, pointers)
+
+    def linearize_rows(self, z, plan: tuple):
+        """The linearisation rows of a fixed-time transcription at ``z`` (its decision vector,
+        stage-major, C-contiguous float64) in one call (``arm_linearize``): returns
+        ``(F, Fx, Fu, Fh, jac_values, constraints)``, views of one fresh buffer.  No checks:
+        the transcription's own arrays and :meth:`linearize_plan` only."""
+        n, terminal, (i1, i2, i3, i4), n_c, template, _, (ph, px0, pxg, ppos) = plan
+        nx, nu, n_jac = self.nx, self.nu, template.shape[0]
+        buf = np.empty(i4 + n_jac + n_c)
+        buf[i4 : i4 + n_jac] = template
+        base = buf.ctypes.data
+        self._lin(
+            n, z.ctypes.data, ph, px0, pxg, int(terminal), ppos,
+            base, base + 8 * i1, base + 8 * i2, base + 8 * i3, base + 8 * i4,
+            base + 8 * (i4 + n_jac),
+        )  # fmt: skip
+        return (buf[:i1].reshape(n, nx), buf[i1:i2].reshape(n, nx, nx),
+                buf[i2:i3].reshape(n, nx, nu), buf[i3:i4].reshape(n, nx),
+                buf[i4 : i4 + n_jac], buf[i4 + n_jac :])  # fmt: skip
 
     def gravity(self, Q) -> np.ndarray:
         """Generalised gravity ``G(q)`` [Nm] of the rows of ``Q (n, nq)``, shape ``(n, nq)``

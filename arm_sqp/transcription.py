@@ -92,6 +92,7 @@ class MultipleShooting:
         self._build_bounds()
         self._build_objective()
         self.x0 = ocp.x0.copy()  # the initial-state constraint; moved by an MPC every sample
+        self._build_compiled_rows()
         self._prelinearize = False  # see merit_terms
         self.merit_linearize_s = 0.0
         self._kept: tuple | None = None
@@ -294,6 +295,8 @@ class MultipleShooting:
         return self._linearize(z)
 
     def _linearize(self, z: np.ndarray) -> Linearization:
+        if self._rows_in_c is not None:
+            return self._linearize_compiled(z)
         h = self.interval_lengths(z)
         F, Fx, Fu, Fh = self.kernel.sensitivities(z[self.ix[:-1]], z[self.iu], h)
         Ft = Fh / self.N if self.free_time else np.zeros_like(F)
@@ -308,6 +311,36 @@ class MultipleShooting:
             Fx=Fx,
             Fu=Fu,
             Ft=Ft,
+        )
+
+    def _linearize_compiled(self, z: np.ndarray) -> Linearization:
+        """:meth:`_linearize` of a fixed-time transcription on the compiled kernel: the
+        sensitivities, Jacobian values and residuals in one call (the same arithmetic, so the
+        same bits as the numpy path; ``tests/test_compiled.py``)."""
+        z = np.ascontiguousarray(z, dtype=float)
+        plan = self._rows_in_c
+        if plan[5][1] is not self.x0:  # (the plan reads x0 through its address)
+            self._build_compiled_rows()
+            plan = self._rows_in_c
+        F, Fx, Fu, Fh, jac, c = self.kernel.linearize_rows(z, plan)
+        objective, gradient = self._objective_gradient(z)
+        return Linearization(objective, gradient, c, jac, F, Fx, Fu, np.zeros_like(F))
+
+    def _build_compiled_rows(self) -> None:
+        """Where the compiled kernel writes ``-Fx_k``, ``-Fu_k`` in the Jacobian's values
+        (:meth:`_linearize_compiled`); fixed final time and a kernel that has the call only."""
+        self._rows_in_c = None
+        if self.free_time or not hasattr(self.kernel, "linearize_rows"):
+            return
+        where = np.empty(len(self._A_perm), dtype=np.int64)
+        where[self._A_perm] = np.arange(len(self._A_perm))
+        pos = np.ascontiguousarray(where[: self.n_var_entries], dtype=np.int32)
+        vals = self._A_vals.copy()
+        vals[: self.n_var_entries] = 0.0  # (written by the kernel at every call)
+        ocp = self.ocp
+        h = np.full(self.N, ocp.h)
+        self._rows_in_c = self.kernel.linearize_plan(
+            h, self.x0, ocp.x_goal, ocp.terminal_constraint, pos, vals[self._A_perm]
         )
 
     def _write_jac(self, Fx, Fu, Ft) -> None:

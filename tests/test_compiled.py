@@ -346,3 +346,34 @@ def test_kernel_survives_pickling():
     X, U, h = check_states(arm, 4, np.random.default_rng(8))
     copy = pickle.loads(pickle.dumps(kernel))
     assert np.array_equal(copy.sensitivities(X, U, h)[1], kernel.sensitivities(X, U, h)[1])
+
+
+@needs_cc
+@pytest.mark.parametrize("name", ["two-link", "ur5"])
+@pytest.mark.parametrize("kind", ["terminal-penalty", "terminal-constraint"])
+def test_compiled_linearisation_rows_equal_the_numpy_ones(name, kind):
+    """Fixed time: sensitivities, Jacobian values and residuals in one compiled call, the same
+    bits as the batched sensitivities with the rows written in numpy; a moved start state is
+    seen (the call reads x0 in place)."""
+    from arm_sqp.transcription import MultipleShooting
+
+    arm = ARMS[name]()
+    mid = np.r_[-np.pi / 2, 0.0, 0.0, 0.0]  # hanging: the goal can be held
+    if name != "two-link":
+        mid = np.r_[0.5 * (arm.position_lower + arm.position_upper), np.zeros(arm.nq)]
+    ms = MultipleShooting(make_ocp(kind, arm, integrator="rk4", N=12, h=0.05, x0=mid, x_goal=mid))
+    assert ms._rows_in_c is not None
+    rng = np.random.default_rng(5)
+    z = ms.initial_guess() + 0.01 * rng.standard_normal(ms.nz)
+    plan = ms._rows_in_c
+    for x0 in (mid, mid + 0.1):
+        ms.set_initial_state(x0)
+        got = ms.linearize(z)
+        ms._rows_in_c = None
+        want = ms.linearize(z)
+        ms._rows_in_c = plan
+        assert np.array_equal(got.constraints[: arm.nx], z[: arm.nx] - x0)
+        for field in ("objective", "gradient", "constraints", "jac_values", "F", "Fx", "Fu"):
+            assert np.array_equal(getattr(got, field), getattr(want, field)), field
+    free = MultipleShooting(make_ocp("min-time", arm, N=12, x0=mid, x_goal=mid))
+    assert free._rows_in_c is None  # free time: T columns, the numpy path

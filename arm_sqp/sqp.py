@@ -202,7 +202,7 @@ class SQPSolver(Globalisation):
         scale = max(1.0, float(np.abs(lin.gradient).max()))
         stat = float(np.abs(r).max()) / scale
         # (where a multiplier is kept its distance is finite; elsewhere the product is 0)
-        comp = float((np.abs(kept) * np.where(active, dist * D, 0.0)).max()) / scale
+        comp = float((np.abs(kept) * np.where(active, dist * D, 0.0)).max(initial=0.0)) / scale
         return primal, stat, comp
 
     # -- main loop --------------------------------------------------------------------------

@@ -10,7 +10,15 @@ v]``) in one translation unit:
   and its forward-mode sensitivities, exactly the recursion of :mod:`arm_sqp.integrators`,
   using the structure ``A = [[0, I], [J_x]]`` of the state Jacobian;
 * the exported ``arm_step(n, X, U, H, F)`` and ``arm_step_sens(n, X, U, H, F, FX, FU, FH)``
-  looping over ``n`` intervals of row-major arrays (``FX[k]`` is ``dF_k/dx_k`` row by row).
+  looping over ``n`` intervals of row-major arrays (``FX[k]`` is ``dF_k/dx_k`` row by row),
+  and ``arm_rollout(n, U, H, X)``, the steps in sequence from ``X[0]``;
+* ``arm_linearize``: for a fixed-time transcription, the sensitivities read from the decision
+  vector itself, with the constraint Jacobian's values and the equality residuals written in
+  the transcription's order (:meth:`arm_sqp.transcription.MultipleShooting.linearize`);
+* for the initial guess (:mod:`arm_sqp.guess`): the inverse dynamics
+  ``tau = M(q) a + b(q, v)`` from the same ``M`` and ``b``, ``arm_gravity(n, Q, G)``
+  (``G = b(q, 0)``) and ``arm_track``, the whole tracking rollout of
+  :func:`arm_sqp.guess.tracking_rollout` in one call.
 """
 
 from __future__ import annotations
@@ -202,15 +210,103 @@ int arm_step(int n, const double* X, const double* U, const double* H, double* F
   return 0;
 }}
 
-int arm_step_sens(int n, const double* X, const double* U, const double* H,
-                  double* F, double* FX, double* FU, double* FH) {{
+/* the states X (n + 1) rows from X[0] under U: arm_step applied in sequence */
+int arm_rollout(int n, const double* U, const double* H, double* X) {{
   int k, s, r;
   for (k = 0; k < n; k++) {{
-    double* x = F + k*NX; double dt = H[k]/SUB;
+    double* x = X + (k + 1)*NX; double dt = H[k]/SUB;
     for (r = 0; r < NX; r++) x[r] = X[k*NX + r];
-    for (s = 0; s < SUB; s++)
-      substep_sens(x, U + k*NU, dt, s == 0, FX + k*NX*NX, FU + k*NX*NU, FH + k*NX);
+    for (s = 0; s < SUB; s++) substep(x, U + k*NU, dt);
   }}
+  return 0;
+}}
+
+/* tau = M(q) a + b(q, v), the inverse dynamics with the armature (on M's diagonal) */
+static void inv_dyn(const double* q, const double* v, const double* a, double* tau) {{
+  const casadi_real* arg[SZ_ARG]; casadi_real* res[SZ_RES];
+  casadi_int iw[SZ_IW]; casadi_real w[SZ_W]; double M[NQ*NQ]; int i, j;
+  arg[0] = q; arg[1] = v; res[0] = M; res[1] = tau;
+  arm_dyn(arg, res, iw, w, 0);
+  for (i = 0; i < NQ; i++) for (j = 0; j < NQ; j++) tau[i] += M[i*NQ + j]*a[j];
+}}
+
+/* G(q) = b(q, 0) for n rows of Q (n, NQ) */
+int arm_gravity(int n, const double* Q, double* G) {{
+  double zero[NQ]; int k, r;
+  for (r = 0; r < NQ; r++) zero[r] = 0.0;
+  for (k = 0; k < n; k++) inv_dyn(Q + k*NQ, zero, zero, G + k*NQ);
+  return 0;
+}}
+
+/* np.clip's result, NaN kept (fmin / fmax would drop it) */
+static double clip(double v, double lo, double hi) {{
+  return v < lo ? lo : (v > hi ? hi : v);
+}}
+
+/* The tracking rollout of arm_sqp.guess.tracking_rollout: from X[0], per interval k
+ * u_k = clip(tau(q, v, kp (Qref[k+1] - q) - kd v), ulo, uhi), then one step and the state
+ * clipped into [xlo, xhi] (lims = [ulo, uhi, xlo, xhi]).  X (n + 1, NX) and U (n, NU) are
+ * consecutive in XU.  Returns 0, or k + 1 when the state after interval k is not finite or
+ * strays farther than `bound` from Qref[k+1] (the caller then keeps the reference). */
+int arm_track(int n, const double* Qref, const double* H, double kp, double kd,
+              const double* lims, double bound, double* XU) {{
+  const double *ulo = lims, *uhi = lims + NU, *xlo = lims + 2*NU, *xhi = lims + 2*NU + NX;
+  double *X = XU, *U = XU + (n + 1)*NX;
+  int k, s, r;
+  for (k = 0; k < n; k++) {{
+    const double* x = X + k*NX; double* xn = X + (k + 1)*NX; double* u = U + k*NU;
+    const double* qr = Qref + (k + 1)*NQ;
+    double acc[NQ], dt = H[k]/SUB;
+    for (r = 0; r < NQ; r++) acc[r] = kp*(qr[r] - x[r]) - kd*x[NQ + r];
+    inv_dyn(x, x + NQ, acc, u);
+    for (r = 0; r < NU; r++) u[r] = clip(u[r], ulo[r], uhi[r]);
+    for (r = 0; r < NX; r++) xn[r] = x[r];
+    for (s = 0; s < SUB; s++) substep(xn, u, dt);
+    for (r = 0; r < NX; r++) {{
+      xn[r] = clip(xn[r], xlo[r], xhi[r]);
+      if (!isfinite(xn[r])) return k + 1;
+    }}
+    for (r = 0; r < NQ; r++) if (fabs(xn[r] - qr[r]) > bound) return k + 1;
+  }}
+  return 0;
+}}
+
+/* interval k of arm_step_sens from its start state xk and input uk */
+static void sens_one(int k, const double* xk, const double* uk, double hk,
+                     double* F, double* FX, double* FU, double* FH) {{
+  double* x = F + k*NX; double dt = hk/SUB; int s, r;
+  for (r = 0; r < NX; r++) x[r] = xk[r];
+  for (s = 0; s < SUB; s++)
+    substep_sens(x, uk, dt, s == 0, FX + k*NX*NX, FU + k*NX*NU, FH + k*NX);
+}}
+
+int arm_step_sens(int n, const double* X, const double* U, const double* H,
+                  double* F, double* FX, double* FU, double* FH) {{
+  int k;
+  for (k = 0; k < n; k++) sens_one(k, X + k*NX, U + k*NU, H[k], F, FX, FU, FH);
+  return 0;
+}}
+
+/* The linearisation rows of a fixed-time multiple-shooting transcription (stage size nb =
+ * NX + NU, z = [x_0, u_0, ..., x_n]): the sensitivities of every interval read from z, the
+ * Jacobian values -Fx_k, -Fu_k scattered into jac at pos[k*(NX*NX + NX*NU) + ...] (row by
+ * row, Fx before Fu: the transcription's order of its variable entries) and the equality
+  * residuals c = [x_0 - x0, x_(k+1) - F_k, (x_n - xg if terminal)]. */
+int arm_linearize(int n, const double* z, const double* H, const double* x0, const double* xg,
+                  int terminal, const int* pos, double* F, double* FX, double* FU, double* FH,
+                  double* jac, double* c) {{
+  const int nb = NX + NU, per = NX*NX + NX*NU;
+  int k, r;
+  for (k = 0; k < n; k++) {{
+    const double* zk = z + k*nb;
+    const int* pk = pos + k*per;
+    sens_one(k, zk, zk + NX, H[k], F, FX, FU, FH);
+    for (r = 0; r < NX*NX; r++) jac[pk[r]] = -FX[k*NX*NX + r];
+    for (r = 0; r < NX*NU; r++) jac[pk[NX*NX + r]] = -FU[k*NX*NU + r];
+    for (r = 0; r < NX; r++) c[NX + k*NX + r] = z[(k + 1)*nb + r] - F[k*NX + r];
+  }}
+  for (r = 0; r < NX; r++) c[r] = z[r] - x0[r];
+  if (terminal) for (r = 0; r < NX; r++) c[NX + n*NX + r] = z[n*nb + r] - xg[r];
   return 0;
 }}
 """

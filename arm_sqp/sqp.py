@@ -27,10 +27,16 @@ Mathematical choices (the report leaves them open):
   that way), and an ascent direction used to be taken whole, which cycled.  Measured on 30
   random two-link tasks of (22) (``benchmarks/bench_random_tasks.py --seed 1``, 200
   iterations at most): tasks that converge to IPOPT's objective or a lower one went from 21
-  to 25, those not converged from 6 to 3; (20) stayed at 29 of 30.  An iteration whose QP
-  is infeasible (or failed, or whose unconverged step gives no descent) takes the step of the
-  elastic QP instead (:mod:`arm_sqp.elastic`); the solve ends ``infeasible`` only where no step
-  reduces the linearised constraint violation.
+  to 25, those not converged from 6 to 3; (20) stayed at 29 of 30.  A Newton step that the
+  line search cuts short still competes with the convexified step: the longer accepted step
+  wins (at merit-noise level near a solution the convexified step's can be 1e-9).  Both rules
+  are for free time only: on fixed-time solves that switched to the exact Hessian, (12) of
+  ``--seed 1``, 21 of 200 tasks then ended ``line_search_failed`` at IPOPT's objective (from
+  the merit function's rounding level, stationarity 1e-4 to 1e-5), none with the earlier
+  rule (any accepted Newton step, ascent directions with no predicted decrease taken whole).
+  An iteration whose QP is infeasible (or failed, or whose unconverged step gives no
+  descent) takes the step of the elastic QP instead (:mod:`arm_sqp.elastic`); the solve ends
+  ``infeasible`` only where no step reduces the linearised constraint violation.
 * **First QP's active set.**  The QP polish guesses its active set from the warm start: the
   bounds the primal point sits on, or whose multipliers push on them.  At iteration 0 without
   given multipliers (``y_box0``) that guess would be the bounds the initial guess touches
@@ -374,22 +380,26 @@ class SQPSolver(Globalisation):
                 break
             t0 = time.perf_counter()
             ms.merit_linearize_s = 0.0
-            alpha = 0.0
+            alpha, cut_short = 0.0, None
             if H_exact is not None and elastic is None:
                 # Newton step of the true (indefinite) Lagrangian Hessian on the active set the
                 # convexified QP found; block convexification alone converges only linearly
                 newton = self._newton_on_active_set(z, lin, H_exact, qp)
                 if newton is not None:
-                    alpha, d_n = self._search(z, newton[0], lin, newton[1], b_eq, newton=True)
-                    if alpha == 1.0:
+                    free = ms.free_time  # (fixed time keeps the earlier rule: module doc)
+                    alpha, d_n = self._search(z, newton[0], lin, newton[1], b_eq, newton=free)
+                    if alpha == 1.0 or (alpha > 0 and not free):
                         d, (y_eq_qp, y_box_qp) = d_n, newton[1:]
                     else:
-                        # a Newton step the merit function cuts short is no better than the
-                        # convexified QP step: take that one instead (see the module doc)
+                        # a Newton step the merit function cuts short competes with the
+                        # convexified QP step: the longer accepted step wins (module doc)
+                        cut_short = (alpha, d_n, newton[1:]) if alpha > 0 else None
                         alpha = 0.0
             if alpha == 0.0:
                 nu_min = 0.0 if elastic is None else self._elastic_penalty(elastic, lin, d)
                 alpha, d = self._search(z, d, lin, y_eq_qp, b_eq, nu_min)
+                if cut_short is not None and cut_short[0] > alpha:
+                    alpha, d, (y_eq_qp, y_box_qp) = cut_short
             # (the linearisation at the full step, kept for the next iterate, is linearisation)
             timings["line_search"] += time.perf_counter() - t0 - ms.merit_linearize_s
             timings["linearize"] += ms.merit_linearize_s

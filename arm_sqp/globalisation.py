@@ -74,7 +74,7 @@ class Globalisation:
         return max(elastic.penalty, need)
 
     def _line_search(
-        self, z, d, lin: Linearization, y_eq_qp, b_eq, nu_min: float = 0.0
+        self, z, d, lin: Linearization, y_eq_qp, b_eq, nu_min: float = 0.0, y_box_qp=None
     ) -> tuple[float, np.ndarray]:
         """Step length along ``d`` (and possibly a corrected ``d``) by l1-merit backtracking.
 
@@ -85,7 +85,10 @@ class Globalisation:
         elastic step, whose QP is infeasible): the same QP re-solved with its constraint
         right-hand side moved by the constraint curvature seen at ``z + d``
         (``b_eq = J (z + d) - c(z + d)``), which avoids the Maratos effect that otherwise
-        stalls the last iterations at tiny step lengths.
+        stalls the last iterations at tiny step lengths.  It is warm-started from the step's
+        multipliers ``(y_eq_qp, y_box_qp)``: only ``b_eq`` changed, so the active set of the
+        step mostly solves it, and the backend's active-set polish finishes it without its
+        solver (ADMM) running at all.
         """
         opts, ms = self.options, self.ms
         if not opts.line_search:
@@ -122,7 +125,8 @@ class Globalisation:
             A = ms.A
             A.data = lin.jac_values
             self.backend.update(b_eq=A @ (z + d) - c_full)
-            qp = self.backend.solve(z / self.D + d / self.D)
+            y_box = None if y_box_qp is None else y_box_qp * self.D
+            qp = self.backend.solve(z / self.D + d / self.D, y_eq_qp, y_box)
             self.backend.update(b_eq=b_eq)
             if qp.ok:
                 d_soc = qp.x * self.D - z

@@ -89,7 +89,7 @@ class OSQPBackend(QPBackend):
         ADMM iterations before the first polish attempt; chunks then double.
     refine : bool
         Polish on the active set (``False``: plain OSQP with its own polishing).
-    warm_polish_steps, stage_path, stage_polish_steps
+    warm_polish_steps, stage_path, stage_polish_steps, stage_ipm
         See :class:`QPBackend`.
     **settings
         Any other OSQP setting (``rho``, ``sigma``, ``alpha``, ``scaling``, ...).
@@ -107,9 +107,10 @@ class OSQPBackend(QPBackend):
         warm_polish_steps: int = 6,
         stage_path: bool = True,
         stage_polish_steps: int = 40,
+        stage_ipm: bool | str = "auto",
         **settings,
     ) -> None:
-        super().__init__(refine, warm_polish_steps, stage_path, stage_polish_steps)
+        super().__init__(refine, warm_polish_steps, stage_path, stage_polish_steps, stage_ipm)
         self.max_iter, self.first_chunk = max_iter, first_chunk
         self.settings = dict(
             eps_abs=eps_abs,
@@ -218,7 +219,7 @@ class OSQPBackend(QPBackend):
                 path=self.name,
                 fallback_reason="non-finite QP data",
             )
-        prepared = self._warm_polish(x0, y_box0, t0)
+        prepared = self._warm_polish(x0, y_box0, t0) or self._interior_point(x0, t0)
         if prepared is not None:
             return prepared
         self._push()

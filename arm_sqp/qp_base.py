@@ -19,6 +19,7 @@ import scipy.sparse as sp
 
 from .active_set import ActiveSetRefiner
 from .riccati import RiccatiSolver, StageLayout
+from .stage_ipm import StageIPM
 
 QP_STATUSES = ("solved", "inaccurate", "infeasible", "max_iter", "failed")
 
@@ -102,6 +103,13 @@ class QPBackend(ABC):
         Use the compiled stage-wise (Riccati) polish when :meth:`setup` gets a stage layout.
     stage_polish_steps : int
         Active-set corrections tried from the warm start on the stage-wise path.
+    stage_ipm : bool or "auto"
+        When the warm start's active set does not solve the QP, find the active set with the
+        interior-point method of :mod:`arm_sqp.stage_ipm` on the Riccati before running the
+        backend's own solver (which then runs only if that fails).  ``"auto"``: for
+        free-time layouts (bang-bang inputs, where ADMM needs thousands of iterations), not
+        for fixed time (whose warm starts mostly succeed).  Used by the OSQP backend; a
+        qpsolvers backend is always its named solver.
     """
 
     name = "abstract"
@@ -112,11 +120,15 @@ class QPBackend(ABC):
         warm_polish_steps: int = 6,
         stage_path: bool = True,
         stage_polish_steps: int = 40,
+        stage_ipm: bool | str = "auto",
     ) -> None:
         self.refine = refine
         self.warm_polish_steps = warm_polish_steps if refine else 0
         self.stage_path = bool(stage_path)
         self.stage_polish_steps = int(stage_polish_steps)
+        if stage_ipm not in (True, False, "auto"):
+            raise ValueError(f"stage_ipm must be True, False or 'auto', got {stage_ipm!r}")
+        self.stage_ipm = stage_ipm
 
     def setup(
         self,
@@ -147,6 +159,10 @@ class QPBackend(ABC):
             self._stage, self.stage_reason = RiccatiSolver.create(self.P, self.A_eq, stages)
         else:
             self.stage_reason = stages or "a general QP (no stage layout given)"
+        self._ipm = None
+        free_time = isinstance(stages, StageLayout) and stages.n0 < stages.nx
+        if self._stage is not None and (self.stage_ipm is True or (self.stage_ipm and free_time)):
+            self._ipm = StageIPM(self._stage, self.P, self.A_eq)
         self._why = self.stage_reason
         self._prepared_ok = False
         self._setup()
@@ -225,6 +241,35 @@ class QPBackend(ABC):
         steps = self.warm_polish_steps
         out, how = self._polish(x0, y_box0, steps, max(steps, self.stage_polish_steps))
         return _polished(out, t0, "warm_polish", how, self._reason(how))
+
+    def _interior_point(self, x0, t0: float) -> QPResult | None:
+        """The QP solved by the stage-wise interior-point method (:mod:`arm_sqp.stage_ipm`)
+        and the polish of its active set, or ``None`` (then the backend's solver runs; the
+        reason is kept for its result)."""
+        if self._ipm is None:
+            return None
+        data = (self.P.data, self.q, self.A_eq.data, self.b_eq, self.lb, self.ub)
+        out = self._ipm.solve(*data, x0)
+        if out is None:
+            self._why = self._ipm.last_failure
+            return None
+        x, y_eq, y_box, iters, converged = out
+        why = self._why
+        polished, how = self._polish(x, y_box, None, self.stage_polish_steps)
+        info = {"ipm_iterations": iters, "refined": polished is not None}
+        if polished is None and not converged:
+            self._why = f"{self._ipm.last_failure}; {self._why}"
+            return None
+        if polished is None:
+            # a degenerate active set (dependent active bounds: the polish's system is
+            # singular): the interior point itself, converged to ``StageIPM.tol``, is the
+            # solution (as an ADMM solution that the polish could not finish is)
+            path, why = "ipm", f"{why}; the polish of the interior point failed: {self._why}"
+        else:
+            x, y_eq, y_box, info["active_set_steps"] = polished
+            path = f"ipm+{how}"
+        dt = time.perf_counter() - t0
+        return QPResult("solved", x, y_eq, y_box, iters, dt, info, path=path, fallback_reason=why)
 
     def _reason(self, how: str) -> str:
         return "" if how == "riccati" else self._why

@@ -43,33 +43,42 @@ class StageLayout:
 
     Attributes
     ----------
-    N : int, intervals;  nx, nu : int, state and input sizes;
-    n_terminal : int, rows of the terminal constraint ``x_N = x_goal`` (0 or nx).
+    N : int, intervals;  nx, nu : int, node and input sizes (a node of a free-time problem
+    is ``(x_k, T_k)``);  n_terminal : int, rows of the terminal constraint ``x_N = x_goal``
+    on the first components of the last node (0 or the state size);  n_initial : int or
+    None, rows of ``x_0 = x0`` on the first components of node 0 (``None``: all ``nx``; the
+    state size for free time, where ``T_0`` has no initial row).
     """
 
     N: int
     nx: int
     nu: int
     n_terminal: int = 0
+    n_initial: int | None = None
+
+    @property
+    def n0(self) -> int:
+        """Rows of the initial condition."""
+        return self.nx if self.n_initial is None else self.n_initial
 
 
 def stage_layout(ms) -> tuple[StageLayout | None, str]:
     """The layout of a :class:`~arm_sqp.transcription.MultipleShooting`, or ``None`` and why."""
-    if ms.free_time:
-        return None, "free final time: the stage-wise path covers fixed-time problems only"
     n_term = ms.nx if ms.ocp.terminal_constraint else 0
+    if ms.free_time:  # node (x_k, T_k): T_{k+1} = T_k is a dynamics row, T_0 has no x0 row
+        return StageLayout(ms.N, ms.na, ms.nu, n_term, ms.nx), ""
     return StageLayout(ms.N, ms.nx, ms.nu, n_term), ""
 
 
 _FIELDS = (
-    [(n, ctypes.c_int) for n in ("N", "nx", "nu", "nz", "m", "nterm", "nP", "nA", "nsmax")]
+    [(n, ctypes.c_int) for n in ("N", "nx", "nu", "nz", "m", "nterm", "nP", "nA", "nsmax", "n0")]
     + [(n, ctypes.c_void_p) for n in ("Pd", "Ad", "q", "b", "lb", "ub", "pmap1", "pmap2")]
     + [(n, ctypes.c_void_p) for n in ("amap", "H", "AB", "Pk", "K", "L", "fix", "free_idx")]
     + [(n, ctypes.c_void_p) for n in ("nfree", "sidx", "sterm", "S", "spiv")]
     + [("ns", ctypes.c_int)]
     + [(n, ctypes.c_void_p) for n in ("vq", "vc", "vx0", "vfix", "sval", "p", "kff", "w")]
     + [(n, ctypes.c_void_p) for n in ("lam", "mu", "tmp", "x", "y", "ybox", "grad", "dy")]
-    + [("mu0", ctypes.c_void_p), ("tol", ctypes.c_double)]
+    + [("mu0", ctypes.c_void_p), ("L0", ctypes.c_void_p), ("tol", ctypes.c_double)]
     + [("refine", ctypes.c_int), ("n_bad", ctypes.c_int), ("n_refined", ctypes.c_int)]
 )
 
@@ -120,9 +129,9 @@ def warn_once(message: str) -> None:
 
 def _maps(P_upper: sp.csc_matrix, A: sp.csc_matrix, lay: StageLayout):
     """Index maps from the CSC data of P and A to the stage blocks, or a reason string."""
-    N, nx, nu, nt = lay.N, lay.nx, lay.nu, lay.n_terminal
+    N, nx, nu, nt, n0 = lay.N, lay.nx, lay.nu, lay.n_terminal, lay.n0
     nb = nx + nu
-    nz, m = N * nb + nx, nx + N * nx + nt
+    nz, m = N * nb + nx, n0 + N * nx + nt
     if P_upper.shape != (nz, nz) or A.shape != (m, nz):
         return f"shapes {P_upper.shape}, {A.shape} do not match the layout {lay}"
     Pc = P_upper.tocoo()  # CSC order is kept by tocoo
@@ -139,19 +148,22 @@ def _maps(P_upper: sp.csc_matrix, A: sp.csc_matrix, lay: StageLayout):
     r, c = Ac.row, Ac.col
     amap = np.full(len(r), -1)
     const = np.zeros(len(r), dtype=bool)
-    init = r < nx
+    init = r < n0
     const[init] = c[init] == r[init]
-    cont = (r >= nx) & (r < nx + N * nx)
-    k, ii = (r - nx) // nx, (r - nx) % nx
+    cont = (r >= n0) & (r < n0 + N * nx)
+    k, ii = (r - n0) // nx, (r - n0) % nx
     own = cont & (c >= k * nb) & (c < (k + 1) * nb)
     amap[own] = (k * nx * nb + ii * nb + c - k * nb)[own]
     const[cont] = c[cont] == ((k + 1) * nb + ii)[cont]
-    term = r >= nx + N * nx
-    const[term] = c[term] == (N * nb + r - nx - N * nx)[term]
+    term = r >= n0 + N * nx
+    const[term] = c[term] == (N * nb + r - n0 - N * nx)[term]
     if np.any((amap < 0) & ~const):
         return "A has entries outside the multiple-shooting pattern"
-    if len(np.unique(amap[amap >= 0])) != N * nx * nb:
-        return "A does not carry dense A_k, B_k blocks"
+    mapped = amap[amap >= 0]
+    if len(np.unique(mapped)) != len(mapped):
+        return "A has repeated entries in a stage block"
+    if n0 == nx and len(mapped) != N * nx * nb:
+        return "A does not carry dense A_k, B_k blocks"  # (the RTI preparation writes them)
     return p1.astype(_I32), p2.astype(_I32), amap.astype(_I32), np.flatnonzero(const)
 
 
@@ -169,9 +181,9 @@ class RiccatiSolver:
 
     def __init__(self, lib, maps, layout: StageLayout, max_steps: int = 8, tol: float = 1e-9):
         self.lib, self.layout, self.max_steps, self.tol = lib, layout, max_steps, tol
-        N, nx, nu, nt = layout.N, layout.nx, layout.nu, layout.n_terminal
+        N, nx, nu, nt, n0 = layout.N, layout.nx, layout.nu, layout.n_terminal, layout.n0
         nb = nx + nu
-        nz, m = N * nb + nx, nx + N * nx + nt
+        nz, m = N * nb + nx, n0 + N * nx + nt
         pmap1, pmap2, amap, self._const = maps
         nsmax = N * nx + nt
         f64 = lambda n: np.zeros(max(n, 1))  # noqa: E731
@@ -187,12 +199,14 @@ class RiccatiSolver:
             "p": f64((N + 1) * nx), "kff": f64(N * nu), "w": f64(nz), "lam": f64((N + 1) * nx),
             "mu": f64(nsmax), "tmp": f64(2 * nb * nb + 4 * nb), "x": f64(nz), "y": f64(m),
             "ybox": f64(nz), "grad": f64(nz), "dy": f64(m), "mu0": f64(nsmax),
+            "L0": f64(nx * nx),
         }  # fmt: skip
         ws = _Workspace()
         for name, arr in a.items():
             setattr(ws, name, arr.ctypes.data)
         ws.N, ws.nx, ws.nu, ws.nz, ws.m, ws.nterm = N, nx, nu, nz, m, nt
         ws.nP, ws.nA, ws.nsmax, ws.tol, ws.refine = len(pmap1), len(amap), nsmax, tol, 1
+        ws.n0 = n0
         self._ws, self._ref = ws, ctypes.byref(ws)
         self._factored = False
         self._bound: dict[str, np.ndarray] = {}
@@ -259,6 +273,10 @@ class RiccatiSolver:
             self.last_failure = "fixed states / terminal rows: Schur complement singular"
         elif rc == -3:
             self.last_failure = "a bound on x_0 is active (x_0 is pinned by its equality)"
+        elif rc == -4:
+            self.last_failure = "node 0: value function not positive definite in T_0"
+        elif rc == -5:
+            self.last_failure = "the RTI preparation needs a fixed-time layout"
         return self._factored
 
     def _guess(self, x, y_box) -> None:
@@ -345,6 +363,27 @@ class RiccatiSolver:
             return None
         self._load(None, None, q, b, lb, ub)
         return self._iterate(self.max_steps, factored=True)
+
+    def factor_unbounded(self, P_data, A_data, lb_free, ub_free) -> bool:
+        """Factorise the QP with no bound fixed (``lb_free``, ``ub_free``: infinite arrays),
+        for :meth:`solve_unbounded` (the Newton steps of :mod:`arm_sqp.stage_ipm`)."""
+        if not self._load(P_data, A_data, lb=lb_free, ub=ub_free):
+            return False
+        self._arrays["fix"][:] = 0
+        return self._factor()
+
+    def solve_unbounded(self, q, b):
+        """``(x, y)`` of the equality-constrained QP factorised by :meth:`factor_unbounded`
+        for gradient ``q`` and right-hand side ``b``, or ``None`` (not finite)."""
+        if not self._factored:
+            self.last_failure = "nothing factorised"
+            return None
+        self._load(None, None, q, b)
+        if self.lib.rc_solve(self._ref) != 0:
+            self.last_failure = "non-finite solution"
+            return None
+        a = self._arrays
+        return a["x"].copy(), a["y"].copy()
 
     def refine(self, P_data, q, A_data, b, lb, ub, x, y_box, max_steps: int | None = None):
         """Exact KKT point on the active set suggested by ``(x, y_box)``, or ``None``."""

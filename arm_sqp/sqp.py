@@ -316,12 +316,14 @@ class SQPSolver(Globalisation):
                 # convexified QP found; block convexification alone converges only linearly
                 newton = self._newton_on_active_set(z, lin, H_exact, qp)
                 if newton is not None:
-                    alpha, d_n = self._line_search(z, newton[0], lin, newton[1], b_eq)
+                    alpha, d_n = self._line_search(
+                        z, newton[0], lin, newton[1], b_eq, y_box_qp=newton[2]
+                    )
                     if alpha > 0:
                         d, (y_eq_qp, y_box_qp) = d_n, newton[1:]
             if alpha == 0.0:
                 nu_min = 0.0 if elastic is None else self._elastic_penalty(elastic, lin, d)
-                alpha, d = self._line_search(z, d, lin, y_eq_qp, b_eq, nu_min)
+                alpha, d = self._line_search(z, d, lin, y_eq_qp, b_eq, nu_min, y_box_qp)
             timings["line_search"] += time.perf_counter() - t0
             entry.step, entry.alpha = float(np.max(np.abs(d))), alpha
             if opts.verbose:

@@ -36,25 +36,29 @@ def random_stage_qp(model, name: str, N: int, seed: int, indefinite: bool = Fals
             [0.5 * (model.position_lower + model.position_upper), 0 * rng.random(nx // 2)]
         )
         ends = {"x0": mid, "x_goal": mid}
-    ocp = make_ocp(name, model, integrator="rk4", N=N, h=0.1, **ends)
+    free = name in ("min-time", "energy-time")
+    grid = dict(integrator="heun", N=N) if free else dict(integrator="rk4", N=N, h=0.1)
+    ocp = make_ocp(name, model, **grid, **ends)
     ms = MultipleShooting(ocp)
-    nx, nu, nb = ms.nx, ms.nu, ms.nb
+    nx, nu, nb, na = ms.nx, ms.nu, ms.nb, ms.na
     Hs = np.empty((N, nb, nb))
     for k in range(N):
         M = rng.standard_normal((nb, nb))
         Hs[k] = M @ M.T + 0.1 * np.eye(nb)
     if indefinite:
-        Hs[N // 2, nx:, nx:] = -50.0 * np.eye(nu)
-    M = rng.standard_normal((nx, nx))
-    Px = ms.hessian_values(Hs, M @ M.T + 0.1 * np.eye(nx))
+        Hs[N // 2, na:, na:] = -50.0 * np.eye(nu)
+    M = rng.standard_normal((na, na))
+    Px = ms.hessian_values(Hs, M @ M.T + 0.1 * np.eye(na))
     ms._write_jac(
         np.eye(nx) + 0.1 * rng.standard_normal((N, nx, nx)),
         0.3 * rng.standard_normal((N, nx, nu)),
-        None,
+        0.3 * rng.standard_normal((N, nx)) if free else None,
     )
     P, A = ms.P.copy(), ms.A.copy()
     P.data, A.data = Px, ms._A_vals[ms._A_perm].copy()
     q, b = rng.standard_normal(ms.nz), rng.standard_normal(ms.neq)
+    if free:  # T_{k+1} = T_k holds exactly in every SQP subproblem (the rows are linear)
+        b[nx + np.arange(N) * na + nx] = 0.0
     lb, ub = np.full(ms.nz, -np.inf), np.full(ms.nz, np.inf)
     return ms, P, q, A, b, lb, ub
 
@@ -207,17 +211,6 @@ def test_sqp_on_the_stage_path_equals_the_general_path() -> None:
     # every QP was finished by the Riccati; where ADMM had to run first, the result says why
     assert all(p.endswith("riccati") and (p == "riccati") == (not why) for p, why in paths)
     assert sum(p == "riccati" for p, _ in paths) >= len(paths) - 1
-
-
-def test_free_time_stays_on_the_general_path_and_says_why() -> None:
-    ocp = make_ocp("min-time", LagrangianArm.exact(), integrator="heun", N=20)
-    solver = SQPSolver(ocp, SQPOptions(max_iter=2))
-    seen = []
-    solve = solver.backend.solve
-    solver.backend.solve = lambda *a, **k: seen.append(solve(*a, **k)) or seen[-1]
-    solver.solve()
-    assert seen and all("free final time" in r.fallback_reason for r in seen)
-    assert all(not r.path.endswith("riccati") for r in seen)
 
 
 @needs_cc

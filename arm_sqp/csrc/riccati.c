@@ -3,8 +3,11 @@
  * The QP, in arm_sqp's sparse layout (see arm_sqp/riccati.py):
  *   min 0.5 w'P w + q'w   s.t.  A w = b,  lb <= w <= ub,
  *   w = [x_0, u_0, x_1, u_1, ..., x_{N-1}, u_{N-1}, x_N],
- *   rows of A: x_0 = xbar;  x_{k+1} - A_k x_k - B_k u_k = c_k;  (x_N = t, if nterm > 0).
+ *   rows of A: x_0[:n0] = xbar;  x_{k+1} - A_k x_k - B_k u_k = c_k;  (x_N[:nterm] = t).
  * P is block diagonal (stage blocks H_k over (x_k, u_k), final block H_N over x_N).
+ * "x" is the node vector: for a free-time problem it is (state, T_k) and A_k carries the
+ * T-row of T_{k+1} = T_k (entries not in the pattern stay zero); only its first n0
+ * components have initial rows, the others (T_0) minimise the stage-0 value function.
  *
  * Bounds believed active are fixed: a fixed input is eliminated from its stage (the recursion
  * runs over the free inputs only); fixed states and the terminal rows are stage-crossing
@@ -30,7 +33,7 @@
 #endif
 
 typedef struct {
-    int N, nx, nu, nz, m, nterm, nP, nA, nsmax;
+    int N, nx, nu, nz, m, nterm, nP, nA, nsmax, n0;
     /* QP data in the sparse layout (owned by the caller) */
     double *Pd, *Ad, *q, *b, *lb, *ub;
     const int *pmap1, *pmap2, *amap;
@@ -49,6 +52,7 @@ typedef struct {
     double *tmp;
     /* outputs */
     double *x, *y, *ybox, *grad, *dy, *mu0;
+    double *L0;
     double tol;
     int refine;
     int n_bad, n_refined;
@@ -97,6 +101,23 @@ static void chol_solve(const double *l, int n, double *r) {
         for (int k = i + 1; k < n; k++) s -= l[k * n + i] * r[k];
         r[i] = s / l[i * n + i];
     }
+}
+
+/* the node-0 components without an initial row (T_0 of a free-time problem) and not fixed by
+ * a bound are chosen to minimise the stage-0 value function: Cholesky of P_0 over them */
+static int initial_free(const ws_t *ws, int *fi) {
+    int nf = 0;
+    for (int j = ws->n0; j < WS_NX; j++)
+        if (!ws->fix[j]) fi[nf++] = j;
+    return nf;
+}
+
+static int factor_initial(ws_t *ws) {
+    int nx = WS_NX, fi[WS_NX > 0 ? WS_NX : 1];
+    int nf = initial_free(ws, fi);
+    for (int a = 0; a < nf; a++)
+        for (int c = 0; c < nf; c++) ws->L0[a * nf + c] = ws->Pk[fi[a] * nx + fi[c]];
+    return chol(ws->L0, nf);
 }
 
 /* matrix recursion for the current fix[]; returns 0, or 1 + k when the reduced input
@@ -219,7 +240,21 @@ static void vpass(ws_t *ws) {
         chol_solve(ws->L + (size_t)k * nu * nu, nf, kf);
     }
     double *w = ws->w;
-    memcpy(w, ws->vx0, sizeof(double) * nx);
+    {
+        /* node 0: x_0 from its rows, a bound-fixed component at its bound, the rest (T_0)
+         * minimising 0.5 w' P_0 w + p_0' w */
+        int fi[WS_NX > 0 ? WS_NX : 1], nf = initial_free(ws, fi);
+        memcpy(w, ws->vx0, sizeof(double) * ws->n0);
+        for (int j = ws->n0; j < nx; j++) w[j] = ws->fix[j] ? ws->vfix[j] : 0.0;
+        double r[WS_NX > 0 ? WS_NX : 1];
+        for (int a = 0; a < nf; a++) {
+            double v = -ws->p[fi[a]];
+            for (int j = 0; j < nx; j++) v -= ws->Pk[fi[a] * nx + j] * w[j];
+            r[a] = v;
+        }
+        chol_solve(ws->L0, nf, r);
+        for (int a = 0; a < nf; a++) w[fi[a]] = r[a];
+    }
     for (int k = 0; k < N; k++) {
         const double *AB = ws->AB + (size_t)k * nx * nb, *Kk = ws->K + (size_t)k * nu * nx;
         const int *fi = ws->free_idx + k * nu, nf = ws->nfree[k];
@@ -288,8 +323,10 @@ static void lu_solve(const double *a, int n, const int *piv, double *r) {
 
 static int factor_loaded(ws_t *ws);
 
+
 /* 0 ok; 1 + k: stage k not positive definite; -1: Schur complement singular; -2: too many
- * stage-crossing constraints for the workspace; -3: a bound on x_0 is fixed */
+ * stage-crossing constraints for the workspace; -3: a bound on x_0 is fixed; -4: the value
+ * function of node 0 not positive definite in its free components */
 int rc_factor(ws_t *ws) {
     gather(ws);
     return factor_loaded(ws);
@@ -298,10 +335,11 @@ int rc_factor(ws_t *ws) {
 /* the factorisation of the stage data already in H, AB (same return codes as rc_factor) */
 static int factor_loaded(ws_t *ws) {
     int N = ws->N, nx = WS_NX, nb = NB, nz = ws->nz;
-    for (int i = 0; i < nx; i++)
+    for (int i = 0; i < ws->n0; i++)
         if (ws->fix[i]) return -3; /* x_0 is pinned by its equality rows */
     int rc = riccati_matrices(ws);
     if (rc) return rc;
+    if (factor_initial(ws)) return -4;
     /* stage-crossing constraints: fixed states of nodes 1..N, then the terminal rows */
     int ns = 0;
     for (int k = 1; k <= N; k++)
@@ -349,21 +387,22 @@ static void gradient(ws_t *ws, const double *x, const double *y, double *g) {
     int N = ws->N, nx = WS_NX, nb = NB;
     for (int k = 0; k < N; k++) {
         const double *Hk = ws->H + (size_t)k * nb * nb, *AB = ws->AB + (size_t)k * nx * nb;
-        const double *xk = x + (size_t)k * nb, *yk = y + nx + (size_t)k * nx;
-        const double *yp = k == 0 ? y : y + nx + (size_t)(k - 1) * nx;
+        const double *xk = x + (size_t)k * nb, *yk = y + ws->n0 + (size_t)k * nx;
+        const double *yp = k == 0 ? y : y + ws->n0 + (size_t)(k - 1) * nx;
+        int np = k == 0 ? ws->n0 : nx;
         for (int i = 0; i < nb; i++) {
             double v = ws->q[k * nb + i];
             for (int j = 0; j < nb; j++) v += Hk[i * nb + j] * xk[j];
             for (int l = 0; l < nx; l++) v -= AB[l * nb + i] * yk[l];
-            if (i < nx) v += yp[i];
+            if (i < np) v += yp[i];
             g[k * nb + i] = v;
         }
     }
     const double *HN = ws->H + (size_t)N * nb * nb, *xN = x + (size_t)N * nb;
     for (int i = 0; i < nx; i++) {
-        double v = ws->q[N * nb + i] + y[nx + (N - 1) * nx + i];
+        double v = ws->q[N * nb + i] + y[ws->n0 + (N - 1) * nx + i];
         for (int j = 0; j < nx; j++) v += HN[i * nx + j] * xN[j];
-        if (ws->nterm) v += y[nx + N * nx + i];
+        if (i < ws->nterm) v += y[ws->n0 + N * nx + i];
         g[N * nb + i] = v;
     }
 }
@@ -371,22 +410,24 @@ static void gradient(ws_t *ws, const double *x, const double *y, double *g) {
 /* multipliers in the sparse layout from lam and mu */
 static void multipliers(ws_t *ws, double *y) {
     int N = ws->N, nx = WS_NX;
-    for (int i = 0; i < nx; i++) y[i] = -ws->lam[i];
+    int n0 = ws->n0;
+    for (int i = 0; i < n0; i++) y[i] = -ws->lam[i];
     for (int k = 0; k < N; k++)
-        for (int i = 0; i < nx; i++) y[nx + k * nx + i] = -ws->lam[(k + 1) * nx + i];
+        for (int i = 0; i < nx; i++) y[n0 + k * nx + i] = -ws->lam[(k + 1) * nx + i];
     for (int j = 0; j < ws->ns; j++)
-        if (ws->sterm[j] >= 0) y[nx + N * nx + ws->sterm[j]] = ws->mu[j];
+        if (ws->sterm[j] >= 0) y[n0 + N * nx + ws->sterm[j]] = ws->mu[j];
 }
 
 static void load_data(ws_t *ws) {
     int N = ws->N, nx = WS_NX, nb = NB, nz = ws->nz;
     memcpy(ws->vq, ws->q, sizeof(double) * nz);
-    memcpy(ws->vx0, ws->b, sizeof(double) * nx);
-    memcpy(ws->vc, ws->b + nx, sizeof(double) * N * nx);
+    int n0 = ws->n0;
+    memcpy(ws->vx0, ws->b, sizeof(double) * n0);
+    memcpy(ws->vc, ws->b + n0, sizeof(double) * N * nx);
     for (int j = 0; j < nz; j++)
         ws->vfix[j] = ws->fix[j] > 0 ? ws->ub[j] : (ws->fix[j] < 0 ? ws->lb[j] : 0.0);
     for (int j = 0; j < ws->ns; j++)
-        ws->sval[j] = ws->sterm[j] >= 0 ? ws->b[nx + N * nx + ws->sterm[j]] : ws->vfix[ws->sidx[j]];
+        ws->sval[j] = ws->sterm[j] >= 0 ? ws->b[n0 + N * nx + ws->sterm[j]] : ws->vfix[ws->sidx[j]];
     (void)nb;
 }
 
@@ -396,17 +437,17 @@ static double grad_at(const ws_t *ws, const double *x, const double *y, int j) {
     if (k >= N) {
         const double *HN = ws->H + (size_t)N * nb * nb, *xN = x + (size_t)N * nb;
         i = j - N * nb;
-        double v = ws->q[j] + y[nx + (N - 1) * nx + i];
+        double v = ws->q[j] + y[ws->n0 + (N - 1) * nx + i];
         for (int l = 0; l < nx; l++) v += HN[i * nx + l] * xN[l];
-        if (ws->nterm) v += y[nx + N * nx + i];
+        if (i < ws->nterm) v += y[ws->n0 + N * nx + i];
         return v;
     }
     const double *Hk = ws->H + (size_t)k * nb * nb, *AB = ws->AB + (size_t)k * nx * nb;
-    const double *xk = x + (size_t)k * nb, *yk = y + nx + (size_t)k * nx;
+    const double *xk = x + (size_t)k * nb, *yk = y + ws->n0 + (size_t)k * nx;
     double v = ws->q[j];
     for (int l = 0; l < nb; l++) v += Hk[i * nb + l] * xk[l];
     for (int l = 0; l < nx; l++) v -= AB[l * nb + i] * yk[l];
-    if (i < nx) v += (k == 0 ? y : y + nx + (size_t)(k - 1) * nx)[i];
+    if (i < (k == 0 ? ws->n0 : nx)) v += (k == 0 ? y : y + ws->n0 + (size_t)(k - 1) * nx)[i];
     return v;
 }
 
@@ -423,30 +464,32 @@ static int residuals(ws_t *ws) {
     for (int k = 0; k <= N; k++)
         for (int i = 0; i < (k < N ? nb : nx); i++) {
             int j = k * nb + i;
-            /* the stationarity of a fixed (eliminated) input is not an equation */
-            double r = i >= nx && ws->fix[j] ? 0.0 : g[j];
+            /* the stationarity of a fixed (eliminated) input or node-0 component is not an
+             * equation */
+            double r = ws->fix[j] && (i >= nx || k == 0) ? 0.0 : g[j];
             ws->vq[j] = r;
             rmax = fmax(rmax, fabs(r));
             qmax = fmax(qmax, fabs(ws->q[j]));
         }
-    for (int i = 0; i < nx; i++) {
+    int n0 = ws->n0;
+    for (int i = 0; i < n0; i++) {
         ws->vx0[i] = ws->b[i] - x[i];
         cmax = fmax(cmax, fabs(ws->vx0[i]));
     }
     for (int k = 0; k < N; k++) {
         const double *AB = ws->AB + (size_t)k * nx * nb, *xk = x + (size_t)k * nb;
         for (int i = 0; i < nx; i++) {
-            double v = ws->b[nx + k * nx + i] - xk[nb + i];
+            double v = ws->b[n0 + k * nx + i] - xk[nb + i];
             for (int j = 0; j < nb; j++) v += AB[i * nb + j] * xk[j];
             ws->vc[k * nx + i] = v;
             cmax = fmax(cmax, fabs(v));
-            bmax = fmax(bmax, fabs(ws->b[nx + k * nx + i]));
+            bmax = fmax(bmax, fabs(ws->b[n0 + k * nx + i]));
         }
     }
     memset(ws->vfix, 0, sizeof(double) * nz);
     for (int j = 0; j < ns; j++) {
         int v = ws->sidx[j];
-        double target = ws->sterm[j] >= 0 ? ws->b[nx + N * nx + ws->sterm[j]]
+        double target = ws->sterm[j] >= 0 ? ws->b[n0 + N * nx + ws->sterm[j]]
                                           : (ws->fix[v] > 0 ? ws->ub[v] : ws->lb[v]);
         ws->sval[j] = target - x[v];
         cmax = fmax(cmax, fabs(ws->sval[j]));
@@ -527,6 +570,7 @@ void rc_guess(ws_t *ws, const double *x, const double *yb) {
 int rc_prepare_dynamics(ws_t *ws, const double *z, const double *F, const double *Fx,
                         const double *Fu, const double *D, const double *yb) {
     int N = ws->N, nx = WS_NX, nu = WS_NU, nb = NB, nz = ws->nz;
+    if (ws->n0 != nx) return -5; /* a fixed-time layout only (dense A_k, B_k, x_0 = xbar) */
     for (int k = 0; k < N; k++) {
         double *AB = ws->AB + (size_t)k * nx * nb;
         const double *zk = z + (size_t)k * nb, *fx = Fx + (size_t)k * nx * nx;

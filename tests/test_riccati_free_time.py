@@ -1,0 +1,128 @@
+"""The stage-wise QP path on free-time problems: the Riccati with the free initial ``T_0``,
+the interior-point cold start on it, and the SQP on that path against the general one."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import qpsolvers
+import scipy.sparse as sp
+
+from arm_sqp import Arm, LagrangianArm
+from arm_sqp.active_set import ActiveSetRefiner
+from arm_sqp.ocp import make_ocp
+from arm_sqp.qp import make_backend
+from arm_sqp.riccati import stage_layout
+from arm_sqp.sqp import SQPOptions, SQPSolver
+from arm_sqp.stage_ipm import StageIPM
+from test_riccati import box_from, close, kkt_solve, needs_cc, random_stage_qp, solver_for
+
+
+def free_time_qp(name: str, seed: int, t_bound=None):
+    """A random QP of the free-time pattern with a box cutting 5 % of the unbounded solution
+    (states and inputs); ``t_bound`` = None, "all" or a node index: which copies ``T_k`` get a
+    bound at half the unbounded ``T`` (on the side that makes it active)."""
+    ms, P, q, A, b, lb, ub = random_stage_qp(LagrangianArm.exact(), name, 25, seed)
+    x_free = solver_for(ms, P, A).refine(P.data, q, A.data, b, lb, ub, 0 * q, 0 * q)[0]
+    lb, ub = box_from(ms, x_free, 0.95)
+    lb[ms.iT], ub[ms.iT] = -np.inf, np.inf
+    if t_bound is not None:
+        t = x_free[ms.iT[0]]
+        sel = ms.iT if t_bound == "all" else ms.iT[t_bound]
+        (ub if t > 0 else lb)[sel] = 0.5 * t  # the zero warm start lies inside it
+    return ms, P, q, A, b, lb, ub
+
+
+@needs_cc
+@pytest.mark.parametrize("name", ["min-time", "energy-time"])
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_free_time_riccati_equals_the_sparse_kkt_solve_without_bounds(name, seed) -> None:
+    """T_0 has no initial row: it minimises the stage-0 value function."""
+    ms, P, q, A, b, lb, ub = random_stage_qp(LagrangianArm.exact(), name, 25, seed)
+    assert stage_layout(ms)[0].n0 == ms.nx < ms.na
+    x, y_eq, y_box, steps = solver_for(ms, P, A).refine(P.data, q, A.data, b, lb, ub, 0 * q, 0 * q)
+    xr, yr, _ = kkt_solve(P, q, A, b, np.zeros(ms.nz, bool), np.zeros(ms.nz))
+    assert steps == 1 and not np.any(y_box)
+    assert close(x, xr) and close(y_eq, yr)
+
+
+@needs_cc
+@pytest.mark.parametrize("seed", [0, 2])
+@pytest.mark.parametrize("t_bound", [None, "all", 0, 7, 25])
+def test_free_time_riccati_with_active_bounds_equals_kkt_and_band_lu(seed, t_bound) -> None:
+    """Active input and state bounds, and a bound on T at node 0 (fixed in the initial
+    minimisation), in the middle (a stage-crossing constraint) or at the last node."""
+    ms, P, q, A, b, lb, ub = free_time_qp("min-time", seed, t_bound)
+    out = solver_for(ms, P, A, max_steps=60).refine(P.data, q, A.data, b, lb, ub, 0 * q, 0 * q)
+    assert out is not None
+    x, y_eq, y_box, steps = out
+    fixed = y_box != 0
+    assert fixed[ms.iu].any() and fixed[ms.ix[1:]].any()
+    if t_bound is not None:  # one copy of T is fixed, the others follow it
+        assert np.count_nonzero(fixed[ms.iT]) == 1
+        assert np.flatnonzero(fixed[ms.iT])[0] == (0 if t_bound == "all" else t_bound)
+    xr, yr, ybr = kkt_solve(P, q, A, b, fixed, np.where(y_box > 0, ub, lb))
+    assert close(x, xr) and close(y_eq, yr) and close(y_box, ybr)
+    band = ActiveSetRefiner(P, A, max_steps=60)
+    xb, yb, ybb, steps_b = band.refine(P.data, q, A.data, b, lb, ub, 0 * q, 0 * q)
+    assert steps == steps_b and close(x, xb) and close(y_eq, yb) and close(y_box, ybb)
+
+
+@needs_cc
+@pytest.mark.parametrize("seed", [0, 1])
+def test_interior_point_finds_the_minimiser_and_the_backend_polishes_it(seed) -> None:
+    ms, P, q, A, b, lb, ub = free_time_qp("energy-time", seed, t_bound=3)
+    stage = solver_for(ms, P, A)
+    x, y_eq, y_box, iters, converged = StageIPM(stage, P, A).solve(P.data, q, A.data, b, lb, ub)
+    assert converged and 3 < iters < 50
+    Pf = (P + sp.triu(P, 1).T).tocsc()
+    ref = qpsolvers.solve_problem(
+        qpsolvers.Problem(Pf, q, A=A, b=b, lb=lb, ub=ub), solver="clarabel", tol_gap_abs=1e-12,
+        tol_gap_rel=1e-12, tol_feas=1e-12,
+    )  # fmt: skip
+    assert ref.found and close(x, ref.x, 1e-6)
+    assert np.max(np.abs(Pf @ x + q + A.T @ y_eq + y_box)) < 1e-6 * (1 + np.max(np.abs(q)))
+    # the OSQP backend with no warm start: the interior point, then the Riccati polish, and
+    # ADMM never runs; the same QP with the interior point off goes through ADMM
+    runs = {}
+    for ipm in ("auto", False):
+        backend = make_backend("osqp", stage_ipm=ipm)
+        backend.setup(P, q, A, b, lb, ub, stages=stage_layout(ms)[0])
+        runs[ipm] = backend.solve()
+    fast, ref_admm = runs["auto"], runs[False]
+    assert fast.path == "ipm+riccati" and fast.info["ipm_iterations"] == fast.iterations > 0
+    assert ref_admm.path == "osqp+riccati" and ref_admm.info["admm_iterations"] > 0
+    assert close(fast.x, ref_admm.x) and close(fast.y_box, ref_admm.y_box)
+    fixed = fast.y_box != 0
+    xr, _, _ = kkt_solve(P, q, A, b, fixed, np.where(fast.y_box > 0, ub, lb))
+    assert close(fast.x, xr)
+
+
+def test_stage_ipm_setting_is_checked() -> None:
+    with pytest.raises(ValueError, match="stage_ipm"):
+        make_backend("osqp", stage_ipm="yes")
+
+
+@needs_cc
+@pytest.mark.parametrize("name", ["min-time", "energy-time"])
+def test_free_time_sqp_on_the_stage_path_equals_the_general_path(name) -> None:
+    """The SQP's iterates do not depend on the QP path: the Riccati with the interior-point
+    cold start against the band LU with ADMM, (20) and (22) with Heun, N = 40."""
+    ocp = make_ocp(name, Arm.from_urdf(), integrator="heun", N=40)
+    paths = []
+    fast = SQPSolver(ocp, SQPOptions())
+    solve = fast.backend.solve
+
+    def spy(*a, **k):
+        res = solve(*a, **k)
+        paths.append(res.path)
+        return res
+
+    fast.backend.solve = spy
+    res = fast.solve()
+    ref = SQPSolver(ocp, SQPOptions(qp_settings={"stage_path": False})).solve()
+    assert res.converged and ref.converged and res.iterations == ref.iterations
+    assert abs(res.objective - ref.objective) <= 1e-8 * abs(ref.objective)
+    assert close(res.z, ref.z, 1e-6)
+    assert paths and all("riccati" in p or p == "ipm" for p in paths)
+    assert not any(p.startswith("osqp") for p in paths)  # ADMM never ran

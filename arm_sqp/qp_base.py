@@ -341,7 +341,9 @@ class QPBackend(ABC):
             return None
         self._prepared_ok = False
         args = (P_data, q, self.A_eq.data, self.b_eq, self.lb, self.ub, x, y_box)
-        return self._either(lambda r: r.refine(*args))[0]
+        return self._either(
+            lambda r: r.refine(*args, indefinite=True) if r is self._stage else r.refine(*args)
+        )[0]
 
     def _general(self, res: QPResult, polish: str) -> QPResult:
         """Label a result the general solver produced."""

@@ -78,7 +78,9 @@ _FIELDS = (
     + [("ns", ctypes.c_int)]
     + [(n, ctypes.c_void_p) for n in ("vq", "vc", "vx0", "vfix", "sval", "p", "kff", "w")]
     + [(n, ctypes.c_void_p) for n in ("lam", "mu", "tmp", "x", "y", "ybox", "grad", "dy")]
-    + [("mu0", ctypes.c_void_p), ("L0", ctypes.c_void_p), ("tol", ctypes.c_double)]
+    + [("mu0", ctypes.c_void_p), ("L0", ctypes.c_void_p)]
+    + [("lpiv", ctypes.c_void_p), ("lkind", ctypes.c_void_p), ("indefinite", ctypes.c_int)]
+    + [("tol", ctypes.c_double)]
     + [("refine", ctypes.c_int), ("n_bad", ctypes.c_int), ("n_refined", ctypes.c_int)]
 )
 
@@ -199,7 +201,8 @@ class RiccatiSolver:
             "p": f64((N + 1) * nx), "kff": f64(N * nu), "w": f64(nz), "lam": f64((N + 1) * nx),
             "mu": f64(nsmax), "tmp": f64(2 * nb * nb + 4 * nb), "x": f64(nz), "y": f64(m),
             "ybox": f64(nz), "grad": f64(nz), "dy": f64(m), "mu0": f64(nsmax),
-            "L0": f64(nx * nx),
+            "L0": f64(nx * nx), "lpiv": np.zeros(N * nu + nx, _I32),
+            "lkind": np.zeros(N + 1, _I32),
         }  # fmt: skip
         ws = _Workspace()
         for name, arr in a.items():
@@ -385,9 +388,33 @@ class RiccatiSolver:
         a = self._arrays
         return a["x"].copy(), a["y"].copy()
 
-    def refine(self, P_data, q, A_data, b, lb, ub, x, y_box, max_steps: int | None = None):
-        """Exact KKT point on the active set suggested by ``(x, y_box)``, or ``None``."""
+    def refine(
+        self,
+        P_data,
+        q,
+        A_data,
+        b,
+        lb,
+        ub,
+        x,
+        y_box,
+        max_steps: int | None = None,
+        indefinite: bool = False,
+    ):
+        """Exact KKT point on the active set suggested by ``(x, y_box)``, or ``None``.
+
+        ``indefinite``: a reduced stage Hessian that is not positive definite is factorised by
+        an LU with pivoting instead of failing (the KKT point of an indefinite QP on its
+        active set, as the band LU gives it; a solution whose residual stays above 1e-8 after
+        refinement fails, so that the band LU takes over)."""
         if not self._load(P_data, A_data, q, b, lb, ub):
             return None
         self._guess(x, y_box)
-        return self._iterate(max_steps or self.max_steps, factored=False)
+        if not indefinite:
+            return self._iterate(max_steps or self.max_steps, factored=False)
+        self._ws.indefinite = 1
+        try:
+            return self._iterate(max_steps or self.max_steps, factored=False)
+        finally:
+            self._ws.indefinite = 0
+            self._factored = False  # (not a factorisation solve_prepared may reuse)

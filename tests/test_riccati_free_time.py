@@ -126,3 +126,30 @@ def test_free_time_sqp_on_the_stage_path_equals_the_general_path(name) -> None:
     assert close(res.z, ref.z, 1e-6)
     assert paths and all("riccati" in p or p == "ipm" for p in paths)
     assert not any(p.startswith("osqp") for p in paths)  # ADMM never ran
+
+
+@needs_cc
+@pytest.mark.parametrize("name", ["min-time", "terminal-constraint"])
+@pytest.mark.parametrize("bounds", [False, True])
+def test_newton_polish_of_an_indefinite_hessian_on_the_riccati(name, bounds) -> None:
+    """``polish_with`` (the SQP's Newton step of the unconvexified Hessian) on a QP with a
+    stage whose input block is indefinite: the Riccati with LU-factorised blocks gives the
+    KKT point of the band LU and of the sparse KKT solve on the same active set."""
+    ms, P, q, A, b, lb, ub = random_stage_qp(LagrangianArm.exact(), name, 25, 8, indefinite=True)
+    if bounds:
+        x_ref = ActiveSetRefiner(P, A).refine(P.data, q, A.data, b, lb, ub, 0 * q, 0 * q)[0]
+        lb, ub = box_from(ms, x_ref, 0.97)
+        lb[ms.iu[ms.N // 2]], ub[ms.iu[ms.N // 2]] = -np.inf, np.inf  # (keep it indefinite)
+    backend = make_backend("osqp")
+    backend.setup(P, q, A, b, lb, ub, stages=stage_layout(ms)[0])
+    seen = []
+    backend._band_lu = lambda: seen.append(1)  # the band LU must not be needed
+    out = backend.polish_with(P.data, q, 0 * q, 0 * q)
+    assert out is not None and not seen
+    x, y_eq, y_box, _ = out
+    fixed = y_box != 0
+    assert fixed.any() == bounds
+    xr, yr, ybr = kkt_solve(P, q, A, b, fixed, np.where(y_box > 0, ub, lb))
+    assert close(x, xr) and close(y_eq, yr) and close(y_box, ybr)
+    band = ActiveSetRefiner(P, A).refine(P.data, q, A.data, b, lb, ub, 0 * q, 0 * q)
+    assert band is not None and close(x, band[0]) and close(y_box, band[2])

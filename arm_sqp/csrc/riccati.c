@@ -53,6 +53,8 @@ typedef struct {
     /* outputs */
     double *x, *y, *ybox, *grad, *dy, *mu0;
     double *L0;
+    int *lpiv, *lkind; /* pivots (N nu + nx) and kind (N + 1: 0 Cholesky, 1 LU) of L, L0 */
+    int indefinite;    /* 1: a reduced Hessian that is not positive definite is LU-factorised */
     double tol;
     int refine;
     int n_bad, n_refined;
@@ -103,6 +105,66 @@ static void chol_solve(const double *l, int n, double *r) {
     }
 }
 
+/* LU with partial pivoting of the ns x ns matrix S in place; 0 if regular */
+static int lu(double *a, int n, int *piv) {
+    double big = 0.0;
+    for (int i = 0; i < n * n; i++) big = fmax(big, fabs(a[i]));
+    for (int j = 0; j < n; j++) {
+        int p = j;
+        for (int i = j + 1; i < n; i++)
+            if (fabs(a[i * n + j]) > fabs(a[p * n + j])) p = i;
+        piv[j] = p;
+        if (!(fabs(a[p * n + j]) > 1e-14 * big)) return 1;
+        if (p != j)
+            for (int c = 0; c < n; c++) {
+                double t = a[j * n + c];
+                a[j * n + c] = a[p * n + c];
+                a[p * n + c] = t;
+            }
+        for (int i = j + 1; i < n; i++) {
+            double f = a[i * n + j] / a[j * n + j];
+            a[i * n + j] = f;
+            for (int c = j + 1; c < n; c++) a[i * n + c] -= f * a[j * n + c];
+        }
+    }
+    return 0;
+}
+
+static void lu_solve(const double *a, int n, const int *piv, double *r) {
+    for (int j = 0; j < n; j++) {
+        double t = r[j];
+        r[j] = r[piv[j]];
+        r[piv[j]] = t;
+    }
+    for (int i = 0; i < n; i++)
+        for (int k = 0; k < i; k++) r[i] -= a[i * n + k] * r[k];
+    for (int i = n - 1; i >= 0; i--) {
+        for (int k = i + 1; k < n; k++) r[i] -= a[i * n + k] * r[k];
+        r[i] /= a[i * n + i];
+    }
+}
+
+/* factorise the n x n symmetric block a (its copy in l): Cholesky, or with ws->indefinite
+ * and a block that is not positive definite, LU with partial pivoting (*kind = 1); 0 if done.
+ * (The KKT system of an indefinite Hessian is solved so, as the band LU would: the Newton
+ * step of the unconvexified Lagrangian Hessian on an active set.) */
+static int factor_small(const ws_t *ws, const double *a, double *l, int n, int *piv, int *kind) {
+    memcpy(l, a, sizeof(double) * n * n);
+    *kind = 0;
+    if (!chol(l, n)) return 0;
+    if (!ws->indefinite) return 1;
+    memcpy(l, a, sizeof(double) * n * n);
+    *kind = 1;
+    return lu(l, n, piv);
+}
+
+static void solve_small(const double *l, int n, const int *piv, int kind, double *r) {
+    if (kind)
+        lu_solve(l, n, piv, r);
+    else
+        chol_solve(l, n, r);
+}
+
 /* the node-0 components without an initial row (T_0 of a free-time problem) and not fixed by
  * a bound are chosen to minimise the stage-0 value function: Cholesky of P_0 over them */
 static int initial_free(const ws_t *ws, int *fi) {
@@ -115,9 +177,10 @@ static int initial_free(const ws_t *ws, int *fi) {
 static int factor_initial(ws_t *ws) {
     int nx = WS_NX, fi[WS_NX > 0 ? WS_NX : 1];
     int nf = initial_free(ws, fi);
+    double a0[WS_NX * WS_NX > 0 ? WS_NX * WS_NX : 1];
     for (int a = 0; a < nf; a++)
-        for (int c = 0; c < nf; c++) ws->L0[a * nf + c] = ws->Pk[fi[a] * nx + fi[c]];
-    return chol(ws->L0, nf);
+        for (int c = 0; c < nf; c++) a0[a * nf + c] = ws->Pk[fi[a] * nx + fi[c]];
+    return factor_small(ws, a0, ws->L0, nf, ws->lpiv + ws->N * WS_NU, ws->lkind + ws->N);
 }
 
 /* matrix recursion for the current fix[]; returns 0, or 1 + k when the reduced input
@@ -170,13 +233,14 @@ static int riccati_matrices(ws_t *ws) {
             }
         }
         double *Lk = ws->L + (size_t)k * nu * nu, *Kk = ws->K + (size_t)k * nu * nx;
-        memcpy(Lk, Quu, sizeof(double) * nf * nf);
-        if (chol(Lk, nf)) return 1 + k;
+        int *pk = ws->lpiv + k * nu, kind;
+        if (factor_small(ws, Quu, Lk, nf, pk, &kind)) return 1 + k;
+        ws->lkind[k] = kind;
         /* K = -Quu^-1 Qux, column by column */
         double *col = Quu; /* reuse */
         for (int j = 0; j < nx; j++) {
             for (int a = 0; a < nf; a++) col[a] = -Qux[a * nx + j];
-            chol_solve(Lk, nf, col);
+            solve_small(Lk, nf, pk, kind, col);
             for (int a = 0; a < nf; a++) Kk[a * nx + j] = col[a];
         }
         /* P = Qxx + Qux' K (symmetric: the upper triangle, then mirrored) */
@@ -237,7 +301,7 @@ static void vpass(ws_t *ws) {
             pk[i] = v;
         }
         for (int a = 0; a < nf; a++) kf[a] = -qu[a];
-        chol_solve(ws->L + (size_t)k * nu * nu, nf, kf);
+        solve_small(ws->L + (size_t)k * nu * nu, nf, ws->lpiv + k * nu, ws->lkind[k], kf);
     }
     double *w = ws->w;
     {
@@ -252,7 +316,7 @@ static void vpass(ws_t *ws) {
             for (int j = 0; j < nx; j++) v -= ws->Pk[fi[a] * nx + j] * w[j];
             r[a] = v;
         }
-        chol_solve(ws->L0, nf, r);
+        solve_small(ws->L0, nf, ws->lpiv + ws->N * WS_NU, ws->lkind[ws->N], r);
         for (int a = 0; a < nf; a++) w[fi[a]] = r[a];
     }
     for (int k = 0; k < N; k++) {
@@ -279,45 +343,6 @@ static void vpass(ws_t *ws) {
             for (int j = 0; j < nx; j++) v += Pc[i * nx + j] * xk[j];
             ws->lam[k * nx + i] = v;
         }
-    }
-}
-
-/* LU with partial pivoting of the ns x ns matrix S in place; 0 if regular */
-static int lu(double *a, int n, int *piv) {
-    double big = 0.0;
-    for (int i = 0; i < n * n; i++) big = fmax(big, fabs(a[i]));
-    for (int j = 0; j < n; j++) {
-        int p = j;
-        for (int i = j + 1; i < n; i++)
-            if (fabs(a[i * n + j]) > fabs(a[p * n + j])) p = i;
-        piv[j] = p;
-        if (!(fabs(a[p * n + j]) > 1e-14 * big)) return 1;
-        if (p != j)
-            for (int c = 0; c < n; c++) {
-                double t = a[j * n + c];
-                a[j * n + c] = a[p * n + c];
-                a[p * n + c] = t;
-            }
-        for (int i = j + 1; i < n; i++) {
-            double f = a[i * n + j] / a[j * n + j];
-            a[i * n + j] = f;
-            for (int c = j + 1; c < n; c++) a[i * n + c] -= f * a[j * n + c];
-        }
-    }
-    return 0;
-}
-
-static void lu_solve(const double *a, int n, const int *piv, double *r) {
-    for (int j = 0; j < n; j++) {
-        double t = r[j];
-        r[j] = r[piv[j]];
-        r[piv[j]] = t;
-    }
-    for (int i = 0; i < n; i++)
-        for (int k = 0; k < i; k++) r[i] -= a[i * n + k] * r[k];
-    for (int i = n - 1; i >= 0; i--) {
-        for (int k = i + 1; k < n; k++) r[i] -= a[i * n + k] * r[k];
-        r[i] /= a[i * n + i];
     }
 }
 
@@ -453,7 +478,7 @@ static double grad_at(const ws_t *ws, const double *x, const double *y, int j) {
 
 /* residuals of the reduced system at (x, y, mu) as the data of a correction solve; returns
  * whether they are above rounding level (refinement worth a pass) */
-static int residuals(ws_t *ws) {
+static int residuals(ws_t *ws, double rel) {
     int N = ws->N, nx = WS_NX, nb = NB, nz = ws->nz, ns = ws->ns;
     const double *x = ws->x;
     double *g = ws->grad;
@@ -494,7 +519,7 @@ static int residuals(ws_t *ws) {
         ws->sval[j] = target - x[v];
         cmax = fmax(cmax, fabs(ws->sval[j]));
     }
-    return rmax > 1e-13 * (1.0 + qmax) || cmax > 1e-13 * (1.0 + bmax);
+    return rmax > rel * (1.0 + qmax) || cmax > rel * (1.0 + bmax);
 }
 
 /* Solve with the current factorisation; returns the number of wrong-signed multipliers and
@@ -507,7 +532,7 @@ int rc_solve(ws_t *ws) {
     double *x = ws->x, *y = ws->y;
     memcpy(x, ws->w, sizeof(double) * nz);
     multipliers(ws, y);
-    if (ws->refine && residuals(ws)) {
+    if (ws->refine && residuals(ws, 1e-13)) {
         /* one step of iterative refinement: the correction (d, dy, dmu) solves the same
          * reduced system with the residuals as data */
         for (int j = 0; j < ns; j++) ws->mu0[j] = ws->mu[j];
@@ -517,6 +542,9 @@ int rc_solve(ws_t *ws) {
         for (int i = 0; i < m; i++) y[i] += ws->dy[i];
         for (int j = 0; j < ns; j++) ws->mu[j] += ws->mu0[j];
         ws->n_refined++;
+        /* an LU of an indefinite block may be ill-conditioned: demand an accurate solution
+         * (else the caller's band LU takes over) */
+        if (ws->indefinite && residuals(ws, 1e-8)) return -1;
     }
     for (int j = 0; j < nz; j++)
         if (!isfinite(x[j])) return -1;

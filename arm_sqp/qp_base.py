@@ -162,7 +162,7 @@ class QPBackend(ABC):
         self._ipm = None
         free_time = isinstance(stages, StageLayout) and stages.n0 < stages.nx
         if self._stage is not None and (self.stage_ipm is True or (self.stage_ipm and free_time)):
-            self._ipm = StageIPM(self._stage, self.P, self.A_eq)
+            self._ipm = StageIPM(self._stage)
         self._why = self.stage_reason
         self._prepared_ok = False
         self._setup()

@@ -115,6 +115,8 @@ def load_library(nx: int, nu: int) -> tuple[ctypes.CDLL | None, str]:
             lib.rc_guess.restype = None
             lib.rc_prepare_dynamics.argtypes = [ctypes.c_void_p] * 7
             lib.rc_prepare_dynamics.restype = ctypes.c_int
+            lib.rc_ipm.argtypes = [ctypes.c_void_p] * 5 + [ctypes.c_int, ctypes.c_double]
+            lib.rc_ipm.restype = ctypes.c_int
             _LIBS[key] = lib
     if key not in _LIBS:
         warn_once(_LIB_ERROR + "; the band-LU polish and the general QP path are used")
@@ -366,27 +368,6 @@ class RiccatiSolver:
             return None
         self._load(None, None, q, b, lb, ub)
         return self._iterate(self.max_steps, factored=True)
-
-    def factor_unbounded(self, P_data, A_data, lb_free, ub_free) -> bool:
-        """Factorise the QP with no bound fixed (``lb_free``, ``ub_free``: infinite arrays),
-        for :meth:`solve_unbounded` (the Newton steps of :mod:`arm_sqp.stage_ipm`)."""
-        if not self._load(P_data, A_data, lb=lb_free, ub=ub_free):
-            return False
-        self._arrays["fix"][:] = 0
-        return self._factor()
-
-    def solve_unbounded(self, q, b):
-        """``(x, y)`` of the equality-constrained QP factorised by :meth:`factor_unbounded`
-        for gradient ``q`` and right-hand side ``b``, or ``None`` (not finite)."""
-        if not self._factored:
-            self.last_failure = "nothing factorised"
-            return None
-        self._load(None, None, q, b)
-        if self.lib.rc_solve(self._ref) != 0:
-            self.last_failure = "non-finite solution"
-            return None
-        a = self._arrays
-        return a["x"].copy(), a["y"].copy()
 
     def refine(
         self,

@@ -34,150 +34,61 @@ numerical failure (then the caller's general solver runs, as before).
 from __future__ import annotations
 
 import numpy as np
-import scipy.sparse as sp
 
 from .riccati import RiccatiSolver
 
 
 class StageIPM:
-    """Interior-point solves of the QPs of one stage-wise pattern.
+    """Interior-point solves of the QPs of one stage-wise pattern (``rc_ipm`` of
+    ``csrc/riccati.c``, on the workspace of the pattern's Riccati solver).
 
     Parameters
     ----------
     stage : RiccatiSolver
         The compiled Riccati of the pattern (its workspace is used; a later polish sets up
         its own active set again).
-    P_upper : csc_matrix
-        The pattern of ``P`` (upper triangle); every diagonal entry must be stored.
-    A : csc_matrix
-        The pattern of ``A_eq``.
     max_iter : int
         Interior-point iterations at most.
     tol : float
         Relative tolerance on the residuals and the duality measure.
     """
 
-    def __init__(
-        self,
-        stage: RiccatiSolver,
-        P_upper: sp.csc_matrix,
-        A: sp.csc_matrix,
-        max_iter: int = 50,
-        tol: float = 1e-9,
-    ) -> None:
+    def __init__(self, stage: RiccatiSolver, max_iter: int = 50, tol: float = 1e-9) -> None:
         self.stage, self.max_iter, self.tol = stage, max_iter, tol
-        n = P_upper.shape[0]
-        Pc = P_upper.tocoo()
-        diag = np.flatnonzero(Pc.row == Pc.col)
-        if len(diag) != n or not np.array_equal(np.sort(Pc.row[diag]), np.arange(n)):
-            raise ValueError("the pattern of P must store every diagonal entry")
-        self._diag = diag[np.argsort(Pc.row[diag])]  # position in P.data of P[j, j]
-        self._P = P_upper.copy()
-        self._A = A.copy()
-        self._n, self._m = n, A.shape[0]
-        self._free = np.full(n, -np.inf), np.full(n, np.inf)
+        lay = stage.layout
+        nb = lay.nx + lay.nu
+        n_h = lay.N * nb * nb + lay.nx * lay.nx
+        self._n, self._m = lay.N * nb + lay.nx, lay.n0 + lay.N * lay.nx + lay.n_terminal
+        self._work = np.zeros(n_h + 13 * self._n + 2 * self._m)
         self.last_failure = ""
 
     def solve(self, P_data, q, A_data, b, lb, ub, x0=None):
         """``(x, y_eq, y_box, iterations, converged)``: the last interior point (near the
         QP's solution when ``converged``), or ``None`` on a numerical failure; the reason is
         in :attr:`last_failure`."""
-        n, st = self._n, self.stage
-        il, iu = np.flatnonzero(np.isfinite(lb)), np.flatnonzero(np.isfinite(ub))
-        lo_b, up_b = lb[il], ub[iu]
-        both = np.isfinite(ub[il])
-        if np.any(lo_b[both] >= ub[il][both]):
-            self.last_failure = "a box with no interior (lb >= ub)"
+        st = self.stage
+        x = np.zeros(self._n) if x0 is None else np.array(x0, dtype=float)
+        y, y_box = np.zeros(self._m), np.zeros(self._n)
+        if not st._load(P_data, A_data, q, b, lb, ub):
+            self.last_failure = st.last_failure
             return None
-        # start strictly inside the box: the warm start moved in by a tenth of the width
-        # (at most 1)
-        width = np.where(np.isfinite(lb) & np.isfinite(ub), ub - lb, 10.0)
-        margin = np.minimum(0.1 * width, 1.0)
-        x = np.zeros(n) if x0 is None else np.array(x0, float)
-        x[il] = np.maximum(x[il], lo_b + margin[il])
-        x[iu] = np.minimum(x[iu], up_b - margin[iu])
-        y = np.zeros(self._m)
-        zl, zu = np.ones(len(il)), np.ones(len(iu))
-        n_box = max(len(il) + len(iu), 1)
-        P, A = self._P, self._A
-        P.data, A.data = P_data, A_data
-        PT, AT = P.T.tocsr(), A.T.tocsr()
-        Pd = np.array(P_data, float)
-        lb_f, ub_f = self._free
-        scale_q = 1.0 + float(np.max(np.abs(q), initial=0.0))
-        scale_b = 1.0 + float(np.max(np.abs(b), initial=0.0))
-        d_P = P_data[self._diag]
-        y_box = np.zeros(n)
-        for it in range(1, self.max_iter + 1):
-            sl, su = x[il] - lo_b, up_b - x[iu]
-            Px = P @ x + PT @ x - d_P * x
-            y_box[:] = 0.0
-            y_box[iu] = zu
-            y_box[il] -= zl
-            r_p = b - A @ x
-            mu = (float(sl @ zl) + float(su @ zu)) / n_box
-            z_scale = 1.0 + float(np.max(np.abs(y_box), initial=0.0))
-            if (
-                mu <= self.tol * z_scale
-                and np.max(np.abs(r_p), initial=0.0) <= self.tol * scale_b
-                and np.max(np.abs(Px + q + AT @ y + y_box)) <= self.tol * max(scale_q, z_scale)
-            ):
-                self.last_failure = ""
-                return x, y, y_box, it - 1, True
-            Pd[:] = P_data
-            Pd[self._diag[il]] += zl / sl
-            Pd[self._diag[iu]] += zu / su
-            if not st.factor_unbounded(Pd, A_data, lb_f, ub_f):
-                self.last_failure = f"interior-point iteration {it}: {st.last_failure}"
-                return None
-            point = (Px + q, r_p, il, iu, sl, su, zl, zu)
-            aff = _direction(st, point, 0.0, 0.0, 0.0)
-            if aff is None:
-                self.last_failure = f"interior-point iteration {it}: {st.last_failure}"
-                return None
-            dsl, dsu = aff[0][il], -aff[0][iu]
-            a_aff = _step_length(((sl, dsl), (su, dsu), (zl, aff[2]), (zu, aff[3])), 1.0)
-            mu_aff = float((sl + a_aff * dsl) @ (zl + a_aff * aff[2]))
-            mu_aff += float((su + a_aff * dsu) @ (zu + a_aff * aff[3]))
-            sigma = min(1.0, (mu_aff / n_box / mu) ** 3) if mu > 0 else 0.0
-            cor = _direction(st, point, sigma * mu, dsl * aff[2], dsu * aff[3])
-            if cor is None:
-                self.last_failure = f"interior-point iteration {it}: {st.last_failure}"
-                return None
-            dx, y_new, dzl, dzu = cor
-            alpha = _step_length(((sl, dx[il]), (su, -dx[iu]), (zl, dzl), (zu, dzu)), 0.995)
-            x = x + alpha * dx
-            y = y + alpha * (y_new - y)
-            zl = zl + alpha * dzl
-            zu = zu + alpha * dzu
-            if not (np.all(np.isfinite(x)) and np.all(np.isfinite(y))):
-                self.last_failure = f"interior-point iteration {it}: non-finite iterate"
-                return None
-        self.last_failure = f"no interior-point convergence in {self.max_iter} iterations"
-        return x, y, y_box, self.max_iter, False
-
-
-def _direction(st: RiccatiSolver, point, target: float, cl, cu):
-    """``(dx, y_new, dz_l, dz_u)`` of the Newton step for the complementarity target
-    ``target`` with corrector terms ``cl``, ``cu`` (module docstring), or ``None``."""
-    g0, r_p, il, iu, sl, su, zl, zu = point
-    gl, gu = (target - cl) / sl, (target - cu) / su
-    g = g0.copy()
-    g[il] -= gl
-    g[iu] += gu
-    out = st.solve_unbounded(g, r_p)
-    if out is None:
-        return None
-    dx, y_new = out
-    return dx, y_new, gl - zl / sl * dx[il] - zl, gu + zu / su * dx[iu] - zu
-
-
-def _step_length(pairs, frac: float) -> float:
-    """The largest step in (0, 1] that keeps ``frac`` of every positive ``v`` of the
-    ``(v, dv)`` pairs: ``v + alpha dv >= (1 - frac) v``."""
-    alpha = 1.0
-    for v, dv in pairs:
-        neg = dv < 0
-        if neg.any():
-            alpha = min(alpha, frac * float(np.min(v[neg] / -dv[neg])))
-    return alpha
+        ptr = lambda a: a.ctypes.data  # noqa: E731
+        rc = st.lib.rc_ipm(
+            st._ref, ptr(x), ptr(y), ptr(y_box), ptr(self._work), self.max_iter, self.tol
+        )
+        st._factored = False  # the workspace holds the barrier system now
+        if rc == -1000000:
+            code = st._ws.n_bad
+            if code == -20:
+                self.last_failure = "interior point: a box with no interior (lb >= ub)"
+            elif code == 0:
+                self.last_failure = "interior point: non-finite step"
+            else:
+                st._factored_as(code)
+                self.last_failure = f"interior point: {st.last_failure}"
+            return None
+        if rc < 0:
+            self.last_failure = f"no interior-point convergence in {self.max_iter} iterations"
+            return x, y, y_box, self.max_iter, False
+        self.last_failure = ""
+        return x, y, y_box, rc, True

@@ -73,7 +73,7 @@ def test_free_time_riccati_with_active_bounds_equals_kkt_and_band_lu(seed, t_bou
 def test_interior_point_finds_the_minimiser_and_the_backend_polishes_it(seed) -> None:
     ms, P, q, A, b, lb, ub = free_time_qp("energy-time", seed, t_bound=3)
     stage = solver_for(ms, P, A)
-    x, y_eq, y_box, iters, converged = StageIPM(stage, P, A).solve(P.data, q, A.data, b, lb, ub)
+    x, y_eq, y_box, iters, converged = StageIPM(stage).solve(P.data, q, A.data, b, lb, ub)
     assert converged and 3 < iters < 50
     Pf = (P + sp.triu(P, 1).T).tocsc()
     ref = qpsolvers.solve_problem(

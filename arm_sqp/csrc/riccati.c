@@ -633,3 +633,172 @@ int rc_prepare_dynamics(ws_t *ws, const double *z, const double *F, const double
     }
     return factor_loaded(ws);
 }
+
+/* ---- the interior-point cold start of arm_sqp/stage_ipm.py (its docstring has the method) */
+
+/* Newton direction for the complementarity target `target` and corrector terms (cl, cu; NULL
+ * in the predictor) with the barrier factorisation in place: the QP's gradient
+ * g0 - (target - cl) / sl + (target - cu) / su, right-hand side rp; dx, its multiplier y_new
+ * and dz_l, dz_u.  Returns 0, or 1 when not finite. */
+static int ipm_direction(ws_t *ws, const double *g0, const double *rp, const double *sl,
+                         const double *su, const double *zl, const double *zu, double target,
+                         const double *cl, const double *cu, double *dx, double *dzl,
+                         double *dzu, double *ynew) {
+    int N = ws->N, nx = WS_NX, nz = ws->nz, n0 = ws->n0;
+    for (int j = 0; j < nz; j++) {
+        double g = g0[j];
+        if (isfinite(ws->lb[j])) g -= (target - (cl ? cl[j] : 0.0)) / sl[j];
+        if (isfinite(ws->ub[j])) g += (target - (cu ? cu[j] : 0.0)) / su[j];
+        ws->vq[j] = g;
+    }
+    memcpy(ws->vx0, rp, sizeof(double) * n0);
+    memcpy(ws->vc, rp + n0, sizeof(double) * N * nx);
+    memset(ws->vfix, 0, sizeof(double) * nz);
+    for (int j = 0; j < ws->ns; j++) ws->sval[j] = rp[n0 + N * nx + ws->sterm[j]];
+    solve_data(ws);
+    multipliers(ws, ynew);
+    for (int j = 0; j < nz; j++) {
+        double d = ws->w[j];
+        dx[j] = d;
+        if (!isfinite(d)) return 1;
+        dzl[j] = isfinite(ws->lb[j]) ? ((target - (cl ? cl[j] : 0.0)) - zl[j] * d) / sl[j] - zl[j]
+                                     : 0.0;
+        dzu[j] = isfinite(ws->ub[j]) ? ((target - (cu ? cu[j] : 0.0)) + zu[j] * d) / su[j] - zu[j]
+                                     : 0.0;
+    }
+    for (int i = 0; i < ws->m; i++)
+        if (!isfinite(ynew[i])) return 1;
+    return 0;
+}
+
+/* the largest step in (0, 1] keeping `frac` of every slack and bound multiplier */
+static double ipm_step(const ws_t *ws, const double *sl, const double *su, const double *zl,
+                       const double *zu, const double *dx, const double *dzl, const double *dzu,
+                       double frac) {
+    double a = 1.0;
+    for (int j = 0; j < ws->nz; j++) {
+        if (isfinite(ws->lb[j])) {
+            if (dx[j] < 0) a = fmin(a, frac * sl[j] / -dx[j]);
+            if (dzl[j] < 0) a = fmin(a, frac * zl[j] / -dzl[j]);
+        }
+        if (isfinite(ws->ub[j])) {
+            if (dx[j] > 0) a = fmin(a, frac * su[j] / dx[j]);
+            if (dzu[j] < 0) a = fmin(a, frac * zu[j] / -dzu[j]);
+        }
+    }
+    return a;
+}
+
+/* Mehrotra's predictor-corrector on the loaded QP (Pd, Ad, q, b, lb, ub) from x (in/out,
+ * moved strictly inside the box), no bound fixed; outputs x, y (m), ybox (nz).  work holds
+ * N nb nb + nx nx + 13 nz + 2 m doubles.  Returns the iterations (>= 0) when converged,
+ * -1 - max_iter when not, -1000000 on a failure (ws->n_bad: the factorisation's code, 0 for a
+ * non-finite step, -20 for a box with no interior). */
+int rc_ipm(ws_t *ws, double *x, double *y, double *ybox, double *work, int max_iter,
+           double tol) {
+    int N = ws->N, nx = WS_NX, nb = NB, nz = ws->nz, m = ws->m, n0 = ws->n0;
+    size_t nH = (size_t)N * nb * nb + (size_t)nx * nx;
+    double *Hb = work, *zl = Hb + nH, *zu = zl + nz, *sl = zu + nz, *su = sl + nz;
+    double *dxa = su + nz, *dzla = dxa + nz, *dzua = dzla + nz, *dx = dzua + nz;
+    double *dzl = dx + nz, *dzu = dzl + nz, *g0 = dzu + nz, *rd = g0 + nz, *cl = rd + nz;
+    double *rp = cl + nz, *zero = rp + m, *ynew = ws->dy, *cu = ws->grad;
+    const double *lb = ws->lb, *ub = ws->ub;
+    int nbox = 0;
+    double scale_q = 0.0, scale_b = 0.0;
+    for (int j = 0; j < nz; j++) {
+        int lo = isfinite(lb[j]), up = isfinite(ub[j]);
+        if (lo && up && !(lb[j] < ub[j])) {
+            ws->n_bad = -20;
+            return -1000000;
+        }
+        double margin = fmin(0.1 * (lo && up ? ub[j] - lb[j] : 10.0), 1.0);
+        if (lo) x[j] = fmax(x[j], lb[j] + margin);
+        if (up) x[j] = fmin(x[j], ub[j] - margin);
+        zl[j] = lo ? 1.0 : 0.0;
+        zu[j] = up ? 1.0 : 0.0;
+        nbox += lo + up;
+        ws->fix[j] = 0;
+        scale_q = fmax(scale_q, fabs(ws->q[j]));
+    }
+    for (int i = 0; i < m; i++) {
+        y[i] = 0.0;
+        zero[i] = 0.0;
+        scale_b = fmax(scale_b, fabs(ws->b[i]));
+    }
+    nbox = nbox > 0 ? nbox : 1;
+    scale_q += 1.0;
+    scale_b += 1.0;
+    gather(ws);
+    memcpy(Hb, ws->H, sizeof(double) * nH);
+    for (int it = 1; it <= max_iter + 1; it++) {
+        double mu = 0.0, zmax = 0.0, rdmax = 0.0, rpmax = 0.0;
+        for (int j = 0; j < nz; j++) {
+            sl[j] = isfinite(lb[j]) ? x[j] - lb[j] : 1.0;
+            su[j] = isfinite(ub[j]) ? ub[j] - x[j] : 1.0;
+            if (isfinite(lb[j])) mu += sl[j] * zl[j];
+            if (isfinite(ub[j])) mu += su[j] * zu[j];
+            ybox[j] = zu[j] - zl[j];
+            zmax = fmax(zmax, fabs(ybox[j]));
+        }
+        mu /= nbox;
+        double *Hs = ws->H;
+        ws->H = Hb; /* P x + q (+ A'y) with the QP's own Hessian */
+        gradient(ws, x, zero, g0);
+        gradient(ws, x, y, rd);
+        ws->H = Hs;
+        for (int j = 0; j < nz; j++) rdmax = fmax(rdmax, fabs(rd[j] + ybox[j]));
+        for (int i = 0; i < n0; i++) rp[i] = ws->b[i] - x[i];
+        for (int k = 0; k < N; k++) {
+            const double *AB = ws->AB + (size_t)k * nx * nb, *xk = x + (size_t)k * nb;
+            for (int i = 0; i < nx; i++) {
+                double v = ws->b[n0 + k * nx + i] - xk[nb + i];
+                for (int j = 0; j < nb; j++) v += AB[i * nb + j] * xk[j];
+                rp[n0 + k * nx + i] = v;
+            }
+        }
+        for (int i = 0; i < ws->nterm; i++)
+            rp[n0 + N * nx + i] = ws->b[n0 + N * nx + i] - x[N * nb + i];
+        for (int i = 0; i < m; i++) rpmax = fmax(rpmax, fabs(rp[i]));
+        zmax += 1.0;
+        if (mu <= tol * zmax && rpmax <= tol * scale_b && rdmax <= tol * fmax(scale_q, zmax))
+            return it - 1;
+        if (it > max_iter) break;
+        /* barrier system: H = P + diag(z_l / s_l + z_u / s_u) */
+        memcpy(ws->H, Hb, sizeof(double) * nH);
+        for (int j = 0; j < nz; j++) {
+            double s = (isfinite(lb[j]) ? zl[j] / sl[j] : 0.0) + (isfinite(ub[j]) ? zu[j] / su[j] : 0.0);
+            int k = j / nb, i = j % nb;
+            if (k < N)
+                ws->H[(size_t)k * nb * nb + i * nb + i] += s;
+            else
+                ws->H[(size_t)N * nb * nb + (j - N * nb) * (nx + 1)] += s;
+        }
+        int rc = factor_loaded(ws);
+        if (rc) {
+            ws->n_bad = rc;
+            return -1000000;
+        }
+        ws->n_bad = 0;
+        if (ipm_direction(ws, g0, rp, sl, su, zl, zu, 0.0, NULL, NULL, dxa, dzla, dzua, ynew))
+            return -1000000;
+        double a = ipm_step(ws, sl, su, zl, zu, dxa, dzla, dzua, 1.0), mua = 0.0;
+        for (int j = 0; j < nz; j++) {
+            if (isfinite(lb[j])) mua += (sl[j] + a * dxa[j]) * (zl[j] + a * dzla[j]);
+            if (isfinite(ub[j])) mua += (su[j] - a * dxa[j]) * (zu[j] + a * dzua[j]);
+            cl[j] = dxa[j] * dzla[j];
+            cu[j] = -dxa[j] * dzua[j];
+        }
+        double ratio = mu > 0 ? mua / nbox / mu : 0.0;
+        double sigma = fmin(1.0, ratio * ratio * ratio);
+        if (ipm_direction(ws, g0, rp, sl, su, zl, zu, sigma * mu, cl, cu, dx, dzl, dzu, ynew))
+            return -1000000;
+        a = ipm_step(ws, sl, su, zl, zu, dx, dzl, dzu, 0.995);
+        for (int j = 0; j < nz; j++) {
+            x[j] += a * dx[j];
+            zl[j] += a * dzl[j];
+            zu[j] += a * dzu[j];
+        }
+        for (int i = 0; i < m; i++) y[i] += a * (ynew[i] - y[i]);
+    }
+    return -1 - max_iter;
+}

@@ -232,14 +232,18 @@ class QPBackend(ABC):
         mostly that of the last, and a successful polish is the exact QP solution.  A Riccati
         correction costs tens of microseconds, so the stage-wise path tries up to
         ``stage_polish_steps`` of them (a band-LU one costs about as much as 20 ADMM
-        iterations, hence only ``warm_polish_steps``)."""
+        iterations, hence only ``warm_polish_steps``), or ``warm_polish_steps`` when the
+        interior point of ``stage_ipm`` comes next (a failed long polish costs more)."""
         if not self.refine or self.warm_polish_steps < 1:
             return None
         if x0 is None or y_box0 is None:
             self._why = self._why or "no warm start to take an active set from"
             return None
         steps = self.warm_polish_steps
-        out, how = self._polish(x0, y_box0, steps, max(steps, self.stage_polish_steps))
+        # (with the interior point behind it, a long failing warm polish costs more than the
+        # interior point and its polish: then the Riccati gets the band LU's budget too)
+        stage_steps = steps if self._ipm is not None else max(steps, self.stage_polish_steps)
+        out, how = self._polish(x0, y_box0, steps, stage_steps)
         return _polished(out, t0, "warm_polish", how, self._reason(how))
 
     def _interior_point(self, x0, t0: float) -> QPResult | None:

@@ -259,7 +259,12 @@ class QPBackend(ABC):
             return None
         x, y_eq, y_box, iters, converged = out
         why = self._why
-        polished, how = self._polish(x, y_box, None, self.stage_polish_steps)
+        # the Riccati alone: where it fails numerically (a degenerate active set: dependent
+        # active bounds make its Schur complement singular) the band LU fails too
+        args = (self.P.data, self.q, self.A_eq.data, self.b_eq, self.lb, self.ub, x, y_box)
+        polished = self._stage.refine(*args, self.stage_polish_steps)
+        if polished is None:
+            self._why = self._stage.last_failure
         info = {"ipm_iterations": iters, "refined": polished is not None}
         if polished is None and not converged:
             self._why = f"{self._ipm.last_failure}; {self._why}"
@@ -271,7 +276,7 @@ class QPBackend(ABC):
             path, why = "ipm", f"{why}; the polish of the interior point failed: {self._why}"
         else:
             x, y_eq, y_box, info["active_set_steps"] = polished
-            path = f"ipm+{how}"
+            path = "ipm+riccati"
         dt = time.perf_counter() - t0
         return QPResult("solved", x, y_eq, y_box, iters, dt, info, path=path, fallback_reason=why)
 

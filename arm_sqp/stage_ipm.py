@@ -77,16 +77,20 @@ class StageIPM:
             st._ref, ptr(x), ptr(y), ptr(y_box), ptr(self._work), self.max_iter, self.tol
         )
         st._factored = False  # the workspace holds the barrier system now
-        if rc == -1000000:
-            code = st._ws.n_bad
+        code = st._ws.n_bad
+        if rc == -1000000 or (rc < 0 and rc != -1 - self.max_iter):
             if code == -20:
-                self.last_failure = "interior point: a box with no interior (lb >= ub)"
+                why = "a box with no interior (lb >= ub)"
             elif code == 0:
-                self.last_failure = "interior point: non-finite step"
+                why = "non-finite step"
             else:
                 st._factored_as(code)
-                self.last_failure = f"interior point: {st.last_failure}"
-            return None
+                why = st.last_failure
+            if rc == -1000000:
+                self.last_failure = f"interior point: {why}"
+                return None
+            self.last_failure = f"interior point stopped after {-1 - rc} iterations: {why}"
+            return x, y, y_box, -1 - rc, False
         if rc < 0:
             self.last_failure = f"no interior-point convergence in {self.max_iter} iterations"
             return x, y, y_box, self.max_iter, False

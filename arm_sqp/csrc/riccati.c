@@ -692,8 +692,9 @@ static double ipm_step(const ws_t *ws, const double *sl, const double *su, const
 /* Mehrotra's predictor-corrector on the loaded QP (Pd, Ad, q, b, lb, ub) from x (in/out,
  * moved strictly inside the box), no bound fixed; outputs x, y (m), ybox (nz).  work holds
  * N nb nb + nx nx + 13 nz + 2 m doubles.  Returns the iterations (>= 0) when converged,
- * -1 - max_iter when not, -1000000 on a failure (ws->n_bad: the factorisation's code, 0 for a
- * non-finite step, -20 for a box with no interior). */
+ * -1 - k when it stopped unconverged after k iterations (k = max_iter, or a later iteration
+ * failed: then ws->n_bad is nonzero), -1000000 on a failure at the first (ws->n_bad: the
+ * factorisation's code, 0 for a non-finite step, -20 for a box with no interior). */
 int rc_ipm(ws_t *ws, double *x, double *y, double *ybox, double *work, int max_iter,
            double tol) {
     int N = ws->N, nx = WS_NX, nb = NB, nz = ws->nz, m = ws->m, n0 = ws->n0;
@@ -774,13 +775,12 @@ int rc_ipm(ws_t *ws, double *x, double *y, double *ybox, double *work, int max_i
                 ws->H[(size_t)N * nb * nb + (j - N * nb) * (nx + 1)] += s;
         }
         int rc = factor_loaded(ws);
-        if (rc) {
-            ws->n_bad = rc;
-            return -1000000;
-        }
-        ws->n_bad = 0;
+        ws->n_bad = rc;
+        /* (a barrier system of a late iteration may be too ill-conditioned: its point is
+         * returned unconverged, for the polish to try) */
+        if (rc) return it > 1 ? -it : -1000000;
         if (ipm_direction(ws, g0, rp, sl, su, zl, zu, 0.0, NULL, NULL, dxa, dzla, dzua, ynew))
-            return -1000000;
+            return it > 1 ? -it : -1000000;
         double a = ipm_step(ws, sl, su, zl, zu, dxa, dzla, dzua, 1.0), mua = 0.0;
         for (int j = 0; j < nz; j++) {
             if (isfinite(lb[j])) mua += (sl[j] + a * dxa[j]) * (zl[j] + a * dzla[j]);
@@ -791,7 +791,7 @@ int rc_ipm(ws_t *ws, double *x, double *y, double *ybox, double *work, int max_i
         double ratio = mu > 0 ? mua / nbox / mu : 0.0;
         double sigma = fmin(1.0, ratio * ratio * ratio);
         if (ipm_direction(ws, g0, rp, sl, su, zl, zu, sigma * mu, cl, cu, dx, dzl, dzu, ynew))
-            return -1000000;
+            return it > 1 ? -it : -1000000;
         a = ipm_step(ws, sl, su, zl, zu, dx, dzl, dzu, 0.995);
         for (int j = 0; j < nz; j++) {
             x[j] += a * dx[j];

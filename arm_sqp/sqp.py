@@ -115,7 +115,7 @@ class SQPSolver(Globalisation):
         dd = d[:, :, None] * d[:, None, :]
         w, V = np.linalg.eigh(H * dd)
         w = np.maximum(w, self.options.regularization)
-        return np.einsum("kij,kj,klj->kil", V, w, V) / dd
+        return ((V * w[:, None, :]) @ V.transpose(0, 2, 1)) / dd
 
     def _qp_values(self, z, lin: Linearization, Hs, Hf):
         return self.subproblem.values(z, lin, (Hs, Hf))

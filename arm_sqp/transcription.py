@@ -318,10 +318,14 @@ class MultipleShooting:
         )
         Fx, Fu, Fh = Fx.reshape(nb, N, nx, nx), Fu.reshape(nb, N, nx, nu), Fh.reshape(nb, N, nx)
         base = self._stage_grad(lin.Fx, lin.Fu, lin.Ft, y_cont)  # (N, nb)
-        H = np.empty((N, nb, nb))
-        for j in range(nb):
-            gj = self._stage_grad(Fx[j], Fu[j], Fh[j] / N, y_cont)
-            H[:, :, j] = (gj - base) / step[:, j : j + 1]
+        # all nb perturbed gradients in one batch: (nb * N, nb), row j * N + k
+        G = self._stage_grad(
+            Fx.reshape(nb * N, nx, nx),
+            Fu.reshape(nb * N, nx, nu),
+            Fh.reshape(nb * N, nx) / N,
+            np.tile(y_cont, (nb, 1)),
+        ).reshape(nb, N, nb)
+        H = ((G - base) / step.T[:, :, None]).transpose(1, 2, 0)  # H[k, :, j]
         H = 0.5 * (H + H.transpose(0, 2, 1))
         return -H
 

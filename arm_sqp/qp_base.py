@@ -232,18 +232,25 @@ class QPBackend(ABC):
         mostly that of the last, and a successful polish is the exact QP solution.  A Riccati
         correction costs tens of microseconds, so the stage-wise path tries up to
         ``stage_polish_steps`` of them (a band-LU one costs about as much as 20 ADMM
-        iterations, hence only ``warm_polish_steps``), or ``warm_polish_steps`` when the
-        interior point of ``stage_ipm`` comes next (a failed long polish costs more)."""
+        iterations, hence only ``warm_polish_steps``), or ``warm_polish_steps`` and no band
+        LU when the interior point of ``stage_ipm`` comes next (a failed long polish costs
+        more than it; where the Riccati fails numerically, on a degenerate active set, the
+        band LU mostly fails too)."""
         if not self.refine or self.warm_polish_steps < 1:
             return None
         if x0 is None or y_box0 is None:
             self._why = self._why or "no warm start to take an active set from"
             return None
         steps = self.warm_polish_steps
-        # (with the interior point behind it, a long failing warm polish costs more than the
-        # interior point and its polish: then the Riccati gets the band LU's budget too)
-        stage_steps = steps if self._ipm is not None else max(steps, self.stage_polish_steps)
-        out, how = self._polish(x0, y_box0, steps, stage_steps)
+        if self._ipm is not None:
+            # with the interior point behind it, a long failing warm polish costs more than
+            # the interior point and its polish: the Riccati alone, with the band LU's budget
+            args = (self.P.data, self.q, self.A_eq.data, self.b_eq, self.lb, self.ub)
+            out = self._stage.refine(*args, x0, y_box0, steps)
+            if out is None:
+                self._why = self._stage.last_failure
+            return _polished(out, t0, "warm_polish", "riccati", "")
+        out, how = self._polish(x0, y_box0, steps, max(steps, self.stage_polish_steps))
         return _polished(out, t0, "warm_polish", how, self._reason(how))
 
     def _interior_point(self, x0, t0: float) -> QPResult | None:

@@ -25,13 +25,17 @@ Two paths (``QPResult.path`` says which one solved each QP, ``fallback_reason`` 
 stage-wise path did not):
 
 * **stage-wise** (``"riccati"``): when :meth:`QPBackend.setup` gets a
-  :class:`~arm_sqp.riccati.StageLayout` (fixed-time multiple shooting) and a C compiler is
-  there, the polish is the compiled Riccati recursion of :mod:`arm_sqp.riccati`; a prepared
-  factorisation or the warm start's active set then solves the QP without the backend at all.
+  :class:`~arm_sqp.riccati.StageLayout` (multiple shooting, fixed or free final time) and a C
+  compiler is there, the polish is the compiled Riccati recursion of :mod:`arm_sqp.riccati`; a
+  prepared factorisation or the warm start's active set then solves the QP without the
+  backend at all.  For free time, when the warm start's active set does not solve it, the
+  interior point of :mod:`arm_sqp.stage_ipm` on the same Riccati finds the active set
+  (``"ipm+riccati"``; ``"ipm"`` when a degenerate active set leaves the converged interior
+  point unpolished) before ADMM would run (``stage_ipm`` setting).
 * **general** (the backend's name, e.g. ``"osqp+riccati"`` when ADMM ran and the Riccati
   polished its active set, ``"osqp+band-lu"`` with the band-LU polish of
   :mod:`arm_sqp.active_set`): any QP, and the fallback when the stage-wise path cannot be
-  built (no compiler, free final time) or fails (reduced Hessian not positive definite,
+  built (no compiler) or fails (reduced Hessian not positive definite,
   predicted active set wrong).  A numerical failure of the Riccati polish falls back to the
   band LU on the same active set.
 """

@@ -16,10 +16,19 @@ handled by a Schur complement on top of the recursion.  The factorisation (``rc_
 the solve with its KKT check (``rc_solve``) are hand-written C (``csrc/riccati.c``), built once
 by :func:`arm_sqp.codegen.build_library` and called through ctypes on preallocated arrays.
 
-Scope: fixed final time (free-time problems carry ``T_k`` in every stage and stay on the general
-path), positive definite reduced stage Hessians (the Gauss-Newton Hessian and the convexified
-exact Hessian are; the unconvexified Newton polish of :mod:`arm_sqp.sqp` may not be, and falls
-back to the band LU).  Every failure leaves a reason in :attr:`RiccatiSolver.last_failure`.
+Free final time: every node carries its copy ``T_k`` of ``t_f`` (``T_{k+1} = T_k``), so the
+"state" of the recursion is the node ``(x_k, T_k)``; ``A_k`` is then sparse (its T row is
+``[0, 1, 0]``, entries outside the pattern stay zero) and only the first ``n0 = nx`` components
+of node 0 have initial rows.  The others (``T_0``) are chosen to minimise the stage-0 value
+function ``0.5 w' P_0 w + p_0' w`` (a Cholesky of ``P_0`` over them), or sit at their bound when
+it is active; a bound on a later copy is a stage-crossing constraint like any fixed state.
+
+Reduced stage Hessians must be positive definite (the Gauss-Newton Hessian and the convexified
+exact Hessian are); ``refine(..., indefinite=True)`` (the unconvexified Newton polish of
+:mod:`arm_sqp.sqp`, through :meth:`arm_sqp.qp.QPBackend.polish_with`) LU-factorises a block
+that is not, and fails (for the band LU to take over) when the solution's residual stays above
+1e-8.  ``rc_ipm`` (:mod:`arm_sqp.stage_ipm`) runs an interior-point method on the same
+workspace.  Every failure leaves a reason in :attr:`RiccatiSolver.last_failure`.
 """
 
 from __future__ import annotations

@@ -13,9 +13,9 @@ is what lets OSQP converge on problem (16)) and 1 for every other variable.
 / ``push`` (or ``load``, both at once) put a subproblem into the QP backend, ``set_initial_state``
 changes only the ``x_0 = x`` rows, ``prepare`` factorises for a predicted active set and
 ``solve`` returns the QP result with the new iterate and multipliers in unscaled units.
-With a stage layout (fixed final time) the backend's polish is the compiled Riccati path of
-:mod:`arm_sqp.riccati`; free-time problems stay on the general path
-(:attr:`Subproblem.stage_reason` says why).
+The transcription's stage layout (:func:`arm_sqp.riccati.stage_layout`, fixed or free final
+time) makes the backend's polish the compiled Riccati path of :mod:`arm_sqp.riccati`, and for
+free time its cold start the interior point of :mod:`arm_sqp.stage_ipm`.
 """
 
 from __future__ import annotations

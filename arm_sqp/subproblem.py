@@ -125,8 +125,9 @@ class Subproblem:
     @property
     def gauss_newton_hot_path(self) -> bool:
         """Whether :meth:`prepare_gauss_newton` can run: the Gauss-Newton subproblem is loaded
-        and the backend has the compiled stage-wise path."""
-        return self._gn_loaded and self.backend.has_stage_path
+        and the backend has the compiled stage-wise path (fixed final time: the one-call
+        preparation writes dense ``A_k, B_k`` blocks)."""
+        return self._gn_loaded and self.backend.has_stage_path and not self.ms.free_time
 
     def prepare_gauss_newton(self, z: np.ndarray, y_box: np.ndarray) -> bool:
         """Linearise at ``z`` and factorise, for the Gauss-Newton subproblem: one batched

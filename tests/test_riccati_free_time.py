@@ -153,3 +153,33 @@ def test_newton_polish_of_an_indefinite_hessian_on_the_riccati(name, bounds) -> 
     assert close(x, xr) and close(y_eq, yr) and close(y_box, ybr)
     band = ActiveSetRefiner(P, A).refine(P.data, q, A.data, b, lb, ub, 0 * q, 0 * q)
     assert band is not None and close(x, band[0]) and close(y_box, band[2])
+
+
+@needs_cc
+def test_a_bound_on_every_copy_of_t_fixes_one_copy() -> None:
+    """A warm start with every ``T_k`` at its bound: the Riccati fixes the first copy only
+    (fixing two tied copies would be singular), and the result is the KKT point."""
+    ms, P, q, A, b, lb, ub = free_time_qp("min-time", 0, t_bound="all")
+    solver = solver_for(ms, P, A, max_steps=60)
+    x, _, y_box, _ = solver.refine(P.data, q, A.data, b, lb, ub, 0 * q, 0 * q)
+    assert np.count_nonzero(y_box[ms.iT]) == 1
+    warm_y = y_box.copy()
+    warm_y[ms.iT] = y_box[ms.iT[0]] / len(ms.iT)  # spread over the copies, as an IPM would
+    out = solver.refine(P.data, q, A.data, b, lb, ub, x, warm_y)
+    assert out is not None and out[3] == 1  # the warm start's active set, no correction
+    assert np.flatnonzero(out[2][ms.iT]).tolist() == [0] and close(out[0], x)
+
+
+@needs_cc
+@pytest.mark.parametrize("name, bounds", [("min-time", (2.5, 10.0)), ("energy-time", (0.1, 3.0))])
+def test_sqp_with_t_f_at_its_bound(name, bounds) -> None:
+    """t_f ends at a bound of ``tf_bounds`` (every copy of T active): the stage-wise path
+    converges to the general path's objective (there the polish cannot fix every copy either,
+    and ADMM's solution is taken unpolished)."""
+    kw = dict(w_T=1e3) if name == "energy-time" else {}
+    ocp = make_ocp(name, Arm.from_urdf(), integrator="heun", N=40, tf_bounds=bounds, **kw)
+    res = SQPSolver(ocp, SQPOptions()).solve()
+    ref = SQPSolver(ocp, SQPOptions(qp_settings={"stage_path": False})).solve()
+    assert res.converged and ref.converged
+    assert abs(res.t_final - bounds[0 if name == "min-time" else 1]) < 1e-9
+    assert abs(res.objective - ref.objective) <= 1e-7 * abs(ref.objective)

@@ -579,14 +579,26 @@ int rc_solve(ws_t *ws) {
     return n_bad;
 }
 
-/* the active set suggested by (x, yb): as ActiveSetRefiner._guess */
+/* the active set suggested by (x, yb): as ActiveSetRefiner._guess, except that of the node
+ * components without initial rows (the copies T_k of t_f, tied by T_{k+1} = T_k) only the
+ * first copy guessed at a bound is fixed: fixing two would make the system singular, and
+ * the others sit at the bound through the dynamics rows (the KKT check still checks them) */
 void rc_guess(ws_t *ws, const double *x, const double *yb) {
     double tol = ws->tol;
+    int nx = WS_NX, nb = NB;
     for (int j = 0; j < ws->nz; j++) {
         double v = x[j] + yb[j];
         int up = v > ws->ub[j] - tol && isfinite(ws->ub[j]);
         int lo = !up && v < ws->lb[j] + tol && isfinite(ws->lb[j]);
         ws->fix[j] = up ? 1 : (lo ? -1 : 0);
+    }
+    for (int i = ws->n0; i < nx; i++) {
+        int seen = 0;
+        for (int k = 0; k <= ws->N; k++) {
+            int j = k * nb + i;
+            if (ws->fix[j] && seen) ws->fix[j] = 0;
+            seen = seen || ws->fix[j];
+        }
     }
 }
 

@@ -95,6 +95,11 @@ class OSQPBackend(QPBackend):
         Polish on the active set (``False``: plain OSQP with its own polishing).
     warm_polish_steps, stage_path, stage_polish_steps, stage_ipm
         See :class:`QPBackend`.
+    ipm_fallback_iter : int
+        ADMM iterations at most when the stage-wise interior point ran and failed on the QP.
+        It fails mostly on infeasible QPs, whose certificate ADMM needed up to 7000
+        iterations for (about 0.2 s at N = 100); the SQP treats ``max_iter`` as it treats
+        ``infeasible`` (the elastic step), so the budget only bounds that cost.
     **settings
         Any other OSQP setting (``rho``, ``sigma``, ``alpha``, ``scaling``, ...).
     """
@@ -112,10 +117,12 @@ class OSQPBackend(QPBackend):
         stage_path: bool = True,
         stage_polish_steps: int = 40,
         stage_ipm: bool | str = "auto",
+        ipm_fallback_iter: int = 2000,
         **settings,
     ) -> None:
         super().__init__(refine, warm_polish_steps, stage_path, stage_polish_steps, stage_ipm)
         self.max_iter, self.first_chunk = max_iter, first_chunk
+        self.ipm_fallback_iter = int(ipm_fallback_iter)
         self.settings = dict(
             eps_abs=eps_abs,
             eps_rel=eps_rel,
@@ -232,16 +239,19 @@ class OSQPBackend(QPBackend):
             self.solver.warm_start(x=x0, y=y)
         # ADMM in growing chunks; OSQP resumes from its own iterate when solve() is called again
         iters, polished = 0, None
-        chunk = self.first_chunk if self.refine else self.max_iter
+        max_iter = (
+            self.max_iter if self._ipm is None else min(self.max_iter, self.ipm_fallback_iter)
+        )
+        chunk = self.first_chunk if self.refine else max_iter
         while True:
-            self._set_max_iter(max(1, min(chunk, self.max_iter - iters)))
+            self._set_max_iter(max(1, min(chunk, max_iter - iters)))
             res = self.solver.solve(raise_error=False)
             iters += int(res.info.iter)
             status = _OSQP_STATUS.get(res.info.status_val, "failed")
             if status in ("infeasible", "failed") or res.x is None:
                 break
             polished, how = self._polish(res.x, res.y[self.m :])
-            if polished is not None or iters >= self.max_iter or status == "solved":
+            if polished is not None or iters >= max_iter or status == "solved":
                 break
             chunk *= 2
         dt = time.perf_counter() - t0

@@ -352,13 +352,21 @@ class QPBackend(ABC):
 
         The SQP uses it to take the Newton step of an indefinite Lagrangian Hessian on the
         active set that the convexified QP found.  Returns ``(x, y_eq, y_box, steps)`` or None.
+        Its guess fixes every copy ``T_k`` at a bound, as the band LU's does (so, as on the
+        general path, there is no Newton step while ``t_f`` sits at a bound: fixing one copy
+        gave Newton steps that jumped to ``tf_min`` in the first iteration of (20) and then
+        needed the elastic mode).
         """
         if not self.refine:
             return None
         self._prepared_ok = False
         args = (P_data, q, self.A_eq.data, self.b_eq, self.lb, self.ub, x, y_box)
         return self._either(
-            lambda r: r.refine(*args, indefinite=True) if r is self._stage else r.refine(*args)
+            lambda r: (
+                r.refine(*args, indefinite=True, tie_copies=False)
+                if r is self._stage
+                else r.refine(*args)
+            )
         )[0]
 
     def _general(self, res: QPResult, polish: str) -> QPResult:

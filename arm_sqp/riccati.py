@@ -91,7 +91,7 @@ _FIELDS = (
     + [(n, ctypes.c_void_p) for n in ("lam", "mu", "tmp", "x", "y", "ybox", "grad", "dy")]
     + [("mu0", ctypes.c_void_p), ("L0", ctypes.c_void_p)]
     + [("lpiv", ctypes.c_void_p), ("lkind", ctypes.c_void_p), ("indefinite", ctypes.c_int)]
-    + [("tol", ctypes.c_double)]
+    + [("tie", ctypes.c_int), ("tol", ctypes.c_double)]
     + [("refine", ctypes.c_int), ("n_bad", ctypes.c_int), ("n_refined", ctypes.c_int)]
 )
 
@@ -222,7 +222,7 @@ class RiccatiSolver:
             setattr(ws, name, arr.ctypes.data)
         ws.N, ws.nx, ws.nu, ws.nz, ws.m, ws.nterm = N, nx, nu, nz, m, nt
         ws.nP, ws.nA, ws.nsmax, ws.tol, ws.refine = len(pmap1), len(amap), nsmax, tol, 1
-        ws.n0 = n0
+        ws.n0, ws.tie = n0, 1
         self._ws, self._ref = ws, ctypes.byref(ws)
         self._factored = False
         self._bound: dict[str, np.ndarray] = {}
@@ -313,13 +313,45 @@ class RiccatiSolver:
                 return None
             if n_bad == 0:
                 self.last_failure = ""
-                return a["x"].copy(), a["y"].copy(), a["ybox"].copy(), step
+                x, y, y_box = a["x"].copy(), a["y"].copy(), a["ybox"].copy()
+                if self.layout.n0 < self.layout.nx:
+                    self._spread_tied(x, y, y_box)
+                return x, y, y_box, step
             self._factored = False  # the kernel corrected the active set: refactorise
             if n_bad > 2 * (steps - step) + 1:
                 break  # far more wrong bounds than corrections left (as ActiveSetRefiner)
         self.last_failure = f"the active set did not settle in {steps} corrections"
         self._unsettled = True
         return None
+
+    def _spread_tied(self, x, y, y_box) -> None:
+        """Spread the bound multiplier of a fixed tied copy (``T_k``, see ``rc_guess``) evenly
+        over every copy at that bound, and move the multipliers of the rows
+        ``T_{k+1} - T_k = 0`` with it: an equally exact KKT point, whose multipliers do not
+        depend on which copy the guess fixed (the SQP's merit penalty grows with
+        ``max |y|``; the interior point's multipliers are spread so too)."""
+        lay = self.layout
+        N, nx, nb, n0 = lay.N, lay.nx, lay.nx + lay.nu, lay.n0
+        lb, ub = (
+            self._bound.get("lb", self._arrays["lb"]),
+            self._bound.get("ub", self._arrays["ub"]),
+        )
+        for i in range(n0, nx):
+            idx = np.arange(N + 1) * nb + i
+            fixed = np.flatnonzero(y_box[idx])
+            if len(fixed) != 1:
+                continue
+            j = idx[fixed[0]]
+            side = ub if y_box[j] > 0 else lb
+            bound = side[j]
+            at = (side[idx] == bound) & (np.abs(x[idx] - bound) <= 1e-9 * max(1.0, abs(bound)))
+            if at.sum() < 2:
+                continue
+            new = np.where(at, y_box[j] / at.sum(), 0.0)
+            delta = new - y_box[idx]
+            y_box[idx] = new
+            rows = n0 + np.arange(N) * nx + i  # the row T_{k+1} - T_k = 0 of interval k
+            y[rows] += np.cumsum(delta[:-1])
 
     @property
     def numerical_failure(self) -> bool:
@@ -392,16 +424,23 @@ class RiccatiSolver:
         y_box,
         max_steps: int | None = None,
         indefinite: bool = False,
+        tie_copies: bool = True,
     ):
         """Exact KKT point on the active set suggested by ``(x, y_box)``, or ``None``.
 
         ``indefinite``: a reduced stage Hessian that is not positive definite is factorised by
         an LU with pivoting instead of failing (the KKT point of an indefinite QP on its
         active set, as the band LU gives it; a solution whose residual stays above 1e-8 after
-        refinement fails, so that the band LU takes over)."""
+        refinement fails, so that the band LU takes over).
+
+        ``tie_copies``: of the tied node components without initial rows (the copies ``T_k``)
+        only the first one guessed at a bound is fixed (``False``: every one, as the band LU
+        guesses; that system is singular when two are)."""
         if not self._load(P_data, A_data, q, b, lb, ub):
             return None
+        self._ws.tie = int(tie_copies)
         self._guess(x, y_box)
+        self._ws.tie = 1
         if not indefinite:
             return self._iterate(max_steps or self.max_steps, factored=False)
         self._ws.indefinite = 1

@@ -51,21 +51,35 @@ def test_free_time_riccati_equals_the_sparse_kkt_solve_without_bounds(name, seed
 @pytest.mark.parametrize("t_bound", [None, "all", 0, 7, 25])
 def test_free_time_riccati_with_active_bounds_equals_kkt_and_band_lu(seed, t_bound) -> None:
     """Active input and state bounds, and a bound on T at node 0 (fixed in the initial
-    minimisation), in the middle (a stage-crossing constraint) or at the last node."""
+    minimisation), in the middle (a stage-crossing constraint) or at the last node; with a
+    bound on every copy, one copy is fixed and its multiplier then spread over all of them."""
     ms, P, q, A, b, lb, ub = free_time_qp("min-time", seed, t_bound)
     out = solver_for(ms, P, A, max_steps=60).refine(P.data, q, A.data, b, lb, ub, 0 * q, 0 * q)
     assert out is not None
     x, y_eq, y_box, steps = out
     fixed = y_box != 0
     assert fixed[ms.iu].any() and fixed[ms.ix[1:]].any()
-    if t_bound is not None:  # one copy of T is fixed, the others follow it
-        assert np.count_nonzero(fixed[ms.iT]) == 1
-        assert np.flatnonzero(fixed[ms.iT])[0] == (0 if t_bound == "all" else t_bound)
-    xr, yr, ybr = kkt_solve(P, q, A, b, fixed, np.where(y_box > 0, ub, lb))
-    assert close(x, xr) and close(y_eq, yr) and close(y_box, ybr)
+    # the KKT conditions, checked directly
+    Pf = (P + sp.triu(P, 1).T).tocsc()
+    assert np.max(np.abs(Pf @ x + q + A.T @ y_eq + y_box)) < 1e-9 * (1 + np.max(np.abs(q)))
+    assert np.max(np.abs(A @ x - b)) < 1e-10 * (1 + np.max(np.abs(b)))
+    assert np.all(x >= lb - 1e-10) and np.all(x <= ub + 1e-10)
+    assert np.all(np.where(y_box > 0, np.abs(x - ub), 0) < 1e-9)
+    assert np.all(np.where(y_box < 0, np.abs(x - lb), 0) < 1e-9)
+    # the band LU (its guess, one correction at a time) reaches the same point; its one
+    # fixed copy of T carries what the Riccati spreads
     band = ActiveSetRefiner(P, A, max_steps=60)
     xb, yb, ybb, steps_b = band.refine(P.data, q, A.data, b, lb, ub, 0 * q, 0 * q)
-    assert steps == steps_b and close(x, xb) and close(y_eq, yb) and close(y_box, ybb)
+    other = np.setdiff1d(np.arange(ms.nz), ms.iT)
+    assert steps == steps_b and close(x, xb) and close(y_box[other], ybb[other])
+    assert abs(y_box[ms.iT].sum() - ybb[ms.iT].sum()) <= 1e-10 * (1 + np.max(np.abs(ybb)))
+    if t_bound is not None:
+        n_fixed = np.count_nonzero(fixed[ms.iT])
+        assert n_fixed == (len(ms.iT) if t_bound == "all" else 1)
+        assert np.allclose(y_box[ms.iT][fixed[ms.iT]], y_box[ms.iT][fixed[ms.iT]][0])
+    if t_bound != "all":  # one copy fixed: the sparse KKT solve on the same active set
+        xr, yr, ybr = kkt_solve(P, q, A, b, fixed, np.where(y_box > 0, ub, lb))
+        assert close(x, xr) and close(y_eq, yr) and close(y_box, ybr)
 
 
 @needs_cc
@@ -158,16 +172,17 @@ def test_newton_polish_of_an_indefinite_hessian_on_the_riccati(name, bounds) -> 
 @needs_cc
 def test_a_bound_on_every_copy_of_t_fixes_one_copy() -> None:
     """A warm start with every ``T_k`` at its bound: the Riccati fixes the first copy only
-    (fixing two tied copies would be singular), and the result is the KKT point."""
+    (fixing two tied copies would be singular), and the result is the KKT point; the band LU's
+    guess (every copy) fails, and so does the Riccati's with ``tie_copies=False``."""
     ms, P, q, A, b, lb, ub = free_time_qp("min-time", 0, t_bound="all")
     solver = solver_for(ms, P, A, max_steps=60)
-    x, _, y_box, _ = solver.refine(P.data, q, A.data, b, lb, ub, 0 * q, 0 * q)
-    assert np.count_nonzero(y_box[ms.iT]) == 1
-    warm_y = y_box.copy()
-    warm_y[ms.iT] = y_box[ms.iT[0]] / len(ms.iT)  # spread over the copies, as an IPM would
-    out = solver.refine(P.data, q, A.data, b, lb, ub, x, warm_y)
+    x, y_eq, y_box, _ = solver.refine(P.data, q, A.data, b, lb, ub, 0 * q, 0 * q)
+    assert np.all(y_box[ms.iT] != 0)  # spread over every copy
+    out = solver.refine(P.data, q, A.data, b, lb, ub, x, y_box)
     assert out is not None and out[3] == 1  # the warm start's active set, no correction
-    assert np.flatnonzero(out[2][ms.iT]).tolist() == [0] and close(out[0], x)
+    assert close(out[0], x) and close(out[1], y_eq) and close(out[2], y_box)
+    assert solver.refine(P.data, q, A.data, b, lb, ub, x, y_box, tie_copies=False) is None
+    assert ActiveSetRefiner(P, A).refine(P.data, q, A.data, b, lb, ub, x, y_box) is None
 
 
 @needs_cc

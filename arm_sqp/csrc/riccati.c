@@ -55,6 +55,7 @@ typedef struct {
     double *L0;
     int *lpiv, *lkind; /* pivots (N nu + nx) and kind (N + 1: 0 Cholesky, 1 LU) of L, L0 */
     int indefinite;    /* 1: a reduced Hessian that is not positive definite is LU-factorised */
+    int tie;           /* rc_guess fixes only the first tied copy at a bound (see rc_guess) */
     double tol;
     int refine;
     int n_bad, n_refined;
@@ -592,7 +593,7 @@ void rc_guess(ws_t *ws, const double *x, const double *yb) {
         int lo = !up && v < ws->lb[j] + tol && isfinite(ws->lb[j]);
         ws->fix[j] = up ? 1 : (lo ? -1 : 0);
     }
-    for (int i = ws->n0; i < nx; i++) {
+    for (int i = ws->n0; i < nx && ws->tie; i++) {
         int seen = 0;
         for (int k = 0; k <= ws->N; k++) {
             int j = k * nb + i;

@@ -117,6 +117,15 @@ class CompiledKernel:
         self._step.argtypes = [ctypes.c_int, _DP, _DP, _DP, _DP]
         self._sens = lib.arm_step_sens
         self._sens.argtypes = [ctypes.c_int, *([_DP] * 7)]
+        self._rollout = lib.arm_rollout
+        self._rollout.argtypes = [ctypes.c_int, _DP, _DP, _DP]
+        self._gravity = lib.arm_gravity
+        self._gravity.argtypes = [ctypes.c_int, _DP, _DP]
+        self._lin = lib.arm_linearize
+        self._lin.argtypes = [ctypes.c_int, *([_DP] * 4), ctypes.c_int, *([_DP] * 7)]
+        self._track = lib.arm_track
+        _DB = ctypes.c_double
+        self._track.argtypes = [ctypes.c_int, _DP, _DP, _DB, _DB, _DP, _DB, _DP]
         self.check_error = float("nan")
         # the last call's arguments and their data addresses, for a caller that passes the
         # same preallocated arrays again (the RTI preparation): checking them and reading
@@ -143,16 +152,28 @@ class CompiledKernel:
             self._sens(*hot[1])
             return out
         X_c, U_c, h_c = check_batch(X, U, h, self.nx, self.nu)
-        outs = output_arrays(X_c.shape[0], self.nx, self.nu, out)
-        args = (X_c.shape[0], *(a.ctypes.data for a in (X_c, U_c, h_c, *outs)))
+        n, nx, nu = X_c.shape[0], self.nx, self.nu
+        if out is None:
+            # one buffer for the four results (one data address to read, not four)
+            m = n * nx
+            i1, i2, i3, i4 = m, m * (1 + nx), m * (1 + nx + nu), m * (2 + nx + nu)
+            buf = np.empty(i4)
+            outs = (buf[:i1].reshape(n, nx), buf[i1:i2].reshape(n, nx, nx),
+                    buf[i2:i3].reshape(n, nx, nu), buf[i3:].reshape(n, nx))  # fmt: skip
+            base = buf.ctypes.data
+            pointers = (base, base + 8 * i1, base + 8 * i2, base + 8 * i3)
+        else:
+            outs = output_arrays(n, nx, nu, out)
+            pointers = (a.ctypes.data for a in outs)
+        args = (n, X_c.ctypes.data, U_c.ctypes.data, h_c.ctypes.data, *pointers)
         self._sens(*args)
         if out is not None and X_c is X and U_c is U and h_c is h:
             self._hot_sens = ((X, U, h, out), args)
         return outs
 
     def rollout(self, x0, U, h) -> np.ndarray:
-        """States ``(n + 1, nx)`` from ``x0`` under inputs ``U (n, nu)``, one compiled step per
-        interval (as :meth:`arm_sqp.Integrator.simulate`, without a Python step per row)."""
+        """States ``(n + 1, nx)`` from ``x0`` under inputs ``U (n, nu)``, the compiled step
+        applied in sequence in one call (as :meth:`arm_sqp.Integrator.simulate`)."""
         x0 = np.asarray(x0, dtype=float)
         if x0.shape != (self.nx,):
             raise InputError(f"x0 must have shape ({self.nx},), got {x0.shape}")
@@ -160,12 +181,92 @@ class CompiledKernel:
         X = np.empty((n + 1, self.nx))
         X[0] = x0
         _, U, h = check_batch(X[:-1], U, h, self.nx, self.nu)
-        px, pu, ph = X.ctypes.data, U.ctypes.data, h.ctypes.data
-        sx, su = 8 * self.nx, 8 * self.nu  # bytes per row of float64
-        step = self._step
-        for k in range(n):
-            step(1, px + k * sx, pu + k * su, ph + 8 * k, px + (k + 1) * sx)
+        self._rollout(n, U.ctypes.data, h.ctypes.data, X.ctypes.data)
         return X
+
+    def linearize_plan(self, h, x0, x_goal, terminal: bool, pos, jac_template) -> tuple:
+        """What :meth:`linearize_rows` needs besides ``z``, with its data addresses read once.
+
+        Parameters
+        ----------
+        h : (n,) interval lengths [s];  x0, x_goal : (nx,) start and goal states (``x0`` is
+        read at every call: change it in place);  terminal : rows ``x_n = x_goal`` present;
+        pos : int32 (n (nx^2 + nx nu),), where each entry of ``-Fx_k``, ``-Fu_k`` (row by row)
+        goes in the Jacobian's values;  jac_template : those values with the constant entries.
+        """
+        arrays = [np.ascontiguousarray(h, dtype=float), x0, np.array(x_goal, dtype=float),
+                  np.ascontiguousarray(pos, dtype=np.int32)]  # fmt: skip
+        if not (x0.dtype == np.float64 and x0.flags.c_contiguous and x0.shape == (self.nx,)):
+            raise InputError(f"x0 must be a C-contiguous float64 array of shape ({self.nx},)")
+        n, nx, nu = arrays[0].shape[0], self.nx, self.nu
+        m = n * nx
+        cuts = (m, m * (1 + nx), m * (1 + nx + nu), m * (2 + nx + nu))
+        n_c = nx * (n + 1 + (1 if terminal else 0))
+        pointers = tuple(a.ctypes.data for a in arrays)
+        return (n, terminal, cuts, n_c, np.asarray(jac_template, dtype=float), arrays, pointers)
+
+    def linearize_rows(self, z, plan: tuple):
+        """The linearisation rows of a fixed-time transcription at ``z`` (its decision vector,
+        stage-major, C-contiguous float64) in one call (``arm_linearize``): returns
+        ``(F, Fx, Fu, Fh, jac_values, constraints)``, views of one fresh buffer.  No checks:
+        the transcription's own arrays and :meth:`linearize_plan` only."""
+        n, terminal, (i1, i2, i3, i4), n_c, template, _, (ph, px0, pxg, ppos) = plan
+        nx, nu, n_jac = self.nx, self.nu, template.shape[0]
+        buf = np.empty(i4 + n_jac + n_c)
+        buf[i4 : i4 + n_jac] = template
+        base = buf.ctypes.data
+        self._lin(
+            n, z.ctypes.data, ph, px0, pxg, int(terminal), ppos,
+            base, base + 8 * i1, base + 8 * i2, base + 8 * i3, base + 8 * i4,
+            base + 8 * (i4 + n_jac),
+        )  # fmt: skip
+        return (buf[:i1].reshape(n, nx), buf[i1:i2].reshape(n, nx, nx),
+                buf[i2:i3].reshape(n, nx, nu), buf[i3:i4].reshape(n, nx),
+                buf[i4 : i4 + n_jac], buf[i4 + n_jac :])  # fmt: skip
+
+    def gravity(self, Q) -> np.ndarray:
+        """Generalised gravity ``G(q)`` [Nm] of the rows of ``Q (n, nq)``, shape ``(n, nq)``
+        (``b(q, 0)`` of the generated dynamics; equals ``Arm.gravity`` row by row)."""
+        nq = self.nx // 2
+        Q = np.ascontiguousarray(Q, dtype=float)
+        if Q.ndim != 2 or Q.shape[1] != nq:
+            raise InputError(f"Q must have shape (n, {nq}), got {Q.shape}")
+        G = np.empty_like(Q)
+        self._gravity(Q.shape[0], Q.ctypes.data, G.ctypes.data)
+        return G
+
+    def tracking_rollout(self, x0, Q_ref, h, kp: float, kd: float, u_bounds, x_bounds,
+                         bound: float):  # fmt: skip
+        """The tracking rollout of :func:`arm_sqp.guess.tracking_rollout` in one compiled call.
+
+        Parameters
+        ----------
+        x0 : (nx,) start state;  Q_ref : (n + 1, nq) positions tracked [rad or m];
+        h : (n,) interval lengths [s];  kp [1/s^2], kd [1/s] : gains of the law;
+        u_bounds, x_bounds : ``(lower, upper)`` pairs the inputs and states are clipped into;
+        bound : largest distance [rad or m] of a position from ``Q_ref`` before giving up.
+
+        Returns
+        -------
+        ``(X (n + 1, nx), U (n, nu))``, or ``None`` where the rollout was abandoned.
+        """
+        nq, nx, nu = self.nx // 2, self.nx, self.nu
+        Q_ref = np.ascontiguousarray(Q_ref, dtype=float)
+        n = Q_ref.shape[0] - 1
+        if Q_ref.shape != (n + 1, nq):
+            raise InputError(f"Q_ref must have shape (n + 1, {nq}), got {Q_ref.shape}")
+        h = np.ascontiguousarray(np.broadcast_to(np.asarray(h, dtype=float), (n,)))
+        lims = np.empty(2 * (nu + nx))  # [u_lower, u_upper, x_lower, x_upper]
+        lims[: 2 * nu].reshape(2, nu)[:] = u_bounds
+        lims[2 * nu :].reshape(2, nx)[:] = x_bounds
+        XU = np.empty((n + 1) * nx + n * nu)
+        X, U = XU[: (n + 1) * nx].reshape(n + 1, nx), XU[(n + 1) * nx :].reshape(n, nu)
+        X[0] = x0
+        rc = self._track(
+            n, Q_ref.ctypes.data, h.ctypes.data, float(kp), float(kd), lims.ctypes.data,
+            float(bound), XU.ctypes.data,
+        )  # fmt: skip
+        return None if rc else (X, U)
 
     def __reduce__(self):
         # ctypes handles do not pickle: another process loads (or builds) its own copy

@@ -144,16 +144,32 @@ class RiccatiSolver:
             "L0": f64(nx * nx), "lpiv": np.zeros(N * nu + nx, _I32),
             "lkind": np.zeros(N + 1, _I32),
         }  # fmt: skip
+        self._addresses = {name: arr.ctypes.data for name, arr in a.items()}
+        # (not S: up to (N nx)^2 entries, of which the kernel writes the leading ns x ns block
+        # before every use; zeroing it all would cost more than a solve)
+        kept = ("pmap1", "pmap2", "amap", "S")
+        self._values = [arr for name, arr in a.items() if name not in kept]
         ws = _Workspace()
-        for name, arr in a.items():
-            setattr(ws, name, arr.ctypes.data)
         ws.N, ws.nx, ws.nu, ws.nz, ws.m, ws.nterm = N, nx, nu, nz, m, nt
         ws.nP, ws.nA, ws.nsmax, ws.tol, ws.refine = len(pmap1), len(amap), nsmax, tol, 1
         ws.n0, ws.tie = n0, 1
         self._ws, self._ref = ws, ctypes.byref(ws)
+        self._pointers: dict[int, tuple[np.ndarray, int]] = {}
+        self.reset()
+
+    def reset(self) -> None:
+        """Back to the state of a new solver (the pattern's maps kept): every value and
+        workspace array zero (the Schur block ``S`` is written before it is read), nothing
+        bound, nothing factorised."""
+        for arr in self._values:
+            arr.fill(0)
+        ws = self._ws
+        for name, address in self._addresses.items():
+            setattr(ws, name, address)
+        ws.ns = ws.n_bad = ws.n_refined = 0
         self._factored = False
         self._bound: dict[str, np.ndarray] = {}
-        self._pointers: dict[int, tuple[np.ndarray, int]] = {}
+        self._pointers.clear()
         self.last_failure = ""
         self._unsettled = False
 

@@ -24,12 +24,13 @@ The integrator steps of all intervals are evaluated by one :class:`~arm_sqp.kern
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
 
-from .kernels import StepKernel, make_step_kernel
+from .kernels import StepKernel, gravity_rows, make_step_kernel
 from .ocp import OCP
 
 
@@ -89,7 +90,12 @@ class MultipleShooting:
         self.neq = nx + self.n_cont + (nx if ocp.terminal_constraint else 0)
         self._build_patterns()
         self._build_bounds()
+        self._build_objective()
         self.x0 = ocp.x0.copy()  # the initial-state constraint; moved by an MPC every sample
+        self._build_compiled_rows()
+        self._prelinearize = False  # see merit_terms
+        self.merit_linearize_s = 0.0
+        self._kept: tuple | None = None
 
     def set_initial_state(self, x0: np.ndarray) -> None:
         """Change the right-hand side of ``x_0 = x0`` (the measured state in MPC)."""
@@ -191,39 +197,51 @@ class MultipleShooting:
 
         Both end states are at rest, so the line has zero velocities; ``u_k = G(q_k)`` clipped
         into the input bounds holds each interpolated pose, which starts the SQP near a
-        physically sensible trajectory.
+        physically sensible trajectory.  ``G`` is the kernel's compiled gravity (one call for
+        all nodes) where it has one, else the model's.
         """
         ocp = self.ocp
         s = np.linspace(0.0, 1.0, self.N + 1)[:, None]
         X = (1 - s) * self.x0 + s * ocp.x_goal
         X = np.clip(X, ocp.x_lower, ocp.x_upper)
-        nq = self.model.nq
-        U = np.array([self.model.gravity(q) for q in X[:-1, :nq]])
+        U = gravity_rows(self.kernel, self.model, X[:-1, : self.model.nq])
         U = np.clip(U, ocp.u_lower, ocp.u_upper)
         return self.pack(X, U)
 
     # -- values -----------------------------------------------------------------------------
-    def objective(self, z: np.ndarray) -> float:
+    def _build_objective(self) -> None:
+        """The objective as ``0.5 e' H e + w_T T_0`` with ``e = z - z_ref``: ``H`` the block
+        Hessian ``2Q, 2R, 2P`` (sparse, both triangles), ``z_ref`` the goal state at every node
+        and ``u_ref`` at every input (zero at the ``T`` copies).  One sparse product then gives
+        the gradient ``H e`` and, with one dot product, the objective."""
         ocp = self.ocp
-        X, U = z[self.ix], z[self.iu]
-        E = X - ocp.x_goal
-        V = U - ocp.u_ref
-        val = np.einsum("ki,ij,kj->", E[:-1], ocp.Q, E[:-1]) + np.einsum("ki,ij,kj->", V, ocp.R, V)
-        val += E[-1] @ ocp.P @ E[-1]
+        Hs, Hf = self.objective_hessian_blocks()
+        H = sp.block_diag([*Hs, Hf], format="csr")
+        H.eliminate_zeros()
+        self._H_obj = H
+        z_ref = np.zeros(self.nz)
+        z_ref[self.ix] = ocp.x_goal
+        z_ref[self.iu] = ocp.u_ref
+        self._z_ref = z_ref
+
+    def _objective_gradient(self, z: np.ndarray, gradient: bool = True):
+        """``(objective, gradient or None)`` at ``z`` (see :meth:`_build_objective`)."""
+        e = z - self._z_ref
+        He = self._H_obj @ e
+        val = 0.5 * float(e @ He)
         if self.free_time:
-            val += ocp.w_T * z[self.iT[0]]
-        return float(val)
+            val += self.ocp.w_T * float(z[self.iT[0]])
+            He[self.iT[0]] += self.ocp.w_T
+        return val, He
+
+    def objective(self, z: np.ndarray) -> float:
+        """``sum_k e_k' Q e_k + v_k' R v_k + e_N' P e_N (+ w_T t_f)``, ``e_k = x_k - x_goal``,
+        ``v_k = u_k - u_ref``."""
+        return self._objective_gradient(z)[0]
 
     def gradient(self, z: np.ndarray) -> np.ndarray:
-        ocp = self.ocp
-        g = np.zeros(self.nz)
-        E = z[self.ix] - ocp.x_goal
-        g[self.ix[:-1]] = 2.0 * E[:-1] @ ocp.Q
-        g[self.ix[-1]] = 2.0 * ocp.P @ E[-1]
-        g[self.iu] = 2.0 * (z[self.iu] - ocp.u_ref) @ ocp.R
-        if self.free_time:
-            g[self.iT[0]] = ocp.w_T
-        return g
+        """Gradient of :meth:`objective`, shape ``(nz,)``."""
+        return self._objective_gradient(z)[1]
 
     def _fill_constraints(self, z: np.ndarray, F: np.ndarray) -> np.ndarray:
         ocp, N, nx, na = self.ocp, self.N, self.nx, self.na
@@ -245,24 +263,84 @@ class MultipleShooting:
         return self._fill_constraints(z, F)
 
     def merit_terms(self, z: np.ndarray) -> tuple[float, np.ndarray]:
-        """``(objective, constraint residuals)`` at ``z`` (one batched rollout)."""
+        """``(objective, constraint residuals)`` at ``z`` (one batched rollout).
+
+        After :meth:`linearize_next_merit`, this call computes the whole linearisation at ``z``
+        instead (the sensitivities cost less than twice the step alone) and keeps it for a
+        :meth:`linearize` at the same ``z``: the SQP's full step, once accepted, is the next
+        iterate, which then needs no second evaluation.  The seconds it took are added to
+        :attr:`merit_linearize_s` (the SQP books them as linearisation time).
+        """
+        if self._prelinearize:
+            self._prelinearize = False
+            t0 = time.perf_counter()
+            lin = self._linearize(z)
+            self.merit_linearize_s += time.perf_counter() - t0
+            self._kept = (z.copy(), self.x0.copy(), lin)
+            return lin.objective, lin.constraints.copy()
         return self.objective(z), self.constraints(z)
 
+    def linearize_next_merit(self, on: bool = True) -> None:
+        """Let the next :meth:`merit_terms` linearise (see there); ``on=False`` cancels it."""
+        self._prelinearize = on
+
     def linearize(self, z: np.ndarray) -> Linearization:
-        """Objective, gradient, constraints and constraint Jacobian values at ``z``."""
+        """Objective, gradient, constraints and constraint Jacobian values at ``z``.
+
+        The linearisation kept by :meth:`merit_terms` is returned (once) when ``z`` and the
+        initial state are bit for bit those it was computed at."""
+        kept, self._kept = self._kept, None
+        if kept is not None and np.array_equal(kept[0], z) and np.array_equal(kept[1], self.x0):
+            return kept[2]
+        return self._linearize(z)
+
+    def _linearize(self, z: np.ndarray) -> Linearization:
+        if self._rows_in_c is not None:
+            return self._linearize_compiled(z)
         h = self.interval_lengths(z)
         F, Fx, Fu, Fh = self.kernel.sensitivities(z[self.ix[:-1]], z[self.iu], h)
         Ft = Fh / self.N if self.free_time else np.zeros_like(F)
         self._write_jac(Fx, Fu, Ft)
+        objective, gradient = self._objective_gradient(z)
         return Linearization(
-            objective=self.objective(z),
-            gradient=self.gradient(z),
+            objective=objective,
+            gradient=gradient,
             constraints=self._fill_constraints(z, F),
-            jac_values=self._A_vals[self._A_perm].copy(),
+            jac_values=self._A_vals[self._A_perm],  # (a fresh array: fancy indexing copies)
             F=F,
             Fx=Fx,
             Fu=Fu,
             Ft=Ft,
+        )
+
+    def _linearize_compiled(self, z: np.ndarray) -> Linearization:
+        """:meth:`_linearize` of a fixed-time transcription on the compiled kernel: the
+        sensitivities, Jacobian values and residuals in one call (the same arithmetic, so the
+        same bits as the numpy path; ``tests/test_compiled.py``)."""
+        z = np.ascontiguousarray(z, dtype=float)
+        plan = self._rows_in_c
+        if plan[5][1] is not self.x0:  # (the plan reads x0 through its address)
+            self._build_compiled_rows()
+            plan = self._rows_in_c
+        F, Fx, Fu, Fh, jac, c = self.kernel.linearize_rows(z, plan)
+        objective, gradient = self._objective_gradient(z)
+        return Linearization(objective, gradient, c, jac, F, Fx, Fu, np.zeros_like(F))
+
+    def _build_compiled_rows(self) -> None:
+        """Where the compiled kernel writes ``-Fx_k``, ``-Fu_k`` in the Jacobian's values
+        (:meth:`_linearize_compiled`); fixed final time and a kernel that has the call only."""
+        self._rows_in_c = None
+        if self.free_time or not hasattr(self.kernel, "linearize_rows"):
+            return
+        where = np.empty(len(self._A_perm), dtype=np.int64)
+        where[self._A_perm] = np.arange(len(self._A_perm))
+        pos = np.ascontiguousarray(where[: self.n_var_entries], dtype=np.int32)
+        vals = self._A_vals.copy()
+        vals[: self.n_var_entries] = 0.0  # (written by the kernel at every call)
+        ocp = self.ocp
+        h = np.full(self.N, ocp.h)
+        self._rows_in_c = self.kernel.linearize_plan(
+            h, self.x0, ocp.x_goal, ocp.terminal_constraint, pos, vals[self._A_perm]
         )
 
     def _write_jac(self, Fx, Fu, Ft) -> None:

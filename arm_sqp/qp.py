@@ -25,13 +25,17 @@ Two paths (``QPResult.path`` says which one solved each QP, ``fallback_reason`` 
 stage-wise path did not):
 
 * **stage-wise** (``"riccati"``): when :meth:`QPBackend.setup` gets a
-  :class:`~arm_sqp.riccati.StageLayout` (fixed-time multiple shooting) and a C compiler is
-  there, the polish is the compiled Riccati recursion of :mod:`arm_sqp.riccati`; a prepared
-  factorisation or the warm start's active set then solves the QP without the backend at all.
+  :class:`~arm_sqp.riccati.StageLayout` (multiple shooting, fixed or free final time) and a C
+  compiler is there, the polish is the compiled Riccati recursion of :mod:`arm_sqp.riccati`; a
+  prepared factorisation or the warm start's active set then solves the QP without the
+  backend at all.  For free time, when the warm start's active set does not solve it, the
+  interior point of :mod:`arm_sqp.stage_ipm` on the same Riccati finds the active set
+  (``"ipm+riccati"``; ``"ipm"`` when a degenerate active set leaves the converged interior
+  point unpolished) before ADMM would run (``stage_ipm`` setting).
 * **general** (the backend's name, e.g. ``"osqp+riccati"`` when ADMM ran and the Riccati
   polished its active set, ``"osqp+band-lu"`` with the band-LU polish of
   :mod:`arm_sqp.active_set`): any QP, and the fallback when the stage-wise path cannot be
-  built (no compiler, free final time) or fails (reduced Hessian not positive definite,
+  built (no compiler) or fails (reduced Hessian not positive definite,
   predicted active set wrong).  A numerical failure of the Riccati polish falls back to the
   band LU on the same active set.
 """
@@ -89,8 +93,13 @@ class OSQPBackend(QPBackend):
         ADMM iterations before the first polish attempt; chunks then double.
     refine : bool
         Polish on the active set (``False``: plain OSQP with its own polishing).
-    warm_polish_steps, stage_path, stage_polish_steps
+    warm_polish_steps, stage_path, stage_polish_steps, stage_ipm
         See :class:`QPBackend`.
+    ipm_fallback_iter : int
+        ADMM iterations at most when the stage-wise interior point ran and failed on the QP.
+        It fails mostly on infeasible QPs, whose certificate ADMM needed up to 7000
+        iterations for (about 0.2 s at N = 100); the SQP treats ``max_iter`` as it treats
+        ``infeasible`` (the elastic step), so the budget only bounds that cost.
     **settings
         Any other OSQP setting (``rho``, ``sigma``, ``alpha``, ``scaling``, ...).
     """
@@ -107,10 +116,13 @@ class OSQPBackend(QPBackend):
         warm_polish_steps: int = 6,
         stage_path: bool = True,
         stage_polish_steps: int = 40,
+        stage_ipm: bool | str = "auto",
+        ipm_fallback_iter: int = 2000,
         **settings,
     ) -> None:
-        super().__init__(refine, warm_polish_steps, stage_path, stage_polish_steps)
+        super().__init__(refine, warm_polish_steps, stage_path, stage_polish_steps, stage_ipm)
         self.max_iter, self.first_chunk = max_iter, first_chunk
+        self.ipm_fallback_iter = int(ipm_fallback_iter)
         self.settings = dict(
             eps_abs=eps_abs,
             eps_rel=eps_rel,
@@ -221,7 +233,7 @@ class OSQPBackend(QPBackend):
                 path=self.name,
                 fallback_reason="non-finite QP data",
             )
-        prepared = self._warm_polish(x0, y_box0, t0)
+        prepared = self._warm_polish(x0, y_box0, t0) or self._interior_point(x0, t0)
         if prepared is not None:
             return prepared
         self._push()
@@ -230,16 +242,19 @@ class OSQPBackend(QPBackend):
             self.solver.warm_start(x=x0, y=y)
         # ADMM in growing chunks; OSQP resumes from its own iterate when solve() is called again
         iters, polished = 0, None
-        chunk = self.first_chunk if self.refine else self.max_iter
+        max_iter = (
+            self.max_iter if self._ipm is None else min(self.max_iter, self.ipm_fallback_iter)
+        )
+        chunk = self.first_chunk if self.refine else max_iter
         while True:
-            self._set_max_iter(max(1, min(chunk, self.max_iter - iters)))
+            self._set_max_iter(max(1, min(chunk, max_iter - iters)))
             res = self.solver.solve(raise_error=False)
             iters += int(res.info.iter)
             status = _OSQP_STATUS.get(res.info.status_val, "failed")
             if status in ("infeasible", "failed") or res.x is None:
                 break
             polished, how = self._polish(res.x, res.y[self.m :])
-            if polished is not None or iters >= self.max_iter or status == "solved":
+            if polished is not None or iters >= max_iter or status == "solved":
                 break
             chunk *= 2
         dt = time.perf_counter() - t0

@@ -19,6 +19,7 @@ import scipy.sparse as sp
 
 from .active_set import ActiveSetRefiner
 from .riccati import RiccatiSolver, StageLayout
+from .stage_ipm import StageIPM
 
 QP_STATUSES = ("solved", "inaccurate", "infeasible", "max_iter", "failed")
 
@@ -102,6 +103,13 @@ class QPBackend(ABC):
         Use the compiled stage-wise (Riccati) polish when :meth:`setup` gets a stage layout.
     stage_polish_steps : int
         Active-set corrections tried from the warm start on the stage-wise path.
+    stage_ipm : bool or "auto"
+        When the warm start's active set does not solve the QP, find the active set with the
+        interior-point method of :mod:`arm_sqp.stage_ipm` on the Riccati before running the
+        backend's own solver (which then runs only if that fails).  ``"auto"``: for
+        free-time layouts (bang-bang inputs, where ADMM needs thousands of iterations), not
+        for fixed time (whose warm starts mostly succeed).  Used by the OSQP backend; a
+        qpsolvers backend is always its named solver.
     """
 
     name = "abstract"
@@ -112,11 +120,15 @@ class QPBackend(ABC):
         warm_polish_steps: int = 6,
         stage_path: bool = True,
         stage_polish_steps: int = 40,
+        stage_ipm: bool | str = "auto",
     ) -> None:
         self.refine = refine
         self.warm_polish_steps = warm_polish_steps if refine else 0
         self.stage_path = bool(stage_path)
         self.stage_polish_steps = int(stage_polish_steps)
+        if stage_ipm not in (True, False, "auto"):
+            raise ValueError(f"stage_ipm must be True, False or 'auto', got {stage_ipm!r}")
+        self.stage_ipm = stage_ipm
 
     def set_pattern(
         self, P: sp.csc_matrix, A_eq: sp.csc_matrix, stages: StageLayout | str | None = None
@@ -141,6 +153,10 @@ class QPBackend(ABC):
             self._stage, self.stage_reason = RiccatiSolver.create(self.P, self.A_eq, stages)
         else:
             self.stage_reason = stages or "a general QP (no stage layout given)"
+        self._ipm = None
+        free_time = isinstance(stages, StageLayout) and stages.n0 < stages.nx
+        if self._stage is not None and (self.stage_ipm is True or (self.stage_ipm and free_time)):
+            self._ipm = StageIPM(self._stage)
         self._setup_pattern()
 
     def _same_pattern(self, P: sp.csc_matrix, A_eq: sp.csc_matrix, stages) -> bool:
@@ -247,15 +263,60 @@ class QPBackend(ABC):
         mostly that of the last, and a successful polish is the exact QP solution.  A Riccati
         correction costs tens of microseconds, so the stage-wise path tries up to
         ``stage_polish_steps`` of them (a band-LU one costs about as much as 20 ADMM
-        iterations, hence only ``warm_polish_steps``)."""
+        iterations, hence only ``warm_polish_steps``), or ``warm_polish_steps`` and no band
+        LU when the interior point of ``stage_ipm`` comes next (a failed long polish costs
+        more than it; where the Riccati fails numerically, on a degenerate active set, the
+        band LU mostly fails too)."""
         if not self.refine or self.warm_polish_steps < 1:
             return None
         if x0 is None or y_box0 is None:
             self._why = self._why or "no warm start to take an active set from"
             return None
         steps = self.warm_polish_steps
+        if self._ipm is not None:
+            # with the interior point behind it, a long failing warm polish costs more than
+            # the interior point and its polish: the Riccati alone, with the band LU's budget
+            args = (self.P.data, self.q, self.A_eq.data, self.b_eq, self.lb, self.ub)
+            out = self._stage.refine(*args, x0, y_box0, steps)
+            if out is None:
+                self._why = self._stage.last_failure
+            return _polished(out, t0, "warm_polish", "riccati", "")
         out, how = self._polish(x0, y_box0, steps, max(steps, self.stage_polish_steps))
         return _polished(out, t0, "warm_polish", how, self._reason(how))
+
+    def _interior_point(self, x0, t0: float) -> QPResult | None:
+        """The QP solved by the stage-wise interior-point method (:mod:`arm_sqp.stage_ipm`)
+        and the polish of its active set, or ``None`` (then the backend's solver runs; the
+        reason is kept for its result)."""
+        if self._ipm is None:
+            return None
+        data = (self.P.data, self.q, self.A_eq.data, self.b_eq, self.lb, self.ub)
+        out = self._ipm.solve(*data, x0)
+        if out is None:
+            self._why = self._ipm.last_failure
+            return None
+        x, y_eq, y_box, iters, converged = out
+        why = self._why
+        # the Riccati alone: where it fails numerically (a degenerate active set: dependent
+        # active bounds make its Schur complement singular) the band LU fails too
+        args = (self.P.data, self.q, self.A_eq.data, self.b_eq, self.lb, self.ub, x, y_box)
+        polished = self._stage.refine(*args, self.stage_polish_steps)
+        if polished is None:
+            self._why = self._stage.last_failure
+        info = {"ipm_iterations": iters, "refined": polished is not None}
+        if polished is None and not converged:
+            self._why = f"{self._ipm.last_failure}; {self._why}"
+            return None
+        if polished is None:
+            # a degenerate active set (dependent active bounds: the polish's system is
+            # singular): the interior point itself, converged to ``StageIPM.tol``, is the
+            # solution (as an ADMM solution that the polish could not finish is)
+            path, why = "ipm", f"{why}; the polish of the interior point failed: {self._why}"
+        else:
+            x, y_eq, y_box, info["active_set_steps"] = polished
+            path = "ipm+riccati"
+        dt = time.perf_counter() - t0
+        return QPResult("solved", x, y_eq, y_box, iters, dt, info, path=path, fallback_reason=why)
 
     def _reason(self, how: str) -> str:
         return "" if how == "riccati" else self._why
@@ -322,12 +383,22 @@ class QPBackend(ABC):
 
         The SQP uses it to take the Newton step of an indefinite Lagrangian Hessian on the
         active set that the convexified QP found.  Returns ``(x, y_eq, y_box, steps)`` or None.
+        Its guess fixes every copy ``T_k`` at a bound, as the band LU's does (so, as on the
+        general path, there is no Newton step while ``t_f`` sits at a bound: fixing one copy
+        gave Newton steps that jumped to ``tf_min`` in the first iteration of (20) and then
+        needed the elastic mode).
         """
         if not self.refine:
             return None
         self._prepared_ok = False
         args = (P_data, q, self.A_eq.data, self.b_eq, self.lb, self.ub, x, y_box)
-        return self._either(lambda r: r.refine(*args))[0]
+        return self._either(
+            lambda r: (
+                r.refine(*args, indefinite=True, tie_copies=False)
+                if r is self._stage
+                else r.refine(*args)
+            )
+        )[0]
 
     def _general(self, res: QPResult, polish: str) -> QPResult:
         """Label a result the general solver produced."""

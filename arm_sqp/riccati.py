@@ -16,60 +16,49 @@ handled by a Schur complement on top of the recursion.  The factorisation (``rc_
 the solve with its KKT check (``rc_solve``) are hand-written C (``csrc/riccati.c``), built once
 by :func:`arm_sqp.codegen.build_library` and called through ctypes on preallocated arrays.
 
-Scope: fixed final time (free-time problems carry ``T_k`` in every stage and stay on the general
-path), positive definite reduced stage Hessians (the Gauss-Newton Hessian and the convexified
-exact Hessian are; the unconvexified Newton polish of :mod:`arm_sqp.sqp` may not be, and falls
-back to the band LU).  Every failure leaves a reason in :attr:`RiccatiSolver.last_failure`.
+Free final time: every node carries its copy ``T_k`` of ``t_f`` (``T_{k+1} = T_k``), so the
+"state" of the recursion is the node ``(x_k, T_k)``; ``A_k`` is then sparse (its T row is
+``[0, 1, 0]``, entries outside the pattern stay zero) and only the first ``n0 = nx`` components
+of node 0 have initial rows.  The others (``T_0``) are chosen to minimise the stage-0 value
+function ``0.5 w' P_0 w + p_0' w`` (a Cholesky of ``P_0`` over them), or sit at their bound when
+it is active; a bound on a later copy is a stage-crossing constraint like any fixed state.
+
+Reduced stage Hessians must be positive definite (the Gauss-Newton Hessian and the convexified
+exact Hessian are); ``refine(..., indefinite=True)`` (the unconvexified Newton polish of
+:mod:`arm_sqp.sqp`, through :meth:`arm_sqp.qp.QPBackend.polish_with`) LU-factorises a block
+that is not, and fails (for the band LU to take over) when the solution's residual stays above
+1e-8.  ``rc_ipm`` (:mod:`arm_sqp.stage_ipm`) runs an interior-point method on the same
+workspace.  Every failure leaves a reason in :attr:`RiccatiSolver.last_failure`.
 """
 
 from __future__ import annotations
 
 import ctypes
 import warnings
-from dataclasses import dataclass
 from importlib import resources
 
 import numpy as np
 import scipy.sparse as sp
 
 from .codegen import CompilerUnavailableError, build_library
+from .stage_layout import StageLayout, _maps, stage_layout
+
+__all__ = ["RiccatiSolver", "StageLayout", "load_library", "stage_layout", "warn_once"]
 
 _I32 = np.int32
 
 
-@dataclass(frozen=True)
-class StageLayout:
-    """Block structure of a fixed-time multiple-shooting QP.
-
-    Attributes
-    ----------
-    N : int, intervals;  nx, nu : int, state and input sizes;
-    n_terminal : int, rows of the terminal constraint ``x_N = x_goal`` (0 or nx).
-    """
-
-    N: int
-    nx: int
-    nu: int
-    n_terminal: int = 0
-
-
-def stage_layout(ms) -> tuple[StageLayout | None, str]:
-    """The layout of a :class:`~arm_sqp.transcription.MultipleShooting`, or ``None`` and why."""
-    if ms.free_time:
-        return None, "free final time: the stage-wise path covers fixed-time problems only"
-    n_term = ms.nx if ms.ocp.terminal_constraint else 0
-    return StageLayout(ms.N, ms.nx, ms.nu, n_term), ""
-
-
 _FIELDS = (
-    [(n, ctypes.c_int) for n in ("N", "nx", "nu", "nz", "m", "nterm", "nP", "nA", "nsmax")]
+    [(n, ctypes.c_int) for n in ("N", "nx", "nu", "nz", "m", "nterm", "nP", "nA", "nsmax", "n0")]
     + [(n, ctypes.c_void_p) for n in ("Pd", "Ad", "q", "b", "lb", "ub", "pmap1", "pmap2")]
     + [(n, ctypes.c_void_p) for n in ("amap", "H", "AB", "Pk", "K", "L", "fix", "free_idx")]
     + [(n, ctypes.c_void_p) for n in ("nfree", "sidx", "sterm", "S", "spiv")]
     + [("ns", ctypes.c_int)]
     + [(n, ctypes.c_void_p) for n in ("vq", "vc", "vx0", "vfix", "sval", "p", "kff", "w")]
     + [(n, ctypes.c_void_p) for n in ("lam", "mu", "tmp", "x", "y", "ybox", "grad", "dy")]
-    + [("mu0", ctypes.c_void_p), ("tol", ctypes.c_double)]
+    + [("mu0", ctypes.c_void_p), ("L0", ctypes.c_void_p)]
+    + [("lpiv", ctypes.c_void_p), ("lkind", ctypes.c_void_p), ("indefinite", ctypes.c_int)]
+    + [("tie", ctypes.c_int), ("tol", ctypes.c_double)]
     + [("refine", ctypes.c_int), ("n_bad", ctypes.c_int), ("n_refined", ctypes.c_int)]
 )
 
@@ -104,6 +93,8 @@ def load_library(nx: int, nu: int) -> tuple[ctypes.CDLL | None, str]:
             lib.rc_guess.restype = None
             lib.rc_prepare_dynamics.argtypes = [ctypes.c_void_p] * 7
             lib.rc_prepare_dynamics.restype = ctypes.c_int
+            lib.rc_ipm.argtypes = [ctypes.c_void_p] * 5 + [ctypes.c_int, ctypes.c_double]
+            lib.rc_ipm.restype = ctypes.c_int
             _LIBS[key] = lib
     if key not in _LIBS:
         warn_once(_LIB_ERROR + "; the band-LU polish and the general QP path are used")
@@ -116,43 +107,6 @@ def warn_once(message: str) -> None:
     if message not in _WARNED:
         _WARNED.add(message)
         warnings.warn(message, RuntimeWarning, stacklevel=3)
-
-
-def _maps(P_upper: sp.csc_matrix, A: sp.csc_matrix, lay: StageLayout):
-    """Index maps from the CSC data of P and A to the stage blocks, or a reason string."""
-    N, nx, nu, nt = lay.N, lay.nx, lay.nu, lay.n_terminal
-    nb = nx + nu
-    nz, m = N * nb + nx, nx + N * nx + nt
-    if P_upper.shape != (nz, nz) or A.shape != (m, nz):
-        return f"shapes {P_upper.shape}, {A.shape} do not match the layout {lay}"
-    Pc = P_upper.tocoo()  # CSC order is kept by tocoo
-    r, c = Pc.row, Pc.col
-    kr, kc = np.minimum(r // nb, N), np.minimum(c // nb, N)
-    if np.any(kr != kc) or np.any(r > c):
-        return "P is not block diagonal over the stages (or not upper triangular)"
-    i, j = r - kr * nb, c - kc * nb
-    final = kr == N
-    p1 = np.where(final, N * nb * nb + i * nx + j, kr * nb * nb + i * nb + j)
-    p2 = np.where(final, N * nb * nb + j * nx + i, kr * nb * nb + j * nb + i)
-    p2 = np.where(i == j, -1, p2)
-    Ac = A.tocoo()
-    r, c = Ac.row, Ac.col
-    amap = np.full(len(r), -1)
-    const = np.zeros(len(r), dtype=bool)
-    init = r < nx
-    const[init] = c[init] == r[init]
-    cont = (r >= nx) & (r < nx + N * nx)
-    k, ii = (r - nx) // nx, (r - nx) % nx
-    own = cont & (c >= k * nb) & (c < (k + 1) * nb)
-    amap[own] = (k * nx * nb + ii * nb + c - k * nb)[own]
-    const[cont] = c[cont] == ((k + 1) * nb + ii)[cont]
-    term = r >= nx + N * nx
-    const[term] = c[term] == (N * nb + r - nx - N * nx)[term]
-    if np.any((amap < 0) & ~const):
-        return "A has entries outside the multiple-shooting pattern"
-    if len(np.unique(amap[amap >= 0])) != N * nx * nb:
-        return "A does not carry dense A_k, B_k blocks"
-    return p1.astype(_I32), p2.astype(_I32), amap.astype(_I32), np.flatnonzero(const)
 
 
 class RiccatiSolver:
@@ -169,9 +123,9 @@ class RiccatiSolver:
 
     def __init__(self, lib, maps, layout: StageLayout, max_steps: int = 8, tol: float = 1e-9):
         self.lib, self.layout, self.max_steps, self.tol = lib, layout, max_steps, tol
-        N, nx, nu, nt = layout.N, layout.nx, layout.nu, layout.n_terminal
+        N, nx, nu, nt, n0 = layout.N, layout.nx, layout.nu, layout.n_terminal, layout.n0
         nb = nx + nu
-        nz, m = N * nb + nx, nx + N * nx + nt
+        nz, m = N * nb + nx, n0 + N * nx + nt
         pmap1, pmap2, amap, self._const = maps
         nsmax = N * nx + nt
         f64 = lambda n: np.zeros(max(n, 1))  # noqa: E731
@@ -187,6 +141,8 @@ class RiccatiSolver:
             "p": f64((N + 1) * nx), "kff": f64(N * nu), "w": f64(nz), "lam": f64((N + 1) * nx),
             "mu": f64(nsmax), "tmp": f64(2 * nb * nb + 4 * nb), "x": f64(nz), "y": f64(m),
             "ybox": f64(nz), "grad": f64(nz), "dy": f64(m), "mu0": f64(nsmax),
+            "L0": f64(nx * nx), "lpiv": np.zeros(N * nu + nx, _I32),
+            "lkind": np.zeros(N + 1, _I32),
         }  # fmt: skip
         self._addresses = {name: arr.ctypes.data for name, arr in a.items()}
         # (not S: up to (N nx)^2 entries, of which the kernel writes the leading ns x ns block
@@ -196,6 +152,7 @@ class RiccatiSolver:
         ws = _Workspace()
         ws.N, ws.nx, ws.nu, ws.nz, ws.m, ws.nterm = N, nx, nu, nz, m, nt
         ws.nP, ws.nA, ws.nsmax, ws.tol, ws.refine = len(pmap1), len(amap), nsmax, tol, 1
+        ws.n0, ws.tie = n0, 1
         self._ws, self._ref = ws, ctypes.byref(ws)
         self._pointers: dict[int, tuple[np.ndarray, int]] = {}
         self.reset()
@@ -275,6 +232,10 @@ class RiccatiSolver:
             self.last_failure = "fixed states / terminal rows: Schur complement singular"
         elif rc == -3:
             self.last_failure = "a bound on x_0 is active (x_0 is pinned by its equality)"
+        elif rc == -4:
+            self.last_failure = "node 0: value function not positive definite in T_0"
+        elif rc == -5:
+            self.last_failure = "the RTI preparation needs a fixed-time layout"
         return self._factored
 
     def _guess(self, x, y_box) -> None:
@@ -295,13 +256,45 @@ class RiccatiSolver:
                 return None
             if n_bad == 0:
                 self.last_failure = ""
-                return a["x"].copy(), a["y"].copy(), a["ybox"].copy(), step
+                x, y, y_box = a["x"].copy(), a["y"].copy(), a["ybox"].copy()
+                if self.layout.n0 < self.layout.nx:
+                    self._spread_tied(x, y, y_box)
+                return x, y, y_box, step
             self._factored = False  # the kernel corrected the active set: refactorise
             if n_bad > 2 * (steps - step) + 1:
                 break  # far more wrong bounds than corrections left (as ActiveSetRefiner)
         self.last_failure = f"the active set did not settle in {steps} corrections"
         self._unsettled = True
         return None
+
+    def _spread_tied(self, x, y, y_box) -> None:
+        """Spread the bound multiplier of a fixed tied copy (``T_k``, see ``rc_guess``) evenly
+        over every copy at that bound, and move the multipliers of the rows
+        ``T_{k+1} - T_k = 0`` with it: an equally exact KKT point, whose multipliers do not
+        depend on which copy the guess fixed (the SQP's merit penalty grows with
+        ``max |y|``; the interior point's multipliers are spread so too)."""
+        lay = self.layout
+        N, nx, nb, n0 = lay.N, lay.nx, lay.nx + lay.nu, lay.n0
+        lb, ub = (
+            self._bound.get("lb", self._arrays["lb"]),
+            self._bound.get("ub", self._arrays["ub"]),
+        )
+        for i in range(n0, nx):
+            idx = np.arange(N + 1) * nb + i
+            fixed = np.flatnonzero(y_box[idx])
+            if len(fixed) != 1:
+                continue
+            j = idx[fixed[0]]
+            side = ub if y_box[j] > 0 else lb
+            bound = side[j]
+            at = (side[idx] == bound) & (np.abs(x[idx] - bound) <= 1e-9 * max(1.0, abs(bound)))
+            if at.sum() < 2:
+                continue
+            new = np.where(at, y_box[j] / at.sum(), 0.0)
+            delta = new - y_box[idx]
+            y_box[idx] = new
+            rows = n0 + np.arange(N) * nx + i  # the row T_{k+1} - T_k = 0 of interval k
+            y[rows] += np.cumsum(delta[:-1])
 
     @property
     def numerical_failure(self) -> bool:
@@ -362,9 +355,40 @@ class RiccatiSolver:
         self._load(None, None, q, b, lb, ub)
         return self._iterate(self.max_steps, factored=True)
 
-    def refine(self, P_data, q, A_data, b, lb, ub, x, y_box, max_steps: int | None = None):
-        """Exact KKT point on the active set suggested by ``(x, y_box)``, or ``None``."""
+    def refine(
+        self,
+        P_data,
+        q,
+        A_data,
+        b,
+        lb,
+        ub,
+        x,
+        y_box,
+        max_steps: int | None = None,
+        indefinite: bool = False,
+        tie_copies: bool = True,
+    ):
+        """Exact KKT point on the active set suggested by ``(x, y_box)``, or ``None``.
+
+        ``indefinite``: a reduced stage Hessian that is not positive definite is factorised by
+        an LU with pivoting instead of failing (the KKT point of an indefinite QP on its
+        active set, as the band LU gives it; a solution whose residual stays above 1e-8 after
+        refinement fails, so that the band LU takes over).
+
+        ``tie_copies``: of the tied node components without initial rows (the copies ``T_k``)
+        only the first one guessed at a bound is fixed (``False``: every one, as the band LU
+        guesses; that system is singular when two are)."""
         if not self._load(P_data, A_data, q, b, lb, ub):
             return None
+        self._ws.tie = int(tie_copies)
         self._guess(x, y_box)
-        return self._iterate(max_steps or self.max_steps, factored=False)
+        self._ws.tie = 1
+        if not indefinite:
+            return self._iterate(max_steps or self.max_steps, factored=False)
+        self._ws.indefinite = 1
+        try:
+            return self._iterate(max_steps or self.max_steps, factored=False)
+        finally:
+            self._ws.indefinite = 0
+            self._factored = False  # (not a factorisation solve_prepared may reuse)

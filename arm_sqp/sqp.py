@@ -126,7 +126,7 @@ class SQPSolver(Globalisation):
         dd = d[:, :, None] * d[:, None, :]
         w, V = np.linalg.eigh(H * dd)
         w = np.maximum(w, self.options.regularization)
-        return np.einsum("kij,kj,klj->kil", V, w, V) / dd
+        return ((V * w[:, None, :]) @ V.transpose(0, 2, 1)) / dd
 
     def _qp_values(self, z, lin: Linearization, Hs, Hf):
         return self.subproblem.values(z, lin, (Hs, Hf))
@@ -370,12 +370,14 @@ class SQPSolver(Globalisation):
                 # convexified QP found; block convexification alone converges only linearly
                 newton = self._newton_on_active_set(z, lin, H_exact, qp)
                 if newton is not None:
-                    alpha, d_n = self._search(z, newton[0], lin, newton[1], b_eq)
+                    alpha, d_n = self._search(
+                        z, newton[0], lin, newton[1], b_eq, y_box_qp=newton[2]
+                    )
                     if alpha > 0:
                         d, (y_eq_qp, y_box_qp) = d_n, newton[1:]
             if alpha == 0.0:
                 nu_min = 0.0 if elastic is None else self._elastic_penalty(elastic, lin, d)
-                alpha, d = self._search(z, d, lin, y_eq_qp, b_eq, nu_min)
+                alpha, d = self._search(z, d, lin, y_eq_qp, b_eq, nu_min, y_box_qp)
             # (the linearisation at the full step, kept for the next iterate, is linearisation)
             timings["line_search"] += time.perf_counter() - t0 - ms.merit_linearize_s
             timings["linearize"] += ms.merit_linearize_s

@@ -3,8 +3,11 @@
  * The QP, in arm_sqp's sparse layout (see arm_sqp/riccati.py):
  *   min 0.5 w'P w + q'w   s.t.  A w = b,  lb <= w <= ub,
  *   w = [x_0, u_0, x_1, u_1, ..., x_{N-1}, u_{N-1}, x_N],
- *   rows of A: x_0 = xbar;  x_{k+1} - A_k x_k - B_k u_k = c_k;  (x_N = t, if nterm > 0).
+ *   rows of A: x_0[:n0] = xbar;  x_{k+1} - A_k x_k - B_k u_k = c_k;  (x_N[:nterm] = t).
  * P is block diagonal (stage blocks H_k over (x_k, u_k), final block H_N over x_N).
+ * "x" is the node vector: for a free-time problem it is (state, T_k) and A_k carries the
+ * T-row of T_{k+1} = T_k (entries not in the pattern stay zero); only its first n0
+ * components have initial rows, the others (T_0) minimise the stage-0 value function.
  *
  * Bounds believed active are fixed: a fixed input is eliminated from its stage (the recursion
  * runs over the free inputs only); fixed states and the terminal rows are stage-crossing
@@ -30,7 +33,7 @@
 #endif
 
 typedef struct {
-    int N, nx, nu, nz, m, nterm, nP, nA, nsmax;
+    int N, nx, nu, nz, m, nterm, nP, nA, nsmax, n0;
     /* QP data in the sparse layout (owned by the caller) */
     double *Pd, *Ad, *q, *b, *lb, *ub;
     const int *pmap1, *pmap2, *amap;
@@ -49,6 +52,10 @@ typedef struct {
     double *tmp;
     /* outputs */
     double *x, *y, *ybox, *grad, *dy, *mu0;
+    double *L0;
+    int *lpiv, *lkind; /* pivots (N nu + nx) and kind (N + 1: 0 Cholesky, 1 LU) of L, L0 */
+    int indefinite;    /* 1: a reduced Hessian that is not positive definite is LU-factorised */
+    int tie;           /* rc_guess fixes only the first tied copy at a bound (see rc_guess) */
     double tol;
     int refine;
     int n_bad, n_refined;
@@ -97,6 +104,84 @@ static void chol_solve(const double *l, int n, double *r) {
         for (int k = i + 1; k < n; k++) s -= l[k * n + i] * r[k];
         r[i] = s / l[i * n + i];
     }
+}
+
+/* LU with partial pivoting of the ns x ns matrix S in place; 0 if regular */
+static int lu(double *a, int n, int *piv) {
+    double big = 0.0;
+    for (int i = 0; i < n * n; i++) big = fmax(big, fabs(a[i]));
+    for (int j = 0; j < n; j++) {
+        int p = j;
+        for (int i = j + 1; i < n; i++)
+            if (fabs(a[i * n + j]) > fabs(a[p * n + j])) p = i;
+        piv[j] = p;
+        if (!(fabs(a[p * n + j]) > 1e-14 * big)) return 1;
+        if (p != j)
+            for (int c = 0; c < n; c++) {
+                double t = a[j * n + c];
+                a[j * n + c] = a[p * n + c];
+                a[p * n + c] = t;
+            }
+        for (int i = j + 1; i < n; i++) {
+            double f = a[i * n + j] / a[j * n + j];
+            a[i * n + j] = f;
+            for (int c = j + 1; c < n; c++) a[i * n + c] -= f * a[j * n + c];
+        }
+    }
+    return 0;
+}
+
+static void lu_solve(const double *a, int n, const int *piv, double *r) {
+    for (int j = 0; j < n; j++) {
+        double t = r[j];
+        r[j] = r[piv[j]];
+        r[piv[j]] = t;
+    }
+    for (int i = 0; i < n; i++)
+        for (int k = 0; k < i; k++) r[i] -= a[i * n + k] * r[k];
+    for (int i = n - 1; i >= 0; i--) {
+        for (int k = i + 1; k < n; k++) r[i] -= a[i * n + k] * r[k];
+        r[i] /= a[i * n + i];
+    }
+}
+
+/* factorise the n x n symmetric block a (its copy in l): Cholesky, or with ws->indefinite
+ * and a block that is not positive definite, LU with partial pivoting (*kind = 1); 0 if done.
+ * (The KKT system of an indefinite Hessian is solved so, as the band LU would: the Newton
+ * step of the unconvexified Lagrangian Hessian on an active set.) */
+static int factor_small(const ws_t *ws, const double *a, double *l, int n, int *piv, int *kind) {
+    memcpy(l, a, sizeof(double) * n * n);
+    *kind = 0;
+    if (!chol(l, n)) return 0;
+    if (!ws->indefinite) return 1;
+    memcpy(l, a, sizeof(double) * n * n);
+    *kind = 1;
+    return lu(l, n, piv);
+}
+
+static void solve_small(const double *l, int n, const int *piv, int kind, double *r) {
+    if (kind)
+        lu_solve(l, n, piv, r);
+    else
+        chol_solve(l, n, r);
+}
+
+/* the node-0 components without an initial row (T_0 of a free-time problem) and not fixed by
+ * a bound are chosen to minimise the stage-0 value function: Cholesky of P_0 over them */
+static int initial_free(const ws_t *ws, int *fi) {
+    int nf = 0;
+    for (int j = ws->n0; j < WS_NX; j++)
+        if (!ws->fix[j]) fi[nf++] = j;
+    return nf;
+}
+
+static int factor_initial(ws_t *ws) {
+    int nx = WS_NX, fi[WS_NX > 0 ? WS_NX : 1];
+    int nf = initial_free(ws, fi);
+    double a0[WS_NX * WS_NX > 0 ? WS_NX * WS_NX : 1];
+    for (int a = 0; a < nf; a++)
+        for (int c = 0; c < nf; c++) a0[a * nf + c] = ws->Pk[fi[a] * nx + fi[c]];
+    return factor_small(ws, a0, ws->L0, nf, ws->lpiv + ws->N * WS_NU, ws->lkind + ws->N);
 }
 
 /* matrix recursion for the current fix[]; returns 0, or 1 + k when the reduced input
@@ -149,13 +234,14 @@ static int riccati_matrices(ws_t *ws) {
             }
         }
         double *Lk = ws->L + (size_t)k * nu * nu, *Kk = ws->K + (size_t)k * nu * nx;
-        memcpy(Lk, Quu, sizeof(double) * nf * nf);
-        if (chol(Lk, nf)) return 1 + k;
+        int *pk = ws->lpiv + k * nu, kind;
+        if (factor_small(ws, Quu, Lk, nf, pk, &kind)) return 1 + k;
+        ws->lkind[k] = kind;
         /* K = -Quu^-1 Qux, column by column */
         double *col = Quu; /* reuse */
         for (int j = 0; j < nx; j++) {
             for (int a = 0; a < nf; a++) col[a] = -Qux[a * nx + j];
-            chol_solve(Lk, nf, col);
+            solve_small(Lk, nf, pk, kind, col);
             for (int a = 0; a < nf; a++) Kk[a * nx + j] = col[a];
         }
         /* P = Qxx + Qux' K (symmetric: the upper triangle, then mirrored) */
@@ -216,10 +302,24 @@ static void vpass(ws_t *ws) {
             pk[i] = v;
         }
         for (int a = 0; a < nf; a++) kf[a] = -qu[a];
-        chol_solve(ws->L + (size_t)k * nu * nu, nf, kf);
+        solve_small(ws->L + (size_t)k * nu * nu, nf, ws->lpiv + k * nu, ws->lkind[k], kf);
     }
     double *w = ws->w;
-    memcpy(w, ws->vx0, sizeof(double) * nx);
+    {
+        /* node 0: x_0 from its rows, a bound-fixed component at its bound, the rest (T_0)
+         * minimising 0.5 w' P_0 w + p_0' w */
+        int fi[WS_NX > 0 ? WS_NX : 1], nf = initial_free(ws, fi);
+        memcpy(w, ws->vx0, sizeof(double) * ws->n0);
+        for (int j = ws->n0; j < nx; j++) w[j] = ws->fix[j] ? ws->vfix[j] : 0.0;
+        double r[WS_NX > 0 ? WS_NX : 1];
+        for (int a = 0; a < nf; a++) {
+            double v = -ws->p[fi[a]];
+            for (int j = 0; j < nx; j++) v -= ws->Pk[fi[a] * nx + j] * w[j];
+            r[a] = v;
+        }
+        solve_small(ws->L0, nf, ws->lpiv + ws->N * WS_NU, ws->lkind[ws->N], r);
+        for (int a = 0; a < nf; a++) w[fi[a]] = r[a];
+    }
     for (int k = 0; k < N; k++) {
         const double *AB = ws->AB + (size_t)k * nx * nb, *Kk = ws->K + (size_t)k * nu * nx;
         const int *fi = ws->free_idx + k * nu, nf = ws->nfree[k];
@@ -247,49 +347,12 @@ static void vpass(ws_t *ws) {
     }
 }
 
-/* LU with partial pivoting of the ns x ns matrix S in place; 0 if regular */
-static int lu(double *a, int n, int *piv) {
-    double big = 0.0;
-    for (int i = 0; i < n * n; i++) big = fmax(big, fabs(a[i]));
-    for (int j = 0; j < n; j++) {
-        int p = j;
-        for (int i = j + 1; i < n; i++)
-            if (fabs(a[i * n + j]) > fabs(a[p * n + j])) p = i;
-        piv[j] = p;
-        if (!(fabs(a[p * n + j]) > 1e-14 * big)) return 1;
-        if (p != j)
-            for (int c = 0; c < n; c++) {
-                double t = a[j * n + c];
-                a[j * n + c] = a[p * n + c];
-                a[p * n + c] = t;
-            }
-        for (int i = j + 1; i < n; i++) {
-            double f = a[i * n + j] / a[j * n + j];
-            a[i * n + j] = f;
-            for (int c = j + 1; c < n; c++) a[i * n + c] -= f * a[j * n + c];
-        }
-    }
-    return 0;
-}
-
-static void lu_solve(const double *a, int n, const int *piv, double *r) {
-    for (int j = 0; j < n; j++) {
-        double t = r[j];
-        r[j] = r[piv[j]];
-        r[piv[j]] = t;
-    }
-    for (int i = 0; i < n; i++)
-        for (int k = 0; k < i; k++) r[i] -= a[i * n + k] * r[k];
-    for (int i = n - 1; i >= 0; i--) {
-        for (int k = i + 1; k < n; k++) r[i] -= a[i * n + k] * r[k];
-        r[i] /= a[i * n + i];
-    }
-}
-
 static int factor_loaded(ws_t *ws);
 
+
 /* 0 ok; 1 + k: stage k not positive definite; -1: Schur complement singular; -2: too many
- * stage-crossing constraints for the workspace; -3: a bound on x_0 is fixed */
+ * stage-crossing constraints for the workspace; -3: a bound on x_0 is fixed; -4: the value
+ * function of node 0 not positive definite in its free components */
 int rc_factor(ws_t *ws) {
     gather(ws);
     return factor_loaded(ws);
@@ -298,10 +361,11 @@ int rc_factor(ws_t *ws) {
 /* the factorisation of the stage data already in H, AB (same return codes as rc_factor) */
 static int factor_loaded(ws_t *ws) {
     int N = ws->N, nx = WS_NX, nb = NB, nz = ws->nz;
-    for (int i = 0; i < nx; i++)
+    for (int i = 0; i < ws->n0; i++)
         if (ws->fix[i]) return -3; /* x_0 is pinned by its equality rows */
     int rc = riccati_matrices(ws);
     if (rc) return rc;
+    if (factor_initial(ws)) return -4;
     /* stage-crossing constraints: fixed states of nodes 1..N, then the terminal rows */
     int ns = 0;
     for (int k = 1; k <= N; k++)
@@ -349,21 +413,22 @@ static void gradient(ws_t *ws, const double *x, const double *y, double *g) {
     int N = ws->N, nx = WS_NX, nb = NB;
     for (int k = 0; k < N; k++) {
         const double *Hk = ws->H + (size_t)k * nb * nb, *AB = ws->AB + (size_t)k * nx * nb;
-        const double *xk = x + (size_t)k * nb, *yk = y + nx + (size_t)k * nx;
-        const double *yp = k == 0 ? y : y + nx + (size_t)(k - 1) * nx;
+        const double *xk = x + (size_t)k * nb, *yk = y + ws->n0 + (size_t)k * nx;
+        const double *yp = k == 0 ? y : y + ws->n0 + (size_t)(k - 1) * nx;
+        int np = k == 0 ? ws->n0 : nx;
         for (int i = 0; i < nb; i++) {
             double v = ws->q[k * nb + i];
             for (int j = 0; j < nb; j++) v += Hk[i * nb + j] * xk[j];
             for (int l = 0; l < nx; l++) v -= AB[l * nb + i] * yk[l];
-            if (i < nx) v += yp[i];
+            if (i < np) v += yp[i];
             g[k * nb + i] = v;
         }
     }
     const double *HN = ws->H + (size_t)N * nb * nb, *xN = x + (size_t)N * nb;
     for (int i = 0; i < nx; i++) {
-        double v = ws->q[N * nb + i] + y[nx + (N - 1) * nx + i];
+        double v = ws->q[N * nb + i] + y[ws->n0 + (N - 1) * nx + i];
         for (int j = 0; j < nx; j++) v += HN[i * nx + j] * xN[j];
-        if (ws->nterm) v += y[nx + N * nx + i];
+        if (i < ws->nterm) v += y[ws->n0 + N * nx + i];
         g[N * nb + i] = v;
     }
 }
@@ -371,22 +436,24 @@ static void gradient(ws_t *ws, const double *x, const double *y, double *g) {
 /* multipliers in the sparse layout from lam and mu */
 static void multipliers(ws_t *ws, double *y) {
     int N = ws->N, nx = WS_NX;
-    for (int i = 0; i < nx; i++) y[i] = -ws->lam[i];
+    int n0 = ws->n0;
+    for (int i = 0; i < n0; i++) y[i] = -ws->lam[i];
     for (int k = 0; k < N; k++)
-        for (int i = 0; i < nx; i++) y[nx + k * nx + i] = -ws->lam[(k + 1) * nx + i];
+        for (int i = 0; i < nx; i++) y[n0 + k * nx + i] = -ws->lam[(k + 1) * nx + i];
     for (int j = 0; j < ws->ns; j++)
-        if (ws->sterm[j] >= 0) y[nx + N * nx + ws->sterm[j]] = ws->mu[j];
+        if (ws->sterm[j] >= 0) y[n0 + N * nx + ws->sterm[j]] = ws->mu[j];
 }
 
 static void load_data(ws_t *ws) {
     int N = ws->N, nx = WS_NX, nb = NB, nz = ws->nz;
     memcpy(ws->vq, ws->q, sizeof(double) * nz);
-    memcpy(ws->vx0, ws->b, sizeof(double) * nx);
-    memcpy(ws->vc, ws->b + nx, sizeof(double) * N * nx);
+    int n0 = ws->n0;
+    memcpy(ws->vx0, ws->b, sizeof(double) * n0);
+    memcpy(ws->vc, ws->b + n0, sizeof(double) * N * nx);
     for (int j = 0; j < nz; j++)
         ws->vfix[j] = ws->fix[j] > 0 ? ws->ub[j] : (ws->fix[j] < 0 ? ws->lb[j] : 0.0);
     for (int j = 0; j < ws->ns; j++)
-        ws->sval[j] = ws->sterm[j] >= 0 ? ws->b[nx + N * nx + ws->sterm[j]] : ws->vfix[ws->sidx[j]];
+        ws->sval[j] = ws->sterm[j] >= 0 ? ws->b[n0 + N * nx + ws->sterm[j]] : ws->vfix[ws->sidx[j]];
     (void)nb;
 }
 
@@ -396,23 +463,23 @@ static double grad_at(const ws_t *ws, const double *x, const double *y, int j) {
     if (k >= N) {
         const double *HN = ws->H + (size_t)N * nb * nb, *xN = x + (size_t)N * nb;
         i = j - N * nb;
-        double v = ws->q[j] + y[nx + (N - 1) * nx + i];
+        double v = ws->q[j] + y[ws->n0 + (N - 1) * nx + i];
         for (int l = 0; l < nx; l++) v += HN[i * nx + l] * xN[l];
-        if (ws->nterm) v += y[nx + N * nx + i];
+        if (i < ws->nterm) v += y[ws->n0 + N * nx + i];
         return v;
     }
     const double *Hk = ws->H + (size_t)k * nb * nb, *AB = ws->AB + (size_t)k * nx * nb;
-    const double *xk = x + (size_t)k * nb, *yk = y + nx + (size_t)k * nx;
+    const double *xk = x + (size_t)k * nb, *yk = y + ws->n0 + (size_t)k * nx;
     double v = ws->q[j];
     for (int l = 0; l < nb; l++) v += Hk[i * nb + l] * xk[l];
     for (int l = 0; l < nx; l++) v -= AB[l * nb + i] * yk[l];
-    if (i < nx) v += (k == 0 ? y : y + nx + (size_t)(k - 1) * nx)[i];
+    if (i < (k == 0 ? ws->n0 : nx)) v += (k == 0 ? y : y + ws->n0 + (size_t)(k - 1) * nx)[i];
     return v;
 }
 
 /* residuals of the reduced system at (x, y, mu) as the data of a correction solve; returns
  * whether they are above rounding level (refinement worth a pass) */
-static int residuals(ws_t *ws) {
+static int residuals(ws_t *ws, double rel) {
     int N = ws->N, nx = WS_NX, nb = NB, nz = ws->nz, ns = ws->ns;
     const double *x = ws->x;
     double *g = ws->grad;
@@ -423,35 +490,37 @@ static int residuals(ws_t *ws) {
     for (int k = 0; k <= N; k++)
         for (int i = 0; i < (k < N ? nb : nx); i++) {
             int j = k * nb + i;
-            /* the stationarity of a fixed (eliminated) input is not an equation */
-            double r = i >= nx && ws->fix[j] ? 0.0 : g[j];
+            /* the stationarity of a fixed (eliminated) input or node-0 component is not an
+             * equation */
+            double r = ws->fix[j] && (i >= nx || k == 0) ? 0.0 : g[j];
             ws->vq[j] = r;
             rmax = fmax(rmax, fabs(r));
             qmax = fmax(qmax, fabs(ws->q[j]));
         }
-    for (int i = 0; i < nx; i++) {
+    int n0 = ws->n0;
+    for (int i = 0; i < n0; i++) {
         ws->vx0[i] = ws->b[i] - x[i];
         cmax = fmax(cmax, fabs(ws->vx0[i]));
     }
     for (int k = 0; k < N; k++) {
         const double *AB = ws->AB + (size_t)k * nx * nb, *xk = x + (size_t)k * nb;
         for (int i = 0; i < nx; i++) {
-            double v = ws->b[nx + k * nx + i] - xk[nb + i];
+            double v = ws->b[n0 + k * nx + i] - xk[nb + i];
             for (int j = 0; j < nb; j++) v += AB[i * nb + j] * xk[j];
             ws->vc[k * nx + i] = v;
             cmax = fmax(cmax, fabs(v));
-            bmax = fmax(bmax, fabs(ws->b[nx + k * nx + i]));
+            bmax = fmax(bmax, fabs(ws->b[n0 + k * nx + i]));
         }
     }
     memset(ws->vfix, 0, sizeof(double) * nz);
     for (int j = 0; j < ns; j++) {
         int v = ws->sidx[j];
-        double target = ws->sterm[j] >= 0 ? ws->b[nx + N * nx + ws->sterm[j]]
+        double target = ws->sterm[j] >= 0 ? ws->b[n0 + N * nx + ws->sterm[j]]
                                           : (ws->fix[v] > 0 ? ws->ub[v] : ws->lb[v]);
         ws->sval[j] = target - x[v];
         cmax = fmax(cmax, fabs(ws->sval[j]));
     }
-    return rmax > 1e-13 * (1.0 + qmax) || cmax > 1e-13 * (1.0 + bmax);
+    return rmax > rel * (1.0 + qmax) || cmax > rel * (1.0 + bmax);
 }
 
 /* Solve with the current factorisation; returns the number of wrong-signed multipliers and
@@ -464,7 +533,7 @@ int rc_solve(ws_t *ws) {
     double *x = ws->x, *y = ws->y;
     memcpy(x, ws->w, sizeof(double) * nz);
     multipliers(ws, y);
-    if (ws->refine && residuals(ws)) {
+    if (ws->refine && residuals(ws, 1e-13)) {
         /* one step of iterative refinement: the correction (d, dy, dmu) solves the same
          * reduced system with the residuals as data */
         for (int j = 0; j < ns; j++) ws->mu0[j] = ws->mu[j];
@@ -474,6 +543,9 @@ int rc_solve(ws_t *ws) {
         for (int i = 0; i < m; i++) y[i] += ws->dy[i];
         for (int j = 0; j < ns; j++) ws->mu[j] += ws->mu0[j];
         ws->n_refined++;
+        /* an LU of an indefinite block may be ill-conditioned: demand an accurate solution
+         * (else the caller's band LU takes over) */
+        if (ws->indefinite && residuals(ws, 1e-8)) return -1;
     }
     for (int j = 0; j < nz; j++)
         if (!isfinite(x[j])) return -1;
@@ -508,14 +580,26 @@ int rc_solve(ws_t *ws) {
     return n_bad;
 }
 
-/* the active set suggested by (x, yb): as ActiveSetRefiner._guess */
+/* the active set suggested by (x, yb): as ActiveSetRefiner._guess, except that of the node
+ * components without initial rows (the copies T_k of t_f, tied by T_{k+1} = T_k) only the
+ * first copy guessed at a bound is fixed: fixing two would make the system singular, and
+ * the others sit at the bound through the dynamics rows (the KKT check still checks them) */
 void rc_guess(ws_t *ws, const double *x, const double *yb) {
     double tol = ws->tol;
+    int nx = WS_NX, nb = NB;
     for (int j = 0; j < ws->nz; j++) {
         double v = x[j] + yb[j];
         int up = v > ws->ub[j] - tol && isfinite(ws->ub[j]);
         int lo = !up && v < ws->lb[j] + tol && isfinite(ws->lb[j]);
         ws->fix[j] = up ? 1 : (lo ? -1 : 0);
+    }
+    for (int i = ws->n0; i < nx && ws->tie; i++) {
+        int seen = 0;
+        for (int k = 0; k <= ws->N; k++) {
+            int j = k * nb + i;
+            if (ws->fix[j] && seen) ws->fix[j] = 0;
+            seen = seen || ws->fix[j];
+        }
     }
 }
 
@@ -527,6 +611,7 @@ void rc_guess(ws_t *ws, const double *x, const double *yb) {
 int rc_prepare_dynamics(ws_t *ws, const double *z, const double *F, const double *Fx,
                         const double *Fu, const double *D, const double *yb) {
     int N = ws->N, nx = WS_NX, nu = WS_NU, nb = NB, nz = ws->nz;
+    if (ws->n0 != nx) return -5; /* a fixed-time layout only (dense A_k, B_k, x_0 = xbar) */
     for (int k = 0; k < N; k++) {
         double *AB = ws->AB + (size_t)k * nx * nb;
         const double *zk = z + (size_t)k * nb, *fx = Fx + (size_t)k * nx * nx;
@@ -560,4 +645,173 @@ int rc_prepare_dynamics(ws_t *ws, const double *z, const double *F, const double
         ws->fix[j] = up ? 1 : (lo ? -1 : 0);
     }
     return factor_loaded(ws);
+}
+
+/* ---- the interior-point cold start of arm_sqp/stage_ipm.py (its docstring has the method) */
+
+/* Newton direction for the complementarity target `target` and corrector terms (cl, cu; NULL
+ * in the predictor) with the barrier factorisation in place: the QP's gradient
+ * g0 - (target - cl) / sl + (target - cu) / su, right-hand side rp; dx, its multiplier y_new
+ * and dz_l, dz_u.  Returns 0, or 1 when not finite. */
+static int ipm_direction(ws_t *ws, const double *g0, const double *rp, const double *sl,
+                         const double *su, const double *zl, const double *zu, double target,
+                         const double *cl, const double *cu, double *dx, double *dzl,
+                         double *dzu, double *ynew) {
+    int N = ws->N, nx = WS_NX, nz = ws->nz, n0 = ws->n0;
+    for (int j = 0; j < nz; j++) {
+        double g = g0[j];
+        if (isfinite(ws->lb[j])) g -= (target - (cl ? cl[j] : 0.0)) / sl[j];
+        if (isfinite(ws->ub[j])) g += (target - (cu ? cu[j] : 0.0)) / su[j];
+        ws->vq[j] = g;
+    }
+    memcpy(ws->vx0, rp, sizeof(double) * n0);
+    memcpy(ws->vc, rp + n0, sizeof(double) * N * nx);
+    memset(ws->vfix, 0, sizeof(double) * nz);
+    for (int j = 0; j < ws->ns; j++) ws->sval[j] = rp[n0 + N * nx + ws->sterm[j]];
+    solve_data(ws);
+    multipliers(ws, ynew);
+    for (int j = 0; j < nz; j++) {
+        double d = ws->w[j];
+        dx[j] = d;
+        if (!isfinite(d)) return 1;
+        dzl[j] = isfinite(ws->lb[j]) ? ((target - (cl ? cl[j] : 0.0)) - zl[j] * d) / sl[j] - zl[j]
+                                     : 0.0;
+        dzu[j] = isfinite(ws->ub[j]) ? ((target - (cu ? cu[j] : 0.0)) + zu[j] * d) / su[j] - zu[j]
+                                     : 0.0;
+    }
+    for (int i = 0; i < ws->m; i++)
+        if (!isfinite(ynew[i])) return 1;
+    return 0;
+}
+
+/* the largest step in (0, 1] keeping `frac` of every slack and bound multiplier */
+static double ipm_step(const ws_t *ws, const double *sl, const double *su, const double *zl,
+                       const double *zu, const double *dx, const double *dzl, const double *dzu,
+                       double frac) {
+    double a = 1.0;
+    for (int j = 0; j < ws->nz; j++) {
+        if (isfinite(ws->lb[j])) {
+            if (dx[j] < 0) a = fmin(a, frac * sl[j] / -dx[j]);
+            if (dzl[j] < 0) a = fmin(a, frac * zl[j] / -dzl[j]);
+        }
+        if (isfinite(ws->ub[j])) {
+            if (dx[j] > 0) a = fmin(a, frac * su[j] / dx[j]);
+            if (dzu[j] < 0) a = fmin(a, frac * zu[j] / -dzu[j]);
+        }
+    }
+    return a;
+}
+
+/* Mehrotra's predictor-corrector on the loaded QP (Pd, Ad, q, b, lb, ub) from x (in/out,
+ * moved strictly inside the box), no bound fixed; outputs x, y (m), ybox (nz).  work holds
+ * N nb nb + nx nx + 13 nz + 2 m doubles.  Returns the iterations (>= 0) when converged,
+ * -1 - k when it stopped unconverged after k iterations (k = max_iter, or a later iteration
+ * failed: then ws->n_bad is nonzero), -1000000 on a failure at the first (ws->n_bad: the
+ * factorisation's code, 0 for a non-finite step, -20 for a box with no interior). */
+int rc_ipm(ws_t *ws, double *x, double *y, double *ybox, double *work, int max_iter,
+           double tol) {
+    int N = ws->N, nx = WS_NX, nb = NB, nz = ws->nz, m = ws->m, n0 = ws->n0;
+    size_t nH = (size_t)N * nb * nb + (size_t)nx * nx;
+    double *Hb = work, *zl = Hb + nH, *zu = zl + nz, *sl = zu + nz, *su = sl + nz;
+    double *dxa = su + nz, *dzla = dxa + nz, *dzua = dzla + nz, *dx = dzua + nz;
+    double *dzl = dx + nz, *dzu = dzl + nz, *g0 = dzu + nz, *rd = g0 + nz, *cl = rd + nz;
+    double *rp = cl + nz, *zero = rp + m, *ynew = ws->dy, *cu = ws->grad;
+    const double *lb = ws->lb, *ub = ws->ub;
+    int nbox = 0;
+    double scale_q = 0.0, scale_b = 0.0;
+    for (int j = 0; j < nz; j++) {
+        int lo = isfinite(lb[j]), up = isfinite(ub[j]);
+        if (lo && up && !(lb[j] < ub[j])) {
+            ws->n_bad = -20;
+            return -1000000;
+        }
+        double margin = fmin(0.1 * (lo && up ? ub[j] - lb[j] : 10.0), 1.0);
+        if (lo) x[j] = fmax(x[j], lb[j] + margin);
+        if (up) x[j] = fmin(x[j], ub[j] - margin);
+        zl[j] = lo ? 1.0 : 0.0;
+        zu[j] = up ? 1.0 : 0.0;
+        nbox += lo + up;
+        ws->fix[j] = 0;
+        scale_q = fmax(scale_q, fabs(ws->q[j]));
+    }
+    for (int i = 0; i < m; i++) {
+        y[i] = 0.0;
+        zero[i] = 0.0;
+        scale_b = fmax(scale_b, fabs(ws->b[i]));
+    }
+    nbox = nbox > 0 ? nbox : 1;
+    scale_q += 1.0;
+    scale_b += 1.0;
+    gather(ws);
+    memcpy(Hb, ws->H, sizeof(double) * nH);
+    for (int it = 1; it <= max_iter + 1; it++) {
+        double mu = 0.0, zmax = 0.0, rdmax = 0.0, rpmax = 0.0;
+        for (int j = 0; j < nz; j++) {
+            sl[j] = isfinite(lb[j]) ? x[j] - lb[j] : 1.0;
+            su[j] = isfinite(ub[j]) ? ub[j] - x[j] : 1.0;
+            if (isfinite(lb[j])) mu += sl[j] * zl[j];
+            if (isfinite(ub[j])) mu += su[j] * zu[j];
+            ybox[j] = zu[j] - zl[j];
+            zmax = fmax(zmax, fabs(ybox[j]));
+        }
+        mu /= nbox;
+        double *Hs = ws->H;
+        ws->H = Hb; /* P x + q (+ A'y) with the QP's own Hessian */
+        gradient(ws, x, zero, g0);
+        gradient(ws, x, y, rd);
+        ws->H = Hs;
+        for (int j = 0; j < nz; j++) rdmax = fmax(rdmax, fabs(rd[j] + ybox[j]));
+        for (int i = 0; i < n0; i++) rp[i] = ws->b[i] - x[i];
+        for (int k = 0; k < N; k++) {
+            const double *AB = ws->AB + (size_t)k * nx * nb, *xk = x + (size_t)k * nb;
+            for (int i = 0; i < nx; i++) {
+                double v = ws->b[n0 + k * nx + i] - xk[nb + i];
+                for (int j = 0; j < nb; j++) v += AB[i * nb + j] * xk[j];
+                rp[n0 + k * nx + i] = v;
+            }
+        }
+        for (int i = 0; i < ws->nterm; i++)
+            rp[n0 + N * nx + i] = ws->b[n0 + N * nx + i] - x[N * nb + i];
+        for (int i = 0; i < m; i++) rpmax = fmax(rpmax, fabs(rp[i]));
+        zmax += 1.0;
+        if (mu <= tol * zmax && rpmax <= tol * scale_b && rdmax <= tol * fmax(scale_q, zmax))
+            return it - 1;
+        if (it > max_iter) break;
+        /* barrier system: H = P + diag(z_l / s_l + z_u / s_u) */
+        memcpy(ws->H, Hb, sizeof(double) * nH);
+        for (int j = 0; j < nz; j++) {
+            double s = (isfinite(lb[j]) ? zl[j] / sl[j] : 0.0) + (isfinite(ub[j]) ? zu[j] / su[j] : 0.0);
+            int k = j / nb, i = j % nb;
+            if (k < N)
+                ws->H[(size_t)k * nb * nb + i * nb + i] += s;
+            else
+                ws->H[(size_t)N * nb * nb + (j - N * nb) * (nx + 1)] += s;
+        }
+        int rc = factor_loaded(ws);
+        ws->n_bad = rc;
+        /* (a barrier system of a late iteration may be too ill-conditioned: its point is
+         * returned unconverged, for the polish to try) */
+        if (rc) return it > 1 ? -it : -1000000;
+        if (ipm_direction(ws, g0, rp, sl, su, zl, zu, 0.0, NULL, NULL, dxa, dzla, dzua, ynew))
+            return it > 1 ? -it : -1000000;
+        double a = ipm_step(ws, sl, su, zl, zu, dxa, dzla, dzua, 1.0), mua = 0.0;
+        for (int j = 0; j < nz; j++) {
+            if (isfinite(lb[j])) mua += (sl[j] + a * dxa[j]) * (zl[j] + a * dzla[j]);
+            if (isfinite(ub[j])) mua += (su[j] - a * dxa[j]) * (zu[j] + a * dzua[j]);
+            cl[j] = dxa[j] * dzla[j];
+            cu[j] = -dxa[j] * dzua[j];
+        }
+        double ratio = mu > 0 ? mua / nbox / mu : 0.0;
+        double sigma = fmin(1.0, ratio * ratio * ratio);
+        if (ipm_direction(ws, g0, rp, sl, su, zl, zu, sigma * mu, cl, cu, dx, dzl, dzu, ynew))
+            return it > 1 ? -it : -1000000;
+        a = ipm_step(ws, sl, su, zl, zu, dx, dzl, dzu, 0.995);
+        for (int j = 0; j < nz; j++) {
+            x[j] += a * dx[j];
+            zl[j] += a * dzl[j];
+            zu[j] += a * dzu[j];
+        }
+        for (int i = 0; i < m; i++) y[i] += a * (ynew[i] - y[i]);
+    }
+    return -1 - max_iter;
 }

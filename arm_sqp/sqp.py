@@ -142,7 +142,7 @@ class SQPSolver(Globalisation):
         dd = d[:, :, None] * d[:, None, :]
         w, V = np.linalg.eigh(H * dd)
         w = np.maximum(w, self.options.regularization)
-        return np.einsum("kij,kj,klj->kil", V, w, V) / dd
+        return ((V * w[:, None, :]) @ V.transpose(0, 2, 1)) / dd
 
     def _qp_values(self, z, lin: Linearization, Hs, Hf):
         return self.subproblem.values(z, lin, (Hs, Hf))
@@ -387,7 +387,9 @@ class SQPSolver(Globalisation):
                 newton = self._newton_on_active_set(z, lin, H_exact, qp)
                 if newton is not None:
                     free = ms.free_time  # (fixed time keeps the earlier rule: module doc)
-                    alpha, d_n = self._search(z, newton[0], lin, newton[1], b_eq, newton=free)
+                    alpha, d_n = self._search(
+                        z, newton[0], lin, newton[1], b_eq, y_box_qp=newton[2], newton=free
+                    )
                     if alpha == 1.0 or (alpha > 0 and not free):
                         d, (y_eq_qp, y_box_qp) = d_n, newton[1:]
                     else:
@@ -397,7 +399,7 @@ class SQPSolver(Globalisation):
                         alpha = 0.0
             if alpha == 0.0:
                 nu_min = 0.0 if elastic is None else self._elastic_penalty(elastic, lin, d)
-                alpha, d = self._search(z, d, lin, y_eq_qp, b_eq, nu_min)
+                alpha, d = self._search(z, d, lin, y_eq_qp, b_eq, nu_min, y_box_qp)
                 if cut_short is not None and cut_short[0] > alpha:
                     alpha, d, (y_eq_qp, y_box_qp) = cut_short
             # (the linearisation at the full step, kept for the next iterate, is linearisation)

@@ -13,9 +13,9 @@ is what lets OSQP converge on problem (16)) and 1 for every other variable.
 / ``push`` (or ``load``, both at once) put a subproblem into the QP backend, ``set_initial_state``
 changes only the ``x_0 = x`` rows, ``prepare`` factorises for a predicted active set and
 ``solve`` returns the QP result with the new iterate and multipliers in unscaled units.
-With a stage layout (fixed final time) the backend's polish is the compiled Riccati path of
-:mod:`arm_sqp.riccati`; free-time problems stay on the general path
-(:attr:`Subproblem.stage_reason` says why).
+The transcription's stage layout (:func:`arm_sqp.riccati.stage_layout`, fixed or free final
+time) makes the backend's polish the compiled Riccati path of :mod:`arm_sqp.riccati`, and for
+free time its cold start the interior point of :mod:`arm_sqp.stage_ipm`.
 """
 
 from __future__ import annotations
@@ -133,8 +133,9 @@ class Subproblem:
     @property
     def gauss_newton_hot_path(self) -> bool:
         """Whether :meth:`prepare_gauss_newton` can run: the Gauss-Newton subproblem is loaded
-        and the backend has the compiled stage-wise path."""
-        return self._gn_loaded and self.backend.has_stage_path
+        and the backend has the compiled stage-wise path (fixed final time: the one-call
+        preparation writes dense ``A_k, B_k`` blocks)."""
+        return self._gn_loaded and self.backend.has_stage_path and not self.ms.free_time
 
     def prepare_gauss_newton(self, z: np.ndarray, y_box: np.ndarray) -> bool:
         """Linearise at ``z`` and factorise, for the Gauss-Newton subproblem: one batched

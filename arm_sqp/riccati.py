@@ -16,6 +16,14 @@ handled by a Schur complement on top of the recursion.  The factorisation (``rc_
 the solve with its KKT check (``rc_solve``) are hand-written C (``csrc/riccati.c``), built once
 by :func:`arm_sqp.codegen.build_library` and called through ctypes on preallocated arrays.
 
+After a correction the factorisation is redone only where the corrected bound changes it
+(``rc_refactor``), bit for bit what a full ``rc_factor`` gives: the recursion sees input
+bounds only (and node 0's), so a state bound of nodes 1..N keeps it and rebuilds the Schur
+complement from the kept columns ``E K^-1 e_l`` (one vector pass for an added bound, none for a
+released one), and an input bound of stage ``k`` redoes the recursion of stages ``k..0`` and
+every Schur column; the stage data are not gathered again.  The corrections stay one bound at
+a time, so the SQP's iterates do not change (README, "Stage-wise QP path", has the timing).
+
 Free final time: every node carries its copy ``T_k`` of ``t_f`` (``T_{k+1} = T_k``), so the
 "state" of the recursion is the node ``(x_k, T_k)``; ``A_k`` is then sparse (its T row is
 ``[0, 1, 0]``, entries outside the pattern stay zero) and only the first ``n0 = nx`` components
@@ -60,6 +68,7 @@ _FIELDS = (
     + [("lpiv", ctypes.c_void_p), ("lkind", ctypes.c_void_p), ("indefinite", ctypes.c_int)]
     + [("tie", ctypes.c_int), ("tol", ctypes.c_double)]
     + [("refine", ctypes.c_int), ("n_bad", ctypes.c_int), ("n_refined", ctypes.c_int)]
+    + [("W", ctypes.c_void_p), ("changed", ctypes.c_int), ("schur_ok", ctypes.c_int)]
 )
 
 
@@ -87,7 +96,7 @@ def load_library(nx: int, nu: int) -> tuple[ctypes.CDLL | None, str]:
         except CompilerUnavailableError as exc:
             _LIB_ERROR = f"no compiled stage-wise QP path: {exc}"
         else:
-            for fn in (lib.rc_factor, lib.rc_solve):
+            for fn in (lib.rc_factor, lib.rc_refactor, lib.rc_solve):
                 fn.argtypes, fn.restype = [ctypes.c_void_p], ctypes.c_int
             lib.rc_guess.argtypes = [ctypes.c_void_p] * 3
             lib.rc_guess.restype = None
@@ -142,12 +151,12 @@ class RiccatiSolver:
             "mu": f64(nsmax), "tmp": f64(2 * nb * nb + 4 * nb), "x": f64(nz), "y": f64(m),
             "ybox": f64(nz), "grad": f64(nz), "dy": f64(m), "mu0": f64(nsmax),
             "L0": f64(nx * nx), "lpiv": np.zeros(N * nu + nx, _I32),
-            "lkind": np.zeros(N + 1, _I32),
+            "lkind": np.zeros(N + 1, _I32), "W": f64(nsmax * N * nx),
         }  # fmt: skip
         self._addresses = {name: arr.ctypes.data for name, arr in a.items()}
-        # (not S: up to (N nx)^2 entries, of which the kernel writes the leading ns x ns block
-        # before every use; zeroing it all would cost more than a solve)
-        kept = ("pmap1", "pmap2", "amap", "S")
+        # (not S, W: up to (N nx)^2 entries, of which the kernel writes what it reads (the
+        # leading ns x ns block, the fixed set's columns) first; zeroing costs more than a solve)
+        kept = ("pmap1", "pmap2", "amap", "S", "W")
         self._values = [arr for name, arr in a.items() if name not in kept]
         ws = _Workspace()
         ws.N, ws.nx, ws.nu, ws.nz, ws.m, ws.nterm = N, nx, nu, nz, m, nt
@@ -166,7 +175,8 @@ class RiccatiSolver:
         ws = self._ws
         for name, address in self._addresses.items():
             setattr(ws, name, address)
-        ws.ns = ws.n_bad = ws.n_refined = 0
+        ws.ns = ws.n_bad = ws.n_refined = ws.schur_ok = 0
+        ws.changed = -1
         self._factored = False
         self._bound: dict[str, np.ndarray] = {}
         self._pointers.clear()
@@ -246,9 +256,12 @@ class RiccatiSolver:
     def _iterate(self, steps: int, factored: bool):
         a = self._arrays
         self._unsettled = False
+        lib = self.lib
         for step in range(1, steps + 1):
-            if not factored and not self._factor():
-                return None
+            if not factored:  # (after a correction: only what it changed, see the top)
+                rc = (lib.rc_refactor if step > 1 else lib.rc_factor)(self._ref)
+                if not self._factored_as(rc):
+                    return None
             factored = False
             n_bad = self.lib.rc_solve(self._ref)
             if n_bad < 0:

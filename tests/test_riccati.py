@@ -144,6 +144,46 @@ def test_riccati_with_active_bounds_equals_kkt_band_lu_and_clarabel(name, seed) 
     assert ref.found and close(x, ref.x, 1e-7)
 
 
+class _Kernel:
+    """The loaded kernel with ``rc_refactor`` replaced (``full``: by ``rc_factor``) and the
+    bound each correction changed recorded (read from the workspace before the call)."""
+
+    def __init__(self, lib, ws, full: bool):
+        self._lib, self._ws, self._full, self.changed = lib, ws, full, []
+
+    def __getattr__(self, name):
+        return getattr(self._lib, name)
+
+    def rc_refactor(self, ref):
+        self.changed.append(self._ws.changed)
+        return (self._lib.rc_factor if self._full else self._lib.rc_refactor)(ref)
+
+
+@needs_cc
+@pytest.mark.parametrize("name", ["terminal-penalty", "terminal-constraint", "min-time"])
+@pytest.mark.parametrize("seed", [0, 1])
+def test_refactor_after_a_correction_equals_the_full_factorisation(name, seed) -> None:
+    """rc_refactor (after a state-bound correction only the Schur complement rebuilt, after
+    an input-bound one the recursion from that stage down) takes the same corrections to
+    the same point, bit for bit, as rc_factor after every one."""
+    ms, P, q, A, b, lb, ub = random_stage_qp(LagrangianArm.exact(), name, 25, seed)
+    outs, kernels = [], []
+    for full in (False, True):
+        solver = solver_for(ms, P, A, max_steps=60)
+        x_free = solver.refine(P.data, q, A.data, b, lb, ub, np.zeros(ms.nz), 0 * q)[0]
+        box_lb, box_ub = box_from(ms, x_free, 0.95)
+        solver.lib = kernel = _Kernel(solver.lib, solver._ws, full)
+        outs.append(solver.refine(P.data, q, A.data, b, box_lb, box_ub, 0 * q, 0 * q))
+        kernels.append(kernel)
+    assert outs[0] is not None and outs[1] is not None, solver.last_failure
+    assert outs[0][3] == outs[1][3] > 2
+    for a, c in zip(outs[0][:3], outs[1][:3], strict=True):
+        assert np.array_equal(a, c)
+    nb, nx = ms.nx + ms.nu, ms.nx
+    states = [j for j in kernels[0].changed if j >= nb and j % nb < nx]
+    assert states and len(states) < len(kernels[0].changed)  # both kinds of correction ran
+
+
 @needs_cc
 def test_riccati_for_a_seven_dof_arm() -> None:
     """The kernel is compiled per (nx, nu): the panda's 14 states and 7 inputs."""

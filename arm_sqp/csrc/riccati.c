@@ -17,7 +17,8 @@
  *
  * factor(): matrix recursion for the current fixed set (and S);  solve(): vector passes for the
  * current data, one step of iterative refinement, then the KKT check of the active set with a
- * one-bound correction, exactly as arm_sqp.active_set.ActiveSetRefiner._step does it.
+ * one-bound correction, exactly as arm_sqp.active_set.ActiveSetRefiner._step does it;
+ * refactor(): factor() after that correction, redoing only what the corrected bound changes.
  * Hand-written for arm_sqp; no dependencies beyond libm. */
 #include <math.h>
 #include <string.h>
@@ -59,6 +60,12 @@ typedef struct {
     double tol;
     int refine;
     int n_bad, n_refined;
+    /* Schur columns kept for rc_refactor: W[key * N nx + r] is the vector pass of constraint
+     * `key` (fixed state (k, i): (k - 1) nx + i; terminal row i: N nx + i) at the state r of
+     * nodes 1..N; `changed`: the bound rc_solve corrected (-1: none); schur_ok: W and the
+     * recursion hold the last successful factorisation */
+    double *W;
+    int changed, schur_ok;
 } ws_t;
 
 #define NB (WS_NX + WS_NU)
@@ -184,14 +191,15 @@ static int factor_initial(ws_t *ws) {
     return factor_small(ws, a0, ws->L0, nf, ws->lpiv + ws->N * WS_NU, ws->lkind + ws->N);
 }
 
-/* matrix recursion for the current fix[]; returns 0, or 1 + k when the reduced input
+/* matrix recursion for the current fix[] over stages `last` down to 0 (the later stages'
+ * matrices already hold it: N - 1 for all); returns 0, or 1 + k when the reduced input
  * Hessian of stage k is not positive definite */
-static int riccati_matrices(ws_t *ws) {
+static int riccati_matrices(ws_t *ws, int last) {
     int N = ws->N, nx = WS_NX, nu = WS_NU, nb = NB;
     const double *HN = ws->H + (size_t)N * nb * nb;
     memcpy(ws->Pk + (size_t)N * nx * nx, HN, sizeof(double) * nx * nx);
     double *PA = ws->tmp, *PB = PA + nx * nx, *Qux = PB + nx * nu, *Quu = Qux + nu * nx;
-    for (int k = N - 1; k >= 0; k--) {
+    for (int k = last; k >= 0; k--) {
         const double *Hk = ws->H + (size_t)k * nb * nb, *AB = ws->AB + (size_t)k * nx * nb;
         const double *Pn = ws->Pk + (size_t)(k + 1) * nx * nx;
         double *Pc = ws->Pk + (size_t)k * nx * nx;
@@ -347,27 +355,13 @@ static void vpass(ws_t *ws) {
     }
 }
 
-static int factor_loaded(ws_t *ws);
+static int factor_loaded(ws_t *ws, int last);
 
 
-/* 0 ok; 1 + k: stage k not positive definite; -1: Schur complement singular; -2: too many
- * stage-crossing constraints for the workspace; -3: a bound on x_0 is fixed; -4: the value
- * function of node 0 not positive definite in its free components */
-int rc_factor(ws_t *ws) {
-    gather(ws);
-    return factor_loaded(ws);
-}
-
-/* the factorisation of the stage data already in H, AB (same return codes as rc_factor) */
-static int factor_loaded(ws_t *ws) {
-    int N = ws->N, nx = WS_NX, nb = NB, nz = ws->nz;
-    for (int i = 0; i < ws->n0; i++)
-        if (ws->fix[i]) return -3; /* x_0 is pinned by its equality rows */
-    int rc = riccati_matrices(ws);
-    if (rc) return rc;
-    if (factor_initial(ws)) return -4;
-    /* stage-crossing constraints: fixed states of nodes 1..N, then the terminal rows */
-    int ns = 0;
+/* the stage-crossing constraints of fix[] (fixed states of nodes 1..N, then the terminal rows)
+ * into sidx, sterm; their number, or -2 when the workspace is too small */
+static int schur_list(ws_t *ws) {
+    int N = ws->N, nx = WS_NX, nb = NB, ns = 0;
     for (int k = 1; k <= N; k++)
         for (int i = 0; i < nx; i++) {
             int j = k * nb + i;
@@ -382,19 +376,92 @@ static int factor_loaded(ws_t *ws) {
         ws->sidx[ns] = N * nb + i;
         ws->sterm[ns++] = i;
     }
-    ws->ns = ns;
-    if (ns == 0) return 0;
-    memset(ws->vq, 0, sizeof(double) * nz);
-    memset(ws->vc, 0, sizeof(double) * N * nx);
-    memset(ws->vx0, 0, sizeof(double) * nx);
-    memset(ws->vfix, 0, sizeof(double) * nz);
+    return ws->ns = ns;
+}
+
+static int state_row(const ws_t *ws, int j) { return (j / NB - 1) * WS_NX + j % NB; }
+
+static int schur_key(const ws_t *ws, int l) {
+    return ws->sterm[l] >= 0 ? ws->N * WS_NX + ws->sterm[l] : state_row(ws, ws->sidx[l]);
+}
+
+/* the vector pass with a unit multiplier on the constraint at z index j (key `key`), kept
+ * in W; the pass's other data (vq, vc, vx0, vfix) must be zero */
+static void schur_column(ws_t *ws, int key, int j) {
+    int N = ws->N, nx = WS_NX, nb = NB;
+    ws->vq[j] = 1.0;
+    vpass(ws);
+    ws->vq[j] = 0.0;
+    double *col = ws->W + (size_t)key * N * nx;
+    for (int k = 1; k <= N; k++)
+        memcpy(col + (size_t)(k - 1) * nx, ws->w + (size_t)k * nb, sizeof(double) * nx);
+}
+
+static void zero_pass_data(ws_t *ws) {
+    memset(ws->vq, 0, sizeof(double) * ws->nz);
+    memset(ws->vc, 0, sizeof(double) * ws->N * WS_NX);
+    memset(ws->vx0, 0, sizeof(double) * WS_NX);
+    memset(ws->vfix, 0, sizeof(double) * ws->nz);
+}
+
+/* S = E K^-1 E' from the kept columns, and its LU (-1: singular) */
+static int schur_assemble(ws_t *ws) {
+    int ns = ws->ns, nr = ws->N * WS_NX;
     for (int l = 0; l < ns; l++) {
-        ws->vq[ws->sidx[l]] = 1.0;
-        vpass(ws);
-        ws->vq[ws->sidx[l]] = 0.0;
-        for (int j = 0; j < ns; j++) ws->S[j * ns + l] = ws->w[ws->sidx[j]];
+        const double *col = ws->W + (size_t)schur_key(ws, l) * nr;
+        for (int j = 0; j < ns; j++) ws->S[j * ns + l] = col[state_row(ws, ws->sidx[j])];
     }
-    return lu(ws->S, ns, ws->spiv) ? -1 : 0;
+    int rc = lu(ws->S, ns, ws->spiv) ? -1 : 0;
+    ws->schur_ok = rc == 0;
+    return rc;
+}
+
+/* 0 ok; 1 + k: stage k not positive definite; -1: Schur complement singular; -2: too many
+ * stage-crossing constraints for the workspace; -3: a bound on x_0 is fixed; -4: the value
+ * function of node 0 not positive definite in its free components */
+int rc_factor(ws_t *ws) {
+    gather(ws);
+    return factor_loaded(ws, ws->N - 1);
+}
+
+/* the factorisation of the stage data already in H, AB, the recursion from stage `last`
+ * down (same return codes as rc_factor) */
+static int factor_loaded(ws_t *ws, int last) {
+    ws->schur_ok = 0;
+    ws->changed = -1;
+    for (int i = 0; i < ws->n0; i++)
+        if (ws->fix[i]) return -3; /* x_0 is pinned by its equality rows */
+    int rc = riccati_matrices(ws, last);
+    if (rc) return rc;
+    if (factor_initial(ws)) return -4;
+    int ns = schur_list(ws);
+    if (ns < 0) return ns;
+    if (ns == 0) return ws->schur_ok = 1, 0;
+    zero_pass_data(ws);
+    for (int l = 0; l < ns; l++) schur_column(ws, schur_key(ws, l), ws->sidx[l]);
+    return schur_assemble(ws);
+}
+
+/* rc_factor after rc_solve's correction of one bound, for the same data (H, AB are kept),
+ * bit for bit what rc_factor gives: a state bound of nodes 1..N is not seen by the recursion,
+ * so only the Schur complement is rebuilt, from the kept columns and one new vector pass for
+ * an added bound; an input bound of stage k changes the recursion of stages k..0 only, which
+ * is redone with every Schur column (a bound on T_0: the recursion is kept).  Same return codes. */
+int rc_refactor(ws_t *ws) {
+    int j = ws->changed, nb = NB, N = ws->N;
+    ws->changed = -1;
+    if (j < 0 || !ws->schur_ok) return rc_factor(ws);
+    if (j % nb >= WS_NX) return factor_loaded(ws, j / nb);
+    if (j < nb) return factor_loaded(ws, -1);
+    ws->schur_ok = 0;
+    int ns = schur_list(ws);
+    if (ns < 0) return ns;
+    if (ns == 0) return ws->schur_ok = 1, 0;
+    if (ws->fix[j]) {
+        zero_pass_data(ws);
+        schur_column(ws, state_row(ws, j), j);
+    }
+    return schur_assemble(ws);
 }
 
 /* solve for the data in (vq, vc, vx0, vfix, sval): w, lam, mu */
@@ -574,9 +641,9 @@ int rc_solve(ws_t *ws) {
     ws->n_bad = n_bad;
     if (n_bad == 0) return 0;
     if (best_ws > tol * scale)
-        ws->fix[jw] = 0;
+        ws->fix[jw] = 0, ws->changed = jw;
     else
-        ws->fix[jv] = x[jv] > ws->ub[jv] ? 1 : -1;
+        ws->fix[jv] = x[jv] > ws->ub[jv] ? 1 : -1, ws->changed = jv;
     return n_bad;
 }
 
@@ -644,7 +711,7 @@ int rc_prepare_dynamics(ws_t *ws, const double *z, const double *F, const double
         int lo = !up && v < ws->lb[j] + tol && isfinite(ws->lb[j]);
         ws->fix[j] = up ? 1 : (lo ? -1 : 0);
     }
-    return factor_loaded(ws);
+    return factor_loaded(ws, ws->N - 1);
 }
 
 /* ---- the interior-point cold start of arm_sqp/stage_ipm.py (its docstring has the method) */
@@ -787,7 +854,7 @@ int rc_ipm(ws_t *ws, double *x, double *y, double *ybox, double *work, int max_i
             else
                 ws->H[(size_t)N * nb * nb + (j - N * nb) * (nx + 1)] += s;
         }
-        int rc = factor_loaded(ws);
+        int rc = factor_loaded(ws, ws->N - 1);
         ws->n_bad = rc;
         /* (a barrier system of a late iteration may be too ill-conditioned: its point is
          * returned unconverged, for the polish to try) */

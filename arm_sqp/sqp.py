@@ -312,17 +312,15 @@ class SQPSolver(Globalisation):
             (Hs, Hf), H_exact = self._hessian(z, lin, y_eq)
             timings["hessian"] += time.perf_counter() - t0
             t0 = time.perf_counter()
-            hot = settled and not (self.exact or ms.free_time)
-            if hot and self.subproblem.gauss_newton_hot_path:
-                # the fixed-time Gauss-Newton subproblem on the stage-wise path (the
-                # preparation writes no d/dT columns): only its dynamics rows
-                # change (P and q are constant, see Subproblem.prepare_gauss_newton); one
-                # compiled call writes them from this linearisation's sensitivities and
-                # factorises for the warm start's active set.  Only once the active set has
-                # settled (the last QP's warm start was right): the prepared solve has a short
-                # correction budget, and a failed one is paid again by the general path
-                self.backend.prepare_dynamics(z, *_contiguous(lin.F, lin.Fx, lin.Fu), self.D,
-                                              np.ascontiguousarray(y_box))  # fmt: skip
+            if settled and not self.exact and self.subproblem.gauss_newton_hot_path:
+                # the fixed-time Gauss-Newton subproblem on the stage-wise path: only its
+                # dynamics rows change (P and q are constant, see
+                # Subproblem.prepare_gauss_newton); one compiled call writes them from this
+                # linearisation's sensitivities and factorises for the warm start's active
+                # set.  Only once the active set has settled (the last QP's warm start was
+                # right): the prepared solve has a short correction budget, and a failed one
+                # is paid again by the general path
+                self.subproblem.prepare_gauss_newton(z, y_box, lin)
                 Px = q = Ax = None
                 b_eq = self.backend.b_eq.copy()
             else:
@@ -460,10 +458,6 @@ class SQPSolver(Globalisation):
             x_final_simulated=x_sim,
             dynamics=dynamics_label(ms.kernel),
         )
-
-
-def _contiguous(*arrays):
-    return (np.ascontiguousarray(a, dtype=float) for a in arrays)
 
 
 def solve_ocp(ocp: OCP, options: SQPOptions | None = None, **kw) -> SQPResult:

@@ -137,10 +137,13 @@ class Subproblem:
         preparation writes dense ``A_k, B_k`` blocks)."""
         return self._gn_loaded and self.backend.has_stage_path and not self.ms.free_time
 
-    def prepare_gauss_newton(self, z: np.ndarray, y_box: np.ndarray) -> bool:
+    def prepare_gauss_newton(
+        self, z: np.ndarray, y_box: np.ndarray, lin: Linearization | None = None
+    ) -> bool:
         """Linearise at ``z`` and factorise, for the Gauss-Newton subproblem: one batched
         sensitivity call into preallocated arrays and one compiled call
-        (:meth:`arm_sqp.qp.QPBackend.prepare_dynamics`).
+        (:meth:`arm_sqp.qp.QPBackend.prepare_dynamics`).  With ``lin``, a linearisation
+        already made at ``z`` (the SQP's), its sensitivities are used instead of a new call.
 
         What it relies on (both hold for the least-squares OCPs (12) and (16) with fixed
         final time, and :attr:`gauss_newton_hot_path` checks that this subproblem was last
@@ -156,6 +159,10 @@ class Subproblem:
         Returns whether the factorisation succeeded (else :meth:`solve` takes the general
         path on the updated data).
         """
+        if lin is not None:
+            F, Fx, Fu = (np.ascontiguousarray(a, dtype=float) for a in (lin.F, lin.Fx, lin.Fu))
+            z, y_box = (np.ascontiguousarray(a, dtype=float) for a in (z, y_box))
+            return self.backend.prepare_dynamics(z, F, Fx, Fu, self.D, y_box)
         ms = self.ms
         if self._hot is None:
             N, nx, nu, nb = ms.N, ms.nx, ms.nu, ms.nb

@@ -22,7 +22,7 @@ bounds only (and node 0's), so a state bound of nodes 1..N keeps it and rebuilds
 complement from the kept columns ``E K^-1 e_l`` (one vector pass for an added bound, none for a
 released one), and an input bound of stage ``k`` redoes the recursion of stages ``k..0`` and
 every Schur column; the stage data are not gathered again.  The corrections stay one bound at
-a time, so the SQP's iterates do not change (README, "Stage-wise QP path", has the timing).
+a time, so the SQP's iterates do not change (`benchmarks/README.md` has the timing).
 
 Free final time: every node carries its copy ``T_k`` of ``t_f`` (``T_{k+1} = T_k``), so the
 "state" of the recursion is the node ``(x_k, T_k)``; ``A_k`` is then sparse (its T row is

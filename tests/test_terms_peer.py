@@ -1,0 +1,97 @@
+"""Issue 11: an end-effector target with a sphere in the straight path, against IPOPT.
+
+The two-link arm goes from rest at q0 = (-0.5, 1.5) to rest with its end effector at
+(1.2, 0, 0.6) m in 2 s (RK4, N = 40, h = 0.05 s, the report's bounds), under the default
+``ee_goal_ocp`` costs plus a terminal frame-velocity term, keeping out of a sphere of radius
+0.1 m centred on the midpoint of the straight segment from the start to the target.  The
+reference is :mod:`casadi_terms_peer`: the closed-form model with its own forward kinematics
+and its own transcription of the same costs (weights from :class:`EEGoalWeights` and the arm's
+limits, as ``ee_goal_ocp`` documents them), solved by IPOPT from the same initial guess.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import casadi_terms_peer as tp
+from arm_sqp import Arm, LagrangianArm
+from arm_sqp.ocp import ee_goal_ocp
+from arm_sqp.ocp.terms import FrameVelocityCost
+from arm_sqp.sqp import SQPOptions, SQPSolver
+from terms_cases import peer_task
+
+Q0 = (-0.5, 1.5)
+TARGET = np.array([1.2, 0.0, 0.6])
+N, H = 40, 0.05
+RADIUS = 0.1
+W_FRAME_VEL = 1.0
+"""Terminal frame-velocity weight [s^2/m^2] added to the default costs."""
+OBJ_RTOL = 1e-6
+"""|J_ours - J_ipopt| / |J_ipopt|."""
+
+
+@pytest.fixture(scope="module")
+def peer_arm() -> tp.PeerArm:
+    return tp.two_link_arm()
+
+
+def _start_and_centre(peer_arm) -> tuple[np.ndarray, np.ndarray]:
+    x0 = np.array([*Q0, 0.0, 0.0])
+    p0 = peer_arm.positions(np.array(Q0))[0]
+    return x0, 0.5 * (p0 + TARGET)
+
+
+def _ocp(model, x0, obstacles):
+    ocp = ee_goal_ocp(model, TARGET, x0=x0, N=N, h=H, obstacles=obstacles)
+    extra = FrameVelocityCost(W_FRAME_VEL, name="frame_velocity")
+    return ocp.with_options(costs=(*ocp.costs, extra))
+
+
+def _task(peer_arm, ocp, spheres) -> tp.EETask:
+    return peer_task(peer_arm, ocp, TARGET, spheres, W_vel=W_FRAME_VEL)
+
+
+def _solve(ocp):
+    solver = SQPSolver(ocp, SQPOptions(initial_guess="line"))
+    X0, U0 = solver.ms.unpack(solver.ms.initial_guess())[:2]
+    return solver.solve(), X0, U0
+
+
+@pytest.mark.parametrize("model", ["pinocchio", "closed-form"])
+def test_sphere_in_the_straight_path_matches_ipopt(peer_arm, model):
+    arm = Arm.from_urdf() if model == "pinocchio" else LagrangianArm.exact()
+    x0, c = _start_and_centre(peer_arm)
+    sphere = ((c, RADIUS),)
+
+    free = _ocp(arm, x0, ())
+    task_free = _task(peer_arm, free, sphere)  # the sphere only to measure distances
+    # the problem is the documented one: rest pose at the target (peer's FK), gravity input
+    np.testing.assert_allclose(peer_arm.positions(free.x_goal[:2])[0], TARGET, atol=1e-6)
+    np.testing.assert_allclose(free.u_ref, task_free.u_ref, rtol=1e-9, atol=1e-9)
+    ours_free, _, _ = _solve(free)
+    assert ours_free.status == "converged"
+    ipopt_free = tp.TermsOCP(peer_arm, tp.EETask(**{**task_free.__dict__, "spheres": ()}))
+    ref_free = ipopt_free.solve(X=ours_free.X, U=ours_free.U)
+    # the sphere blocks both the straight segment (its centre is on it) and the solution
+    # without it (which passes at least 4 cm inside)
+    for X in (ours_free.X, ref_free.X):
+        assert tp.signed_distances(peer_arm, task_free, X).min() < -0.04
+
+    ocp = _ocp(arm, x0, [(*c, RADIUS)])
+    task = _task(peer_arm, ocp, sphere)
+    ours, X0, U0 = _solve(ocp)
+    assert ours.status == "converged", ours.message
+    # the objective as the peer writes it, at our solution: the cost definitions agree
+    assert tp.objective(peer_arm, task, ours.X, ours.U) == pytest.approx(ours.objective, 1e-10)
+    ref = tp.TermsOCP(peer_arm, task).solve(X=X0, U=U0)
+    assert ref.success, ref.status
+    assert abs(ours.objective - ref.objective) <= OBJ_RTOL * abs(ref.objective), (
+        ours.objective,
+        ref.objective,
+    )
+    for X in (ours.X, ref.X):
+        d = tp.signed_distances(peer_arm, task, X[1:])
+        assert d.min() >= -1e-6
+    # the sphere is active: without it the objective is lower
+    assert ours.objective > ours_free.objective * (1 + 1e-3)

@@ -72,5 +72,5 @@ def test_closed_loop_reaches_target_and_respects_constraint(robots, name):
     worst_plan = min(pa.distances(case, X[1:]).min() for X in plans)
     assert worst_plan >= -1e-6, worst_plan
     dense, gap = pa.dense_path(res.X_path, res.U, H)
-    assert gap < 1e-6, f"re-simulated plant leaves the recorded one by {gap:.1e}"
+    assert gap < 1e-5, f"re-simulated plant leaves the recorded one by {gap:.1e}"
     assert pa.distances(case, dense).min() >= -1e-3

@@ -11,7 +11,10 @@ limits, as ``ee_goal_ocp`` documents them), solved by IPOPT from the same initia
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
+import pinocchio as pin
 import pytest
 
 import casadi_terms_peer as tp
@@ -95,3 +98,21 @@ def test_sphere_in_the_straight_path_matches_ipopt(peer_arm, model):
         assert d.min() >= -1e-6
     # the sphere is active: without it the objective is lower
     assert ours.objective > ours_free.objective * (1 + 1e-3)
+
+
+def test_peer_kinematics_and_gravity_agree_with_pinocchio(peer_arm):
+    """The peer's own models (closed form; adam for the UR5) against Pinocchio's."""
+    from arm_sqp.robots import robot_urdf
+    from terms_cases import PinArm
+
+    rng = np.random.default_rng(3)
+    urdf = Path(__file__).resolve().parents[1] / "arm_sqp" / "data" / "two_link.urdf"
+    arms = [(peer_arm, PinArm("two-link", "ee", (), str(urdf)))]
+    ur5 = PinArm.of("ur5")
+    arms.append((tp.urdf_arm(str(robot_urdf("ur5")), ur5.joint_names, "tool0"), ur5))
+    for peer, pa in arms:
+        Q = rng.uniform(-3, 3, (5, peer.nq))
+        np.testing.assert_allclose(peer.positions(Q), pa.positions(Q), atol=1e-12)
+        for q in Q:
+            g = pin.computeGeneralizedGravity(pa.model, pa.data, q)
+            np.testing.assert_allclose(np.asarray(peer.G(q)).ravel(), g, rtol=1e-9, atol=1e-9)

@@ -1,18 +1,20 @@
 """arm_sqp: nonlinear MPC for fixed-base robot arms (Pinocchio, hand-written SQP, RTI)."""
 
-from .arm import PACKAGED_URDF, Arm
-from .closed_loop import SCENARIOS, ClosedLoopConfig, ClosedLoopResult, run_closed_loop
+from .dynamics import INTEGRATORS, Integrator, get_integrator
 from .errors import ArmSQPError, InputError, ModelError, ProblemError, SolverError
-from .integrators import INTEGRATORS, Integrator, get_integrator
-from .lagrangian import LagrangianArm
-from .model import ArmModel
+from .model import PACKAGED_URDF, Arm, ArmModel, LagrangianArm, load_robot, robot_names
+from .mpc import (
+    SCENARIOS,
+    ClosedLoopConfig,
+    ClosedLoopResult,
+    Plant,
+    RTIController,
+    RTIOptions,
+    run_closed_loop,
+)
 from .ocp import OCP, OCP_NAMES, make_ocp
-from .plant import Plant
 from .qp import available_backends, make_backend
-from .robots import load_robot, robot_names
-from .rti import RTIController, RTIOptions
-from .sqp import SQPOptions, SQPResult, SQPSolver
-from .subproblem import Subproblem
+from .sqp import SQPOptions, SQPResult, SQPSolver, Subproblem
 
 __version__ = "0.1.0"
 

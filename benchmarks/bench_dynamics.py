@@ -35,10 +35,11 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
 import casadi as ca  # noqa: E402
 
-from arm_sqp import Arm, LagrangianArm, compiled, symbolic  # noqa: E402
-from arm_sqp.integrators import Integrator  # noqa: E402
-from arm_sqp.kernels import InterpretedKernel, make_step_kernel  # noqa: E402
-from arm_sqp.robots import load_robot  # noqa: E402
+from arm_sqp import Arm, LagrangianArm  # noqa: E402
+from arm_sqp.dynamics import compiled, symbolic  # noqa: E402
+from arm_sqp.dynamics.integrators import Integrator  # noqa: E402
+from arm_sqp.dynamics.kernels import InterpretedKernel, make_step_kernel  # noqa: E402
+from arm_sqp.model.robots import load_robot  # noqa: E402
 from casadi_peer import EXACT_PARAMS, closed_form_dynamics, make_step  # noqa: E402
 
 QMAX, VMAX, UMAX = 2 * np.pi, 1.5 * np.pi, 1000.0

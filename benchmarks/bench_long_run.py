@@ -34,9 +34,9 @@ import numpy as np
 
 import arm_sqp
 from arm_sqp import Arm, LagrangianArm
-from arm_sqp.closed_loop import ClosedLoopConfig, run_closed_loop
+from arm_sqp.mpc.closed_loop import ClosedLoopConfig, run_closed_loop
+from arm_sqp.mpc.plant import Plant
 from arm_sqp.ocp import REPORT_GOAL
-from arm_sqp.plant import Plant
 
 
 def config(samples: int, seed: int) -> ClosedLoopConfig:

@@ -118,7 +118,7 @@ def _peer(robot: str, arm, kind: str, integrator: str, N: int, h: float | None):
             u_ref=u_ref,
         )
         return lambda x0, xg: peer.solve(x0, x_goal=xg, tf_init=3.0)
-    from arm_sqp.robots import robot_urdf
+    from arm_sqp.model.robots import robot_urdf
     from casadi_urdf_peer import UrdfOCP
 
     rest = np.zeros(arm.nx)
@@ -281,7 +281,7 @@ def rows_from_log(path: str, robot: str, seed: int) -> dict[str, list[TaskResult
 def load_arm(robot: str):
     if robot == "two-link":
         return Arm.from_urdf()
-    from arm_sqp.robots import load_robot
+    from arm_sqp.model.robots import load_robot
 
     return load_robot(robot)
 

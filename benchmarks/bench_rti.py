@@ -50,9 +50,9 @@ import bench_scaling  # noqa: E402
 import casadi_peer  # noqa: E402
 import rti_profile  # noqa: E402
 from arm_sqp import Arm, LagrangianArm  # noqa: E402
-from arm_sqp.closed_loop import ClosedLoopConfig, run_closed_loop  # noqa: E402
+from arm_sqp.mpc.closed_loop import ClosedLoopConfig, run_closed_loop  # noqa: E402
+from arm_sqp.mpc.rti import RTIOptions  # noqa: E402
 from arm_sqp.qp import available_backends  # noqa: E402
-from arm_sqp.rti import RTIOptions  # noqa: E402
 
 ACADOS_MS = (0.25, 0.4)
 """acados RTI step on this problem [ms] (quoted in the issue, not measured here)."""

@@ -15,10 +15,10 @@ R = 0.1, P = 1e8) over a fixed horizon of 2 s, so h = 2 s / N, for N = 20, 40, 8
   path (``dynamics="compiled"``, generated C, built before timing) and the interpreted Pinocchio
   path (``dynamics="interpreted"``).
 * **IPOPT**: the same OCP as a CasADi multiple-shooting NLP (the arm's dynamics from
-  :mod:`arm_sqp.symbolic`, ``ddq = M^-1 (tau - b)`` in SX, the RK4 step a CasADi function called
-  per interval, exact Hessian by CasADi's AD on the MX graph, not expanded: building an SX
-  Hessian of a 7-DoF RK4 x 2 horizon takes minutes), started from the SQP's initial guess;
-  median solve time of the prebuilt solver and its objective, for the ratios
+  :mod:`arm_sqp.dynamics.symbolic`, ``ddq = M^-1 (tau - b)`` in SX, the RK4 step a CasADi
+  function called per interval, exact Hessian by CasADi's AD on the MX graph, not expanded:
+  building an SX Hessian of a 7-DoF RK4 x 2 horizon takes minutes), started from the SQP's
+  initial guess; median solve time of the prebuilt solver and its objective, for the ratios
   ``SQP / IPOPT``.  This is a plain CasADi setup, not a tuned one: for the URDF arms IPOPT
   spends most of its time in the CasADi virtual machine evaluating that Hessian.
 * **RTI**: ``run_closed_loop`` (nominal scenario, sampling time h, ``tol = 1e-12`` so that every
@@ -42,11 +42,12 @@ import casadi as ca
 import numpy as np
 
 import arm_sqp
-from arm_sqp import Arm, symbolic
-from arm_sqp.closed_loop import ClosedLoopConfig, controller_ocp, run_closed_loop
-from arm_sqp.robots import load_robot
+from arm_sqp import Arm
+from arm_sqp.dynamics import symbolic
+from arm_sqp.model.robots import load_robot
+from arm_sqp.mpc.closed_loop import ClosedLoopConfig, controller_ocp, run_closed_loop
+from arm_sqp.ocp.transcription import MultipleShooting
 from arm_sqp.sqp import SQPSolver
-from arm_sqp.transcription import MultipleShooting
 
 HORIZON_S = 2.0
 HORIZONS = (20, 40, 80)

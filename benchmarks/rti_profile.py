@@ -3,7 +3,7 @@
 Used by ``bench_rti.py`` (same run as its IPOPT rows).  Two paths of the same controller:
 
 * ``compiled`` -- the defaults: the stage-wise QP path (compiled Riccati recursion of
-  :mod:`arm_sqp.riccati`, the RTI preparation in one compiled call) and the model's default
+  :mod:`arm_sqp.qp.riccati`, the RTI preparation in one compiled call) and the model's default
   dynamics;
 * ``interpreted`` -- the general path as it was before issue 10: band-LU polish
   (``qp_settings={"stage_path": False}``) and the model evaluated by Pinocchio from Python.
@@ -21,9 +21,9 @@ from dataclasses import replace
 
 import numpy as np
 
-from arm_sqp.closed_loop import ClosedLoopConfig, controller_ocp, run_closed_loop
+from arm_sqp.mpc.closed_loop import ClosedLoopConfig, controller_ocp, run_closed_loop
+from arm_sqp.mpc.rti import RTIController, RTIOptions
 from arm_sqp.ocp import OCP
-from arm_sqp.rti import RTIController, RTIOptions
 
 PATHS = ("compiled", "interpreted")
 

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 import arm_sqp
-from arm_sqp import plots
+from arm_sqp.viz import plots
 
 parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
 parser.add_argument("--robot", default="ur5", help="example-robot-data arm for the second table")

@@ -26,8 +26,8 @@ import numpy as np
 from matplotlib.figure import Figure
 
 import arm_sqp
-from arm_sqp import plots
-from arm_sqp.viewer import ArmViewer, write_html
+from arm_sqp.viz import plots
+from arm_sqp.viz.viewer import ArmViewer, write_html
 
 parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
 parser.add_argument("--scenario", choices=arm_sqp.SCENARIOS, default="mismatch+noise")

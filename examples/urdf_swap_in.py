@@ -18,8 +18,8 @@ from pathlib import Path
 import numpy as np
 
 import arm_sqp
-from arm_sqp import plots, plots_closed_loop
-from arm_sqp.robots import robot_urdf
+from arm_sqp.model.robots import robot_urdf
+from arm_sqp.viz import plots, plots_closed_loop
 
 parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
 parser.add_argument("arm", nargs="?", default="panda", help="URDF path or robot name")

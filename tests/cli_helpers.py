@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import json
 
-from arm_sqp import cli
+from arm_sqp.cli import app as cli
 
 
 def last_json(stdout: str) -> dict:

@@ -16,7 +16,7 @@ def pytest_configure(config) -> None:
         "markers",
         "slow: takes more than about 5 s; runs by default, deselect with -m 'not slow'",
     )
-    from arm_sqp.codegen import CompilerUnavailableError, compiler
+    from arm_sqp.dynamics.codegen import CompilerUnavailableError, compiler
 
     try:
         compiler()

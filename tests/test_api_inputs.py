@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 
 from arm_sqp import ArmSQPError, InputError, LagrangianArm
-from arm_sqp.closed_loop import ClosedLoopConfig
+from arm_sqp.mpc.closed_loop import ClosedLoopConfig
+from arm_sqp.mpc.plant import Plant
+from arm_sqp.mpc.rti import RTIController
 from arm_sqp.ocp import make_ocp
-from arm_sqp.plant import Plant
-from arm_sqp.rti import RTIController
 from arm_sqp.sqp import SQPSolver
 
 ARM = LagrangianArm.exact()

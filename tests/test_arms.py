@@ -19,9 +19,9 @@ import numpy as np
 import pytest
 
 from arm_sqp import Arm, ModelError
-from arm_sqp.closed_loop import ClosedLoopConfig, run_closed_loop
+from arm_sqp.model.robots import ROBOTS, load_robot, robot_urdf
+from arm_sqp.mpc.closed_loop import ClosedLoopConfig, run_closed_loop
 from arm_sqp.ocp import make_ocp
-from arm_sqp.robots import ROBOTS, load_robot, robot_urdf
 from arm_sqp.sqp import SQPOptions, SQPSolver
 
 UR5_UPRIGHT = np.array([0.0, -np.pi / 2, 0.0, -np.pi / 2, 0.0, 0.0])

@@ -10,7 +10,7 @@ import pytest
 pytest.importorskip("casadi")
 pytest.importorskip("adam")
 
-from arm_sqp.robots import load_robot, robot_urdf  # noqa: E402
+from arm_sqp.model.robots import load_robot, robot_urdf  # noqa: E402
 from casadi_urdf_peer import urdf_dynamics  # noqa: E402
 
 

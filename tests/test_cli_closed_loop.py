@@ -10,7 +10,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from arm_sqp import cli
+from arm_sqp.cli import app as cli
+from arm_sqp.cli import args as cli_args
 from arm_sqp.ocp import REPORT_GOAL, REPORT_X0
 from cli_helpers import last_json, run_main
 from test_viewer import link_pixels, meshcat_servers, needs_chromium, screenshot
@@ -54,7 +55,7 @@ def test_json_fields_and_exit_code_of_a_converged_run(capsys):
 
 def test_not_converged_exits_1_with_one_line(capsys):
     code, out, err = run_main(capsys, *CF, "--max-samples", "5", "--json")
-    assert code == cli.EXIT_FAILED
+    assert code == cli_args.EXIT_FAILED
     res = last_json(out)
     assert res["converged"] is False and res["status"] == "max_samples"
     assert res["samples_run"] == 5 == res["max_samples"]
@@ -128,7 +129,7 @@ def test_html_page_shows_the_arm_at_the_goal(capsys, tmp_path):
 
 def test_meshcat_without_a_terminal_plays_and_closes(capsys):
     code, out, err = run_main(capsys, *CF, "--max-samples", "3", "--meshcat", "--json")
-    assert code == cli.EXIT_FAILED  # 3 samples do not converge; the viewer part still runs
+    assert code == cli_args.EXIT_FAILED  # 3 samples do not converge; the viewer part still runs
     res = last_json(out)
     assert res["meshcat_url"].startswith("http://") and "/static/" in res["meshcat_url"]
     assert "meshcat viewer at http://" in err  # with --json the URL goes to stderr

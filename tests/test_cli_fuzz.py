@@ -19,8 +19,8 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from arm_sqp import cli
-from arm_sqp.commands import demo
+from arm_sqp.cli import app as cli
+from arm_sqp.cli import demo
 
 #: Options each command starts with (overridable by a fuzzed option given after them).
 BASE = {

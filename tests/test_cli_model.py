@@ -8,7 +8,9 @@ import sys
 import numpy as np
 import pytest
 
-from arm_sqp import LagrangianArm, __version__, cli
+from arm_sqp import LagrangianArm, __version__
+from arm_sqp.cli import app as cli
+from arm_sqp.cli import args as cli_args
 from cli_helpers import last_json
 
 
@@ -98,13 +100,13 @@ def test_version_and_help(capsys):
      ("1e-3", 1e-3), (".5", 0.5), (" 3 ", 3.0), ("--1", 1.0)],
 )  # fmt: skip
 def test_number_parser(text, value):
-    assert cli.parse_number(text) == pytest.approx(value, rel=1e-15)
+    assert cli_args.parse_number(text) == pytest.approx(value, rel=1e-15)
 
 
 def test_vector_parser():
-    np.testing.assert_array_equal(cli.parse_vector("0.3, -pi/2,1"), [0.3, -np.pi / 2, 1.0])
+    np.testing.assert_array_equal(cli_args.parse_vector("0.3, -pi/2,1"), [0.3, -np.pi / 2, 1.0])
     with pytest.raises(ValueError, match="empty"):
-        cli.parse_vector("1,,2")
+        cli_args.parse_vector("1,,2")
 
 
 def test_console_script_declared():

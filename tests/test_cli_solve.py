@@ -13,8 +13,8 @@ import sys
 import numpy as np
 import pytest
 
-from arm_sqp import cli
-from arm_sqp.commands import solve as solve_cmd
+from arm_sqp.cli import app as cli
+from arm_sqp.cli import solve as solve_cmd
 from arm_sqp.ocp import REPORT_GOAL
 from cli_helpers import last_json, run_main
 

@@ -14,15 +14,15 @@ import numpy as np
 import pytest
 
 from arm_sqp import Arm, InputError, LagrangianArm
-from arm_sqp.closed_loop import (
+from arm_sqp.mpc.closed_loop import (
     ClosedLoopConfig,
     controller_ocp,
     run_closed_loop,
     scenario_models,
 )
-from arm_sqp.plant import Plant
+from arm_sqp.mpc.plant import Plant
+from arm_sqp.mpc.rti import RTIController, RTIOptions
 from arm_sqp.qp import QPResult
-from arm_sqp.rti import RTIController, RTIOptions
 from arm_sqp.sqp import SQPOptions, SQPSolver
 
 TOL = 1e-3
@@ -239,8 +239,8 @@ def test_pinocchio_closed_loop_matches_the_closed_form(nominal):
 
 
 def test_closed_loop_figures(arm, nominal, tmp_path):
-    from arm_sqp import plots
-    from arm_sqp import plots_closed_loop as cl
+    from arm_sqp.viz import plots
+    from arm_sqp.viz import plots_closed_loop as cl
 
     fig = cl.plot_closed_loop(nominal, arm)
     ax_q, ax_ee, ax_z, ax_e = fig.axes

@@ -17,16 +17,17 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from arm_sqp import Arm, compiled, kernels
-from arm_sqp.arm import PACKAGED_URDF
-from arm_sqp.closed_loop import ClosedLoopConfig, run_closed_loop
-from arm_sqp.codegen import compiler
-from arm_sqp.compiled import CompiledKernel, CompiledPathError, check_states
+from arm_sqp import Arm
+from arm_sqp.dynamics import compiled, kernels
+from arm_sqp.dynamics.codegen import compiler
+from arm_sqp.dynamics.compiled import CompiledKernel, CompiledPathError, check_states
+from arm_sqp.dynamics.integrators import Integrator
+from arm_sqp.dynamics.kernels import FallbackWarning, InterpretedKernel, make_step_kernel
 from arm_sqp.errors import InputError
-from arm_sqp.integrators import Integrator
-from arm_sqp.kernels import FallbackWarning, InterpretedKernel, make_step_kernel
+from arm_sqp.model.arm import PACKAGED_URDF
+from arm_sqp.model.robots import load_robot, robot_urdf
+from arm_sqp.mpc.closed_loop import ClosedLoopConfig, run_closed_loop
 from arm_sqp.ocp import make_ocp
-from arm_sqp.robots import load_robot, robot_urdf
 from arm_sqp.sqp import SQPSolver
 from fd import central_difference
 
@@ -292,8 +293,8 @@ def test_closed_loop_inputs_equal_across_paths():
 _PROBE = """
 import json, sys
 from arm_sqp import Arm
-from arm_sqp.integrators import Integrator
-from arm_sqp.kernels import make_step_kernel
+from arm_sqp.dynamics.integrators import Integrator
+from arm_sqp.dynamics.kernels import make_step_kernel
 k = make_step_kernel(Arm.from_urdf(sys.argv[1]), Integrator("rk4", 2))
 print(json.dumps({"path": k.path, "note": k.note, "cached": k.build.cached,
                   "file": str(k.build.path), "err": k.check_error}))
@@ -355,7 +356,7 @@ def test_compiled_linearisation_rows_equal_the_numpy_ones(name, kind):
     """Fixed time: sensitivities, Jacobian values and residuals in one compiled call, the same
     bits as the batched sensitivities with the rows written in numpy; a moved start state is
     seen (the call reads x0 in place)."""
-    from arm_sqp.transcription import MultipleShooting
+    from arm_sqp.ocp.transcription import MultipleShooting
 
     arm = ARMS[name]()
     mid = np.r_[-np.pi / 2, 0.0, 0.0, 0.0]  # hanging: the goal can be held

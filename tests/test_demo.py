@@ -7,9 +7,9 @@ import json
 import numpy as np
 import pytest
 
-from arm_sqp import cli
-from arm_sqp.closed_loop import SCENARIOS
-from arm_sqp.commands import demo
+from arm_sqp.cli import app as cli
+from arm_sqp.cli import demo
+from arm_sqp.mpc.closed_loop import SCENARIOS
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 EXPECTED_PNGS = [

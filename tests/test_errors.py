@@ -9,7 +9,9 @@ import sys
 import numpy as np
 import pytest
 
-from arm_sqp import PACKAGED_URDF, Arm, ArmSQPError, InputError, LagrangianArm, ModelError, cli
+from arm_sqp import PACKAGED_URDF, Arm, ArmSQPError, InputError, LagrangianArm, ModelError
+from arm_sqp.cli import app as cli
+from arm_sqp.cli import args as cli_args
 
 URDF = PACKAGED_URDF.read_text()
 
@@ -227,4 +229,4 @@ def test_cli_does_not_swallow_bugs(monkeypatch):
 )
 def test_number_parser_rejects(text, message):
     with pytest.raises(InputError, match=message.replace("(", r"\(").replace(")", r"\)")):
-        cli.parse_number(text)
+        cli_args.parse_number(text)

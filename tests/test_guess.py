@@ -1,6 +1,6 @@
 """The default initial guesses on the compiled path against the interpreted (Pinocchio) path.
 
-The compiled kernel computes the tracking rollout of :func:`arm_sqp.guess.tracking_rollout`
+The compiled kernel computes the tracking rollout of :func:`arm_sqp.ocp.guess.tracking_rollout`
 in one call (inverse dynamics from the generated ``M`` and ``b``) and the gravity of the
 straight-line guess for all nodes at once; Pinocchio's ``rnea`` and
 ``computeGeneralizedGravity``, one node at a time, are the reference.
@@ -11,12 +11,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from arm_sqp import Arm, guess
-from arm_sqp.codegen import CompilerUnavailableError, compiler
-from arm_sqp.compiled import CompiledKernel
-from arm_sqp.ocp import REPORT_GOAL, REPORT_X0, make_ocp
-from arm_sqp.robots import load_robot
-from arm_sqp.transcription import MultipleShooting
+from arm_sqp import Arm
+from arm_sqp.dynamics.codegen import CompilerUnavailableError, compiler
+from arm_sqp.dynamics.compiled import CompiledKernel
+from arm_sqp.model.robots import load_robot
+from arm_sqp.ocp import REPORT_GOAL, REPORT_X0, guess, make_ocp
+from arm_sqp.ocp.transcription import MultipleShooting
 
 try:
     compiler()

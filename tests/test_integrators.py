@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from arm_sqp import Arm, InputError, LagrangianArm
-from arm_sqp.integrators import INTEGRATORS, Integrator, get_integrator
+from arm_sqp.dynamics.integrators import INTEGRATORS, Integrator, get_integrator
 from fd import central_difference
 
 SCHEMES = [(name, substeps) for name in ("euler", "heun", "rk4") for substeps in (1, 3)]

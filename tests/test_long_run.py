@@ -19,9 +19,9 @@ import numpy as np
 import pytest
 
 from arm_sqp import LagrangianArm
-from arm_sqp.closed_loop import ClosedLoopConfig, run_closed_loop
+from arm_sqp.mpc.closed_loop import ClosedLoopConfig, run_closed_loop
+from arm_sqp.mpc.plant import Plant
 from arm_sqp.ocp import REPORT_GOAL
-from arm_sqp.plant import Plant
 
 SAMPLES = 2000
 START_TRACE = 450

@@ -17,7 +17,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from arm_sqp import PACKAGED_URDF, Arm, LagrangianArm
-from arm_sqp.integrators import Integrator
+from arm_sqp.dynamics.integrators import Integrator
 from fd import central_difference
 
 QMAX, VMAX, UMAX = 2 * np.pi, 1.5 * np.pi, 1000.0  # documented ranges of the states

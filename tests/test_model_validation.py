@@ -14,9 +14,10 @@ import warnings
 import numpy as np
 import pytest
 
-from arm_sqp import PACKAGED_URDF, Arm, ModelError, cli
+from arm_sqp import PACKAGED_URDF, Arm, ModelError
+from arm_sqp.cli import app as cli
 from arm_sqp.errors import ModelWarning
-from arm_sqp.robots import ROBOTS, load_robot
+from arm_sqp.model.robots import ROBOTS, load_robot
 
 URDF = PACKAGED_URDF.read_text()
 LINK1_INERTIA = '<inertia ixx="0.1" ixy="0" ixz="0" iyy="9.0" iyz="0" izz="9.0"/>'

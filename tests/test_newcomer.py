@@ -10,13 +10,14 @@ import numpy as np
 import pytest
 import qpsolvers
 
-from arm_sqp import LagrangianArm, SolverError, plots
-from arm_sqp.commands import progress as progress_module
-from arm_sqp.commands.solve import describe_ocp, plot_title
+from arm_sqp import LagrangianArm, SolverError
+from arm_sqp.cli import progress as progress_module
+from arm_sqp.cli.solve import describe_ocp, plot_title
 from arm_sqp.errors import InputError
 from arm_sqp.ocp import REPORT_GOAL, make_ocp
 from arm_sqp.qp import make_backend
 from arm_sqp.sqp import SQPOptions, SQPSolver
+from arm_sqp.viz import plots
 from cli_helpers import last_json, run_main
 from test_plots import rest_to_rest
 
@@ -146,7 +147,7 @@ def test_errors_are_never_rounded_across_the_tolerance(value, tol, shown):
 
 
 def test_closed_loop_titles_use_the_tolerance_safe_format():
-    from arm_sqp import plots_closed_loop
+    from arm_sqp.viz import plots_closed_loop
 
     class Cfg:
         tol = 1e-3

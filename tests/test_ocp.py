@@ -8,7 +8,7 @@ import pytest
 from arm_sqp import LagrangianArm
 from arm_sqp.errors import InputError, ProblemError
 from arm_sqp.ocp import OCP_NAMES, REPORT_PROBLEMS, make_ocp, terminal_penalty_ocp
-from arm_sqp.transcription import MultipleShooting
+from arm_sqp.ocp.transcription import MultipleShooting
 
 ARM = LagrangianArm.exact()
 

@@ -10,12 +10,12 @@ import json
 import numpy as np
 import pytest
 
-from arm_sqp import closed_loop as closed_loop_module
-from arm_sqp.commands import closed_loop as closed_loop_command
-from arm_sqp.commands import demo
-from arm_sqp.commands import solve as solve_command
-from arm_sqp.integrators import Integrator
-from arm_sqp.lagrangian import LagrangianArm
+from arm_sqp.cli import closed_loop as closed_loop_command
+from arm_sqp.cli import demo
+from arm_sqp.cli import solve as solve_command
+from arm_sqp.dynamics.integrators import Integrator
+from arm_sqp.model.lagrangian import LagrangianArm
+from arm_sqp.mpc import closed_loop as closed_loop_module
 from arm_sqp.sqp import SQPSolver
 from cli_helpers import last_json, run_main
 

@@ -1,4 +1,5 @@
-"""Figures of :mod:`arm_sqp.plots`: what each one draws, from synthetic trajectories (no solve)."""
+"""Figures of :mod:`arm_sqp.viz.plots`: what each one draws, from synthetic trajectories (no
+solve)."""
 
 from __future__ import annotations
 
@@ -6,8 +7,9 @@ import numpy as np
 import pytest
 from matplotlib.figure import Figure
 
-from arm_sqp import Arm, InputError, LagrangianArm, plots
+from arm_sqp import Arm, InputError, LagrangianArm
 from arm_sqp.ocp import REPORT_GOAL, REPORT_X0
+from arm_sqp.viz import plots
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 

@@ -20,8 +20,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from arm_sqp import Arm, LagrangianArm
-from arm_sqp.integrators import INTEGRATORS, Integrator
-from arm_sqp.robots import load_robot
+from arm_sqp.dynamics.integrators import INTEGRATORS, Integrator
+from arm_sqp.model.robots import load_robot
 from fd import central_difference
 
 QMAX, VMAX, UMAX = 2 * np.pi, 1.5 * np.pi, 1000.0

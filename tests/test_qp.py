@@ -7,10 +7,10 @@ import pytest
 import scipy.sparse as sp
 
 from arm_sqp import LagrangianArm
-from arm_sqp.active_set import ActiveSetRefiner
 from arm_sqp.errors import SolverError
 from arm_sqp.ocp import make_ocp
 from arm_sqp.qp import OSQPBackend, available_backends, make_backend
+from arm_sqp.qp.active_set import ActiveSetRefiner
 from arm_sqp.sqp import SQPSolver
 
 

@@ -15,11 +15,11 @@ import pytest
 import scipy.sparse as sp
 
 from arm_sqp import LagrangianArm
-from arm_sqp.closed_loop import ClosedLoopConfig, controller_ocp
-from arm_sqp.guess import initial_guess
+from arm_sqp.mpc.closed_loop import ClosedLoopConfig, controller_ocp
+from arm_sqp.mpc.rti import RTIController
 from arm_sqp.ocp import make_ocp
+from arm_sqp.ocp.guess import initial_guess
 from arm_sqp.qp import OSQPBackend, QpsolversBackend, available_backends
-from arm_sqp.rti import RTIController
 from arm_sqp.sqp import SQPOptions, SQPSolver
 
 

@@ -12,8 +12,8 @@ import re
 
 import pytest
 
-from arm_sqp import cli
-from arm_sqp.commands import reproduce
+from arm_sqp.cli import app as cli
+from arm_sqp.cli import reproduce
 from cli_helpers import last_json, run_main
 
 CLAIMS = {

@@ -9,16 +9,16 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from arm_sqp import Arm, LagrangianArm
-from arm_sqp import riccati as ric
-from arm_sqp.active_set import ActiveSetRefiner
-from arm_sqp.closed_loop import ClosedLoopConfig, run_closed_loop
+from arm_sqp.model.robots import load_robot
+from arm_sqp.mpc.closed_loop import ClosedLoopConfig, run_closed_loop
+from arm_sqp.mpc.rti import RTIOptions
 from arm_sqp.ocp import make_ocp
+from arm_sqp.ocp.transcription import MultipleShooting
 from arm_sqp.qp import make_backend
-from arm_sqp.riccati import RiccatiSolver, stage_layout
-from arm_sqp.robots import load_robot
-from arm_sqp.rti import RTIOptions
+from arm_sqp.qp import riccati as ric
+from arm_sqp.qp.active_set import ActiveSetRefiner
+from arm_sqp.qp.riccati import RiccatiSolver, stage_layout
 from arm_sqp.sqp import SQPOptions, SQPSolver
-from arm_sqp.transcription import MultipleShooting
 
 needs_cc = pytest.mark.skipif(
     ric.load_library(4, 2)[0] is None, reason="no C compiler: the stage-wise path is off"
@@ -293,8 +293,8 @@ def test_rti_hot_path_loads_the_same_qp_as_the_general_assembly() -> None:
     """The one-call preparation writes the A values and right-hand sides that
     Subproblem.values computes, and factorises for the same active set."""
     cfg = ClosedLoopConfig()
-    from arm_sqp.closed_loop import controller_ocp
-    from arm_sqp.rti import RTIController
+    from arm_sqp.mpc.closed_loop import controller_ocp
+    from arm_sqp.mpc.rti import RTIController
 
     ctrl = RTIController(
         controller_ocp(cfg, Arm.from_urdf()), RTIOptions(), sample_time=cfg.sample_time

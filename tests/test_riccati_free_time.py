@@ -9,12 +9,12 @@ import qpsolvers
 import scipy.sparse as sp
 
 from arm_sqp import Arm, LagrangianArm
-from arm_sqp.active_set import ActiveSetRefiner
 from arm_sqp.ocp import make_ocp
 from arm_sqp.qp import make_backend
-from arm_sqp.riccati import stage_layout
+from arm_sqp.qp.active_set import ActiveSetRefiner
+from arm_sqp.qp.riccati import stage_layout
+from arm_sqp.qp.stage_ipm import StageIPM
 from arm_sqp.sqp import SQPOptions, SQPSolver
-from arm_sqp.stage_ipm import StageIPM
 from test_riccati import box_from, close, kkt_solve, needs_cc, random_stage_qp, solver_for
 
 

@@ -12,7 +12,7 @@ import pinocchio as pin
 import pytest
 
 from arm_sqp import Arm, ModelError
-from arm_sqp.robots import (
+from arm_sqp.model.robots import (
     ROBOTS,
     RobotSpec,
     load_robot,

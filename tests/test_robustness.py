@@ -25,7 +25,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from arm_sqp import PACKAGED_URDF, Arm, InputError, LagrangianArm, ProblemError, cli
+from arm_sqp import PACKAGED_URDF, Arm, InputError, LagrangianArm, ProblemError
+from arm_sqp.cli import app as cli
+from arm_sqp.cli import args as cli_args
 from arm_sqp.ocp import REPORT_GOAL, make_ocp
 from arm_sqp.sqp import SQPOptions, SQPSolver
 
@@ -441,7 +443,7 @@ def test_cli_unreachable_goal_is_a_reported_failure():
         text=True,
         timeout=120,
     )  # fmt: skip
-    assert proc.returncode == cli.EXIT_FAILED, proc.stderr
+    assert proc.returncode == cli_args.EXIT_FAILED, proc.stderr
     lines = proc.stderr.splitlines()
     assert len(lines) == 1 and "Traceback" not in proc.stderr, proc.stderr
     res = json.loads(proc.stdout.strip().splitlines()[-1])

@@ -13,8 +13,8 @@ import numpy as np
 import pytest
 
 from arm_sqp import LagrangianArm
-from arm_sqp.closed_loop import ClosedLoopConfig, controller_ocp, scenario_models
-from arm_sqp.rti import RTIController
+from arm_sqp.mpc.closed_loop import ClosedLoopConfig, controller_ocp, scenario_models
+from arm_sqp.mpc.rti import RTIController
 
 casadi_peer = pytest.importorskip("casadi_peer")
 

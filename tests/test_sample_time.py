@@ -12,10 +12,10 @@ import numpy as np
 import pytest
 
 from arm_sqp import InputError, LagrangianArm
-from arm_sqp.closed_loop import ClosedLoopConfig, controller_ocp, run_closed_loop
-from arm_sqp.plant import Plant
+from arm_sqp.mpc.closed_loop import ClosedLoopConfig, controller_ocp, run_closed_loop
+from arm_sqp.mpc.plant import Plant
+from arm_sqp.mpc.rti import RTIController, RTIOptions, sample_multiple
 from arm_sqp.qp import QPResult
-from arm_sqp.rti import RTIController, RTIOptions, sample_multiple
 from cli_helpers import run_main
 
 
@@ -170,7 +170,7 @@ def test_the_noise_run_crosses_the_tolerance_but_does_not_stay(arm):
     assert np.median(stay.measured_errors[-30:]) > np.median(stay.errors[-30:])
     assert s["final_measured_error"] == pytest.approx(np.linalg.norm(stay.Y[-1] - stay.x_goal))
 
-    from arm_sqp.commands.closed_loop_text import status_text
+    from arm_sqp.cli.closed_loop_text import status_text
 
     assert f"first at {t_true:.1f} s, but never for 1 s" in status_text(stay)
     first = run_closed_loop(ClosedLoopConfig(scenario="noise", converge="first"), arm)

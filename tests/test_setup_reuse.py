@@ -2,7 +2,7 @@
 set afresh by each setup, so a solve on a used solver or backend equals one on a new one.
 
 (:meth:`arm_sqp.qp.QPBackend.set_pattern` at the construction of a
-:class:`~arm_sqp.subproblem.Subproblem`; :meth:`~arm_sqp.qp.QPBackend.setup` per solve.)
+:class:`~arm_sqp.sqp.subproblem.Subproblem`; :meth:`~arm_sqp.qp.QPBackend.setup` per solve.)
 """
 
 from __future__ import annotations
@@ -12,10 +12,10 @@ import pytest
 
 from arm_sqp import Arm
 from arm_sqp.ocp import make_ocp
+from arm_sqp.ocp.transcription import MultipleShooting
 from arm_sqp.qp import available_backends, make_backend
-from arm_sqp.riccati import stage_layout
+from arm_sqp.qp.riccati import stage_layout
 from arm_sqp.sqp import SQPSolver
-from arm_sqp.transcription import MultipleShooting
 
 
 @pytest.fixture(scope="module")
@@ -95,7 +95,7 @@ def test_prepared_gauss_newton_qps_equal_the_assembled_ones(arm, kind, monkeypat
     """Once the active set has settled, the SQP's Gauss-Newton QPs are written and factorised
     by the compiled preparation from the linearisation's sensitivities (the RTI's path); the
     iterates equal those of QPs assembled in Python and pushed, to rounding."""
-    from arm_sqp.subproblem import Subproblem
+    from arm_sqp.sqp.subproblem import Subproblem
 
     ocp = make_ocp(kind, arm, integrator="rk4", N=60, h=0.05)
     paths: list[dict] = []

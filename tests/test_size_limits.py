@@ -12,7 +12,8 @@ import time
 
 import pytest
 
-from arm_sqp import PACKAGED_URDF, Arm, InputError, LagrangianArm, ModelError, ProblemError, cli
+from arm_sqp import PACKAGED_URDF, Arm, InputError, LagrangianArm, ModelError, ProblemError
+from arm_sqp.cli import app as cli
 from arm_sqp.limits import DEFAULT_LIMITS, current_limits, size_limits, transcription_size
 from arm_sqp.ocp import make_ocp
 

@@ -28,9 +28,9 @@ pytest.importorskip("casadi")
 
 from arm_sqp import Arm, LagrangianArm  # noqa: E402
 from arm_sqp.ocp import REPORT_GOAL, REPORT_X0, make_ocp  # noqa: E402
+from arm_sqp.ocp.transcription import MultipleShooting  # noqa: E402
 from arm_sqp.qp import available_backends  # noqa: E402
 from arm_sqp.sqp import SQP_STATUSES, SQPOptions, SQPSolver  # noqa: E402
-from arm_sqp.transcription import MultipleShooting  # noqa: E402
 from casadi_peer import EXACT_PARAMS, CasadiOCP  # noqa: E402
 from fd import central_difference  # noqa: E402
 

@@ -9,8 +9,8 @@ import pytest
 
 from arm_sqp import Arm, LagrangianArm
 from arm_sqp.errors import InputError
+from arm_sqp.model.urdf_tools import scale_inertia, scale_inertials
 from arm_sqp.sweep.mismatch import controller_model, mismatch_names
-from arm_sqp.urdf_tools import scale_inertia, scale_inertials
 
 RNG = np.random.default_rng(7)
 Q = RNG.uniform(-3, 3, (6, 2))

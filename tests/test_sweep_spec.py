@@ -206,7 +206,7 @@ def test_run_metrics_read_a_closed_loop_result():
     from dataclasses import replace
 
     from arm_sqp import LagrangianArm
-    from arm_sqp.closed_loop import ClosedLoopConfig, run_closed_loop
+    from arm_sqp.mpc.closed_loop import ClosedLoopConfig, run_closed_loop
     from arm_sqp.sweep.runner import run_metrics
 
     plant = LagrangianArm.exact()
@@ -230,7 +230,7 @@ def test_run_metrics_read_a_closed_loop_result():
 def test_convergence_columns_agree_with_the_loop_on_its_own_error(stop_on, converge):
     """The post-hoc rule gives the loop's own convergence sample on the error it watched."""
     from arm_sqp import LagrangianArm
-    from arm_sqp.closed_loop import ClosedLoopConfig, run_closed_loop
+    from arm_sqp.mpc.closed_loop import ClosedLoopConfig, run_closed_loop
     from arm_sqp.sweep.runner import run_metrics
 
     plant = LagrangianArm.exact()

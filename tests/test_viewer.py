@@ -1,4 +1,4 @@
-"""Tests of arm_sqp.viewer: HTML pages rendered by headless Chromium, live server lifecycle.
+"""Tests of arm_sqp.viz.viewer: HTML pages rendered by headless Chromium, live server lifecycle.
 
 The rendering test screenshots the written page and counts pixels of the links' colours
 (orange link 1, blue link 2), and checks that the same count on the page without the arm is
@@ -23,7 +23,7 @@ from matplotlib.colors import rgb_to_hsv
 from PIL import Image
 
 from arm_sqp.errors import InputError, ModelError
-from arm_sqp.viewer import ArmViewer, frame_positions, visual_models, write_html
+from arm_sqp.viz.viewer import ArmViewer, frame_positions, visual_models, write_html
 
 URDF = Path(__file__).resolve().parents[1] / "urdf" / "two_link.urdf"
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
@@ -88,7 +88,7 @@ def meshcat_servers() -> list[int]:
             continue
         fields = stat.rsplit(")", 1)[1].split()
         state, ppid = fields[0], int(fields[1])
-        server = b"arm_sqp.viewer_server" in cmdline or b"meshcat.servers.zmqserver" in cmdline
+        server = b"arm_sqp.viz.viewer_server" in cmdline or b"meshcat.servers.zmqserver" in cmdline
         if ppid == os.getpid() and state != "Z" and server:
             pids.append(int(entry.name))
     return pids

@@ -11,8 +11,9 @@ import numpy as np
 import pytest
 from matplotlib.colors import rgb_to_hsv
 
-from arm_sqp import Arm, viewer_page
-from arm_sqp.viewer import ArmViewer, frame_positions, write_html
+from arm_sqp import Arm
+from arm_sqp.viz import viewer_page
+from arm_sqp.viz.viewer import ArmViewer, frame_positions, write_html
 from test_viewer import CHROMIUM, CHROMIUM_FLAGS, link_pixels, needs_chromium, screenshot
 
 GOAL = np.array([np.pi / 2, 0.0])

@@ -14,8 +14,8 @@ from pathlib import Path
 import pytest
 
 from arm_sqp import Arm, InputError
-from arm_sqp.commands.closed_loop import check_host
-from arm_sqp.viewer import ArmViewer
+from arm_sqp.cli.closed_loop import check_host
+from arm_sqp.viz.viewer import ArmViewer
 
 pytestmark = pytest.mark.skipif(
     not Path("/proc/net/tcp").exists(), reason="needs Linux /proc to read listening sockets"
@@ -82,7 +82,7 @@ def _env() -> dict:
 HOLDER = """
 import sys, time
 from arm_sqp import Arm
-from arm_sqp.viewer import ArmViewer
+from arm_sqp.viz.viewer import ArmViewer
 viewer = ArmViewer(Arm.from_urdf())
 print(viewer.server_proc.pid, flush=True)
 time.sleep(120)

@@ -120,7 +120,7 @@ def _fmt(value) -> str:
 
 def _literal(text: str):
     """A value of the expression syntax: number (``pi`` allowed), true/false, or a string."""
-    from ..cli import parse_number
+    from ..expressions import parse_number
 
     t = text.strip()
     if t.lower() in ("true", "false"):

@@ -1,5 +1,5 @@
 """Figures of a sweep table: convergence-time histogram, mismatch against convergence time,
-success over the start-state box.  Matplotlib without pyplot (as :mod:`arm_sqp.plots`)."""
+success over the start-state box.  Matplotlib without pyplot (as :mod:`arm_sqp.viz.plots`)."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import numpy as np
 from matplotlib.figure import Figure
 from matplotlib.ticker import MaxNLocator
 
-from ..plots import save
+from ..viz.plots import save
 
 FIGURE_FILES = ("convergence_times.png", "mismatch_vs_time.png", "success_over_start_box.png")
 

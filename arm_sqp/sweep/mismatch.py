@@ -7,7 +7,8 @@ Names of the mismatch inputs (``mismatch.<what>``):
   model (absolute values, as the report's b1 = 180, b2 = 45); ``mismatch.scale`` multiplies
   all of b1..b5, c1, g1, g2, which is what scaling every mass and inertia does;
 * URDF arm (:class:`~arm_sqp.Arm`): ``mismatch.scale`` multiplies the masses, inertias and
-  armature of every link (as :func:`arm_sqp.urdf_tools.scale_inertia`); ``mismatch.scale.<link>``
+  armature of every link (as :func:`arm_sqp.model.urdf_tools.scale_inertia`);
+  ``mismatch.scale.<link>``
   the mass and inertia of one link, ``mismatch.mass.<link>`` its mass only,
   ``mismatch.inertia.<link>`` its rotational inertia only, ``mismatch.armature.<joint>`` one
   joint's armature.
@@ -17,14 +18,14 @@ model): the scenario's default error (b1 = 180, b2 = 45, or x0.9) applies only t
 sample no mismatch input.  ``mismatch.scale`` alone on a URDF arm is applied directly to the
 Pinocchio model (spatial inertias and armature are linear in the factor, so this equals the
 URDF rewrite, see ``tests/test_sweep_mismatch.py``) because a yourdfpy rewrite costs ~0.5 s;
-per-link inputs go through :func:`arm_sqp.urdf_tools.scale_inertials`.
+per-link inputs go through :func:`arm_sqp.model.urdf_tools.scale_inertials`.
 """
 
 from __future__ import annotations
 
 from ..errors import InputError
-from ..lagrangian import LagrangianArm
-from ..model import ArmModel
+from ..model.base import ArmModel
+from ..model.lagrangian import LagrangianArm
 from .spec import FACTOR_KINDS
 
 CLOSED_FORM_PARAMETERS = ("b1", "b2", "b3", "b4", "b5", "c1", "g1", "g2")
@@ -72,7 +73,7 @@ def _scaled_arm(arm, factor: float):
     """Copy of ``arm`` with every spatial inertia and the armature multiplied by ``factor``."""
     import pinocchio as pin
 
-    from ..arm import Arm
+    from ..model.arm import Arm
 
     model = pin.Model(arm.model)
     for i in range(1, model.njoints):
@@ -91,11 +92,11 @@ def _scaled_arm(arm, factor: float):
 
 
 def _urdf_scaled_arm(arm, factors: dict):
-    """Per-link factors: the URDF rewritten by :func:`~arm_sqp.urdf_tools.scale_inertials`."""
+    """Per-link factors: the URDF rewritten by :func:`~arm_sqp.model.urdf_tools.scale_inertials`."""
     import numpy as np
 
-    from ..arm import Arm
-    from ..urdf_tools import scale_inertials
+    from ..model.arm import Arm
+    from ..model.urdf_tools import scale_inertials
 
     scale = factors.pop("scale", 1.0)
     links = link_names(arm)

@@ -1,16 +1,16 @@
 """One run of a sweep, as a worker does it: models and controllers cached, one row out.
 
 Each worker process keeps the plant model per arm and, per controller key, the controller's
-model and its :class:`~arm_sqp.rti.RTIController` (a small LRU cache).  The controller key is
-every :class:`~arm_sqp.closed_loop.ClosedLoopConfig` field except those that only concern the
+model and its :class:`~arm_sqp.mpc.rti.RTIController` (a small LRU cache).  The controller key is
+every :class:`~arm_sqp.mpc.closed_loop.ClosedLoopConfig` field except those that only concern the
 plant and the loop (:data:`LOOP_FIELDS`), plus the arm and the mismatch values: a new field
 lands in the key (a rebuild, never a wrong reuse).  A reused controller is
-:meth:`~arm_sqp.rti.RTIController.reset` first, so a run's row does not depend on what the
+:meth:`~arm_sqp.mpc.rti.RTIController.reset` first, so a run's row does not depend on what the
 worker ran before (``tests/test_sweep.py`` checks a run alone against the same run after
 others).
 
 :func:`run_metrics` is the one place that reads a
-:class:`~arm_sqp.closed_loop.ClosedLoopResult` into table columns.
+:class:`~arm_sqp.mpc.closed_loop.ClosedLoopResult` into table columns.
 """
 
 from __future__ import annotations
@@ -22,8 +22,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..closed_loop import ClosedLoopConfig, ClosedLoopResult, build_controller, run_closed_loop
-from ..model import ArmModel
+from ..model.base import ArmModel
+from ..mpc.closed_loop import ClosedLoopConfig, ClosedLoopResult, build_controller, run_closed_loop
 from .mismatch import controller_model
 from .spec import PlannedRun, apply_values
 
@@ -77,14 +77,14 @@ class ArmSpec:
 
     def load(self) -> ArmModel:
         if self.kind == "closed-form":
-            from ..lagrangian import LagrangianArm
+            from ..model.lagrangian import LagrangianArm
 
             return LagrangianArm.exact()
         if self.robot:
-            from ..robots import load_robot
+            from ..model.robots import load_robot
 
             return load_robot(self.robot)
-        from ..arm import Arm
+        from ..model.arm import Arm
 
         return Arm.from_urdf(self.urdf)
 

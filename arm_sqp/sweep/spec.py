@@ -1,7 +1,7 @@
 """What a sweep is: a base closed-loop configuration, distributions over its inputs, a plan.
 
 A :class:`SweepSpec` names the arm (``model``, ``robot``, ``urdf``), a base
-:class:`~arm_sqp.closed_loop.ClosedLoopConfig` (its fields, by name) and, per swept input, a
+:class:`~arm_sqp.mpc.closed_loop.ClosedLoopConfig` (its fields, by name) and, per swept input, a
 :class:`Distribution`.  Swept inputs are named like this:
 
 * any field of :class:`ClosedLoopConfig` (``noise_std``, ``seed``, ``N``, ``Q``, ``samples``,
@@ -34,8 +34,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..closed_loop import ClosedLoopConfig
 from ..errors import InputError
+from ..mpc.closed_loop import ClosedLoopConfig
 from .distributions import Distribution, parse_distribution
 
 MODEL_KINDS = ("pinocchio", "closed-form")
@@ -55,7 +55,7 @@ class SweepSpec:
         The swept inputs (names as in the module docstring).
     base : dict
         Fields of :class:`ClosedLoopConfig` fixed for every run (``rti`` as a dict of
-        :class:`~arm_sqp.rti.RTIOptions` fields).
+        :class:`~arm_sqp.mpc.rti.RTIOptions` fields).
     runs : int or None
         Runs per grid point (random draws); default 1 without random inputs, else 100.
     seed : int

@@ -1,0 +1,202 @@
+"""Text of closed-loop runs: the controller in one line, how a run ended, the JSON summary,
+the text report of ``arm-sqp closed-loop`` and the rows of the demo's scenario table."""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from .solve import model_description
+
+if TYPE_CHECKING:
+    from ..model.base import ArmModel
+    from ..mpc.closed_loop import ClosedLoopConfig, ClosedLoopResult
+
+SCENARIO_TEXT = {
+    "nominal": "exact model, exact state",
+    "mismatch": "controller model with the report's parametric error",
+    "noise": "measurement noise",
+    "mismatch+noise": "parametric error and measurement noise",
+}
+WARM_START = {"shift": "shifted plan", "none": "previous plan as is"}
+SCENARIO_HEADER = (
+    "scenario",
+    "status",
+    "time to converge [s]",
+    "final error (true)",
+    "final error (measured)",
+    "RTI median [ms]",
+    "RTI p99 [ms]",
+    "feedback median [ms]",
+    "deadline misses",
+)
+"""Columns of :func:`scenario_row` (the demo's summary table)."""
+
+
+def model_kind(model: ArmModel) -> str:
+    """``"pinocchio"`` or ``"closed-form"``."""
+    return "closed-form" if type(model).__name__ == "LagrangianArm" else "pinocchio"
+
+
+def describe_controller(config: ClosedLoopConfig, model: ArmModel) -> str:
+    """One line: OCP, integrator, grid, QP and the controller model's error."""
+    cfg, rti = config, config.rti
+    its = "1 QP (RTI)" if rti.sqp_iterations == 1 else f"{rti.sqp_iterations} SQP iterations"
+    if cfg.m == 1:
+        applied = "first input"
+    elif cfg.apply == "plan":
+        applied = f"first {cfg.m} inputs, {cfg.h:g} s each"
+    else:
+        applied = f"first input held for {cfg.sample_time:g} s"
+    text = (
+        f"OCP (16), RK4 x {cfg.substeps}, N = {cfg.N}, h = {cfg.h:g} s "
+        f"({cfg.N * cfg.h:g} s horizon), sample {cfg.sample_time:g} s ({applied}); {its} per "
+        f"sample, QP {rti.qp_solver}, warm start {WARM_START[rti.shift]}"
+    )
+    if cfg.has_mismatch:
+        if model_kind(model) == "closed-form":
+            error = ", ".join(f"{k} = {v:g}" for k, v in cfg.mismatch.items())
+        else:
+            error = f"masses, inertias and armature x{cfg.mismatch_scale:g}"
+        text += f"; model error: {error}"
+    return text
+
+
+def closed_loop_summary(res: ClosedLoopResult, model: ArmModel) -> dict:
+    """``res.summary()`` plus the settings that produced it (the JSON of ``closed-loop``)."""
+    cfg = res.config
+    out = dict(res.summary())
+    out.update(
+        model=model_kind(model),
+        arm=model.name,
+        N=cfg.N,
+        h=cfg.h,
+        sample_time=cfg.sample_time,
+        apply=cfg.apply,
+        substeps=cfg.substeps,
+        tol=cfg.tol,
+        qp_solver=cfg.rti.qp_solver,
+        sqp_iterations=cfg.rti.sqp_iterations,
+        shift=cfg.rti.shift,
+        x0=np.asarray(cfg.x0, float),
+        x_goal=np.asarray(cfg.x_goal, float),
+        x_final=res.X[-1],
+    )
+    return out
+
+
+def scenario_row(res: ClosedLoopResult) -> list[str]:
+    """Row of :data:`SCENARIO_HEADER` for one run."""
+    s = res.summary()
+
+    def ms(value) -> str:
+        return "-" if value is None else f"{value:.2f}"
+
+    t_conv = s["convergence_time_s"]
+    return [
+        res.config.scenario,
+        s["status"],
+        "-" if t_conv is None else f"{t_conv:.1f}",
+        f"{s['final_error']:.2e}",
+        f"{s['final_measured_error']:.2e}",
+        ms(s["rti_ms"]["median"]),
+        ms(s["rti_ms"]["p99"]),
+        ms(s["feedback_ms"]["median"]),
+        str(s["deadline_misses"]),
+    ]
+
+
+def status_text(res: ClosedLoopResult) -> str:
+    """One line saying how the loop ended (used by the text report and the demo)."""
+    cfg, n = res.config, res.samples_run
+    if res.status == "converged":
+        rule = (
+            f", then stayed within {cfg.tol:g} for {cfg.stay_time:g} s"
+            if cfg.converge == "stay"
+            else ""
+        )
+        return (
+            f"converged at {res.convergence_time_s:.1f} s ({cfg.stop_on} error below "
+            f"{cfg.tol:g}{rule}; {n} samples run)"
+        )
+    if res.status == "initial_solve_failed":
+        why = f" ({res.init_message})" if res.init_message else ""
+        return (
+            f"stopped before the first sample: the initial solve ended '{res.init_status}'"
+            f"{why}, so there is no plan to apply"
+        )
+    if res.status == "controller_failed":
+        return (
+            f"stopped after {n} samples: {cfg.max_fallbacks} samples in a row fell back to the "
+            "previous plan (no usable QP solution)"
+        )
+    text = f"not converged in {n} samples"
+    errors = res.errors if cfg.stop_on == "true" else res.measured_errors
+    below = np.flatnonzero(errors < cfg.tol)
+    if cfg.converge == "stay" and below.size:
+        text += (
+            f" (the {cfg.stop_on} error was below {cfg.tol:g} first at "
+            f"{below[0] * cfg.sample_time:.1f} s, but never for {cfg.stay_time:g} s)"
+        )
+    return text
+
+
+def text_report(res: ClosedLoopResult, model: ArmModel, summary: dict) -> str:
+    """The table ``arm-sqp closed-loop`` prints: settings, outcome, errors, timings."""
+    cfg = res.config
+
+    def ms(stats: dict) -> str:
+        if stats["median"] is None:
+            return "-"
+        return f"median {stats['median']:.2f}, p99 {stats['p99']:.2f}, max {stats['max']:.2f} ms"
+
+    noise = f", noise std {cfg.noise_std:g}, seed {cfg.seed}" if cfg.has_noise else ""
+    first = summary["first_below_tol_s"]
+    qp = summary["qp_backend_iterations"]
+    init = summary["initial_solve"]
+
+    def when(t) -> str:
+        return "never" if t is None else f"{t:.1f} s"
+
+    with np.printoptions(precision=6, suppress=True, linewidth=100):
+        rows = [
+            ("scenario", f"{cfg.scenario} ({SCENARIO_TEXT[cfg.scenario]}{noise})"),
+            ("plant", model_description(model)),
+            ("controller", describe_controller(cfg, model)),
+            ("dynamics", res.dynamics),
+            ("status", status_text(res)),
+            (
+                "final error",
+                f"true {res.final_error:.3e}, measured {res.final_measured_error:.3e} "
+                f"(tol {cfg.tol:g})",
+            ),
+            ("first below tol", f"true {when(first['true'])}, measured {when(first['measured'])}"),
+            ("x0", str(np.asarray(cfg.x0))),
+            ("x_final", str(res.X[-1])),
+            ("goal", str(res.x_goal)),
+        ]
+    if res.samples_run:
+        rows += [
+            ("RTI step", ms(summary["rti_ms"])),
+            ("  preparation", ms(summary["prepare_ms"])),
+            ("  feedback", ms(summary["feedback_ms"])),
+            (
+                "deadline misses",
+                f"{summary['deadline_misses']} of {res.samples_run} samples took longer than "
+                f"the {cfg.sample_time:g} s sample",
+            ),
+            (
+                "QP (ADMM) iterations",
+                f"median {qp['median']:g}, max {qp['max']} per sample; "
+                f"{qp['back_substitution_only_samples']} of {res.samples_run} samples needed "
+                "none (one back-substitution on the predicted active set)",
+            ),
+            ("input bounds", f"max violation {summary['max_input_violation']:.3g}"),
+            ("fallbacks", f"{summary['fallback_samples']} samples"),
+        ]
+    rows.append(
+        ("initial solve", f"{init['status']} after {init['sqp_iterations']} SQP iterations")
+    )
+    width = max(len(k) for k, _ in rows)
+    return "\n".join(f"{k.ljust(width)}  {v}" for k, v in rows)

@@ -1,0 +1,312 @@
+"""The C that turns the generated dynamics into the integrator step with its sensitivities.
+
+:func:`rk_source` writes, for ``nq`` joints and one :class:`~arm_sqp.Integrator`, the C that
+sits after CasADi's generated ``arm_dyn`` (``M``, ``b``) and ``arm_dyn_jac`` (``d tau / d[q,
+v]``) in one translation unit:
+
+* ``f = [v, M^-1 (tau - b)]`` by a Cholesky factorisation of ``M``; the Jacobian rows
+  ``d ddq / d[q, v, tau] = M^-1 [-d tau/dq, -d tau/dv, I]`` by the same factor;
+* one substep of the Runge-Kutta tableau (its non-zero coefficients written out as literals)
+  and its forward-mode sensitivities, exactly the recursion of :mod:`arm_sqp.dynamics.integrators`,
+  using the structure ``A = [[0, I], [J_x]]`` of the state Jacobian;
+* the exported ``arm_step(n, X, U, H, F)`` and ``arm_step_sens(n, X, U, H, F, FX, FU, FH)``
+  looping over ``n`` intervals of row-major arrays (``FX[k]`` is ``dF_k/dx_k`` row by row),
+  and ``arm_rollout(n, U, H, X)``, the steps in sequence from ``X[0]``;
+* ``arm_linearize``: for a fixed-time transcription, the sensitivities read from the decision
+  vector itself, with the constraint Jacobian's values and the equality residuals written in
+  the transcription's order (:meth:`arm_sqp.ocp.transcription.MultipleShooting.linearize`);
+* for the initial guess (:mod:`arm_sqp.ocp.guess`): the inverse dynamics
+  ``tau = M(q) a + b(q, v)`` from the same ``M`` and ``b``, ``arm_gravity(n, Q, G)``
+  (``G = b(q, 0)``) and ``arm_track``, the whole tracking rollout of
+  :func:`arm_sqp.ocp.guess.tracking_rollout` in one call.
+"""
+
+from __future__ import annotations
+
+from .integrators import _TABLEAUS, Integrator
+
+
+def _terms(coefs, name: str, idx: str) -> str:
+    """``c0*name[0][idx] + ...`` over the non-zero coefficients."""
+    return " + ".join(f"{float(c)!r}*{name}[{j}][{idx}]" for j, c in coefs)
+
+
+def rk_source(nq: int, integrator: Integrator, sizes: dict[str, int]) -> str:
+    """The C that runs the RK scheme with substeps over n intervals (see the module docs)."""
+    a_rows, b, _ = _TABLEAUS[integrator.name]
+    ns = len(b)
+    bs = list(enumerate(b))
+    stages_val, stages_sens = [], []
+    for i, row in enumerate(a_rows, start=1):
+        t = [(j, a) for j, a in enumerate(row) if a != 0.0]
+        stages_val.append(
+            f"  for (r = 0; r < NX; r++) xi[r] = x[r] + dt*({_terms(t, 'ks', 'r')});\n"
+            f"  f_eval(xi, u, ks[{i}]);\n"
+        )
+        ts = " + ".join(f"{float(a)!r}*(ks[{j}][r] + dt*kt[{j}][r])" for j, a in t)
+        stages_sens.append(
+            f"  for (r = 0; r < NX; r++) xi[r] = x[r] + dt*({_terms(t, 'ks', 'r')});\n"
+            f"  for (r = 0; r < NX*NX; r++) gx[r] = dt*({_terms(t, 'kx', 'r')});\n"
+            "  for (r = 0; r < NX; r++) gx[r*NX + r] += 1.0;\n"
+            f"  for (r = 0; r < NX*NU; r++) gu[r] = dt*({_terms(t, 'ku', 'r')});\n"
+            f"  for (r = 0; r < NX; r++) gt[r] = {ts};\n"
+            f"  jac_eval(xi, u, ks[{i}], J);\n"
+            f"  mul_A(J, gx, NX, kx[{i}]);\n"
+            f"  mul_A(J, gu, NU, ku[{i}]);\n"
+            f"  for (r = 0; r < NQ; r++) for (c = 0; c < NU; c++) ku[{i}][(NQ+r)*NU + c] += "
+            "J[r*NJ + NX + c];\n"
+            f"  mul_A(J, gt, 1, kt[{i}]);\n"
+        )
+    incr = _terms(bs, "ks", "r")
+    return f"""
+#define NQ {nq}
+#define NX (2*NQ)
+#define NU NQ
+#define NJ (NX + NU)
+#define NS {ns}
+#define SUB {integrator.substeps}
+#define SZ_ARG {max(1, sizes["arg"])}
+#define SZ_RES {max(1, sizes["res"])}
+#define SZ_IW {max(1, sizes["iw"])}
+#define SZ_W {max(1, sizes["w"])}
+
+/* M = L L' in place (row-major, lower triangle used and overwritten) */
+static void chol(double* M) {{
+  int i, j, k;
+  for (j = 0; j < NQ; j++) {{
+    double d = M[j*NQ + j];
+    for (k = 0; k < j; k++) d -= M[j*NQ + k]*M[j*NQ + k];
+    d = sqrt(d);
+    M[j*NQ + j] = d;
+    for (i = j + 1; i < NQ; i++) {{
+      double s = M[i*NQ + j];
+      for (k = 0; k < j; k++) s -= M[i*NQ + k]*M[j*NQ + k];
+      M[i*NQ + j] = s/d;
+    }}
+  }}
+}}
+
+/* B = (L L')^-1 B in place, B row-major NQ x m */
+static void chol_solve(const double* L, double* B, int m) {{
+  int i, k, c;
+  for (i = 0; i < NQ; i++) for (c = 0; c < m; c++) {{
+    double s = B[i*m + c];
+    for (k = 0; k < i; k++) s -= L[i*NQ + k]*B[k*m + c];
+    B[i*m + c] = s/L[i*NQ + i];
+  }}
+  for (i = NQ - 1; i >= 0; i--) for (c = 0; c < m; c++) {{
+    double s = B[i*m + c];
+    for (k = i + 1; k < NQ; k++) s -= L[k*NQ + i]*B[k*m + c];
+    B[i*m + c] = s/L[i*NQ + i];
+  }}
+}}
+
+/* state derivative f = [v, M^-1 (tau - b)]; L receives the Cholesky factor of M */
+static void f_chol(const double* x, const double* u, double* f, double* L) {{
+  const casadi_real* arg[SZ_ARG]; casadi_real* res[SZ_RES];
+  casadi_int iw[SZ_IW]; casadi_real w[SZ_W]; double b[NQ]; int r;
+  for (r = 0; r < NQ; r++) f[r] = x[NQ + r];
+  arg[0] = x; arg[1] = x + NQ; res[0] = L; res[1] = b;
+  arm_dyn(arg, res, iw, w, 0);
+  chol(L);
+  for (r = 0; r < NQ; r++) f[NQ + r] = u[r] - b[r];
+  chol_solve(L, f + NQ, 1);
+}}
+
+static void f_eval(const double* x, const double* u, double* f) {{
+  double L[NQ*NQ];
+  f_chol(x, u, f, L);
+}}
+
+/* f and the acceleration Jacobian J (NQ x NJ, row-major: d ddq / d [x, u]) */
+static void jac_eval(const double* x, const double* u, double* f, double* J) {{
+  const casadi_real* arg[SZ_ARG]; casadi_real* res[SZ_RES];
+  casadi_int iw[SZ_IW]; casadi_real w[SZ_W];
+  double L[NQ*NQ], Jt[NQ*NX]; int r, c;
+  f_chol(x, u, f, L);
+  arg[0] = x; arg[1] = f + NQ; res[0] = Jt;
+  arm_dyn_jac(arg, res, iw, w, 0);
+  for (r = 0; r < NQ; r++) {{
+    for (c = 0; c < NX; c++) J[r*NJ + c] = -Jt[r*NX + c];
+    for (c = 0; c < NU; c++) J[r*NJ + NX + c] = r == c ? 1.0 : 0.0;
+  }}
+  chol_solve(L, J, NJ);
+}}
+
+/* out = A G with A = [[0, I], [J_x]] (NX x NX), G row-major NX x m */
+static void mul_A(const double* J, const double* G, int m, double* out) {{
+  int i, j, c;
+  for (i = 0; i < NQ; i++) for (c = 0; c < m; c++) out[i*m + c] = G[(NQ + i)*m + c];
+  for (i = 0; i < NQ; i++) {{
+    double* o = out + (NQ + i)*m;
+    for (c = 0; c < m; c++) o[c] = 0.0;
+    for (j = 0; j < NX; j++) {{
+      double a = J[i*NJ + j];
+      for (c = 0; c < m; c++) o[c] += a*G[j*m + c];
+    }}
+  }}
+}}
+
+/* out = P S, P NX x NX, S NX x m, all row-major */
+static void mul(const double* P, const double* S, int m, double* out) {{
+  int i, j, c;
+  for (i = 0; i < NX; i++) {{
+    double* o = out + i*m;
+    for (c = 0; c < m; c++) o[c] = 0.0;
+    for (j = 0; j < NX; j++) {{
+      double a = P[i*NX + j];
+      for (c = 0; c < m; c++) o[c] += a*S[j*m + c];
+    }}
+  }}
+}}
+
+static void substep(double* x, const double* u, double dt) {{
+  double ks[NS][NX], xi[NX]; int r;
+  (void)xi;
+  f_eval(x, u, ks[0]);
+{"".join(stages_val)}  for (r = 0; r < NX; r++) x[r] = x[r] + dt*({incr});
+}}
+
+static void substep_sens(double* x, const double* u, double dt, int first,
+                         double* Sx, double* Su, double* Sh) {{
+  double ks[NS][NX], kx[NS][NX*NX], ku[NS][NX*NU], kt[NS][NX];
+  double xi[NX], gx[NX*NX], gu[NX*NU], gt[NX], J[NQ*NJ];
+  double Px[NX*NX], Pu[NX*NU], Pt[NX], tmp[NX*NX];
+  int r, c;
+  (void)xi; (void)gx; (void)gu; (void)gt;
+  jac_eval(x, u, ks[0], J);
+  for (r = 0; r < NX*NX; r++) kx[0][r] = 0.0;
+  for (r = 0; r < NQ; r++) kx[0][r*NX + NQ + r] = 1.0;
+  for (r = 0; r < NQ; r++) for (c = 0; c < NX; c++) kx[0][(NQ+r)*NX + c] = J[r*NJ + c];
+  for (r = 0; r < NX*NU; r++) ku[0][r] = 0.0;
+  for (r = 0; r < NQ; r++) for (c = 0; c < NU; c++) ku[0][(NQ+r)*NU + c] = J[r*NJ + NX + c];
+  for (r = 0; r < NX; r++) kt[0][r] = 0.0;
+{"".join(stages_sens)}  for (r = 0; r < NX*NX; r++) Px[r] = dt*({_terms(bs, "kx", "r")});
+  for (r = 0; r < NX; r++) Px[r*NX + r] += 1.0;
+  for (r = 0; r < NX*NU; r++) Pu[r] = dt*({_terms(bs, "ku", "r")});
+  for (r = 0; r < NX; r++) Pt[r] = ({incr}) + dt*({_terms(bs, "kt", "r")});
+  if (first) {{
+    for (r = 0; r < NX*NX; r++) Sx[r] = Px[r];
+    for (r = 0; r < NX*NU; r++) Su[r] = Pu[r];
+    for (r = 0; r < NX; r++) Sh[r] = Pt[r]/SUB;
+  }} else {{
+    mul(Px, Sh, 1, tmp);
+    for (r = 0; r < NX; r++) Sh[r] = tmp[r] + Pt[r]/SUB;
+    mul(Px, Su, NU, tmp);
+    for (r = 0; r < NX*NU; r++) Su[r] = tmp[r] + Pu[r];
+    mul(Px, Sx, NX, tmp);
+    for (r = 0; r < NX*NX; r++) Sx[r] = tmp[r];
+  }}
+  for (r = 0; r < NX; r++) x[r] = x[r] + dt*({incr});
+}}
+
+int arm_step(int n, const double* X, const double* U, const double* H, double* F) {{
+  int k, s, r;
+  for (k = 0; k < n; k++) {{
+    double* x = F + k*NX; double dt = H[k]/SUB;
+    for (r = 0; r < NX; r++) x[r] = X[k*NX + r];
+    for (s = 0; s < SUB; s++) substep(x, U + k*NU, dt);
+  }}
+  return 0;
+}}
+
+/* the states X (n + 1) rows from X[0] under U: arm_step applied in sequence */
+int arm_rollout(int n, const double* U, const double* H, double* X) {{
+  int k, s, r;
+  for (k = 0; k < n; k++) {{
+    double* x = X + (k + 1)*NX; double dt = H[k]/SUB;
+    for (r = 0; r < NX; r++) x[r] = X[k*NX + r];
+    for (s = 0; s < SUB; s++) substep(x, U + k*NU, dt);
+  }}
+  return 0;
+}}
+
+/* tau = M(q) a + b(q, v), the inverse dynamics with the armature (on M's diagonal) */
+static void inv_dyn(const double* q, const double* v, const double* a, double* tau) {{
+  const casadi_real* arg[SZ_ARG]; casadi_real* res[SZ_RES];
+  casadi_int iw[SZ_IW]; casadi_real w[SZ_W]; double M[NQ*NQ]; int i, j;
+  arg[0] = q; arg[1] = v; res[0] = M; res[1] = tau;
+  arm_dyn(arg, res, iw, w, 0);
+  for (i = 0; i < NQ; i++) for (j = 0; j < NQ; j++) tau[i] += M[i*NQ + j]*a[j];
+}}
+
+/* G(q) = b(q, 0) for n rows of Q (n, NQ) */
+int arm_gravity(int n, const double* Q, double* G) {{
+  double zero[NQ]; int k, r;
+  for (r = 0; r < NQ; r++) zero[r] = 0.0;
+  for (k = 0; k < n; k++) inv_dyn(Q + k*NQ, zero, zero, G + k*NQ);
+  return 0;
+}}
+
+/* np.clip's result, NaN kept (fmin / fmax would drop it) */
+static double clip(double v, double lo, double hi) {{
+  return v < lo ? lo : (v > hi ? hi : v);
+}}
+
+/* The tracking rollout of arm_sqp.ocp.guess.tracking_rollout: from X[0], per interval k
+ * u_k = clip(tau(q, v, kp (Qref[k+1] - q) - kd v), ulo, uhi), then one step and the state
+ * clipped into [xlo, xhi] (lims = [ulo, uhi, xlo, xhi]).  X (n + 1, NX) and U (n, NU) are
+ * consecutive in XU.  Returns 0, or k + 1 when the state after interval k is not finite or
+ * strays farther than `bound` from Qref[k+1] (the caller then keeps the reference). */
+int arm_track(int n, const double* Qref, const double* H, double kp, double kd,
+              const double* lims, double bound, double* XU) {{
+  const double *ulo = lims, *uhi = lims + NU, *xlo = lims + 2*NU, *xhi = lims + 2*NU + NX;
+  double *X = XU, *U = XU + (n + 1)*NX;
+  int k, s, r;
+  for (k = 0; k < n; k++) {{
+    const double* x = X + k*NX; double* xn = X + (k + 1)*NX; double* u = U + k*NU;
+    const double* qr = Qref + (k + 1)*NQ;
+    double acc[NQ], dt = H[k]/SUB;
+    for (r = 0; r < NQ; r++) acc[r] = kp*(qr[r] - x[r]) - kd*x[NQ + r];
+    inv_dyn(x, x + NQ, acc, u);
+    for (r = 0; r < NU; r++) u[r] = clip(u[r], ulo[r], uhi[r]);
+    for (r = 0; r < NX; r++) xn[r] = x[r];
+    for (s = 0; s < SUB; s++) substep(xn, u, dt);
+    for (r = 0; r < NX; r++) {{
+      xn[r] = clip(xn[r], xlo[r], xhi[r]);
+      if (!isfinite(xn[r])) return k + 1;
+    }}
+    for (r = 0; r < NQ; r++) if (fabs(xn[r] - qr[r]) > bound) return k + 1;
+  }}
+  return 0;
+}}
+
+/* interval k of arm_step_sens from its start state xk and input uk */
+static void sens_one(int k, const double* xk, const double* uk, double hk,
+                     double* F, double* FX, double* FU, double* FH) {{
+  double* x = F + k*NX; double dt = hk/SUB; int s, r;
+  for (r = 0; r < NX; r++) x[r] = xk[r];
+  for (s = 0; s < SUB; s++)
+    substep_sens(x, uk, dt, s == 0, FX + k*NX*NX, FU + k*NX*NU, FH + k*NX);
+}}
+
+int arm_step_sens(int n, const double* X, const double* U, const double* H,
+                  double* F, double* FX, double* FU, double* FH) {{
+  int k;
+  for (k = 0; k < n; k++) sens_one(k, X + k*NX, U + k*NU, H[k], F, FX, FU, FH);
+  return 0;
+}}
+
+/* The linearisation rows of a fixed-time multiple-shooting transcription (stage size nb =
+ * NX + NU, z = [x_0, u_0, ..., x_n]): the sensitivities of every interval read from z, the
+ * Jacobian values -Fx_k, -Fu_k scattered into jac at pos[k*(NX*NX + NX*NU) + ...] (row by
+ * row, Fx before Fu: the transcription's order of its variable entries) and the equality
+  * residuals c = [x_0 - x0, x_(k+1) - F_k, (x_n - xg if terminal)]. */
+int arm_linearize(int n, const double* z, const double* H, const double* x0, const double* xg,
+                  int terminal, const int* pos, double* F, double* FX, double* FU, double* FH,
+                  double* jac, double* c) {{
+  const int nb = NX + NU, per = NX*NX + NX*NU;
+  int k, r;
+  for (k = 0; k < n; k++) {{
+    const double* zk = z + k*nb;
+    const int* pk = pos + k*per;
+    sens_one(k, zk, zk + NX, H[k], F, FX, FU, FH);
+    for (r = 0; r < NX*NX; r++) jac[pk[r]] = -FX[k*NX*NX + r];
+    for (r = 0; r < NX*NU; r++) jac[pk[NX*NX + r]] = -FU[k*NX*NU + r];
+    for (r = 0; r < NX; r++) c[NX + k*NX + r] = z[(k + 1)*nb + r] - F[k*NX + r];
+  }}
+  for (r = 0; r < NX; r++) c[r] = z[r] - x0[r];
+  if (terminal) for (r = 0; r < NX; r++) c[NX + n*NX + r] = z[n*nb + r] - xg[r];
+  return 0;
+}}
+"""

@@ -1,0 +1,18 @@
+"""Arm models: the :class:`ArmModel` interface and its validators, Pinocchio's :class:`Arm`,
+the closed-form :class:`LagrangianArm`, example-robot-data arms, URDF checks and edits."""
+
+from .arm import PACKAGED_URDF, Arm
+from .base import ArmModel
+from .lagrangian import LagrangianArm
+from .robots import ROBOTS, RobotSpec, load_robot, robot_names
+
+__all__ = [
+    "PACKAGED_URDF",
+    "ROBOTS",
+    "Arm",
+    "ArmModel",
+    "LagrangianArm",
+    "RobotSpec",
+    "load_robot",
+    "robot_names",
+]

@@ -1,0 +1,412 @@
+"""`Arm`: any fixed-base URDF arm through Pinocchio (CRBA, RNEA, ABA and their derivatives).
+
+Armature (reflected rotor inertia, added to the diagonal of B) is read from the URDF itself:
+URDF has no tag for it, so arm_sqp reads an ``<armature value="..."/>`` child of each
+``<joint>`` (other parsers ignore it); ``Arm.from_urdf(..., armature=...)`` overrides it.
+
+Supported joints are 1-DoF (revolute, prismatic).  Continuous joints are loaded as revolute
+joints with unbounded angle (the angle is not wrapped, so a goal of ``2 pi`` is not ``0``);
+position limits with ``lower == upper`` (CAD exporters write ``0 0`` when none is set) count as
+unbounded too, and so do ``effort="0"`` / ``velocity="0"`` (with a :class:`ModelWarning`).
+Every description is checked by :mod:`arm_sqp.model.urdf_check` (sizes, numbers, physics, B positive
+definite) and refused with the file and the element when it fails.
+Floating and planar joints are refused; mimic joints and extra joints (grippers) must be
+locked with ``locked_joints=[...]`` at a reference configuration.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import tempfile
+import warnings
+import xml.etree.ElementTree as ET
+from collections.abc import Iterable, Mapping, Sequence
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+
+from ..errors import InputError, ModelError, ModelWarning
+from ..limits import current_limits
+from . import urdf_check
+from .base import ArmModel, as_batch, as_vector
+
+PACKAGED_URDF = Path(__file__).parent.parent / "data" / "two_link.urdf"
+"""The report's two-link arm, shipped inside the package."""
+
+_UNBOUNDED = 1e9  # |position limit| at or beyond this counts as "no limit"
+_POOL = 128  # pin.Data objects kept for batched derivative evaluations
+_EE_NAMES = ("ee", "end_effector", "ee_link", "tool0", "tool", "flange", "tcp")
+
+
+@contextlib.contextmanager
+def _captured_stderr():
+    """Capture what C++ code (urdfdom) prints on file descriptor 2, to put it in our error."""
+    buf: list[str] = []
+    with tempfile.TemporaryFile(mode="w+b") as tmp:
+        try:
+            saved = os.dup(2)
+        except OSError:  # no usable fd 2: nothing to capture
+            yield buf
+            return
+        os.dup2(tmp.fileno(), 2)
+        try:
+            yield buf
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+            tmp.seek(0)
+            buf.append(tmp.read().decode(errors="replace"))
+
+
+def _first_error_line(text: str) -> str:
+    for line in text.splitlines():
+        line = line.strip()
+        if line.startswith("Error:"):
+            return line[len("Error:") :].strip()
+    return text.strip().splitlines()[0] if text.strip() else ""
+
+
+def _prepare_urdf(
+    path: Path, locked: Iterable[str] = ()
+) -> tuple[str, dict[str, float], dict[str, tuple[str, ...]]]:
+    """Read ``path``; return URDF text ready for Pinocchio, the armature per joint name and
+    the joints whose ``<limit>`` writes ``effort="0"`` / ``velocity="0"``.
+
+    Raises ModelError for a missing, oversized or malformed file, a description that fails
+    :mod:`arm_sqp.model.urdf_check`, a floating/planar joint or a mimic joint that is not in
+    ``locked``.  A locked mimic joint loses its ``<mimic>`` element (it is
+    then an ordinary joint, removed when locked).  Continuous joints are rewritten as revolute
+    joints with unbounded limits.
+    """
+    locked = set(locked)
+    if not path.is_file():
+        raise ModelError(f"URDF file not found: {path}")
+    limits = current_limits()
+    urdf_check.check_file_size(path, limits)
+    try:
+        tree = ET.parse(path)
+    except ET.ParseError as exc:
+        raise ModelError(f"malformed URDF {path}: {exc}") from None
+    root = tree.getroot()
+    if root.tag != "robot":
+        raise ModelError(f"malformed URDF {path}: root element is <{root.tag}>, not <robot>")
+    urdf_check.check_counts(root, path, locked, limits)
+    urdf_check.check_tree(root, path)
+    zeros = urdf_check.zero_limits(root)
+    armature: dict[str, float] = {}
+    for joint in root.iter("joint"):
+        name, jtype = joint.get("name", "?"), joint.get("type", "?")
+        if jtype in ("floating", "planar"):
+            raise ModelError(
+                f"URDF {path} has a {jtype} joint '{name}': arm_sqp handles fixed-base arms "
+                "with 1-DoF joints only"
+            )
+        mimic = joint.find("mimic")
+        if mimic is not None and name in locked:
+            joint.remove(mimic)
+        elif mimic is not None:
+            raise ModelError(
+                f"URDF {path}: joint '{name}' is a mimic joint; lock it with "
+                f"locked_joints=['{name}'] (command line: --lock {name}); Pinocchio's dynamics "
+                "derivatives refuse mimic joints"
+            )
+        if jtype == "continuous":
+            joint.set("type", "revolute")
+            limit = joint.find("limit")
+            if limit is None:
+                limit = ET.SubElement(joint, "limit", effort="0", velocity="0")
+            limit.set("lower", f"{-10 * _UNBOUNDED:g}")
+            limit.set("upper", f"{10 * _UNBOUNDED:g}")
+        arm = joint.find("armature")
+        if arm is not None:
+            try:
+                armature[name] = float(arm.get("value", "nan"))
+            except ValueError:
+                armature[name] = float("nan")
+            if not np.isfinite(armature[name]) or armature[name] < 0:
+                raise ModelError(
+                    f"URDF {path}: joint '{name}' has armature value={arm.get('value')!r}; it "
+                    "must be a non-negative number [kg m^2]"
+                )
+    return ET.tostring(root, encoding="unicode"), armature, zeros
+
+
+class Arm(ArmModel):
+    """A fixed-base arm loaded from a URDF into Pinocchio.
+
+    Use :meth:`from_urdf` (or :func:`arm_sqp.model.robots.load_robot` for example-robot-data).
+
+    Attributes
+    ----------
+    model, data : pin.Model, pin.Data
+        Pinocchio model (after locking joints) and its workspace.
+    urdf_path : Path
+        The description it came from.
+    package_dirs : list of str
+        Where ``package://`` mesh paths are resolved (used by the viewer).
+    locked_joints : tuple of str
+        Joints removed by locking them at ``reference_configuration`` (full-model q).
+    ee_frame : str
+        Name of the end-effector frame.
+    unlimited : dict joint -> tuple of "effort" / "velocity"
+        Joints without an effort or velocity bound (URDF ``0`` or no ``<limit>``; see
+        :mod:`arm_sqp.model.urdf_check`).
+    """
+
+    def __init__(
+        self,
+        model: pin.Model,
+        *,
+        urdf_path: Path,
+        package_dirs: Sequence[str] = (),
+        locked_joints: Sequence[str] = (),
+        reference_configuration: np.ndarray | None = None,
+        end_effector: str | None = None,
+        name: str | None = None,
+    ) -> None:
+        if model.nq != model.nv:
+            kinds = sorted({j.shortname() for j in model.joints[1:] if j.nq != j.nv})
+            raise ModelError(
+                f"model {model.name!r} has joints with nq != nv ({', '.join(kinds)}); only "
+                "1-DoF revolute/prismatic joints are supported"
+            )
+        if model.nq == 0:
+            raise ModelError(f"model {model.name!r} has no moving joint")
+        self.model = model
+        self.data = model.createData()
+        self.urdf_path = Path(urdf_path)
+        self.package_dirs = list(package_dirs)
+        self.locked_joints = tuple(locked_joints)
+        self.reference_configuration = (
+            np.zeros(0) if reference_configuration is None else np.asarray(reference_configuration)
+        )
+        self.name = name or model.name
+        self.nq = model.nq
+        self.joint_names = tuple(model.names[1:])
+        lo, hi = model.lowerPositionLimit.copy(), model.upperPositionLimit.copy()
+        # lower == upper (exporters write 0/0 when no limit is set) means "no limit"
+        unset = lo == hi
+        lo[(lo <= -_UNBOUNDED) | unset] = -np.inf
+        hi[(hi >= _UNBOUNDED) | unset] = np.inf
+        self.position_lower, self.position_upper = lo, hi
+        vel, eff = model.velocityLimit.copy(), model.effortLimit.copy()
+        vel[vel <= 0] = np.inf  # URDF 0 = not given (see arm_sqp.model.urdf_check)
+        eff[eff <= 0] = np.inf
+        self.velocity_limit, self.effort_limit = vel, eff
+        self.unlimited = {
+            name: kinds
+            for name, e, v in zip(self.joint_names, eff, vel, strict=True)
+            if (kinds := tuple(k for k, x in (("effort", e), ("velocity", v)) if x == np.inf))
+        }
+        urdf_check.check_mass_matrix(model, self.urdf_path)
+        self.ee_frame = end_effector or self._default_end_effector()
+        if not model.existFrame(self.ee_frame):
+            names = [f.name for f in model.frames]
+            raise ModelError(f"no frame named {self.ee_frame!r} in {self.name}; frames: {names}")
+        # a fixed joint and its child link may share a name: prefer the link (BODY) frame
+        ids = [i for i, f in enumerate(model.frames) if f.name == self.ee_frame]
+        bodies = [i for i in ids if model.frames[i].type == pin.BODY]
+        self.ee_frame_id = (bodies or ids)[0]
+
+    # -- construction ----------------------------------------------------------------------
+    @classmethod
+    def from_urdf(
+        cls,
+        path: str | os.PathLike | None = None,
+        *,
+        armature: Mapping[str, float] | Sequence[float] | None = None,
+        locked_joints: Iterable[str] = (),
+        reference_configuration: Mapping[str, float] | Sequence[float] | None = None,
+        end_effector: str | None = None,
+        package_dirs: Sequence[str] = (),
+        name: str | None = None,
+    ) -> Arm:
+        """Load a fixed-base arm.
+
+        Parameters
+        ----------
+        path : path or None
+            URDF file; ``None`` is the packaged two-link arm of the report.
+        armature : dict joint -> kg m^2, or one value per (unlocked) joint, optional
+            Reflected rotor inertias; by default the ``<armature>`` elements of the URDF.
+        locked_joints : names
+            Joints to remove (grippers, mimic joints), held at ``reference_configuration``.
+        reference_configuration : dict joint -> value, or full-model q, optional
+            Where locked joints are held; default the neutral configuration clipped into limits.
+        end_effector : str, optional
+            Frame name; default a frame named like ``ee``/``tool0`` or the last link.
+        package_dirs : list of str
+            Folders to resolve ``package://`` URIs of meshes.
+        """
+        urdf_path = PACKAGED_URDF if path is None else Path(path)
+        locked = list(dict.fromkeys(locked_joints))
+        text, urdf_armature, zeros = _prepare_urdf(urdf_path, locked)
+        with _captured_stderr() as err:
+            try:
+                full = pin.buildModelFromXML(text)
+            except (ValueError, RuntimeError) as exc:
+                full = exc
+        if isinstance(full, Exception):
+            detail = _first_error_line(err[0] if err else "") or str(full)
+            raise ModelError(f"malformed URDF {urdf_path}: {detail}") from None
+        # urdfdom prints what it could not read and drops it: never use such a model
+        urdf_check.check_parser_output(err[0] if err else "", urdf_path)
+        names = list(full.names[1:])
+        arm_full = np.zeros(full.nv)
+        for jname, value in urdf_armature.items():
+            if jname in names:
+                jid = full.getJointId(jname)
+                arm_full[full.joints[jid].idx_v] = value
+        full.armature = arm_full
+
+        unknown = [j for j in locked if j not in names]
+        if unknown:
+            raise ModelError(f"cannot lock {unknown}: joints of {full.name} are {names}")
+        q_ref = cls._reference(full, reference_configuration)
+        model = full
+        if locked:
+            ids = [full.getJointId(j) for j in locked]
+            model = pin.buildReducedModel(full, ids, q_ref)
+        if armature is not None:
+            model.armature = cls._armature_vector(model, armature)
+        zeros = {j: z for j, z in zeros.items() if j not in locked}
+        if zeros:
+            listed = "; ".join(f"{j}: {'=0, '.join(z)}=0" for j, z in zeros.items())
+            kinds = sorted({k for z in zeros.values() for k in z})
+            warnings.warn(
+                f"URDF {urdf_path}: {listed} -- read as 'not given': no "
+                f"{' and no '.join(f'{k} bound' for k in kinds)} in the OCP (give the limit "
+                "in the URDF, or bounds u_lower/u_upper, x_lower/x_upper to the OCP)",
+                ModelWarning,
+                stacklevel=2,
+            )
+        return cls(
+            model,
+            urdf_path=urdf_path,
+            package_dirs=package_dirs,
+            locked_joints=locked,
+            reference_configuration=q_ref,
+            end_effector=end_effector,
+            name=name,
+        )
+
+    @staticmethod
+    def _reference(full: pin.Model, ref) -> np.ndarray:
+        q = pin.neutral(full)
+        lo, hi = full.lowerPositionLimit, full.upperPositionLimit
+        q = np.clip(q, lo, hi)
+        if ref is None:
+            return q
+        if isinstance(ref, Mapping):
+            for jname, value in ref.items():
+                if not full.existJointName(jname):
+                    raise ModelError(f"reference_configuration names unknown joint {jname!r}")
+                q[full.joints[full.getJointId(jname)].idx_q] = float(value)
+            return q
+        return as_vector(ref, full.nq, "reference_configuration")
+
+    @staticmethod
+    def _armature_vector(model: pin.Model, armature) -> np.ndarray:
+        if isinstance(armature, Mapping):
+            out = model.armature.copy()
+            for jname, value in armature.items():
+                if not model.existJointName(jname):
+                    raise ModelError(f"armature names unknown joint {jname!r}")
+                out[model.joints[model.getJointId(jname)].idx_v] = float(value)
+        else:
+            out = as_vector(armature, model.nv, "armature")
+        if np.any(out < 0) or not np.all(np.isfinite(out)):
+            raise InputError(f"armature must be finite and non-negative, got {out.tolist()}")
+        return out
+
+    def _default_end_effector(self) -> str:
+        frames = self.model.frames
+        for candidate in _EE_NAMES:
+            for frame in frames:
+                if frame.name == candidate:
+                    return candidate
+        last = self.model.njoints - 1
+        bodies = [f.name for f in frames if f.parentJoint == last and f.type == pin.BODY]
+        return bodies[-1] if bodies else frames[-1].name
+
+    @property
+    def armature(self) -> np.ndarray:
+        """Reflected rotor inertia per joint [kg m^2] (added to the diagonal of B)."""
+        return self.model.armature.copy()
+
+    # -- joint-space terms -----------------------------------------------------------------
+    def mass_matrix(self, q) -> np.ndarray:
+        q = as_vector(q, self.nq, "q")
+        M = pin.crba(self.model, self.data, q)
+        return np.triu(M) + np.triu(M, 1).T
+
+    def coriolis_matrix(self, q, v) -> np.ndarray:
+        q = as_vector(q, self.nq, "q")
+        v = as_vector(v, self.nv, "v")
+        return pin.computeCoriolisMatrix(self.model, self.data, q, v).copy()
+
+    def gravity(self, q) -> np.ndarray:
+        q = as_vector(q, self.nq, "q")
+        return pin.computeGeneralizedGravity(self.model, self.data, q).copy()
+
+    def _inverse_dynamics(self, q: np.ndarray, v: np.ndarray, a: np.ndarray) -> np.ndarray:
+        # one RNEA pass (Pinocchio adds armature * a, the armature on B's diagonal): 1 us
+        # against 70 us for the three terms above from Python
+        return pin.rnea(self.model, self.data, q, v, a).copy()
+
+    def end_effector(self, q) -> np.ndarray:
+        q_b, single = as_batch(q, self.nq, "q")
+        out = np.empty((q_b.shape[0], 3))
+        for k, qk in enumerate(q_b):
+            pin.framesForwardKinematics(self.model, self.data, qk)
+            out[k] = self.data.oMf[self.ee_frame_id].translation
+        return out[0] if single else out
+
+    def _energy(self, q: np.ndarray, v: np.ndarray) -> float:
+        kinetic = pin.computeKineticEnergy(self.model, self.data, q, v)
+        kinetic += 0.5 * float(v @ (self.model.armature * v))
+        return float(kinetic + pin.computePotentialEnergy(self.model, self.data, q))
+
+    # -- batched state derivative ----------------------------------------------------------
+    def _f(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        n, nq = x.shape[0], self.nq
+        f = np.empty((n, 2 * nq))
+        f[:, :nq] = x[:, nq:]
+        model, data, aba = self.model, self.data, pin.aba
+        for k in range(n):
+            f[k, nq:] = aba(model, data, x[k, :nq], x[k, nq:], u[k])
+        return f
+
+    def _f_jac(self, x: np.ndarray, u: np.ndarray):
+        # One pin.Data per row (a pool of at most _POOL): computeABADerivatives returns views
+        # into its Data, so with one Data per row the results need no copy inside the Python
+        # loop and are gathered by one np.array call -- a third faster than copying per row.
+        n, nq = x.shape[0], self.nq
+        f = np.empty((n, 2 * nq))
+        A = np.zeros((n, 2 * nq, 2 * nq))
+        B = np.zeros((n, 2 * nq, nq))
+        f[:, :nq] = x[:, nq:]
+        A[:, :nq, nq:] = np.eye(nq)
+        model, derivs = self.model, pin.computeABADerivatives
+        Q, V = x[:, :nq], x[:, nq:]
+        for lo in range(0, n, _POOL):
+            hi = min(n, lo + _POOL)
+            pool = self._data_pool(hi - lo)
+            rows = zip(pool, Q[lo:hi], V[lo:hi], u[lo:hi], strict=False)
+            J = np.array([derivs(model, d, q, v, t) for d, q, v, t in rows])
+            f[lo:hi, nq:] = [d.ddq for d in pool[: hi - lo]]
+            A[lo:hi, nq:, :nq] = J[:, 0]
+            A[lo:hi, nq:, nq:] = J[:, 1]
+            B[lo:hi, nq:, :] = J[:, 2]
+        return f, A, B
+
+    def _data_pool(self, size: int) -> list:
+        pool = self.__dict__.setdefault("_pool", [])
+        while len(pool) < size:
+            pool.append(self.model.createData())
+        return pool
+
+    def __repr__(self) -> str:
+        return f"Arm({self.name!r}, nq={self.nq}, ee={self.ee_frame!r})"

@@ -1,0 +1,31 @@
+"""Model predictive control: the real-time-iteration controller, the separately simulated
+plant, the closed loop and its result."""
+
+from .closed_loop import (
+    APPLY_MODES,
+    CONVERGE_RULES,
+    SCENARIOS,
+    STOP_ON,
+    ClosedLoopConfig,
+    build_controller,
+    run_closed_loop,
+)
+from .plant import Plant
+from .result import ClosedLoopResult
+from .rti import FeedbackResult, RTIController, RTIOptions, sample_multiple
+
+__all__ = [
+    "APPLY_MODES",
+    "CONVERGE_RULES",
+    "SCENARIOS",
+    "STOP_ON",
+    "ClosedLoopConfig",
+    "ClosedLoopResult",
+    "FeedbackResult",
+    "Plant",
+    "RTIController",
+    "RTIOptions",
+    "build_controller",
+    "run_closed_loop",
+    "sample_multiple",
+]

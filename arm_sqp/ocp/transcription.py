@@ -1,0 +1,446 @@
+"""Direct multiple shooting of an :class:`~arm_sqp.ocp.OCP`: layout, sparsity, derivatives.
+
+Decision vector ``z`` (stage-major, so the KKT matrix is banded)::
+
+    z = [x_0, (T_0), u_0,  x_1, (T_1), u_1,  ...,  x_{N-1}, (T_{N-1}), u_{N-1},  x_N, (T_N)]
+
+``T_k`` is present only for free-final-time problems: every node carries a copy of ``t_f`` with
+``T_{k+1} = T_k`` and ``h_k = T_k / N``.  Copies keep the Lagrangian Hessian block-diagonal per
+stage (block ``(x_k, T_k, u_k)``), which is what makes per-block convexification cheap.
+
+Equality constraints ``c(z) = 0``, in row order::
+
+    x_0 - x0                                  (nx rows)
+    x_{k+1} - F(x_k, u_k, T_k / N)  [and T_{k+1} - T_k]     for k = 0..N-1
+    x_N - x_goal                              (nx rows, if terminal_constraint)
+
+The sparsity pattern of the constraint Jacobian and of the (upper-triangular) Hessian is built
+once; :meth:`MultipleShooting.linearize` only computes values, in the order of those patterns.
+
+The integrator steps of all intervals are evaluated by one
+:class:`~arm_sqp.dynamics.kernels.StepKernel`
+(:attr:`MultipleShooting.kernel`): generated C for an :class:`~arm_sqp.Arm` when
+``ocp.dynamics == "compiled"`` (the default) and it can be built, else the interpreted path.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+
+from ..dynamics.kernels import StepKernel, gravity_rows, make_step_kernel
+from .problem import OCP
+
+
+def _csc_with_order(rows, cols, shape) -> tuple[sp.csc_matrix, np.ndarray]:
+    """CSC matrix of the pattern and ``perm`` such that ``csc.data = values[perm]``."""
+    ids = np.arange(1, len(rows) + 1, dtype=float)
+    mat = sp.csc_matrix((ids, (rows, cols)), shape=shape)
+    mat.sort_indices()
+    perm = mat.data.astype(np.int64) - 1
+    if len(perm) != len(rows):
+        raise AssertionError("duplicate entries in a sparsity pattern")
+    return mat, perm
+
+
+@dataclass
+class Linearization:
+    """Values at one iterate ``z`` (all arrays owned by the caller until the next call)."""
+
+    objective: float
+    gradient: np.ndarray  # (nz,)
+    constraints: np.ndarray  # (neq,)
+    jac_values: np.ndarray  # (nnz_A,) in CSC order of MultipleShooting.A
+    F: np.ndarray  # (N, nx) end states of the intervals
+    Fx: np.ndarray  # (N, nx, nx)
+    Fu: np.ndarray  # (N, nx, nu)
+    Ft: np.ndarray  # (N, nx) derivative wrt T_k (i.e. dF/dh / N); zeros for fixed time
+
+
+class MultipleShooting:
+    """The transcription of ``ocp``; holds the layout and the fixed sparsity patterns.
+
+    Parameters
+    ----------
+    ocp : OCP
+    kernel : StepKernel, optional
+        Evaluates the integrator steps; default
+        :func:`~arm_sqp.dynamics.kernels.make_step_kernel` of
+        the OCP's model, integrator and ``dynamics`` choice.
+    """
+
+    def __init__(self, ocp: OCP, kernel: StepKernel | None = None) -> None:
+        self.ocp = ocp
+        self.model = ocp.model
+        self.integrator = ocp.make_integrator()
+        self.kernel = kernel or make_step_kernel(self.model, self.integrator, ocp.dynamics)
+        m = self.model
+        self.nx, self.nu, self.N = m.nx, m.nu, ocp.N
+        self.free_time = ocp.free_time
+        self.na = self.nx + (1 if self.free_time else 0)  # node size (x and the T copy)
+        self.nb = self.na + self.nu  # stage size
+        N, nx, nu, na, nb = self.N, self.nx, self.nu, self.na, self.nb
+        self.nz = N * nb + na
+        base = np.arange(N + 1) * nb
+        self.ix = base[:, None] + np.arange(nx)  # (N+1, nx)
+        self.iu = base[:N, None] + na + np.arange(nu)  # (N, nu)
+        self.iT = base + nx if self.free_time else None  # (N+1,)
+        self.n_cont = N * na
+        self.neq = nx + self.n_cont + (nx if ocp.terminal_constraint else 0)
+        self._build_patterns()
+        self._build_bounds()
+        self._build_objective()
+        self.x0 = ocp.x0.copy()  # the initial-state constraint; moved by an MPC every sample
+        self._build_compiled_rows()
+        self._prelinearize = False  # see merit_terms
+        self.merit_linearize_s = 0.0
+        self._kept: tuple | None = None
+
+    def set_initial_state(self, x0: np.ndarray) -> None:
+        """Change the right-hand side of ``x_0 = x0`` (the measured state in MPC)."""
+        self.x0[:] = x0
+
+    # -- patterns ---------------------------------------------------------------------------
+    def _build_patterns(self) -> None:
+        N, nx, nu, na, nb = self.N, self.nx, self.nu, self.na, self.nb
+        rows, cols, const = [], [], []
+        # variable entries first, stage by stage: -Fx, -Fu, -Ft (values change every iterate)
+        rr = nx + np.arange(N)[:, None] * na  # first continuity row of interval k
+        for k in range(N):
+            r = rr[k, 0] + np.arange(nx)
+            rows.append(np.repeat(r, nx))
+            cols.append(np.tile(self.ix[k], nx))
+            rows.append(np.repeat(r, nu))
+            cols.append(np.tile(self.iu[k], nx))
+            if self.free_time:
+                rows.append(r)
+                cols.append(np.full(nx, self.iT[k]))
+        self.n_var_entries = int(sum(len(r) for r in rows))
+
+        # constant entries: identity on x_0, +I on x_{k+1}, T rows, terminal identity
+        def add_const(r, c, v):
+            rows.append(np.asarray(r))
+            cols.append(np.asarray(c))
+            const.append(np.broadcast_to(np.asarray(v, dtype=float), np.shape(r)))
+
+        add_const(np.arange(nx), self.ix[0], 1.0)
+        for k in range(N):
+            r = rr[k, 0] + np.arange(nx)
+            add_const(r, self.ix[k + 1], 1.0)
+            if self.free_time:
+                rt = rr[k, 0] + nx
+                add_const([rt, rt], [self.iT[k], self.iT[k + 1]], [-1.0, 1.0])
+        if self.ocp.terminal_constraint:
+            r0 = nx + self.n_cont
+            add_const(r0 + np.arange(nx), self.ix[N], 1.0)
+        rows_a, cols_a = np.concatenate(rows), np.concatenate(cols)
+        self.A, self._A_perm = _csc_with_order(rows_a, cols_a, (self.neq, self.nz))
+        self._A_const = np.concatenate(const)
+        self.A_cols = cols_a[self._A_perm]  # column of each CSC entry (for scaling)
+        self.A_rows = rows_a[self._A_perm]
+        self._A_vals = np.empty(len(rows_a))
+        self._A_vals[self.n_var_entries :] = self._A_const
+
+        # Hessian: dense upper triangle of every stage block (x, T, u) and of the final node
+        prow, pcol = [], []
+        iu_, ju_ = np.triu_indices(nb)
+        for k in range(N):
+            prow.append(k * nb + iu_)
+            pcol.append(k * nb + ju_)
+        ia, ja = np.triu_indices(na)
+        prow.append(N * nb + ia)
+        pcol.append(N * nb + ja)
+        prow_a, pcol_a = np.concatenate(prow), np.concatenate(pcol)
+        self.P, self._P_perm = _csc_with_order(prow_a, pcol_a, (self.nz, self.nz))
+        self.P_rows = prow_a[self._P_perm]
+        self.P_cols = pcol_a[self._P_perm]
+        self._triu_stage = (iu_, ju_)
+        self._triu_final = (ia, ja)
+
+    def _build_bounds(self) -> None:
+        ocp = self.ocp
+        lb, ub = np.empty(self.nz), np.empty(self.nz)
+        lb[self.ix], ub[self.ix] = ocp.x_lower, ocp.x_upper
+        lb[self.iu], ub[self.iu] = ocp.u_lower, ocp.u_upper
+        if self.free_time:
+            # t_max sits on the copy T_0 alone (the others get 2 t_max, a safeguard no feasible
+            # point reaches): with it on every copy, a solution at t_f = t_max fixes every copy
+            # in the active-set polish, the rows T_{k+1} = T_k lose all their free columns,
+            # the KKT system is singular and the SQP stalls on unpolished QP steps.  t_min
+            # stays on every copy: min-time QP steps push t_f down to it, and a bound on each
+            # copy lets ADMM settle them locally instead of along the chain (see the README).
+            lo, hi = ocp.tf_bounds
+            lb[self.iT], ub[self.iT] = lo, 2.0 * hi
+            ub[self.iT[0]] = hi
+        # x_0 is fixed by its equality constraint; a box on it as well would make the KKT
+        # system singular when x0 sits on a bound, and a noisy measurement just outside a
+        # bound infeasible (acados leaves x_0 unbounded for the same reason)
+        lb[self.ix[0]], ub[self.ix[0]] = -np.inf, np.inf
+        self.lb, self.ub = lb, ub
+
+    # -- packing ----------------------------------------------------------------------------
+    def pack(self, X: np.ndarray, U: np.ndarray, T: float | None = None) -> np.ndarray:
+        """Decision vector from states ``X (N+1, nx)``, inputs ``U (N, nu)`` and ``t_f``."""
+        z = np.empty(self.nz)
+        z[self.ix] = X
+        z[self.iu] = U
+        if self.free_time:
+            z[self.iT] = self.ocp.tf_guess if T is None else T
+        return z
+
+    def unpack(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+        """``(X (N+1, nx), U (N, nu), t_f)`` from a decision vector."""
+        tf = float(z[self.iT[0]]) if self.free_time else self.ocp.N * self.ocp.h
+        return z[self.ix].copy(), z[self.iu].copy(), tf
+
+    def interval_lengths(self, z: np.ndarray) -> np.ndarray:
+        """Interval lengths ``h_k`` [s], shape (N,): ``T_k / N`` for free time, else ``h``."""
+        if self.free_time:
+            return z[self.iT[: self.N]] / self.N
+        return np.full(self.N, self.ocp.h)
+
+    def initial_guess(self) -> np.ndarray:
+        """Straight line in state space from x0 to x_goal; inputs compensate gravity.
+
+        Both end states are at rest, so the line has zero velocities; ``u_k = G(q_k)`` clipped
+        into the input bounds holds each interpolated pose, which starts the SQP near a
+        physically sensible trajectory.  ``G`` is the kernel's compiled gravity (one call for
+        all nodes) where it has one, else the model's.
+        """
+        ocp = self.ocp
+        s = np.linspace(0.0, 1.0, self.N + 1)[:, None]
+        X = (1 - s) * self.x0 + s * ocp.x_goal
+        X = np.clip(X, ocp.x_lower, ocp.x_upper)
+        U = gravity_rows(self.kernel, self.model, X[:-1, : self.model.nq])
+        U = np.clip(U, ocp.u_lower, ocp.u_upper)
+        return self.pack(X, U)
+
+    # -- values -----------------------------------------------------------------------------
+    def _build_objective(self) -> None:
+        """The objective as ``0.5 e' H e + w_T T_0`` with ``e = z - z_ref``: ``H`` the block
+        Hessian ``2Q, 2R, 2P`` (sparse, both triangles), ``z_ref`` the goal state at every node
+        and ``u_ref`` at every input (zero at the ``T`` copies).  One sparse product then gives
+        the gradient ``H e`` and, with one dot product, the objective."""
+        ocp = self.ocp
+        Hs, Hf = self.objective_hessian_blocks()
+        H = sp.block_diag([*Hs, Hf], format="csr")
+        H.eliminate_zeros()
+        self._H_obj = H
+        z_ref = np.zeros(self.nz)
+        z_ref[self.ix] = ocp.x_goal
+        z_ref[self.iu] = ocp.u_ref
+        self._z_ref = z_ref
+
+    def _objective_gradient(self, z: np.ndarray, gradient: bool = True):
+        """``(objective, gradient or None)`` at ``z`` (see :meth:`_build_objective`)."""
+        e = z - self._z_ref
+        He = self._H_obj @ e
+        val = 0.5 * float(e @ He)
+        if self.free_time:
+            val += self.ocp.w_T * float(z[self.iT[0]])
+            He[self.iT[0]] += self.ocp.w_T
+        return val, He
+
+    def objective(self, z: np.ndarray) -> float:
+        """``sum_k e_k' Q e_k + v_k' R v_k + e_N' P e_N (+ w_T t_f)``, ``e_k = x_k - x_goal``,
+        ``v_k = u_k - u_ref``."""
+        return self._objective_gradient(z)[0]
+
+    def gradient(self, z: np.ndarray) -> np.ndarray:
+        """Gradient of :meth:`objective`, shape ``(nz,)``."""
+        return self._objective_gradient(z)[1]
+
+    def _fill_constraints(self, z: np.ndarray, F: np.ndarray) -> np.ndarray:
+        ocp, N, nx, na = self.ocp, self.N, self.nx, self.na
+        c = np.empty(self.neq)
+        X = z[self.ix]
+        c[:nx] = X[0] - self.x0
+        cont = c[nx : nx + self.n_cont].reshape(N, na)
+        cont[:, :nx] = X[1:] - F
+        if self.free_time:
+            T = z[self.iT]
+            cont[:, nx] = T[1:] - T[:-1]
+        if ocp.terminal_constraint:
+            c[nx + self.n_cont :] = X[-1] - ocp.x_goal
+        return c
+
+    def constraints(self, z: np.ndarray) -> np.ndarray:
+        """Equality residuals ``c(z)`` (see the module docstring for the row order)."""
+        F = self.kernel.step(z[self.ix[:-1]], z[self.iu], self.interval_lengths(z))
+        return self._fill_constraints(z, F)
+
+    def merit_terms(self, z: np.ndarray) -> tuple[float, np.ndarray]:
+        """``(objective, constraint residuals)`` at ``z`` (one batched rollout).
+
+        After :meth:`linearize_next_merit`, this call computes the whole linearisation at ``z``
+        instead (the sensitivities cost less than twice the step alone) and keeps it for a
+        :meth:`linearize` at the same ``z``: the SQP's full step, once accepted, is the next
+        iterate, which then needs no second evaluation.  The seconds it took are added to
+        :attr:`merit_linearize_s` (the SQP books them as linearisation time).
+        """
+        if self._prelinearize:
+            self._prelinearize = False
+            t0 = time.perf_counter()
+            lin = self._linearize(z)
+            self.merit_linearize_s += time.perf_counter() - t0
+            self._kept = (z.copy(), self.x0.copy(), lin)
+            return lin.objective, lin.constraints.copy()
+        return self.objective(z), self.constraints(z)
+
+    def linearize_next_merit(self, on: bool = True) -> None:
+        """Let the next :meth:`merit_terms` linearise (see there); ``on=False`` cancels it."""
+        self._prelinearize = on
+
+    def linearize(self, z: np.ndarray) -> Linearization:
+        """Objective, gradient, constraints and constraint Jacobian values at ``z``.
+
+        The linearisation kept by :meth:`merit_terms` is returned (once) when ``z`` and the
+        initial state are bit for bit those it was computed at."""
+        kept, self._kept = self._kept, None
+        if kept is not None and np.array_equal(kept[0], z) and np.array_equal(kept[1], self.x0):
+            return kept[2]
+        return self._linearize(z)
+
+    def _linearize(self, z: np.ndarray) -> Linearization:
+        if self._rows_in_c is not None:
+            return self._linearize_compiled(z)
+        h = self.interval_lengths(z)
+        F, Fx, Fu, Fh = self.kernel.sensitivities(z[self.ix[:-1]], z[self.iu], h)
+        Ft = Fh / self.N if self.free_time else np.zeros_like(F)
+        self._write_jac(Fx, Fu, Ft)
+        objective, gradient = self._objective_gradient(z)
+        return Linearization(
+            objective=objective,
+            gradient=gradient,
+            constraints=self._fill_constraints(z, F),
+            jac_values=self._A_vals[self._A_perm],  # (a fresh array: fancy indexing copies)
+            F=F,
+            Fx=Fx,
+            Fu=Fu,
+            Ft=Ft,
+        )
+
+    def _linearize_compiled(self, z: np.ndarray) -> Linearization:
+        """:meth:`_linearize` of a fixed-time transcription on the compiled kernel: the
+        sensitivities, Jacobian values and residuals in one call (the same arithmetic, so the
+        same bits as the numpy path; ``tests/test_compiled.py``)."""
+        z = np.ascontiguousarray(z, dtype=float)
+        plan = self._rows_in_c
+        if plan[5][1] is not self.x0:  # (the plan reads x0 through its address)
+            self._build_compiled_rows()
+            plan = self._rows_in_c
+        F, Fx, Fu, Fh, jac, c = self.kernel.linearize_rows(z, plan)
+        objective, gradient = self._objective_gradient(z)
+        return Linearization(objective, gradient, c, jac, F, Fx, Fu, np.zeros_like(F))
+
+    def _build_compiled_rows(self) -> None:
+        """Where the compiled kernel writes ``-Fx_k``, ``-Fu_k`` in the Jacobian's values
+        (:meth:`_linearize_compiled`); fixed final time and a kernel that has the call only."""
+        self._rows_in_c = None
+        if self.free_time or not hasattr(self.kernel, "linearize_rows"):
+            return
+        where = np.empty(len(self._A_perm), dtype=np.int64)
+        where[self._A_perm] = np.arange(len(self._A_perm))
+        pos = np.ascontiguousarray(where[: self.n_var_entries], dtype=np.int32)
+        vals = self._A_vals.copy()
+        vals[: self.n_var_entries] = 0.0  # (written by the kernel at every call)
+        ocp = self.ocp
+        h = np.full(self.N, ocp.h)
+        self._rows_in_c = self.kernel.linearize_plan(
+            h, self.x0, ocp.x_goal, ocp.terminal_constraint, pos, vals[self._A_perm]
+        )
+
+    def _write_jac(self, Fx, Fu, Ft) -> None:
+        N, nx, nu = self.N, self.nx, self.nu
+        per = nx * nx + nx * nu + (nx if self.free_time else 0)
+        blk = self._A_vals[: self.n_var_entries].reshape(N, per)
+        blk[:, : nx * nx] = -Fx.reshape(N, -1)
+        blk[:, nx * nx : nx * nx + nx * nu] = -Fu.reshape(N, -1)
+        if self.free_time:
+            blk[:, nx * nx + nx * nu :] = -Ft
+
+    # -- Hessian ----------------------------------------------------------------------------
+    def objective_hessian_blocks(self) -> tuple[np.ndarray, np.ndarray]:
+        """Exact Hessian of the objective (it is quadratic): stage blocks and final block.
+
+        Returns ``(H_stage (N, nb, nb), H_final (na, na))`` in the stage order ``(x, T, u)``.
+        For the least-squares problems (12) and (16) this is the Gauss-Newton Hessian.
+        """
+        ocp, nx, na, nb = self.ocp, self.nx, self.na, self.nb
+        Hs = np.zeros((self.N, nb, nb))
+        Hs[:, :nx, :nx] = 2.0 * ocp.Q
+        Hs[:, na:, na:] = 2.0 * ocp.R
+        Hf = np.zeros((na, na))
+        Hf[:nx, :nx] = 2.0 * ocp.P
+        return Hs, Hf
+
+    def constraint_hessian_blocks(
+        self, z: np.ndarray, y_cont: np.ndarray, lin: Linearization, rel_step: float = 1e-6
+    ) -> np.ndarray:
+        """Stage blocks of ``sum_k y_k' d^2 c_k`` (``c_k = x_{k+1} - F_k``), shape (N, nb, nb).
+
+        Second derivatives are forward differences of the exact first derivatives
+        ``J_k' y_k`` along each stage variable, evaluated for all intervals in one batch.
+        """
+        N, nx, nu, nb = self.N, self.nx, self.nu, self.nb
+        X, U = z[self.ix[:-1]], z[self.iu]
+        h = self.interval_lengths(z)
+        # stage variables (x, T, u) and their steps
+        W = np.concatenate([X, (h * N)[:, None], U] if self.free_time else [X, U], axis=1)
+        step = rel_step * np.maximum(1.0, np.abs(W))  # (N, nb)
+        Xp = np.repeat(X[None], nb, axis=0)  # (nb, N, nx)
+        Up = np.repeat(U[None], nb, axis=0)
+        hp = np.repeat(h[None], nb, axis=0)
+        for j in range(nb):
+            if j < nx:
+                Xp[j, :, j] += step[:, j]
+            elif self.free_time and j == nx:
+                hp[j] += step[:, j] / N
+            else:
+                Up[j, :, j - self.na] += step[:, j]
+        _, Fx, Fu, Fh = self.kernel.sensitivities(
+            Xp.reshape(-1, nx), Up.reshape(-1, nu), hp.reshape(-1)
+        )
+        Fx, Fu, Fh = Fx.reshape(nb, N, nx, nx), Fu.reshape(nb, N, nx, nu), Fh.reshape(nb, N, nx)
+        base = self._stage_grad(lin.Fx, lin.Fu, lin.Ft, y_cont)  # (N, nb)
+        # all nb perturbed gradients in one batch: (nb * N, nb), row j * N + k
+        G = self._stage_grad(
+            Fx.reshape(nb * N, nx, nx),
+            Fu.reshape(nb * N, nx, nu),
+            Fh.reshape(nb * N, nx) / N,
+            np.tile(y_cont, (nb, 1)),
+        ).reshape(nb, N, nb)
+        H = ((G - base) / step.T[:, :, None]).transpose(1, 2, 0)  # H[k, :, j]
+        H = 0.5 * (H + H.transpose(0, 2, 1))
+        return -H
+
+    def _stage_grad(self, Fx, Fu, Ft, y) -> np.ndarray:
+        """``[Fx, (Ft), Fu]' y`` per interval: gradient of ``y_k' F_k`` wrt stage variables."""
+        parts = [np.einsum("nij,ni->nj", Fx, y)]
+        if self.free_time:
+            parts.append(np.einsum("ni,ni->n", Ft, y)[:, None])
+        parts.append(np.einsum("nij,ni->nj", Fu, y))
+        return np.concatenate(parts, axis=1)
+
+    def hessian_values(self, H_stage: np.ndarray, H_final: np.ndarray) -> np.ndarray:
+        """Upper-triangular values of the block Hessian in the CSC order of :attr:`P`."""
+        iu_, ju_ = self._triu_stage
+        ia, ja = self._triu_final
+        vals = np.concatenate([H_stage[:, iu_, ju_].reshape(-1), H_final[ia, ja]])
+        return vals[self._P_perm]
+
+    def hessian_matvec(self, H_stage: np.ndarray, H_final: np.ndarray, z: np.ndarray):
+        """``H z`` for the block-diagonal Hessian."""
+        N, nb = self.N, self.nb
+        out = np.empty(self.nz)
+        out[: N * nb] = np.einsum("kij,kj->ki", H_stage, z[: N * nb].reshape(N, nb)).reshape(-1)
+        out[N * nb :] = H_final @ z[N * nb :]
+        return out
+
+    def continuity_multipliers(self, y_eq: np.ndarray) -> np.ndarray:
+        """Multipliers of the state-continuity rows, shape (N, nx)."""
+        nx = self.nx
+        return y_eq[nx : nx + self.n_cont].reshape(self.N, self.na)[:, :nx]

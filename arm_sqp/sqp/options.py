@@ -1,0 +1,125 @@
+"""Settings of the SQP solver (:class:`SQPOptions`)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..errors import InputError
+from ..ocp.guess import GUESSES
+
+
+@dataclass(frozen=True)
+class SQPOptions:
+    """Settings of :class:`SQPSolver` (defaults reproduce the report to 1e-6).
+
+    Attributes
+    ----------
+    max_iter : int
+        SQP iterations at most.  400: energy-time (22) tasks whose last iterations converge
+        linearly on the convexified Hessian needed up to 322 (30 random two-link tasks,
+        ``benchmarks/bench_random_tasks.py --seed 1``: 2 of them ended ``max_iter`` at 200 and
+        converged by 322, one to IPOPT's objective, one below it); converging fixed-time solves
+        take 6-30.
+    time_limit : float or None
+        Wall-clock budget of one :meth:`SQPSolver.solve` [s]; when an iteration starts past
+        it, the solve stops with status ``time_limit`` (the iterate so far is returned).
+        ``None`` (default): no limit.
+    tol_primal : float
+        Bound on ``max |c(z)|`` (continuity, initial and terminal constraints).
+    tol_stationarity : float
+        Bound on the relative stationarity residual.
+    tol_complementarity : float
+        Bound on the complementarity residual of the variable bounds.
+    hessian : {"auto", "gauss-newton", "exact"}
+        See the module docstring.
+    auto_switch : int
+        With ``hessian="auto"``, switch from Gauss-Newton to the exact Hessian after this many
+        iterations without convergence.
+    regularization : float
+        Smallest eigenvalue kept in each (scaled) stage block of the exact Hessian.
+    active_tol : float
+        Distance (scaled) within which a bound counts as active for the KKT residuals.
+    line_search : bool
+        Merit backtracking (``False``: full steps).
+    second_order_correction : bool
+        Try one second-order correction before backtracking a rejected full step.
+    armijo, backtrack, min_step : float
+        Sufficient-decrease constant, step reduction factor, smallest step tried.
+    terminal_continuation : float or None
+        Terminal weights above this are approached by continuation from this value (see
+        :meth:`SQPSolver.solve`); ``None`` (default) disables it.  Off by default because the
+        report's 3 s problems reach IPOPT's minimum directly; the RTI controller's initial
+        solve (6 s horizon) turns it on with 1e4.
+    continuation_iterations : int
+        Iterations of the softened first stage.
+    qp_solver : str
+        ``osqp`` or a qpsolvers name (see :func:`arm_sqp.qp.available_backends`).
+    qp_settings : dict
+        Passed to the backend.
+    scale_inputs : bool
+        Scale inputs by half their range in the QP.
+    initial_guess : {"rollout", "line"}
+        Guess used when :meth:`SQPSolver.solve` is given none (see :mod:`arm_sqp.ocp.guess`).
+    elastic : bool
+        When the QP of an iteration is infeasible (or its backend fails), take the step of the
+        elastic QP (:mod:`arm_sqp.sqp.elastic`) instead of stopping; ``False`` stops with status
+        ``qp_infeasible``.
+    infeasibility_tol : float
+        The iterate counts as stationary for the constraint violation, and the solve ends
+        ``infeasible``, when the restoration QP reduces the linearised violation
+        ``||c||_1`` by less than this fraction of it.
+    verbose : bool
+        Print one line per iteration.
+    """
+
+    max_iter: int = 400
+    time_limit: float | None = None
+    tol_primal: float = 1e-9
+    tol_stationarity: float = 1e-6
+    tol_complementarity: float = 1e-6
+    hessian: str = "auto"
+    auto_switch: int = 20
+    regularization: float = 1e-6
+    active_tol: float = 1e-7
+    line_search: bool = True
+    second_order_correction: bool = True
+    armijo: float = 1e-4
+    backtrack: float = 0.5
+    min_step: float = 1e-10
+    terminal_continuation: float | None = None
+    continuation_iterations: int = 2
+    qp_solver: str = "osqp"
+    qp_settings: dict = field(default_factory=dict)
+    scale_inputs: bool = True
+    initial_guess: str = "rollout"
+    elastic: bool = True
+    infeasibility_tol: float = 1e-6
+    verbose: bool = False
+
+    def __post_init__(self) -> None:
+        if self.hessian not in ("auto", "gauss-newton", "exact"):
+            raise InputError(f"hessian must be auto, gauss-newton or exact, got {self.hessian!r}")
+        if self.initial_guess not in GUESSES:
+            raise InputError(
+                f"initial_guess must be one of {', '.join(GUESSES)}, got {self.initial_guess!r}"
+            )
+        if int(self.max_iter) != self.max_iter or self.max_iter < 1:
+            raise InputError(f"max_iter must be a positive integer, got {self.max_iter}")
+        if self.time_limit is not None and not (
+            isinstance(self.time_limit, (int, float)) and self.time_limit > 0
+        ):
+            raise InputError(f"time_limit must be a positive number [s], got {self.time_limit}")
+        for key in (
+            "tol_primal",
+            "tol_stationarity",
+            "tol_complementarity",
+            "regularization",
+            "infeasibility_tol",
+        ):
+            v = getattr(self, key)
+            if not (np.isfinite(v) and v > 0):
+                raise InputError(f"{key} must be a positive number, got {v}")
+        if not (0 < self.backtrack < 1 and 0 < self.armijo < 0.5):
+            raise InputError("need 0 < backtrack < 1 and 0 < armijo < 0.5")

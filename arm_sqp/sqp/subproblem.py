@@ -1,0 +1,209 @@
+"""The QP subproblem of the SQP layer: assembly, scaling, loading, the prepare/solve split.
+
+At an iterate ``z`` with linearisation ``lin`` (:meth:`MultipleShooting.linearize`) and stage
+Hessian blocks ``H``, the subproblem is, in the scaled variables ``w = z_new / D``::
+
+    min  0.5 w' (D H D) w + (D (grad f(z) - H z))' w
+    s.t. (J(z) D) w = J(z) z - c(z),     lb / D <= w <= ub / D
+
+(the SQP step is ``z_new - z``).  ``D`` is half the input range for inputs (torques O(1), which
+is what lets OSQP converge on problem (16)) and 1 for every other variable.
+
+:class:`Subproblem` is the public face the SQP solver and the RTI controller share: ``values``
+/ ``push`` (or ``load``, both at once) put a subproblem into the QP backend, ``set_initial_state``
+changes only the ``x_0 = x`` rows, ``prepare`` factorises for a predicted active set and
+``solve`` returns the QP result with the new iterate and multipliers in unscaled units.
+The transcription's stage layout (:func:`arm_sqp.qp.riccati.stage_layout`, fixed or free final
+time) makes the backend's polish the compiled Riccati path of :mod:`arm_sqp.qp.riccati`, and for
+free time its cold start the interior point of :mod:`arm_sqp.qp.stage_ipm`.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..ocp.transcription import Linearization, MultipleShooting
+from ..qp.backends import QPBackend, QPResult
+from ..qp.riccati import stage_layout
+
+
+class Subproblem:
+    """The SQP subproblem of one transcription, loaded into one QP backend.
+
+    Parameters
+    ----------
+    ms : MultipleShooting
+    backend : QPBackend
+        Set up at the first :meth:`push`, updated afterwards.
+    scale_inputs : bool
+        Scale inputs by half their range (``D``); otherwise ``D = 1``.
+    """
+
+    def __init__(self, ms: MultipleShooting, backend: QPBackend, scale_inputs: bool = True):
+        self.ms, self.backend = ms, backend
+        ocp = ms.ocp
+        self.D = np.ones(ms.nz)
+        if scale_inputs:
+            half = 0.5 * (ocp.u_upper - ocp.u_lower)
+            self.D[ms.iu] = np.where(np.isfinite(half) & (half > 0), half, 1.0)
+        self.gauss_newton = ms.objective_hessian_blocks()
+        """``(H_stage (N, nb, nb), H_final)``: the objective's own Hessian ``2Q, 2R, 2P``."""
+        self.lb, self.ub = ms.lb / self.D, ms.ub / self.D
+        self._P_scale = self.D[ms.P_rows] * self.D[ms.P_cols]
+        self._A_scale = self.D[ms.A_cols]
+        self.layout, self.stage_reason = stage_layout(ms)
+        # the pattern work (Riccati maps, the backend's own) once, here: every solve's setup
+        # then only sets values
+        self._stages = self.layout if self.layout is not None else self.stage_reason
+        self._P, self._A = ms.P.copy(), ms.A.copy()
+        backend.set_pattern(self._P, self._A, self._stages)
+        self._setup_done = False
+        self._gn_loaded = False
+        self._b_eq: np.ndarray | None = None
+        self._nx = ms.nx
+        self._hot: dict | None = None
+
+    def restart(self) -> None:
+        """Forget what is loaded: the next :meth:`push` sets the backend up afresh (its ADMM
+        iterate, step size, factorisations and loaded values dropped; only the pattern work of
+        construction is kept).  Every SQP solve starts with this, so that a repeated solve
+        equals a fresh solver's."""
+        self._setup_done = False
+        self._gn_loaded = False
+        self._hot = None
+
+    # -- assembly ---------------------------------------------------------------------------
+    def values(self, z: np.ndarray, lin: Linearization, H=None, hessian: bool = True):
+        """``(Px, q, Ax, b_eq)`` of the scaled subproblem at ``z``.
+
+        ``H = (H_stage, H_final)`` defaults to :attr:`gauss_newton`; ``hessian=False`` skips
+        ``Px`` (returned as ``None``) when the caller knows it is already loaded.
+        """
+        ms, D = self.ms, self.D
+        Hs, Hf = self.gauss_newton if H is None else H
+        Px = ms.hessian_values(Hs, Hf) * self._P_scale if hessian else None
+        q = (lin.gradient - ms.hessian_matvec(Hs, Hf, z)) * D
+        Ax = lin.jac_values * self._A_scale
+        A = ms.A
+        A.data = lin.jac_values
+        b_eq = A @ z - lin.constraints
+        return Px, q, Ax, b_eq
+
+    def push(self, Px, q, Ax, b_eq, gauss_newton: bool) -> None:
+        """Load values into the backend (its ``setup`` the first time).
+
+        ``gauss_newton`` says that ``Px`` is the Gauss-Newton Hessian.  That Hessian is
+        **assumed constant** (the objective's own Hessian ``2Q, 2R, 2P`` of the least-squares
+        problems (12) and (16) does not depend on the iterate, and ``D`` is fixed): once loaded,
+        it is not pushed again, so the backend keeps its factorisable pattern values and the
+        RTI preparation never refreshes P.  Any other Hessian is pushed and clears that state.
+        A model or weight change needs a new :class:`Subproblem`.
+        """
+        if not self._setup_done:
+            P, A = self._P, self._A
+            P.data, A.data = Px, Ax
+            self.backend.setup(P, q, A, b_eq, self.lb, self.ub, stages=self._stages)
+            self._setup_done = True
+        else:
+            same = gauss_newton and self._gn_loaded
+            self.backend.update(Px=None if same else Px, q=q, Ax=Ax, b_eq=b_eq)
+        self._gn_loaded = gauss_newton
+        self._b_eq = self.backend.b_eq
+
+    def load(self, z: np.ndarray, lin: Linearization, H=None) -> None:
+        """Assemble and push the subproblem at ``z``; ``H=None`` is the Gauss-Newton Hessian
+        (constant, see :meth:`push`)."""
+        gn = H is None
+        Px, q, Ax, b_eq = self.values(z, lin, H, hessian=not (gn and self._gn_loaded))
+        self.push(Px, q, Ax, b_eq, gauss_newton=gn)
+
+    def set_initial_state(self, x: np.ndarray) -> None:
+        """Put ``x`` into the right-hand side of the ``x_0 = x`` rows (they are linear, so the
+        right-hand side is ``x`` itself whatever the linearisation point)."""
+        self.ms.set_initial_state(x)
+        self.backend.update_rows(slice(0, self._nx), x)
+
+    @property
+    def gauss_newton_loaded(self) -> bool:
+        """Whether the backend holds the (constant) Gauss-Newton Hessian, so that
+        :meth:`values` may skip ``Px`` (``hessian=False``) before the next Gauss-Newton push."""
+        return self._gn_loaded
+
+    # -- the RTI hot path -------------------------------------------------------------------
+    @property
+    def gauss_newton_hot_path(self) -> bool:
+        """Whether :meth:`prepare_gauss_newton` can run: the Gauss-Newton subproblem is loaded
+        and the backend has the compiled stage-wise path (fixed final time: the one-call
+        preparation writes dense ``A_k, B_k`` blocks)."""
+        return self._gn_loaded and self.backend.has_stage_path and not self.ms.free_time
+
+    def prepare_gauss_newton(
+        self, z: np.ndarray, y_box: np.ndarray, lin: Linearization | None = None
+    ) -> bool:
+        """Linearise at ``z`` and factorise, for the Gauss-Newton subproblem: one batched
+        sensitivity call into preallocated arrays and one compiled call
+        (:meth:`arm_sqp.qp.QPBackend.prepare_dynamics`).  With ``lin``, a linearisation
+        already made at ``z`` (the SQP's), its sensitivities are used instead of a new call.
+
+        What it relies on (both hold for the least-squares OCPs (12) and (16) with fixed
+        final time, and :attr:`gauss_newton_hot_path` checks that this subproblem was last
+        loaded with the Gauss-Newton Hessian):
+
+        * the Gauss-Newton Hessian is **constant** (the objective's own ``2Q, 2R, 2P``), so
+          ``P`` stays as loaded;
+        * the objective is exactly quadratic with that Hessian, so the QP gradient
+          ``D (grad f(z) - H z)`` does not depend on ``z`` either and ``q`` stays as loaded;
+        * only the dynamics change: ``A`` and the continuity rows of ``b_eq``, computed in C
+          from the sensitivities exactly as :meth:`values` computes them.
+
+        Returns whether the factorisation succeeded (else :meth:`solve` takes the general
+        path on the updated data).
+        """
+        if lin is not None:
+            F, Fx, Fu = (np.ascontiguousarray(a, dtype=float) for a in (lin.F, lin.Fx, lin.Fu))
+            z, y_box = (np.ascontiguousarray(a, dtype=float) for a in (z, y_box))
+            return self.backend.prepare_dynamics(z, F, Fx, Fu, self.D, y_box)
+        ms = self.ms
+        if self._hot is None:
+            N, nx, nu, nb = ms.N, ms.nx, ms.nu, ms.nb
+            zb, yb = np.empty(ms.nz), np.empty(ms.nz)
+            stages = zb[: N * nb].reshape(N, nb)
+            self._hot = dict(
+                z=zb, y_box=yb, X=stages[:, :nx], U=stages[:, nx:], h=ms.interval_lengths(z),
+                Xc=np.empty((N, nx)), Uc=np.empty((N, nu)),
+                out=(np.empty((N, nx)), np.empty((N, nx, nx)), np.empty((N, nx, nu)),
+                     np.empty((N, nx))),
+            )  # fmt: skip
+        hot = self._hot
+        np.copyto(hot["z"], z)  # preallocated: the kernel reads and writes fixed buffers
+        np.copyto(hot["y_box"], y_box)
+        X, U = hot["Xc"], hot["Uc"]
+        np.copyto(X, hot["X"])
+        np.copyto(U, hot["U"])
+        F, Fx, Fu, _ = _sensitivities(ms, X, U, hot["h"], hot["out"])
+        return self.backend.prepare_dynamics(hot["z"], F, Fx, Fu, self.D, hot["y_box"])
+
+    # -- solving ----------------------------------------------------------------------------
+    def prepare(self, z: np.ndarray, y_box: np.ndarray) -> bool:
+        """Factorise for the active set predicted by ``(z, y_box)`` (unscaled) ahead of the
+        next :meth:`solve`; False when that system is singular."""
+        return self.backend.prepare_active_set(z / self.D, y_box * self.D)
+
+    def solve(self, z, y_eq=None, y_box=None) -> tuple[QPResult, np.ndarray | None, ...]:
+        """Solve the loaded subproblem warm-started at ``(z, y_eq, y_box)`` (unscaled).
+
+        Returns ``(qp, z_new, y_eq_new, y_box_new)``; the last three are ``None`` unless
+        :attr:`QPResult.ok` (``qp.describe()`` says why).
+        """
+        D = self.D
+        # (the backend tries a prepared factorisation first: then no solver runs)
+        qp = self.backend.solve(z / D, y_eq, None if y_box is None else y_box * D)
+        if not qp.ok:
+            return qp, None, None, None
+        return qp, qp.x * D, qp.y_eq, qp.y_box / D
+
+
+def _sensitivities(ms: MultipleShooting, X, U, h, out):
+    """``(F, Fx, Fu, Fh)`` of all intervals, written into ``out`` by the transcription's step
+    kernel (one compiled call on the compiled model path)."""
+    return ms.kernel.sensitivities(X, U, h, out=out)

@@ -40,8 +40,8 @@ import casadi  # noqa: E402
 
 import arm_sqp  # noqa: E402
 import casadi_terms_peer as tp  # noqa: E402
+from arm_sqp.model.robots import load_robot, robot_urdf  # noqa: E402
 from arm_sqp.mpc import Plant  # noqa: E402
-from arm_sqp.robots import load_robot, robot_urdf  # noqa: E402
 from terms_cases import CASES, PinArm, case_ocp, peer_task, run_case  # noqa: E402
 
 N, H, SAMPLE_TIME = 40, 0.05, 0.1

@@ -66,7 +66,7 @@ class PinArm:
 
     @classmethod
     def of(cls, robot: str) -> PinArm:
-        from arm_sqp.robots import ROBOTS, robot_urdf  # where the files are, nothing else
+        from arm_sqp.model.robots import ROBOTS, robot_urdf  # where the files are, nothing else
 
         spec = ROBOTS[robot]
         return cls(robot, spec.end_effector, spec.locked_joints, str(robot_urdf(robot)))

@@ -21,14 +21,13 @@ import numpy as np
 import pytest
 
 from arm_sqp.dynamics.codegen import CompilerUnavailableError, compiler
-from arm_sqp.robots import load_robot
+from arm_sqp.model.robots import load_robot
 from arm_sqp.sqp import SQPOptions, SQPSolver
 from terms_cases import CASES, PinArm, case_ocp, run_case
 
 FULL = os.environ.get("ARM_SQP_FULL_ACCEPTANCE", "0") not in ("", "0")
 N, H, SAMPLES = (40, 0.05, 60) if FULL else (20, 0.1, 30)
 SAMPLE_TIME = 0.1
-
 
 
 def _have_cc() -> bool:

@@ -16,11 +16,11 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 import pytest
+from arm_sqp.ocp.terms import FrameVelocityCost
 
 import casadi_terms_peer as tp
 from arm_sqp import Arm, LagrangianArm
 from arm_sqp.ocp import ee_goal_ocp
-from arm_sqp.ocp.terms import FrameVelocityCost
 from arm_sqp.sqp import SQPOptions, SQPSolver
 from terms_cases import peer_task
 
@@ -102,7 +102,7 @@ def test_sphere_in_the_straight_path_matches_ipopt(peer_arm, model):
 
 def test_peer_kinematics_and_gravity_agree_with_pinocchio(peer_arm):
     """The peer's own models (closed form; adam for the UR5) against Pinocchio's."""
-    from arm_sqp.robots import robot_urdf
+    from arm_sqp.model.robots import robot_urdf
     from terms_cases import PinArm
 
     rng = np.random.default_rng(3)

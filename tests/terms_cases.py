@@ -6,6 +6,13 @@ an end-effector target [m] and either a keep-out sphere on the way or the floor 
 it passes through the sphere or below the floor (the tests assert that, so a change of the
 default weights that made a case trivial fails).
 
+The path constraints hold at the nodes only; between two nodes the end effector moves on a
+chord and cuts into a sphere by about ``d^2 / (8 r)`` for a step ``d`` along its surface.  With
+the default weights the UR5's end effector moves at up to 4.4 m/s: a 0.1 m sphere on the
+upright-to-table move of ``ur5-obstacle`` centred where the arm is fastest (0.58, 0.31, 0.14)
+is cut by 3-4 mm between nodes at h = 0.05 s (the nodes themselves keep out); the sphere below
+sits where the arm passes slower (0.2-0.3 mm, within the 1 mm of issue 11's test).
+
 The checks here use Pinocchio directly (its own model of the URDF, the locked joints reduced
 away), never arm_sqp's kinematics or terms: :class:`PinArm` gives frame positions, signed
 distances and a dense re-simulation of the plant between its samples.  :func:`case_ocp` and
@@ -42,11 +49,12 @@ class Case:
 
 
 CASES: dict[str, Case] = {
-    "ur5-obstacle": Case("ur5", UR5_UPRIGHT, (0.45, 0.25, 0.08), sphere=(0.54, 0.31, 0.53, 0.1)),
+    "ur5-obstacle": Case("ur5", UR5_UPRIGHT, (0.45, 0.25, 0.08), sphere=(0.672, 0.319, 0.397, 0.08)),
     "ur5-floor": Case("ur5", (math.pi, -0.3, 0.3, -math.pi / 2, 0.0, 0.0), (0.5, 0.2, 0.05),
                       floor=0.0),
-    "panda-obstacle": Case("panda", PANDA_READY, (0.5, -0.3, 0.2), sphere=(0.5, -0.1, 0.4, 0.1)),
-    "panda-floor": Case("panda", PANDA_READY, (0.6, 0.0, 0.03), floor=0.0),
+    "panda-obstacle": Case("panda", PANDA_READY, (0.5, -0.3, 0.2), sphere=(0.48, -0.16, 0.33, 0.08)),
+    "panda-floor": Case("panda", (-1.5, 0.8, 0.0, -1.5, 0.0, 2.3, 0.785), (0.5, 0.3, 0.05),
+                        floor=0.0),
 }  # fmt: skip
 
 

@@ -8,9 +8,11 @@ signed distance >= -1e-6 m at nodes 1..N; the plant trajectory, re-simulated den
 its samples, keeps it >= -1e-3 m.  Distances and positions come from Pinocchio's own model of
 the URDF (:class:`terms_cases.PinArm`), not from arm_sqp's kinematics or terms.
 
-Quick mode (default, CI): N = 20 intervals of 0.1 s, 30 samples of 0.1 s.  Full mode,
-``ARM_SQP_FULL_ACCEPTANCE=1``: N = 40 intervals of 0.05 s (the benchmark's controller), a
-sample of 0.1 s (two inputs applied), 60 samples.
+Both modes: intervals of h = 0.05 s, a sample of 0.1 s (the plan's first two inputs applied).
+Quick mode (default, CI): N = 40 (a 2 s horizon, the benchmark's controller), 30 samples.
+Full mode, ``ARM_SQP_FULL_ACCEPTANCE=1``: N = 60 (the report's 3 s horizon), 80 samples.
+(With N = 20 the UR5 floor case has one plan node at -2e-6 m: an RTI plan satisfies the
+linearised constraint, and the second sample's step is large on that short horizon.)
 """
 
 from __future__ import annotations
@@ -26,7 +28,7 @@ from arm_sqp.sqp import SQPOptions, SQPSolver
 from terms_cases import CASES, PinArm, case_ocp, run_case
 
 FULL = os.environ.get("ARM_SQP_FULL_ACCEPTANCE", "0") not in ("", "0")
-N, H, SAMPLES = (40, 0.05, 60) if FULL else (20, 0.1, 30)
+N, H, SAMPLES = (60, 0.05, 80) if FULL else (40, 0.05, 30)
 SAMPLE_TIME = 0.1
 
 

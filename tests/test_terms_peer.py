@@ -11,6 +11,7 @@ limits, as ``ee_goal_ocp`` documents them), solved by IPOPT from the same initia
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -55,10 +56,8 @@ def _task(peer_arm, ocp, spheres) -> tp.EETask:
     return peer_task(peer_arm, ocp, TARGET, spheres, W_vel=W_FRAME_VEL)
 
 
-def _solve(ocp):
-    solver = SQPSolver(ocp, SQPOptions(initial_guess="line"))
-    X0, U0 = solver.ms.unpack(solver.ms.initial_guess())[:2]
-    return solver.solve(), X0, U0
+def _solver(ocp) -> SQPSolver:
+    return SQPSolver(ocp, SQPOptions(initial_guess="line"))
 
 
 @pytest.mark.parametrize("model", ["pinocchio", "closed-form"])
@@ -72,10 +71,12 @@ def test_sphere_in_the_straight_path_matches_ipopt(peer_arm, model):
     # the problem is the documented one: rest pose at the target (peer's FK), gravity input
     np.testing.assert_allclose(peer_arm.positions(free.x_goal[:2])[0], TARGET, atol=1e-6)
     np.testing.assert_allclose(free.u_ref, task_free.u_ref, rtol=1e-9, atol=1e-9)
-    ours_free, _, _ = _solve(free)
+    ours_free = _solver(free).solve()
     assert ours_free.status == "converged"
-    ipopt_free = tp.TermsOCP(peer_arm, tp.EETask(**{**task_free.__dict__, "spheres": ()}))
-    ref_free = ipopt_free.solve(X=ours_free.X, U=ours_free.U)
+    ref_free = tp.TermsOCP(peer_arm, replace(task_free, spheres=())).solve(
+        X=ours_free.X, U=ours_free.U
+    )
+    assert ours_free.objective == pytest.approx(ref_free.objective, rel=OBJ_RTOL)
     # the sphere blocks both the straight segment (its centre is on it) and the solution
     # without it (which passes at least 4 cm inside)
     for X in (ours_free.X, ref_free.X):
@@ -83,21 +84,32 @@ def test_sphere_in_the_straight_path_matches_ipopt(peer_arm, model):
 
     ocp = _ocp(arm, x0, [(*c, RADIUS)])
     task = _task(peer_arm, ocp, sphere)
-    ours, X0, U0 = _solve(ocp)
-    assert ours.status == "converged", ours.message
-    # the objective as the peer writes it, at our solution: the cost definitions agree
-    assert tp.objective(peer_arm, task, ours.X, ours.U) == pytest.approx(ours.objective, 1e-10)
-    ref = tp.TermsOCP(peer_arm, task).solve(X=X0, U=U0)
-    assert ref.success, ref.status
-    assert abs(ours.objective - ref.objective) <= OBJ_RTOL * abs(ref.objective), (
-        ours.objective,
-        ref.objective,
-    )
-    for X in (ours.X, ref.X):
-        d = tp.signed_distances(peer_arm, task, X[1:])
-        assert d.min() >= -1e-6
-    # the sphere is active: without it the objective is lower
-    assert ours.objective > ours_free.objective * (1 + 1e-3)
+    peer = tp.TermsOCP(peer_arm, task)
+    solver = _solver(ocp)
+    # two guesses, two local minima (the two sides of the sphere): our default guess, the
+    # straight line in state space, and the solution without the sphere; both solvers start
+    # from each, and must agree on each
+    guesses = {
+        "line": solver.ms.unpack(solver.ms.initial_guess())[:2],
+        "free": (ours_free.X, ours_free.U),
+    }
+    found = {}
+    for name, (X0, U0) in guesses.items():
+        ours = solver.solve(None if name == "line" else solver.ms.pack(X0, U0))
+        assert ours.status == "converged", (name, ours.message)
+        # the objective as the peer writes it, at our solution: the cost definitions agree
+        assert tp.objective(peer_arm, task, ours.X, ours.U) == pytest.approx(ours.objective, 1e-10)
+        ref = peer.solve(X=X0, U=U0)
+        assert ref.success, (name, ref.status)
+        rel = abs(ours.objective - ref.objective) / abs(ref.objective)
+        assert rel <= OBJ_RTOL, (name, ours.objective, ref.objective)
+        for X in (ours.X, ref.X):
+            assert tp.signed_distances(peer_arm, task, X[1:]).min() >= -1e-6
+        # the sphere is active: without it the objective is lower
+        assert ours.objective > ours_free.objective * (1 + 1e-3)
+        found[name] = ours.objective
+    # the guesses did lead to different local minima (else one of them tests nothing new)
+    assert abs(found["line"] - found["free"]) > 1e-3 * found["free"]
 
 
 def test_peer_kinematics_and_gravity_agree_with_pinocchio(peer_arm):

@@ -49,10 +49,12 @@ class Case:
 
 
 CASES: dict[str, Case] = {
-    "ur5-obstacle": Case("ur5", UR5_UPRIGHT, (0.45, 0.25, 0.08), sphere=(0.672, 0.319, 0.397, 0.08)),
+    "ur5-obstacle": Case("ur5", UR5_UPRIGHT, (0.45, 0.25, 0.08),
+                         sphere=(0.672, 0.319, 0.397, 0.08)),
     "ur5-floor": Case("ur5", (math.pi, -0.3, 0.3, -math.pi / 2, 0.0, 0.0), (0.5, 0.2, 0.05),
                       floor=0.0),
-    "panda-obstacle": Case("panda", PANDA_READY, (0.5, -0.3, 0.2), sphere=(0.48, -0.16, 0.33, 0.08)),
+    "panda-obstacle": Case("panda", PANDA_READY, (0.5, -0.3, 0.2),
+                           sphere=(0.48, -0.16, 0.33, 0.08)),
     "panda-floor": Case("panda", (-1.5, 0.8, 0.0, -1.5, 0.0, 2.3, 0.785), (0.5, 0.3, 0.05),
                         floor=0.0),
 }  # fmt: skip

@@ -6,13 +6,23 @@ from .errors import ArmSQPError, InputError, ModelError, ProblemError, SolverErr
 from .integrators import INTEGRATORS, Integrator, get_integrator
 from .lagrangian import LagrangianArm
 from .model import ArmModel
-from .ocp import OCP, OCP_NAMES, make_ocp
+from .ocp import OCP, OCP_NAMES, EEGoalWeights, ee_goal_ocp, make_ocp
 from .plant import Plant
 from .qp import available_backends, make_backend
 from .robots import load_robot, robot_names
 from .rti import RTIController, RTIOptions
 from .sqp import SQPOptions, SQPResult, SQPSolver
 from .subproblem import Subproblem
+from .terms import (
+    FinalTimeCost,
+    FramePositionCost,
+    FrameVelocityCost,
+    HalfSpace,
+    InputCost,
+    KeepOutSphere,
+    StateCost,
+    TerminalStateCost,
+)
 
 __version__ = "0.1.0"
 
@@ -27,6 +37,13 @@ __all__ = [
     "ArmSQPError",
     "ClosedLoopConfig",
     "ClosedLoopResult",
+    "EEGoalWeights",
+    "FinalTimeCost",
+    "FramePositionCost",
+    "FrameVelocityCost",
+    "HalfSpace",
+    "InputCost",
+    "KeepOutSphere",
     "InputError",
     "Integrator",
     "LagrangianArm",
@@ -39,9 +56,12 @@ __all__ = [
     "SQPResult",
     "SQPSolver",
     "SolverError",
+    "StateCost",
     "Subproblem",
+    "TerminalStateCost",
     "__version__",
     "available_backends",
+    "ee_goal_ocp",
     "get_integrator",
     "load_robot",
     "make_backend",

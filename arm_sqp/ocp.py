@@ -1,4 +1,4 @@
-"""Optimal control problems as plain, validated data, and the report's four problems.
+"""Optimal control problems as plain, validated data (the report's four: :mod:`arm_sqp.presets`).
 
 An :class:`OCP` describes a rest-to-rest problem transcribed by direct multiple shooting with
 ``N`` intervals and piecewise-constant inputs::
@@ -6,9 +6,16 @@ An :class:`OCP` describes a rest-to-rest problem transcribed by direct multiple 
     min   sum_{k<N} (x_k - x_g)' Q (x_k - x_g) + (u_k - u_r)' R (u_k - u_r)
           + (x_N - x_g)' P (x_N - x_g)
           + w_T t_f
+          + the cost terms of ``costs`` (:mod:`arm_sqp.terms`)
     s.t.  x_0 = x0,   x_{k+1} = F(x_k, u_k, h),   x_N = x_g (if terminal_constraint),
           x_lower <= x_k <= x_upper,  u_lower <= u_k <= u_upper,
+          g(x_k) <= 0 for k = 1..N (the path constraints of ``constraints``),
           h = t_f / N,  t_f fixed or free in [tf_min, tf_max].
+
+The quadratic fields ``Q, R, P, w_T, u_ref`` are terms too: :meth:`OCP.cost_terms` lists
+them (those with a non-zero weight) before the extra ``costs``, and the transcription sees
+only that list; :meth:`OCP.constraint_terms` likewise lists the bounds, the terminal
+constraint and the path constraints.
 
 Stage sums are plain sums over k, as in the report (not multiplied by h).  Bounds default to
 the model's limits (URDF ``<limit>``: position, velocity, effort).
@@ -31,6 +38,20 @@ from .integrators import INTEGRATORS, Integrator
 from .kernels import DYNAMICS
 from .limits import current_limits, format_bytes, how_to_raise, transcription_size
 from .model import ArmModel, as_count, as_float_array, as_scalar, as_vector
+from .terms import (
+    ConstraintTerm,
+    CostTerm,
+    FinalTimeCost,
+    FramePositionCost,
+    InputCost,
+    JointBounds,
+    PathConstraint,
+    StateCost,
+    TermContext,
+    TerminalConstraint,
+    TerminalStateCost,
+    weight_matrix,
+)
 
 REPORT_X0 = np.array([-5.0, -4.0, 0.0, 0.0])
 """The report's start state (rad, rad, rad/s, rad/s)."""
@@ -39,28 +60,6 @@ REPORT_GOAL = np.array([np.pi / 2, 0.0, 0.0, 0.0])
 
 OCP_NAMES = ("terminal-constraint", "terminal-penalty", "min-time", "energy-time")
 """Names of the report's problems (12), (16), (20), (22)."""
-
-
-def _weight(value, size: int, name: str) -> np.ndarray:
-    """Scalar -> scalar * I, vector -> diag, matrix -> itself; must be symmetric PSD."""
-    arr = as_float_array(value, f"weight {name}")
-    if arr.ndim == 0 and np.isfinite(arr):
-        arr = float(arr) * np.eye(size)
-    elif arr.ndim == 1:
-        arr = np.diag(as_vector(arr, size, name))
-    if arr.shape != (size, size) or not np.all(np.isfinite(arr)):
-        shown = arr.tolist() if arr.size <= 16 else f"an array of shape {arr.shape}"
-        raise InputError(
-            f"weight {name} must be a finite scalar, ({size},) or ({size}, {size}), got {shown}"
-        )
-    if not np.allclose(arr, arr.T):
-        raise InputError(f"weight {name} must be symmetric, got {arr.tolist()}")
-    low = float(np.linalg.eigvalsh(arr).min())
-    if low < -1e-12 * (1 + np.abs(arr).max()):
-        raise InputError(
-            f"weight {name} must be positive semi-definite, got smallest eigenvalue {low:g}"
-        )
-    return arr
 
 
 def _check_size(nx: int, nu: int, N: int, free_time: bool, terminal_constraint: bool) -> None:
@@ -118,6 +117,12 @@ class OCP:
         back to the interpreted path with a warning when no C compiler is found) or the
         model's Python path (Pinocchio calls, or numpy for the closed form).  Same results
         to 1e-10; see :mod:`arm_sqp.kernels`.
+    costs : tuple of CostTerm
+        Cost terms added to the quadratic ones (:mod:`arm_sqp.terms`): frame targets, ...
+    constraints : tuple of PathConstraint
+        Path inequalities ``g(x_k) <= 0`` at nodes 1..N (:class:`~arm_sqp.terms.KeepOutSphere`,
+        :class:`~arm_sqp.terms.HalfSpace`).  Refused when one holds a frame inside at the
+        start or the goal (an obstacle there, a floor above it): no trajectory could meet it.
     """
 
     model: ArmModel
@@ -142,6 +147,8 @@ class OCP:
     u_upper: np.ndarray | None = None
     name: str = "ocp"
     dynamics: str = "compiled"
+    costs: tuple = ()
+    constraints: tuple = ()
 
     def __post_init__(self) -> None:
         m = self.model
@@ -177,7 +184,7 @@ class OCP:
         if self.free_time and not (lo_t <= self.tf_guess <= hi_t):
             raise ProblemError(f"tf_guess {self.tf_guess} lies outside tf_bounds {self.tf_bounds}")
         for key, size in (("Q", nx), ("R", nu), ("P", nx)):
-            setv(self, key, _weight(getattr(self, key), size, key))
+            setv(self, key, weight_matrix(getattr(self, key), size, key))
         if self.u_ref is None:
             setv(self, "u_ref", np.zeros(nu))
         elif isinstance(self.u_ref, str):
@@ -227,6 +234,96 @@ class OCP:
                     f"{label} is outside the state bounds at index {i}: {vec[i]} not in "
                     f"[{self.x_lower[i]}, {self.x_upper[i]}]"
                 )
+        self._bind_terms()
+
+    # -- terms ------------------------------------------------------------------------------
+    def term_context(self) -> TermContext:
+        """What the terms are evaluated against (model, goal, input reference)."""
+        return TermContext(self.model, self.x_goal, self.u_ref)
+
+    def _bind_terms(self) -> None:
+        """Validate ``costs`` and ``constraints`` and keep their bound copies."""
+        ctx = self.term_context()
+        for key, base in (("costs", CostTerm), ("constraints", PathConstraint)):
+            value = getattr(self, key)
+            if isinstance(value, (CostTerm, ConstraintTerm)):
+                value = (value,)
+            try:
+                value = tuple(value)
+            except TypeError:
+                raise InputError(f"{key} must be a sequence of terms, got {value!r:.80}") from None
+            for term in value:
+                if isinstance(term, (JointBounds, TerminalConstraint)):
+                    raise InputError(
+                        f"{key}: {type(term).__name__} is given by the OCP's fields (x_lower, "
+                        "x_upper, u_lower, u_upper, terminal_constraint), not as a term"
+                    )
+                if not isinstance(term, base):
+                    raise InputError(
+                        f"{key} must hold {base.__name__} objects (arm_sqp.terms), got {term!r:.80}"
+                    )
+            object.__setattr__(self, key, value)
+        costs = tuple(t.bind(ctx) for t in self.costs)
+        for t in costs:
+            if t.stage == "final_time" and not self.free_time:
+                raise ProblemError(
+                    f"cost term {t.name!r} (FinalTimeCost) needs a free final time "
+                    "(free_time=True); this OCP has t_f fixed at N h"
+                )
+        paths = tuple(t.bind(ctx) for t in self.constraints)
+        nq = self.model.nq
+        for t in paths:
+            for q, where in ((self.x0[:nq], "start x0"), (self.x_goal[:nq], "goal x_goal")):
+                dist = t.signed_distance(self.model, q)[0]
+                if np.any(dist < 0):
+                    i = int(np.argmin(dist))
+                    raise ProblemError(
+                        f"path constraint {t.name!r}: frame {t.frames[i]!r} at the {where} is "
+                        f"inside it (signed distance {dist[i]:.6g} m); no trajectory from "
+                        "there can satisfy it"
+                    )
+            for c in costs:
+                if isinstance(c, FramePositionCost) and c.frame in t.frames:
+                    dist = t.point_distance(c.target)
+                    if dist < 0:
+                        raise ProblemError(
+                            f"cost term {c.name!r}: its target {c.target.tolist()} m is inside "
+                            f"path constraint {t.name!r} (signed distance {dist:.6g} m)"
+                        )
+        object.__setattr__(self, "_costs_bound", costs)
+        object.__setattr__(self, "_paths_bound", paths)
+
+    def cost_terms(self) -> tuple[CostTerm, ...]:
+        """Every cost term of the objective, validated: the quadratic fields' terms with a
+        non-zero weight first (``Q``: :class:`StateCost`, ``R``: :class:`InputCost` at
+        ``u_ref``, ``P``: :class:`TerminalStateCost`, ``w_T``: :class:`FinalTimeCost` on a
+        free-time problem), then ``costs``."""
+        ctx = self.term_context()
+        quad = []
+        if np.any(self.Q):
+            quad.append(StateCost(self.Q, self.x_goal).bind(ctx))
+        if np.any(self.R):
+            quad.append(InputCost(self.R, self.u_ref).bind(ctx))
+        if np.any(self.P):
+            quad.append(TerminalStateCost(self.P, self.x_goal).bind(ctx))
+        if self.free_time and self.w_T != 0:
+            quad.append(FinalTimeCost(self.w_T).bind(ctx))
+        return (*quad, *self._costs_bound)
+
+    def constraint_terms(self) -> tuple[ConstraintTerm, ...]:
+        """Every constraint term: the box bounds (:class:`JointBounds`), ``x_N = x_goal``
+        (:class:`TerminalConstraint`, when ``terminal_constraint``), then the path
+        inequalities of ``constraints`` (validated)."""
+        out: list[ConstraintTerm] = [
+            JointBounds(self.x_lower, self.x_upper, self.u_lower, self.u_upper)
+        ]
+        if self.terminal_constraint:
+            out.append(TerminalConstraint(self.x_goal))
+        return (*out, *self._paths_bound)
+
+    def path_constraints(self) -> tuple[PathConstraint, ...]:
+        """The validated path inequalities alone (``constraint_terms()`` of kind ``path``)."""
+        return self._paths_bound
 
     @property
     def t_final(self) -> float | None:
@@ -241,72 +338,16 @@ class OCP:
         return replace(self, **changes)
 
 
-def _model_or_default(model: ArmModel | None) -> ArmModel:
-    if model is not None:
-        return model
-    from .arm import Arm
-
-    return Arm.from_urdf()
-
-
-REPORT_PROBLEMS: dict[str, dict] = {
-    # (12): quadratic cost, x_N = x_g, t_f = 3 s
-    "terminal-constraint": dict(
-        N=60, h=0.05, Q=10.0, R=0.1, P=0.0, terminal_constraint=True, u_ref="gravity"
-    ),
-    # (16): (12) with the terminal constraint replaced by P = 1e8 I
-    "terminal-penalty": dict(
-        N=60, h=0.05, Q=10.0, R=0.1, P=1e8, terminal_constraint=False, u_ref="gravity"
-    ),
-    # (20): minimise t_f, x_N = x_g, Heun, N = 100
-    "min-time": dict(
-        N=100, integrator="heun", free_time=True, Q=0.0, R=0.0, P=0.0, w_T=1.0,
-        terminal_constraint=True,
-    ),
-    # (22): sum u'Ru + w_T t_f with R = I, w_T = 1e6, x_N = x_g, Heun, N = 100
-    "energy-time": dict(
-        N=100, integrator="heun", free_time=True, Q=0.0, R=1.0, P=0.0, w_T=1e6,
-        terminal_constraint=True,
-    ),
-}  # fmt: skip
-"""The report's settings of each problem (fields of :class:`OCP`); see :data:`OCP_NAMES`."""
-
-
-def make_ocp(problem: str, model: ArmModel | None = None, /, **kw) -> OCP:
-    """One of the report's problems (see :data:`OCP_NAMES`), with overrides ``kw``.
-
-    ``model`` defaults to the packaged two-link arm through Pinocchio; the OCP's ``name`` is
-    the problem's unless ``kw`` gives another.
-    """
-    try:
-        opts = dict(REPORT_PROBLEMS[problem])
-    except KeyError:
-        known = ", ".join(OCP_NAMES)
-        raise InputError(f"unknown OCP {problem!r}; choose one of {known}") from None
-    opts["name"] = problem
-    opts.update(kw)
-    return OCP(_model_or_default(model), **opts)
-
-
-def terminal_constraint_ocp(model: ArmModel | None = None, **kw) -> OCP:
-    """Report's OCP (12): quadratic cost, ``x_N = x_g``, t_f = 3 s, h = 0.05 s, Q = 10, R = 0.1."""
-    return make_ocp("terminal-constraint", model, **kw)
-
-
-def terminal_penalty_ocp(model: ArmModel | None = None, **kw) -> OCP:
-    """Report's OCP (16): OCP (12) with the terminal constraint replaced by P = 1e8 I."""
-    return make_ocp("terminal-penalty", model, **kw)
-
-
-def min_time_ocp(model: ArmModel | None = None, **kw) -> OCP:
-    """Report's OCP (20): minimise t_f, ``x_N = x_g``, Heun, N = 100."""
-    return make_ocp("min-time", model, **kw)
-
-
-def energy_time_ocp(model: ArmModel | None = None, **kw) -> OCP:
-    """Report's OCP (22): ``sum u'Ru + w_T t_f`` with R = I, w_T = 1e6, ``x_N = x_g``, N = 100."""
-    return make_ocp("energy-time", model, **kw)
-
+from .presets import (  # noqa: E402  (the presets build OCPs: imported once OCP exists)
+    REPORT_PROBLEMS,
+    EEGoalWeights,
+    ee_goal_ocp,
+    energy_time_ocp,
+    make_ocp,
+    min_time_ocp,
+    terminal_constraint_ocp,
+    terminal_penalty_ocp,
+)
 
 __all__ = [
     "OCP",
@@ -314,6 +355,8 @@ __all__ = [
     "REPORT_GOAL",
     "REPORT_PROBLEMS",
     "REPORT_X0",
+    "EEGoalWeights",
+    "ee_goal_ocp",
     "energy_time_ocp",
     "make_ocp",
     "min_time_ocp",

@@ -341,7 +341,8 @@ class RTIController:
         Stages ``m .. N-1`` move to ``0 .. N-m-1``; the last ``m`` stages take the old final
         node ``x_N`` and the old last input ``u_{N-1}`` (their multipliers the old last
         stage's); ``x_N`` stays: a resting goal is a fixed point, and the next linearisation
-        corrects the rest.
+        corrects the rest.  The slacks of path constraints (nodes 1..N) and their rows'
+        multipliers move the same way.
         """
         if self.options.shift == "none":
             return
@@ -359,3 +360,12 @@ class RTIController:
         cont = self.y_eq[nx : nx + ms.n_cont].reshape(N, na)
         cont[: N - m] = cont[m:].copy()
         cont[N - m :] = cont[-1]
+        if ms.ng:
+            for arr, rows in ((z, ms.i_s), (self.y_box, ms.i_s)):
+                block = arr[rows]
+                block[: N - m] = block[m:].copy()
+                block[N - m :] = block[-1]
+                arr[rows] = block
+            path = self.y_eq[ms.path_row0 :].reshape(N, ms.ng)
+            path[: N - m] = path[m:].copy()
+            path[N - m :] = path[-1]

@@ -2,11 +2,18 @@
 
 Mathematical choices (the report leaves them open):
 
-* **Hessian.**  ``gauss-newton`` uses the objective's own Hessian (``2Q``, ``2R``, ``2P``): for
-  the least-squares problems (12) and (16) this is the Gauss-Newton matrix, positive
-  semi-definite and constant, so the QP's ``P`` never changes.  The free-time problems (20) and
-  (22) have no curvature in ``t_f`` or the states from the objective, so ``exact`` adds the
-  constraint curvature ``sum_k y_k' d^2 c_k`` (forward differences of the exact sensitivities)
+* **Hessian.**  ``gauss-newton`` uses the Gauss-Newton Hessian of the cost terms,
+  ``2 J' W J`` per stage (:mod:`arm_sqp.evaluation`): for the least-squares problems (12) and
+  (16) this is the objective's own Hessian ``2Q``, ``2R``, ``2P``, positive semi-definite and
+  constant, so the QP's ``P`` never changes; with a nonlinear residual (a frame target) it is
+  recomputed at every iterate and pushed with each QP.  The free-time problems (20) and (22)
+  have no curvature in ``t_f`` or the states from the objective, so ``exact`` adds the
+  constraint curvature of the dynamics ``sum_k y_k' d^2 c_k`` (forward differences of the
+  exact sensitivities) to that Gauss-Newton part.  Omitted in both modes: the cost
+  residuals' own curvature ``2 sum_i (W r)_i d^2 r_i`` (it vanishes as a target is reached,
+  and leaving it out keeps every cost block PSD) and the path constraints' ``y' d^2 g`` (the
+  rows ``g(x_k) + s_k = 0`` enter the QP by their linearisation only, as in a Gauss-Newton
+  SQP; their curvature would need second derivatives of the frame kinematics)
   and convexifies each stage block by clipping its eigenvalues at ``regularization``; the
   Newton step of the unconvexified Hessian is then taken on the active set the convex QP
   found, when the l1 merit function accepts it whole (see the next item).  Blocks stay small
@@ -118,7 +125,6 @@ class SQPSolver(Globalisation):
         self.backend = backend or make_backend(opts.qp_solver, **opts.qp_settings)
         self.subproblem = Subproblem(ms, self.backend, opts.scale_inputs)
         self.D = self.subproblem.D
-        self.H_obj = self.subproblem.gauss_newton
         self._lb_s, self._ub_s = self.subproblem.lb, self.subproblem.ub
         self._reset()
 
@@ -126,13 +132,13 @@ class SQPSolver(Globalisation):
     def _hessian(self, z, lin: Linearization, y_eq):
         """``(H_stage, H_final)`` for the QP and, with the exact Hessian, the unconvexified
         Lagrangian Hessian as a second pair (``None`` otherwise)."""
-        Hs, Hf = self.H_obj
+        Hs, Hf = lin.hessian  # Gauss-Newton blocks of the cost terms at z
         if not self.exact:
             return (Hs, Hf), None
         ms = self.ms
         Hs = Hs + ms.constraint_hessian_blocks(z, ms.continuity_multipliers(y_eq), lin)
         d_stage = self.D[: ms.N * ms.nb].reshape(ms.N, ms.nb)
-        d_final = self.D[ms.N * ms.nb :][None]
+        d_final = self.D[ms.N * ms.nb : ms.N * ms.nb + ms.na][None]
         convex = (self._convexify(Hs, d_stage), self._convexify(Hf[None], d_final)[0])
         return convex, (Hs, Hf)
 

@@ -46,8 +46,10 @@ class Subproblem:
         if scale_inputs:
             half = 0.5 * (ocp.u_upper - ocp.u_lower)
             self.D[ms.iu] = np.where(np.isfinite(half) & (half > 0), half, 1.0)
-        self.gauss_newton = ms.objective_hessian_blocks()
-        """``(H_stage (N, nb, nb), H_final)``: the objective's own Hessian ``2Q, 2R, 2P``."""
+        self.gauss_newton = ms.objective_hessian_blocks() if ms.constant_hessian else None
+        """``(H_stage (N, nb, nb), H_final)``: the constant Gauss-Newton Hessian of the cost
+        terms (``2Q, 2R, 2P`` for the quadratic fields), or ``None`` when a cost residual is
+        nonlinear (then each linearisation carries its own, ``Linearization.hessian``)."""
         self.lb, self.ub = ms.lb / self.D, ms.ub / self.D
         self._P_scale = self.D[ms.P_rows] * self.D[ms.P_cols]
         self._A_scale = self.D[ms.A_cols]
@@ -76,11 +78,12 @@ class Subproblem:
     def values(self, z: np.ndarray, lin: Linearization, H=None, hessian: bool = True):
         """``(Px, q, Ax, b_eq)`` of the scaled subproblem at ``z``.
 
-        ``H = (H_stage, H_final)`` defaults to :attr:`gauss_newton`; ``hessian=False`` skips
+        ``H = (H_stage, H_final)`` defaults to the Gauss-Newton Hessian at the linearisation
+        (``lin.hessian``, :attr:`gauss_newton` when constant); ``hessian=False`` skips
         ``Px`` (returned as ``None``) when the caller knows it is already loaded.
         """
         ms, D = self.ms, self.D
-        Hs, Hf = self.gauss_newton if H is None else H
+        Hs, Hf = lin.hessian if H is None else H
         Px = ms.hessian_values(Hs, Hf) * self._P_scale if hessian else None
         q = (lin.gradient - ms.hessian_matvec(Hs, Hf, z)) * D
         Ax = lin.jac_values * self._A_scale
@@ -92,12 +95,13 @@ class Subproblem:
     def push(self, Px, q, Ax, b_eq, gauss_newton: bool) -> None:
         """Load values into the backend (its ``setup`` the first time).
 
-        ``gauss_newton`` says that ``Px`` is the Gauss-Newton Hessian.  That Hessian is
-        **assumed constant** (the objective's own Hessian ``2Q, 2R, 2P`` of the least-squares
-        problems (12) and (16) does not depend on the iterate, and ``D`` is fixed): once loaded,
-        it is not pushed again, so the backend keeps its factorisable pattern values and the
-        RTI preparation never refreshes P.  Any other Hessian is pushed and clears that state.
-        A model or weight change needs a new :class:`Subproblem`.
+        ``gauss_newton`` says that ``Px`` is the Gauss-Newton Hessian.  When it is constant
+        (every cost residual linear, ``ms.constant_hessian``: the least-squares problems (12)
+        and (16), and ``D`` is fixed) it is pushed once and not again, so the backend keeps its
+        factorisable pattern values and the RTI preparation never refreshes P.  A Gauss-Newton
+        Hessian of nonlinear residuals (a frame target) changes with the iterate and is
+        pushed every time, as any other Hessian, which clears that state.  A model or weight
+        change needs a new :class:`Subproblem`.
         """
         if not self._setup_done:
             P, A = self._P, self._A
@@ -107,12 +111,12 @@ class Subproblem:
         else:
             same = gauss_newton and self._gn_loaded
             self.backend.update(Px=None if same else Px, q=q, Ax=Ax, b_eq=b_eq)
-        self._gn_loaded = gauss_newton
+        self._gn_loaded = gauss_newton and self.ms.constant_hessian
         self._b_eq = self.backend.b_eq
 
     def load(self, z: np.ndarray, lin: Linearization, H=None) -> None:
         """Assemble and push the subproblem at ``z``; ``H=None`` is the Gauss-Newton Hessian
-        (constant, see :meth:`push`)."""
+        (pushed once when constant, see :meth:`push`)."""
         gn = H is None
         Px, q, Ax, b_eq = self.values(z, lin, H, hessian=not (gn and self._gn_loaded))
         self.push(Px, q, Ax, b_eq, gauss_newton=gn)
@@ -132,10 +136,18 @@ class Subproblem:
     # -- the RTI hot path -------------------------------------------------------------------
     @property
     def gauss_newton_hot_path(self) -> bool:
-        """Whether :meth:`prepare_gauss_newton` can run: the Gauss-Newton subproblem is loaded
-        and the backend has the compiled stage-wise path (fixed final time: the one-call
-        preparation writes dense ``A_k, B_k`` blocks)."""
-        return self._gn_loaded and self.backend.has_stage_path and not self.ms.free_time
+        """Whether :meth:`prepare_gauss_newton` can run: the constant Gauss-Newton subproblem
+        is loaded (every cost residual linear) and the backend has the compiled stage-wise
+        path (fixed final time, no path constraints: the one-call preparation writes dense
+        ``A_k, B_k`` blocks and nothing else)."""
+        ms = self.ms
+        return (
+            self._gn_loaded
+            and ms.constant_hessian
+            and self.backend.has_stage_path
+            and not ms.free_time
+            and ms.ng == 0
+        )
 
     def prepare_gauss_newton(
         self, z: np.ndarray, y_box: np.ndarray, lin: Linearization | None = None
@@ -147,7 +159,8 @@ class Subproblem:
 
         What it relies on (both hold for the least-squares OCPs (12) and (16) with fixed
         final time, and :attr:`gauss_newton_hot_path` checks that this subproblem was last
-        loaded with the Gauss-Newton Hessian):
+        loaded with the Gauss-Newton Hessian, that every cost residual is linear and that
+        there are no path constraints):
 
         * the Gauss-Newton Hessian is **constant** (the objective's own ``2Q, 2R, 2P``), so
           ``P`` stays as loaded;

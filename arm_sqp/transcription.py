@@ -2,7 +2,8 @@
 
 Decision vector ``z`` (stage-major, so the KKT matrix is banded)::
 
-    z = [x_0, (T_0), u_0,  x_1, (T_1), u_1,  ...,  x_{N-1}, (T_{N-1}), u_{N-1},  x_N, (T_N)]
+    z = [x_0, (T_0), u_0,  x_1, (T_1), u_1,  ...,  x_{N-1}, (T_{N-1}), u_{N-1},  x_N, (T_N),
+         (s_1, ..., s_N)]
 
 ``T_k`` is present only for free-final-time problems: every node carries a copy of ``t_f`` with
 ``T_{k+1} = T_k`` and ``h_k = T_k / N``.  Copies keep the Lagrangian Hessian block-diagonal per
@@ -13,6 +14,17 @@ Equality constraints ``c(z) = 0``, in row order::
     x_0 - x0                                  (nx rows)
     x_{k+1} - F(x_k, u_k, T_k / N)  [and T_{k+1} - T_k]     for k = 0..N-1
     x_N - x_goal                              (nx rows, if terminal_constraint)
+    g(x_k) + s_k                              (ng rows per node k = 1..N, path constraints)
+
+Path inequalities ``g(x_k) <= 0`` (:mod:`arm_sqp.terms`) enter as equalities with slacks
+``s_k >= 0`` appended at the end of ``z``, so the QP keeps its form (equality rows and box
+bounds) and every backend solves it as it is.  The slacks have no curvature and no cost;
+their box is ``[0, inf)``; a guess's slacks are ``max(0, -g)`` (:meth:`MultipleShooting.pack`).
+The slack block breaks the stage-wise layout, so such a QP takes the general path (stage
+layout ``None``).
+
+The objective, its gradient and its Gauss-Newton blocks come from the OCP's cost terms
+(:class:`~arm_sqp.evaluation.TermObjective`).
 
 The sparsity pattern of the constraint Jacobian and of the (upper-triangular) Hessian is built
 once; :meth:`MultipleShooting.linearize` only computes values, in the order of those patterns.
@@ -30,6 +42,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
+from .evaluation import PathRows, TermObjective
 from .kernels import StepKernel, gravity_rows, make_step_kernel
 from .ocp import OCP
 
@@ -57,6 +70,7 @@ class Linearization:
     Fx: np.ndarray  # (N, nx, nx)
     Fu: np.ndarray  # (N, nx, nu)
     Ft: np.ndarray  # (N, nx) derivative wrt T_k (i.e. dF/dh / N); zeros for fixed time
+    hessian: tuple = ()  # Gauss-Newton blocks (H_stage (N, nb, nb), H_final) of the costs
 
 
 class MultipleShooting:
@@ -81,16 +95,22 @@ class MultipleShooting:
         self.na = self.nx + (1 if self.free_time else 0)  # node size (x and the T copy)
         self.nb = self.na + self.nu  # stage size
         N, nx, nu, na, nb = self.N, self.nx, self.nu, self.na, self.nb
-        self.nz = N * nb + na
+        self.path = PathRows(ocp)
+        self.ng = ng = self.path.ng  # path-constraint rows per node
+        self.nz = N * nb + na + N * ng
         base = np.arange(N + 1) * nb
         self.ix = base[:, None] + np.arange(nx)  # (N+1, nx)
         self.iu = base[:N, None] + na + np.arange(nu)  # (N, nu)
         self.iT = base + nx if self.free_time else None  # (N+1,)
+        self.i_s = (N * nb + na + np.arange(N * ng)).reshape(N, ng)  # slacks of nodes 1..N
         self.n_cont = N * na
-        self.neq = nx + self.n_cont + (nx if ocp.terminal_constraint else 0)
+        self.path_row0 = nx + self.n_cont + (nx if ocp.terminal_constraint else 0)
+        self.neq = self.path_row0 + N * ng
         self._build_patterns()
         self._build_bounds()
-        self._build_objective()
+        self.costs = TermObjective(self)
+        self.constant_hessian = self.costs.constant
+        """Whether the Gauss-Newton Hessian is constant (every cost residual linear)."""
         self.x0 = ocp.x0.copy()  # the initial-state constraint; moved by an MPC every sample
         self._build_compiled_rows()
         self._prelinearize = False  # see merit_terms
@@ -134,13 +154,21 @@ class MultipleShooting:
         if self.ocp.terminal_constraint:
             r0 = nx + self.n_cont
             add_const(r0 + np.arange(nx), self.ix[N], 1.0)
+        ng = self.ng
+        if ng:  # g(x_k) + s_k: +I on the slacks, then the dense dg/dx_k blocks (variable)
+            add_const(self.path_row0 + np.arange(N * ng), self.i_s.reshape(-1), 1.0)
+            r = self.path_row0 + np.arange(N * ng).reshape(N, ng)
+            rows.append(np.repeat(r, nx, axis=1).reshape(-1))
+            cols.append(np.tile(self.ix[1:], (1, ng)).reshape(-1))
+        n_const = int(sum(len(c) for c in const))
+        self._path_entries = slice(self.n_var_entries + n_const, None)
         rows_a, cols_a = np.concatenate(rows), np.concatenate(cols)
         self.A, self._A_perm = _csc_with_order(rows_a, cols_a, (self.neq, self.nz))
         self._A_const = np.concatenate(const)
         self.A_cols = cols_a[self._A_perm]  # column of each CSC entry (for scaling)
         self.A_rows = rows_a[self._A_perm]
-        self._A_vals = np.empty(len(rows_a))
-        self._A_vals[self.n_var_entries :] = self._A_const
+        self._A_vals = np.zeros(len(rows_a))
+        self._A_vals[self.n_var_entries : self.n_var_entries + n_const] = self._A_const
 
         # Hessian: dense upper triangle of every stage block (x, T, u) and of the final node
         prow, pcol = [], []
@@ -177,16 +205,21 @@ class MultipleShooting:
         # system singular when x0 sits on a bound, and a noisy measurement just outside a
         # bound infeasible (acados leaves x_0 unbounded for the same reason)
         lb[self.ix[0]], ub[self.ix[0]] = -np.inf, np.inf
+        lb[self.i_s], ub[self.i_s] = 0.0, np.inf
         self.lb, self.ub = lb, ub
 
     # -- packing ----------------------------------------------------------------------------
     def pack(self, X: np.ndarray, U: np.ndarray, T: float | None = None) -> np.ndarray:
-        """Decision vector from states ``X (N+1, nx)``, inputs ``U (N, nu)`` and ``t_f``."""
+        """Decision vector from states ``X (N+1, nx)``, inputs ``U (N, nu)`` and ``t_f``; the
+        slacks of the path constraints are ``max(0, -g(x_k))`` (the rows hold where ``g <=
+        0``, and a violated row starts with its violation ``g``)."""
         z = np.empty(self.nz)
         z[self.ix] = X
         z[self.iu] = U
         if self.free_time:
             z[self.iT] = self.ocp.tf_guess if T is None else T
+        if self.ng:
+            z[self.i_s] = np.maximum(0.0, -self.path.value(np.asarray(X)[1:]))
         return z
 
     def unpack(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
@@ -217,41 +250,17 @@ class MultipleShooting:
         return self.pack(X, U)
 
     # -- values -----------------------------------------------------------------------------
-    def _build_objective(self) -> None:
-        """The objective as ``0.5 e' H e + w_T T_0`` with ``e = z - z_ref``: ``H`` the block
-        Hessian ``2Q, 2R, 2P`` (sparse, both triangles), ``z_ref`` the goal state at every node
-        and ``u_ref`` at every input (zero at the ``T`` copies).  One sparse product then gives
-        the gradient ``H e`` and, with one dot product, the objective."""
-        ocp = self.ocp
-        Hs, Hf = self.objective_hessian_blocks()
-        H = sp.block_diag([*Hs, Hf], format="csr")
-        H.eliminate_zeros()
-        self._H_obj = H
-        z_ref = np.zeros(self.nz)
-        z_ref[self.ix] = ocp.x_goal
-        z_ref[self.iu] = ocp.u_ref
-        self._z_ref = z_ref
-
-    def _objective_gradient(self, z: np.ndarray, gradient: bool = True):
-        """``(objective, gradient or None)`` at ``z`` (see :meth:`_build_objective`)."""
-        e = z - self._z_ref
-        He = self._H_obj @ e
-        val = 0.5 * float(e @ He)
-        if self.free_time:
-            val += self.ocp.w_T * float(z[self.iT[0]])
-            He[self.iT[0]] += self.ocp.w_T
-        return val, He
-
     def objective(self, z: np.ndarray) -> float:
-        """``sum_k e_k' Q e_k + v_k' R v_k + e_N' P e_N (+ w_T t_f)``, ``e_k = x_k - x_goal``,
-        ``v_k = u_k - u_ref``."""
-        return self._objective_gradient(z)[0]
+        """The sum of the cost terms at ``z`` (``sum_k e_k' Q e_k + v_k' R v_k + e_N' P e_N
+        (+ w_T t_f)`` for the quadratic fields, ``e_k = x_k - x_goal``, ``v_k = u_k - u_ref``)."""
+        return self.costs.value(z)
 
     def gradient(self, z: np.ndarray) -> np.ndarray:
         """Gradient of :meth:`objective`, shape ``(nz,)``."""
-        return self._objective_gradient(z)[1]
+        return self.costs.value_gradient(z, hessian=False)[1]
 
-    def _fill_constraints(self, z: np.ndarray, F: np.ndarray) -> np.ndarray:
+    def _fill_constraints(self, z: np.ndarray, F: np.ndarray, G=None) -> np.ndarray:
+        """``c(z)`` from the interval end states ``F`` and the path values ``G (N, ng)``."""
         ocp, N, nx, na = self.ocp, self.N, self.nx, self.na
         c = np.empty(self.neq)
         X = z[self.ix]
@@ -262,7 +271,10 @@ class MultipleShooting:
             T = z[self.iT]
             cont[:, nx] = T[1:] - T[:-1]
         if ocp.terminal_constraint:
-            c[nx + self.n_cont :] = X[-1] - ocp.x_goal
+            c[nx + self.n_cont : self.path_row0] = X[-1] - ocp.x_goal
+        if self.ng:
+            G = self.path.value(X[1:]) if G is None else G
+            c[self.path_row0 :] = (G + z[self.i_s]).reshape(-1)
         return c
 
     def constraints(self, z: np.ndarray) -> np.ndarray:
@@ -309,16 +321,21 @@ class MultipleShooting:
         F, Fx, Fu, Fh = self.kernel.sensitivities(z[self.ix[:-1]], z[self.iu], h)
         Ft = Fh / self.N if self.free_time else np.zeros_like(F)
         self._write_jac(Fx, Fu, Ft)
-        objective, gradient = self._objective_gradient(z)
+        G = None
+        if self.ng:
+            G, dG = self.path.jacobian(z[self.ix[1:]])
+            self._A_vals[self._path_entries] = dG.reshape(-1)
+        objective, gradient, hessian = self.costs.value_gradient(z)
         return Linearization(
             objective=objective,
             gradient=gradient,
-            constraints=self._fill_constraints(z, F),
+            constraints=self._fill_constraints(z, F, G),
             jac_values=self._A_vals[self._A_perm],  # (a fresh array: fancy indexing copies)
             F=F,
             Fx=Fx,
             Fu=Fu,
             Ft=Ft,
+            hessian=hessian,
         )
 
     def _linearize_compiled(self, z: np.ndarray) -> Linearization:
@@ -331,14 +348,15 @@ class MultipleShooting:
             self._build_compiled_rows()
             plan = self._rows_in_c
         F, Fx, Fu, Fh, jac, c = self.kernel.linearize_rows(z, plan)
-        objective, gradient = self._objective_gradient(z)
-        return Linearization(objective, gradient, c, jac, F, Fx, Fu, np.zeros_like(F))
+        objective, gradient, hessian = self.costs.value_gradient(z)
+        return Linearization(objective, gradient, c, jac, F, Fx, Fu, np.zeros_like(F), hessian)
 
     def _build_compiled_rows(self) -> None:
         """Where the compiled kernel writes ``-Fx_k``, ``-Fu_k`` in the Jacobian's values
-        (:meth:`_linearize_compiled`); fixed final time and a kernel that has the call only."""
+        (:meth:`_linearize_compiled`); fixed final time without path constraints and a kernel
+        that has the call only."""
         self._rows_in_c = None
-        if self.free_time or not hasattr(self.kernel, "linearize_rows"):
+        if self.free_time or self.ng or not hasattr(self.kernel, "linearize_rows"):
             return
         where = np.empty(len(self._A_perm), dtype=np.int64)
         where[self._A_perm] = np.arange(len(self._A_perm))
@@ -361,19 +379,12 @@ class MultipleShooting:
             blk[:, nx * nx + nx * nu :] = -Ft
 
     # -- Hessian ----------------------------------------------------------------------------
-    def objective_hessian_blocks(self) -> tuple[np.ndarray, np.ndarray]:
-        """Exact Hessian of the objective (it is quadratic): stage blocks and final block.
-
-        Returns ``(H_stage (N, nb, nb), H_final (na, na))`` in the stage order ``(x, T, u)``.
-        For the least-squares problems (12) and (16) this is the Gauss-Newton Hessian.
-        """
-        ocp, nx, na, nb = self.ocp, self.nx, self.na, self.nb
-        Hs = np.zeros((self.N, nb, nb))
-        Hs[:, :nx, :nx] = 2.0 * ocp.Q
-        Hs[:, na:, na:] = 2.0 * ocp.R
-        Hf = np.zeros((na, na))
-        Hf[:nx, :nx] = 2.0 * ocp.P
-        return Hs, Hf
+    def objective_hessian_blocks(self, z: np.ndarray | None = None):
+        """Gauss-Newton Hessian ``2 J' W J`` of the cost terms: ``(H_stage (N, nb, nb),
+        H_final (na, na))`` in the stage order ``(x, T, u)``; constant (``z`` not needed)
+        when :attr:`constant_hessian`, else at ``z``.  For the quadratic objectives of the
+        report's problems it is the exact Hessian ``2Q, 2R, 2P``."""
+        return self.costs.hessian_blocks(z)
 
     def constraint_hessian_blocks(
         self, z: np.ndarray, y_cont: np.ndarray, lin: Linearization, rel_step: float = 1e-6
@@ -432,10 +443,10 @@ class MultipleShooting:
 
     def hessian_matvec(self, H_stage: np.ndarray, H_final: np.ndarray, z: np.ndarray):
         """``H z`` for the block-diagonal Hessian."""
-        N, nb = self.N, self.nb
-        out = np.empty(self.nz)
+        N, nb, na = self.N, self.nb, self.na
+        out = np.zeros(self.nz)  # (the slacks have no curvature)
         out[: N * nb] = np.einsum("kij,kj->ki", H_stage, z[: N * nb].reshape(N, nb)).reshape(-1)
-        out[N * nb :] = H_final @ z[N * nb :]
+        out[N * nb : N * nb + na] = H_final @ z[N * nb : N * nb + na]
         return out
 
     def continuity_multipliers(self, y_eq: np.ndarray) -> np.ndarray:

@@ -1,0 +1,169 @@
+"""The terms of an OCP evaluated on a multiple-shooting layout: objective, gradient,
+Gauss-Newton Hessian blocks (:class:`TermObjective`) and path-constraint rows
+(:class:`PathRows`).
+
+Every cost term is a least-squares term ``r' W r`` (or the linear ``w_T t_f``), so at an
+iterate the objective's gradient is ``2 J' W r`` and its Gauss-Newton Hessian ``2 J' W J``,
+block-diagonal per stage ``(x_k, [T_k], u_k)`` and for the final node.  Why Gauss-Newton and
+not the exact Hessian of the costs: it is positive semi-definite by construction, so a sum of
+terms never makes the QP non-convex, and the neglected part ``2 sum_i (W r)_i d^2 r_i``
+vanishes with the residuals (a reached target); the dynamics' curvature is what the exact mode
+of the SQP adds (:meth:`arm_sqp.transcription.MultipleShooting.constraint_hessian_blocks`).
+When every term is ``linear`` the blocks do not depend on the iterate: they are computed once
+(:attr:`TermObjective.constant`), which is what the compiled hot paths of the SQP and the RTI
+rely on; otherwise they are recomputed at every linearisation.
+
+Terms whose Jacobian is the identity on the state or the input (:class:`StateCost`,
+:class:`InputCost`, :class:`TerminalStateCost`) add ``2 W r`` and ``2 W`` directly, the same
+arithmetic as the quadratic objective of earlier versions (so the gradients of the report's
+problems are bit for bit those; the objective's sum is ordered per term, equal to 1e-15).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .terms import InputCost, PathConstraint, StateCost, TerminalStateCost
+
+_ON_X = (StateCost, TerminalStateCost)
+
+
+class TermObjective:
+    """The cost terms of ``ms.ocp`` over the layout of ``ms`` (a
+    :class:`~arm_sqp.transcription.MultipleShooting`).
+
+    Attributes
+    ----------
+    constant : bool
+        Every residual is linear: the Gauss-Newton blocks are those of construction.
+    """
+
+    def __init__(self, ms) -> None:
+        ocp = ms.ocp
+        self.ms = ms
+        self.ctx = ocp.term_context()
+        terms = ocp.cost_terms()
+        self.terms = terms
+        self.running = tuple(t for t in terms if t.stage == "running")
+        self.terminal = tuple(t for t in terms if t.stage == "terminal")
+        self.w_time = float(sum(t.weight for t in terms if t.stage == "final_time"))
+        self.constant = all(t.linear for t in terms)
+        self._blocks = None
+        if self.constant:  # (linear residuals: the blocks at any point, here zero)
+            self._blocks = self.value_gradient(np.zeros(ms.nz))[2]
+
+    # -- values -----------------------------------------------------------------------------
+    def value(self, z: np.ndarray) -> float:
+        """The objective at ``z``."""
+        ms, ctx = self.ms, self.ctx
+        X, U = z[ms.ix], z[ms.iu]
+        f = 0.0
+        for t in self.running:
+            r = t.residual(ctx, X[:-1], U)
+            f += float(np.sum(r * (r @ t.weight)))
+        for t in self.terminal:
+            r = t.residual(ctx, X[-1:], None)
+            f += float(np.sum(r * (r @ t.weight)))
+        if self.w_time:
+            f += self.w_time * float(z[ms.iT[0]])
+        return f
+
+    def value_gradient(self, z: np.ndarray, hessian: bool = True):
+        """``(objective, gradient (nz,), (H_stage (N, nb, nb), H_final (na, na)))`` at ``z``;
+        the blocks are the Gauss-Newton Hessian (``None`` when ``hessian`` is False and they
+        are not constant).  Each term's residual and Jacobian are evaluated once."""
+        ms, ctx = self.ms, self.ctx
+        N, nx, na, nb = ms.N, ms.nx, ms.na, ms.nb
+        X, U = z[ms.ix], z[ms.iu]
+        grad = np.zeros(ms.nz)
+        gs = grad[: N * nb].reshape(N, nb)
+        gf = grad[N * nb : N * nb + na]
+        blocks = self._blocks
+        fresh = blocks is None and hessian
+        if fresh:
+            blocks = (np.zeros((N, nb, nb)), np.zeros((na, na)))
+        Hs, Hf = blocks
+        f = 0.0
+        for t in self.running:
+            if isinstance(t, (StateCost, InputCost)):
+                r = t.residual(ctx, X[:-1], U)
+                Wr = r @ t.weight
+                f += float(np.sum(r * Wr))
+                sl = slice(None, nx) if isinstance(t, StateCost) else slice(na, None)
+                gs[:, sl] += 2.0 * Wr
+                if fresh:
+                    Hs[:, sl, sl] += 2.0 * t.weight
+                continue
+            r, Jx, Ju = t.linearize(ctx, X[:-1], U)
+            Wr = r @ t.weight
+            f += float(np.sum(r * Wr))
+            gs[:, :nx] += 2.0 * np.einsum("kri,kr->ki", Jx, Wr)
+            if Ju is not None:
+                gs[:, na:] += 2.0 * np.einsum("kri,kr->ki", Ju, Wr)
+            if fresh:
+                _add_running(Hs, Jx, Ju, 2.0 * t.weight, nx, na)
+        for t in self.terminal:
+            if isinstance(t, TerminalStateCost):
+                r = t.residual(ctx, X[-1:], None)
+                Wr = r @ t.weight
+                f += float(np.sum(r * Wr))
+                gf[:nx] += 2.0 * Wr[0]
+                if fresh:
+                    Hf[:nx, :nx] += 2.0 * t.weight
+                continue
+            r, Jx, _ = t.linearize(ctx, X[-1:], None)
+            Wr = r @ t.weight
+            f += float(np.sum(r * Wr))
+            gf[:nx] += 2.0 * Jx[0].T @ Wr[0]
+            if fresh:
+                Hf[:nx, :nx] += Jx[0].T @ (2.0 * t.weight) @ Jx[0]
+        if self.w_time:
+            f += self.w_time * float(z[ms.iT[0]])
+            grad[ms.iT[0]] += self.w_time
+        return f, grad, (blocks if hessian or self._blocks is not None else None)
+
+    def hessian_blocks(self, z: np.ndarray | None = None):
+        """The Gauss-Newton blocks: the constant ones, or those at ``z`` (needed then)."""
+        if self._blocks is not None:
+            return self._blocks
+        if z is None:
+            raise ValueError("the Gauss-Newton Hessian of nonlinear cost terms needs an iterate")
+        return self.value_gradient(z)[2]
+
+
+def _add_running(Hs, Jx, Ju, W2, nx: int, na: int) -> None:
+    """``Hs += 2 J' W J`` over the stage variables ``(x, [T], u)`` (``W2 = 2 W``)."""
+    J = Jx if Ju is None else np.concatenate([Jx, Ju], axis=2)
+    H = np.einsum("kri,rs,ksj->kij", J, W2, J)
+    Hs[:, :nx, :nx] += H[:, :nx, :nx]
+    if Ju is not None:
+        Hs[:, :nx, na:] += H[:, :nx, nx:]
+        Hs[:, na:, :nx] += H[:, nx:, :nx]
+        Hs[:, na:, na:] += H[:, nx:, nx:]
+
+
+class PathRows:
+    """The path constraints ``g(x_k) <= 0`` of ``ocp`` at the nodes 1..N, stacked: ``ng``
+    rows per node (every term's, in order)."""
+
+    def __init__(self, ocp) -> None:
+        self.ctx = ocp.term_context()
+        self.terms: tuple[PathConstraint, ...] = ocp.path_constraints()
+        self.ng = int(sum(t.size() for t in self.terms))
+
+    def value(self, X: np.ndarray) -> np.ndarray:
+        """``g`` at the rows ``X (K, nx)``: ``(K, ng)`` [m]."""
+        if not self.terms:
+            return np.zeros((X.shape[0], 0))
+        return np.concatenate([t.value(self.ctx, X) for t in self.terms], axis=1)
+
+    def jacobian(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(g (K, ng), dg/dx (K, ng, nx))`` at the rows ``X``."""
+        g = self.value(X)
+        if not self.terms:
+            return g, np.zeros((X.shape[0], 0, X.shape[1]))
+        return g, np.concatenate([t.jacobian(self.ctx, X) for t in self.terms], axis=1)
+
+    def names(self) -> list[str]:
+        """One label per row: ``term:frame``."""
+        return [f"{t.name}:{f}" for t in self.terms for f in t.frames]

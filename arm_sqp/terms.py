@@ -1,0 +1,488 @@
+"""Costs and constraints of an OCP as named terms (the objective and the path constraints).
+
+The objective is the plain sum (no 1/2, as in the report) of every cost term::
+
+    running   sum_{k<N} r(x_k, u_k)' W r(x_k, u_k)        (nodes 0 .. N-1)
+    terminal  r(x_N)' W r(x_N)
+    time      w_T t_f                                     (free final time only)
+
+Each least-squares term supplies its residual ``r`` and its Jacobian, batched over the ``K``
+nodes it is evaluated at; the transcription forms the gradient ``2 J' W r`` and the
+Gauss-Newton Hessian block ``2 J' W J`` per stage.  A term is ``linear`` when its residual is
+affine in ``(x, u)`` (constant Jacobian): only when every term is, is the Gauss-Newton
+Hessian constant (see :mod:`arm_sqp.objective`).
+
+Path constraints are inequalities ``g(x_k) <= 0`` at the nodes ``k = 1 .. N`` (node 0 is the
+measured start, which no controller can move); :meth:`PathConstraint.signed_distance` is
+``-g`` in metres (``>= 0`` is safe).  :class:`JointBounds` and :class:`TerminalConstraint`
+describe the OCP's box bounds and ``x_N = x_goal`` (:meth:`arm_sqp.ocp.OCP.constraint_terms`
+lists them); the transcription keeps them as box bounds and equality rows.
+
+A term is frozen data as the user wrote it; :meth:`bind` (called by the OCP) returns the
+validated copy with its weight as a matrix, its references and frame names resolved.  Frame
+terms call the model's kinematics (:meth:`~arm_sqp.model.ArmModel.frame_jacobian`,
+:meth:`~arm_sqp.model.ArmModel.frame_velocity_jacobian`): frames are the URDF's, ``None``
+is the model's end effector.  Only frame origins are constrained, not the links' volumes:
+an obstacle radius should include the margin of the link around the frame.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from dataclasses import dataclass, replace
+from typing import Any
+
+import numpy as np
+
+from .errors import InputError, ProblemError
+from .model import ArmModel, as_float_array, as_scalar, as_vector
+
+STAGES = ("running", "terminal", "final_time")
+"""Where a cost term is summed: every stage, the last node, or on ``t_f``."""
+
+
+def weight_matrix(value, size: int, name: str) -> np.ndarray:
+    """A weight as a ``(size, size)`` matrix: scalar -> scalar * I, vector -> diag, matrix ->
+    itself; it must be finite, symmetric and positive semi-definite (InputError naming
+    ``name`` otherwise)."""
+    arr = as_float_array(value, f"weight {name}")
+    if arr.ndim == 0 and np.isfinite(arr):
+        arr = float(arr) * np.eye(size)
+    elif arr.ndim == 1:
+        arr = np.diag(as_vector(arr, size, name))
+    if arr.shape != (size, size) or not np.all(np.isfinite(arr)):
+        shown = arr.tolist() if arr.size <= 16 else f"an array of shape {arr.shape}"
+        raise InputError(
+            f"weight {name} must be a finite scalar, ({size},) or ({size}, {size}), got {shown}"
+        )
+    if not np.allclose(arr, arr.T):
+        raise InputError(f"weight {name} must be symmetric, got {arr.tolist()}")
+    arr = 0.5 * (arr + arr.T)  # (exactly symmetric: W r = r W; unchanged if it was)
+    low = float(np.linalg.eigvalsh(arr).min())
+    if low < -1e-12 * (1 + np.abs(arr).max()):
+        raise InputError(
+            f"weight {name} must be positive semi-definite, got smallest eigenvalue {low:g}"
+        )
+    return arr
+
+
+@dataclass(frozen=True)
+class TermContext:
+    """What a term is evaluated against: the controller's model (its kinematics) and the
+    OCP's defaults for references (``x_goal``, ``u_ref`` [Nm])."""
+
+    model: ArmModel
+    x_goal: np.ndarray
+    u_ref: np.ndarray
+
+    @property
+    def nq(self) -> int:
+        return self.model.nq
+
+    @property
+    def nx(self) -> int:
+        return self.model.nx
+
+    @property
+    def nu(self) -> int:
+        return self.model.nu
+
+
+def _frame(model: ArmModel, frame, term: str) -> str:
+    """``frame`` (None: the end effector) checked against the model's frames."""
+    name = model.ee_frame if frame is None else frame
+    try:
+        model.frame_ids(name)
+    except InputError as exc:
+        raise ProblemError(f"{term}: {exc}") from None
+    return name
+
+
+def _frames(model: ArmModel, frames, term: str) -> tuple[str, ...]:
+    if frames is None or isinstance(frames, str):
+        return (_frame(model, frames, term),)
+    out = tuple(_frame(model, f, term) for f in frames)
+    if not out:
+        raise InputError(f"{term}: frames must be None (the end effector), a name or names")
+    return out
+
+
+# -- cost terms -----------------------------------------------------------------------------
+class CostTerm(ABC):
+    """Base of the cost terms: ``name``, ``weight`` (the ``W`` of ``r' W r``), ``stage`` (one
+    of :data:`STAGES`) and ``linear`` (residual affine in ``(x, u)``).
+
+    A least-squares term implements :meth:`residual` and :meth:`jacobian` on the rows
+    ``X (K, nx)`` (and ``U (K, nu)`` for running terms, ``None`` for terminal ones);
+    :meth:`bind` validates it for a model.
+    """
+
+    name: str
+    weight: Any
+    stage: str = "running"
+    linear: bool = True
+
+    @abstractmethod
+    def bind(self, ctx: TermContext) -> CostTerm:
+        """The validated copy of this term for ``ctx``'s model (weight as a matrix, references
+        and frames resolved); InputError or ProblemError naming the term otherwise."""
+
+    def residual(self, ctx: TermContext, X, U=None) -> np.ndarray:
+        """``r`` at the rows ``X (K, nx)``, ``U (K, nu)`` (None at the last node): ``(K, nr)``."""
+        raise ProblemError(f"{self.name}: {type(self).__name__} has no residual")
+
+    def jacobian(self, ctx: TermContext, X, U=None):
+        """``(Jx (K, nr, nx), Ju (K, nr, nu) or None)``: ``dr/dx``, ``dr/du`` at the rows."""
+        raise ProblemError(f"{self.name}: {type(self).__name__} has no residual")
+
+    def linearize(self, ctx: TermContext, X, U=None):
+        """``(r, Jx, Ju)`` at the rows in one evaluation (frame terms share one kinematics
+        call); by default :meth:`residual` and :meth:`jacobian`."""
+        return (self.residual(ctx, X, U), *self.jacobian(ctx, X, U))
+
+    def cost(self, ctx: TermContext, X, U=None) -> float:
+        """``sum_k r_k' W r_k`` over the rows given (a bound term)."""
+        r = self.residual(ctx, np.atleast_2d(X), None if U is None else np.atleast_2d(U))
+        return float(np.einsum("ki,ij,kj->", r, self.weight, r))
+
+
+def _stage(stage: str, allowed: tuple[str, ...], term: str) -> str:
+    if stage not in allowed:
+        raise InputError(f"{term}: stage must be one of {allowed}, got {stage!r}")
+    return stage
+
+
+@dataclass(frozen=True, eq=False)
+class StateCost(CostTerm):
+    """``(x_k - x_ref)' Q (x_k - x_ref)`` at every stage (``x_ref`` None: the OCP's goal)."""
+
+    weight: Any
+    x_ref: Any = None
+    name: str = "state"
+    stage = "running"
+    linear = True
+
+    def bind(self, ctx):
+        ref = ctx.x_goal if self.x_ref is None else self.x_ref
+        return replace(
+            self,
+            weight=weight_matrix(self.weight, ctx.nx, f"{self.name} (Q)"),
+            x_ref=as_vector(ref, ctx.nx, f"{self.name}: x_ref"),
+        )
+
+    def residual(self, ctx, X, U=None):
+        return X - (ctx.x_goal if self.x_ref is None else self.x_ref)
+
+    def jacobian(self, ctx, X, U=None):
+        K, nx = X.shape
+        return np.broadcast_to(np.eye(nx), (K, nx, nx)), None
+
+
+@dataclass(frozen=True, eq=False)
+class InputCost(CostTerm):
+    """``(u_k - u_ref)' R (u_k - u_ref)`` at every stage (``u_ref`` None: the OCP's
+    ``u_ref``) [Nm]."""
+
+    weight: Any
+    u_ref: Any = None
+    name: str = "input"
+    stage = "running"
+    linear = True
+
+    def bind(self, ctx):
+        ref = ctx.u_ref if self.u_ref is None else self.u_ref
+        return replace(
+            self,
+            weight=weight_matrix(self.weight, ctx.nu, f"{self.name} (R)"),
+            u_ref=as_vector(ref, ctx.nu, f"{self.name}: u_ref"),
+        )
+
+    def residual(self, ctx, X, U=None):
+        return U - (ctx.u_ref if self.u_ref is None else self.u_ref)
+
+    def jacobian(self, ctx, X, U=None):
+        K, nu = U.shape
+        return np.zeros((K, nu, X.shape[1])), np.broadcast_to(np.eye(nu), (K, nu, nu))
+
+
+@dataclass(frozen=True, eq=False)
+class TerminalStateCost(CostTerm):
+    """``(x_N - x_ref)' P (x_N - x_ref)`` (``x_ref`` None: the OCP's goal)."""
+
+    weight: Any
+    x_ref: Any = None
+    name: str = "terminal_state"
+    stage = "terminal"
+    linear = True
+
+    bind = StateCost.bind
+    residual = StateCost.residual
+    jacobian = StateCost.jacobian
+
+
+@dataclass(frozen=True, eq=False)
+class FinalTimeCost(CostTerm):
+    """``w_T t_f`` [w_T in 1/s]: the final time of a free-time problem (linear in ``t_f``, no
+    residual, so :meth:`residual` raises; the OCP refuses it on a fixed-time problem)."""
+
+    weight: Any
+    name: str = "final_time"
+    stage = "final_time"
+    linear = True
+
+    def bind(self, ctx):
+        w = as_scalar(self.weight, f"{self.name}: weight w_T [1/s]", finite=False)
+        if not (np.isfinite(w) and w >= 0):
+            raise InputError(f"{self.name}: weight w_T must be a non-negative number, got {w}")
+        return replace(self, weight=w)
+
+    def cost(self, ctx, X=None, U=None, t_final: float = 0.0) -> float:
+        """``w_T t_f`` for ``t_final`` [s]."""
+        return float(self.weight) * float(t_final)
+
+
+@dataclass(frozen=True, eq=False)
+class FramePositionCost(CostTerm):
+    """``(p_f(q) - target)' W (p_f(q) - target)``: a frame's world position [m] at a target,
+    at the last node (``stage="terminal"``) or at every stage (``"running"``)."""
+
+    target: Any
+    weight: Any = 1.0
+    frame: str | None = None
+    stage: str = "terminal"
+    name: str = "frame_position"
+    linear = False
+
+    def bind(self, ctx):
+        _stage(self.stage, ("running", "terminal"), self.name)
+        return replace(
+            self,
+            target=as_vector(self.target, 3, f"{self.name}: target [m]"),
+            weight=weight_matrix(self.weight, 3, f"{self.name} (W)"),
+            frame=_frame(ctx.model, self.frame, self.name),
+        )
+
+    def residual(self, ctx, X, U=None):
+        return ctx.model.frame_position(X[:, : ctx.nq], self.frame) - self.target
+
+    def jacobian(self, ctx, X, U=None):
+        return self.linearize(ctx, X, U)[1:]
+
+    def linearize(self, ctx, X, U=None):
+        K, nq = X.shape[0], ctx.nq
+        p, J = ctx.model.frame_jacobian(X[:, :nq], self.frame)
+        Jx = np.zeros((K, 3, ctx.nx))
+        Jx[:, :, :nq] = J
+        return p - self.target, Jx, None
+
+
+@dataclass(frozen=True, eq=False)
+class FrameVelocityCost(CostTerm):
+    """``pdot' W pdot`` at the last node, ``pdot = J_f(q) dq`` the frame's world velocity
+    [m/s]: a rest condition on the frame when the joint state itself is not targeted."""
+
+    weight: Any = 1.0
+    frame: str | None = None
+    name: str = "frame_velocity"
+    stage = "terminal"
+    linear = False
+
+    def bind(self, ctx):
+        return replace(
+            self,
+            weight=weight_matrix(self.weight, 3, f"{self.name} (W)"),
+            frame=_frame(ctx.model, self.frame, self.name),
+        )
+
+    def residual(self, ctx, X, U=None):
+        nq = ctx.nq
+        return ctx.model.frame_velocity_jacobian(X[:, :nq], X[:, nq:], self.frame)[0]
+
+    def jacobian(self, ctx, X, U=None):
+        return self.linearize(ctx, X, U)[1:]
+
+    def linearize(self, ctx, X, U=None):
+        nq = ctx.nq
+        v, dq, dv = ctx.model.frame_velocity_jacobian(X[:, :nq], X[:, nq:], self.frame)
+        return v, np.concatenate([dq, dv], axis=2), None
+
+
+# -- constraint terms -----------------------------------------------------------------------
+class ConstraintTerm(ABC):
+    """Base of the constraint terms: ``name`` and ``kind`` (``"path"``: ``g(x_k) <= 0`` at
+    nodes 1..N; ``"bounds"``: the box of every node and input; ``"terminal"``: ``x_N =
+    x_ref``)."""
+
+    name: str
+    kind: str = "path"
+
+    @abstractmethod
+    def bind(self, ctx: TermContext) -> ConstraintTerm:
+        """The validated copy of this term for ``ctx``'s model."""
+
+
+class PathConstraint(ConstraintTerm):
+    """``g(x) <= 0`` on frame positions, one row per frame (:attr:`frames`)."""
+
+    kind = "path"
+    frames: Any = None
+
+    def size(self) -> int:
+        """Rows ``ng`` per node (one per frame of a bound term)."""
+        return len(self.frames)
+
+    def value(self, ctx: TermContext, X) -> np.ndarray:
+        """``g`` at the rows ``X (K, nx)``, shape ``(K, ng)`` [m]."""
+        P = ctx.model.frame_position(X[:, : ctx.nq], list(self.frames))
+        return self._g(P)
+
+    def jacobian(self, ctx: TermContext, X) -> np.ndarray:
+        """``dg/dx`` at the rows ``X``, shape ``(K, ng, nx)`` [m/rad]."""
+        nq = ctx.nq
+        P, J = ctx.model.frame_jacobian(X[:, :nq], list(self.frames))  # (K,F,3), (K,F,3,nq)
+        out = np.zeros((X.shape[0], self.size(), ctx.nx))
+        out[:, :, :nq] = np.einsum("kfi,kfij->kfj", self._dg_dp(P), J)
+        return out
+
+    def signed_distance(self, model: ArmModel, Q) -> np.ndarray:
+        """Signed distance ``-g`` [m] of each frame at the joint positions ``Q (K, nq)``
+        (``>= 0`` is safe), shape ``(K, ng)``."""
+        Q = np.atleast_2d(np.asarray(Q, dtype=float))
+        return -self._g(model.frame_position(Q, list(self.frames)))
+
+    def point_distance(self, point) -> float:
+        """Signed distance [m] of one world point (3,) to this constraint's boundary."""
+        return float(-self._g(np.asarray(point, dtype=float).reshape(1, 1, 3))[0, 0])
+
+    @abstractmethod
+    def _g(self, P: np.ndarray) -> np.ndarray:
+        """``g`` of frame positions ``P (K, F, 3)``: ``(K, F)``."""
+
+    @abstractmethod
+    def _dg_dp(self, P: np.ndarray) -> np.ndarray:
+        """``dg/dp`` per frame: ``(K, F, 3)``."""
+
+
+@dataclass(frozen=True, eq=False)
+class KeepOutSphere(PathConstraint):
+    """``|p_f(q) - center| >= radius`` for each frame: a spherical obstacle [m].
+
+    ``g = radius - |p_f - center|``.  Its gradient ``-(p - c)' / |p - c|`` is undefined at the
+    centre; there the world z axis is used (a frame exactly at the centre of an obstacle is
+    deep inside it, and any direction out is a descent direction of the violation).
+    """
+
+    center: Any
+    radius: Any
+    frames: Any = None
+    name: str = "sphere"
+
+    def bind(self, ctx):
+        radius = as_scalar(self.radius, f"{self.name}: radius [m]")
+        if radius <= 0:
+            raise InputError(f"{self.name}: radius must be positive [m], got {radius}")
+        return replace(
+            self,
+            center=as_vector(self.center, 3, f"{self.name}: center [m]"),
+            radius=radius,
+            frames=_frames(ctx.model, self.frames, self.name),
+        )
+
+    def _g(self, P):
+        return self.radius - np.linalg.norm(P - self.center, axis=-1)
+
+    def _dg_dp(self, P):
+        d = P - self.center
+        n = np.linalg.norm(d, axis=-1, keepdims=True)
+        unit = np.where(n > 1e-12, d / np.maximum(n, 1e-300), np.array([0.0, 0.0, 1.0]))
+        return -unit
+
+
+@dataclass(frozen=True, eq=False)
+class HalfSpace(PathConstraint):
+    """``normal' p_f(q) >= offset`` for each frame: a floor or table [m].
+
+    The normal is normalised (and the offset with it), so ``g = offset - n' p`` is the
+    signed distance to the plane with its sign flipped.  A floor at height ``z``:
+    ``HalfSpace((0, 0, 1), z)``.
+    """
+
+    normal: Any
+    offset: Any
+    frames: Any = None
+    name: str = "half_space"
+
+    def bind(self, ctx):
+        n = as_vector(self.normal, 3, f"{self.name}: normal")
+        norm = float(np.linalg.norm(n))
+        if norm == 0:
+            raise InputError(f"{self.name}: normal must not be zero")
+        offset = as_scalar(self.offset, f"{self.name}: offset [m]")
+        return replace(
+            self,
+            normal=n / norm,
+            offset=offset / norm,
+            frames=_frames(ctx.model, self.frames, self.name),
+        )
+
+    def _g(self, P):
+        return self.offset - P @ self.normal
+
+    def _dg_dp(self, P):
+        return np.broadcast_to(-self.normal, P.shape)
+
+
+@dataclass(frozen=True, eq=False)
+class JointBounds(ConstraintTerm):
+    """The box ``x_lower <= x_k <= x_upper`` (nodes 1..N), ``u_lower <= u_k <= u_upper``
+    [rad, rad/s, Nm]: the OCP's bound fields as a term (kept as box bounds of the QP)."""
+
+    x_lower: np.ndarray
+    x_upper: np.ndarray
+    u_lower: np.ndarray
+    u_upper: np.ndarray
+    name: str = "joint_bounds"
+    kind = "bounds"
+
+    def bind(self, ctx):
+        return self
+
+    def violation(self, X, U) -> float:
+        """Largest bound violation of the rows ``X``, ``U`` (0 when inside)."""
+        parts = [self.x_lower - X, X - self.x_upper, self.u_lower - U, U - self.u_upper]
+        return float(max(0.0, *(np.max(p, initial=0.0) for p in parts)))
+
+
+@dataclass(frozen=True, eq=False)
+class TerminalConstraint(ConstraintTerm):
+    """``x_N = x_ref`` (the OCP's goal): equality rows of the transcription."""
+
+    x_ref: np.ndarray
+    name: str = "terminal_constraint"
+    kind = "terminal"
+
+    def bind(self, ctx):
+        return self
+
+    def residual(self, X_final) -> np.ndarray:
+        return np.asarray(X_final, dtype=float) - self.x_ref
+
+
+__all__ = [
+    "STAGES",
+    "ConstraintTerm",
+    "CostTerm",
+    "FinalTimeCost",
+    "FramePositionCost",
+    "FrameVelocityCost",
+    "HalfSpace",
+    "InputCost",
+    "JointBounds",
+    "KeepOutSphere",
+    "PathConstraint",
+    "StateCost",
+    "TermContext",
+    "TerminalConstraint",
+    "TerminalStateCost",
+    "weight_matrix",
+]

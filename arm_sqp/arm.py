@@ -29,8 +29,9 @@ import pinocchio as pin
 
 from . import urdf_check
 from .errors import InputError, ModelError, ModelWarning
+from .kinematics import pinocchio_frame_terms
 from .limits import current_limits
-from .model import ArmModel, as_batch, as_vector
+from .model import ArmModel, as_vector
 
 PACKAGED_URDF = Path(__file__).parent / "data" / "two_link.urdf"
 """The report's two-link arm, shipped inside the package."""
@@ -201,14 +202,21 @@ class Arm(ArmModel):
             if (kinds := tuple(k for k, x in (("effort", e), ("velocity", v)) if x == np.inf))
         }
         urdf_check.check_mass_matrix(model, self.urdf_path)
+        # frame names once each, in Pinocchio's order; a fixed joint and its child link may
+        # share a name: the name is then the link's (BODY) frame
+        self.frame_names = tuple(dict.fromkeys(f.name for f in model.frames))
+        by_name: dict[str, list[int]] = {}
+        for i, f in enumerate(model.frames):
+            by_name.setdefault(f.name, []).append(i)
+        self._frame_pin_ids = tuple(
+            ([i for i in by_name[n] if model.frames[i].type == pin.BODY] or by_name[n])[0]
+            for n in self.frame_names
+        )
         self.ee_frame = end_effector or self._default_end_effector()
-        if not model.existFrame(self.ee_frame):
-            names = [f.name for f in model.frames]
+        if self.ee_frame not in by_name:
+            names = list(self.frame_names)
             raise ModelError(f"no frame named {self.ee_frame!r} in {self.name}; frames: {names}")
-        # a fixed joint and its child link may share a name: prefer the link (BODY) frame
-        ids = [i for i, f in enumerate(model.frames) if f.name == self.ee_frame]
-        bodies = [i for i in ids if model.frames[i].type == pin.BODY]
-        self.ee_frame_id = (bodies or ids)[0]
+        self.ee_frame_id = self._frame_pin_ids[self.frame_names.index(self.ee_frame)]
 
     # -- construction ----------------------------------------------------------------------
     @classmethod
@@ -356,13 +364,16 @@ class Arm(ArmModel):
         # against 70 us for the three terms above from Python
         return pin.rnea(self.model, self.data, q, v, a).copy()
 
-    def end_effector(self, q) -> np.ndarray:
-        q_b, single = as_batch(q, self.nq, "q")
-        out = np.empty((q_b.shape[0], 3))
-        for k, qk in enumerate(q_b):
-            pin.framesForwardKinematics(self.model, self.data, qk)
-            out[k] = self.data.oMf[self.ee_frame_id].translation
-        return out[0] if single else out
+    # -- frame kinematics (public methods in ArmModel) ---------------------------------------
+    def _frame_terms(self, Q: np.ndarray, ids: tuple[int, ...], order: int, V=None) -> tuple:
+        fids = [self._frame_pin_ids[i] for i in ids]
+        return pinocchio_frame_terms(self.model, self.data, fids, Q, order, V)
+
+    def _skeleton(self, q: np.ndarray) -> list[np.ndarray]:
+        pin.forwardKinematics(self.model, self.data, q)
+        points = [self.data.oMi[j].translation.copy() for j in range(self.model.njoints)]
+        tip = pin.updateFramePlacement(self.model, self.data, self.ee_frame_id)
+        return [*points, tip.translation.copy()]
 
     def _energy(self, q: np.ndarray, v: np.ndarray) -> float:
         kinetic = pin.computeKineticEnergy(self.model, self.data, q, v)

@@ -139,14 +139,43 @@ class LagrangianArm(ArmModel):
         G = np.stack([self.g1 * np.cos(q_b[:, 0]) + self.g2 * c12, self.g2 * c12], axis=1)
         return G[0] if single else G
 
-    def end_effector(self, q) -> np.ndarray:
-        """World position ``[x, 0, z]`` [m]: the arm moves in the x-z plane, as in the URDF."""
-        q_b, single = as_batch(q, 2, "q")
-        q12 = q_b[:, 0] + q_b[:, 1]
-        p = np.zeros((q_b.shape[0], 3))
-        p[:, 0] = self.a1 * np.cos(q_b[:, 0]) + self.a2 * np.cos(q12)
-        p[:, 2] = self.a1 * np.sin(q_b[:, 0]) + self.a2 * np.sin(q12)
-        return p[0] if single else p
+    # -- frame kinematics -------------------------------------------------------------------
+    # The frames of the packaged URDF, in Pinocchio's order, each at one of three points: the
+    # base (0), the elbow (1, a1 along link 1) and the tip (2, a2 further along link 2).  The
+    # arm moves in the world x-z plane: p = [x, 0, z].
+    frame_names = ("universe", "base_link", "joint1", "link1", "joint2", "link2", "ee_fixed",
+                   "ee", "motor2_mount", "motor2")  # fmt: skip
+    ee_frame = "ee"
+    _FRAME_POINT = (0, 0, 0, 0, 1, 1, 2, 2, 1, 1)
+
+    def _frame_terms(self, Q: np.ndarray, ids: tuple[int, ...], order: int, V=None) -> tuple:
+        K = Q.shape[0]
+        c1, s1 = np.cos(Q[:, 0]), np.sin(Q[:, 0])
+        c12, s12 = np.cos(Q[:, 0] + Q[:, 1]), np.sin(Q[:, 0] + Q[:, 1])
+        points = [self._FRAME_POINT[i] for i in ids]
+        P = np.zeros((K, 3, 3))  # node, point, xyz
+        P[:, 1, 0], P[:, 1, 2] = self.a1 * c1, self.a1 * s1
+        P[:, 2, 0], P[:, 2, 2] = P[:, 1, 0] + self.a2 * c12, P[:, 1, 2] + self.a2 * s12
+        if order == 0:
+            return (P[:, points],)
+        J = np.zeros((K, 3, 3, 2))  # dp/dq: node, point, xyz, joint
+        J[:, 1, 0, 0], J[:, 1, 2, 0] = -P[:, 1, 2], P[:, 1, 0]
+        J[:, 2, 0, 1], J[:, 2, 2, 1] = -self.a2 * s12, self.a2 * c12
+        J[:, 2, 0, 0], J[:, 2, 2, 0] = -P[:, 2, 2], P[:, 2, 0]
+        if order == 1:
+            return P[:, points], J[:, points]
+        pdot = np.einsum("kpij,kj->kpi", J, V)
+        # d(J v)/dq: the elbow turns with q1 at rate v1, link 2 with q1 + q2 at v1 + v2
+        v1, w = V[:, 0], V[:, 0] + V[:, 1]
+        H = np.zeros((K, 3, 3, 2))
+        H[:, 1, 0, 0], H[:, 1, 2, 0] = -self.a1 * c1 * v1, -self.a1 * s1 * v1
+        H[:, 2, 0, 1], H[:, 2, 2, 1] = -self.a2 * c12 * w, -self.a2 * s12 * w
+        H[:, 2, 0, 0], H[:, 2, 2, 0] = H[:, 1, 0, 0] + H[:, 2, 0, 1], H[:, 1, 2, 0] + H[:, 2, 2, 1]
+        return pdot[:, points], H[:, points], J[:, points]
+
+    def _skeleton(self, q: np.ndarray) -> list[np.ndarray]:
+        P = self._frame_terms(q[None], (0, 4, 7), 0)[0][0]
+        return list(P)
 
     def _energy(self, q: np.ndarray, v: np.ndarray) -> float:
         # The potential with G = dV/dq: V = g1 sin q1 + g2 sin(q1 + q2).

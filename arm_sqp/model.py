@@ -155,9 +155,101 @@ class ArmModel(ABC):
         """Unchecked :meth:`inverse_dynamics` (a subclass may have one call for it)."""
         return self.gravity(q) + self.coriolis_matrix(q, v) @ v + self.mass_matrix(q) @ a
 
-    @abstractmethod
     def end_effector(self, q) -> np.ndarray:
-        """World position [m] of the end effector: ``(3,)`` for ``(nq,)``, ``(N, 3)`` batched."""
+        """World position [m] of the end effector: ``(3,)`` for ``(nq,)``, ``(N, 3)`` batched
+        (:meth:`frame_position` at :attr:`ee_frame`)."""
+        return self.frame_position(q)
+
+    # -- frame kinematics (one forward-kinematics helper for the whole package) ---------
+    #
+    # Frames are named as in the model's URDF (:attr:`frame_names`); ``frame=None`` is the end
+    # effector :attr:`ee_frame`; a sequence of names gives every result an extra axis of
+    # frames after the node axis.  ``q`` of shape ``(nq,)`` gives results without the node
+    # axis, ``(K, nq)`` with it.  Jacobians are those of the frame's origin in world
+    # coordinates (Pinocchio's LOCAL_WORLD_ALIGNED translation rows).
+    ee_frame: str
+    frame_names: tuple[str, ...]
+
+    def frame_position(self, q, frame=None) -> np.ndarray:
+        """World position [m] of a frame's origin: ``(3,)`` for q ``(nq,)`` [rad or m],
+        ``(K, 3)`` for ``(K, nq)``; ``(..., F, 3)`` for a sequence of F frame names."""
+        Q, single = as_batch(q, self.nq, "q")
+        ids, one = self.frame_ids(frame)
+        return _unbatch(self._frame_terms(Q, ids, 0)[0], single, one)
+
+    def frame_jacobian(self, q, frame=None) -> tuple[np.ndarray, np.ndarray]:
+        """``(p, J)``: world position [m] of a frame's origin and its translation Jacobian
+        ``dp/dq`` [m/rad or m/m] in world axes, shapes ``(K, 3)`` and ``(K, 3, nq)`` for q
+        ``(K, nq)`` (``(3,)``, ``(3, nq)`` for ``(nq,)``; a frame axis after K for a list)."""
+        Q, single = as_batch(q, self.nq, "q")
+        ids, one = self.frame_ids(frame)
+        return tuple(_unbatch(a, single, one) for a in self._frame_terms(Q, ids, 1))
+
+    def frame_velocity_jacobian(self, q, v, frame=None) -> tuple[np.ndarray, ...]:
+        """``(pdot, dpdot_dq, dpdot_dv)``: world velocity ``pdot = J(q) v`` [m/s] of a frame's
+        origin at joint positions q [rad or m] and velocities v [rad/s or m/s], and its
+        derivatives (``dpdot_dv = J``); shapes ``(K, 3)``, ``(K, 3, nq)``, ``(K, 3, nq)``
+        for ``(K, nq)`` rows (no K axis for ``(nq,)`` inputs, a frame axis for a list)."""
+        Q, single = as_batch(q, self.nq, "q")
+        V, v_single = as_batch(v, self.nv, "v")
+        if Q.shape[0] != V.shape[0]:
+            raise InputError(
+                f"q and v must have the same number of rows, got {Q.shape[0]} and {V.shape[0]}"
+            )
+        ids, one = self.frame_ids(frame)
+        out = self._frame_terms(Q, ids, 2, V)
+        return tuple(_unbatch(a, single and v_single, one) for a in out)
+
+    def skeleton_points(self, q) -> np.ndarray:
+        """What figures draw of the arm at q ``(nq,)`` [rad or m]: the base (world origin), the
+        joint origins in tree order and the end effector, shape ``(n_points, 3)`` [m], with
+        consecutive coincident points (within 1e-9 m) merged."""
+        q = as_vector(q, self.nq, "q")
+        points = self._skeleton(q)
+        out = [points[0]]
+        for p in points[1:]:
+            if np.linalg.norm(p - out[-1]) > 1e-9:
+                out.append(p)
+        return np.array(out)
+
+    def frame_ids(self, frame=None) -> tuple[tuple[int, ...], bool]:
+        """Indices into :attr:`frame_names` of ``frame`` (a name, ``None`` for
+        :attr:`ee_frame`, or a sequence of names), and whether one name was given.
+
+        Raises InputError naming the frame and listing the model's frames when one is unknown.
+        """
+        one = frame is None or isinstance(frame, str)
+        names = [self.ee_frame if frame is None else frame] if one else list(frame)
+        lookup = self._frame_lookup()
+        ids = []
+        for name in names:
+            if not isinstance(name, str) or name not in lookup:
+                raise InputError(
+                    f"{self.name} has no frame {name!r}; frames are {list(self.frame_names)}"
+                )
+            ids.append(lookup[name])
+        if not ids:
+            raise InputError("frame must be a name, None (the end effector) or a non-empty list")
+        return tuple(ids), one
+
+    def _frame_lookup(self) -> dict[str, int]:
+        lookup = self.__dict__.get("_frame_index")
+        if lookup is None:
+            lookup = {name: i for i, name in enumerate(self.frame_names)}
+            object.__setattr__(self, "_frame_index", lookup)  # frozen dataclasses too
+        return lookup
+
+    @abstractmethod
+    def _frame_terms(self, Q: np.ndarray, ids: tuple[int, ...], order: int, V=None) -> tuple:
+        """Unchecked batched frame kinematics of frames ``ids`` at rows ``Q (K, nq)``.
+
+        ``order`` 0: ``(P,)``; 1: ``(P, J)``; 2: ``(pdot, dpdot_dq, J)`` at velocities
+        ``V (K, nv)``; ``P (K, F, 3)``, ``J (K, F, 3, nq)`` and so on.
+        """
+
+    @abstractmethod
+    def _skeleton(self, q: np.ndarray) -> list[np.ndarray]:
+        """Base, joint origins and end effector [m] at ``q``, unmerged."""
 
     def forward_dynamics(self, q, v, tau) -> np.ndarray:
         """Joint accelerations ``ddq = B^-1 (tau - C dq - G)`` [rad/s^2], batched like q."""
@@ -216,3 +308,10 @@ class ArmModel(ABC):
     @abstractmethod
     def _f_jac(self, x: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Unchecked batched state derivative and its Jacobians."""
+
+
+def _unbatch(arr: np.ndarray, single: bool, one: bool) -> np.ndarray:
+    """Drop the frame axis (1) when one frame was asked for, the node axis when one q."""
+    if one:
+        arr = arr[:, 0]
+    return arr[0] if single else arr

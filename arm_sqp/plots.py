@@ -219,12 +219,9 @@ def _stairs(times: np.ndarray, values: np.ndarray) -> tuple[np.ndarray, np.ndarr
 
 # -- kinematics for drawing -------------------------------------------------------------------
 def link_points(model, q) -> np.ndarray:
-    """World positions [m] of the joints and the end effector, base first: shape ``(n, 3)``.
-
-    For :class:`arm_sqp.Arm` the joint origins come from Pinocchio's forward kinematics
-    (``data.oMi``); for :class:`arm_sqp.LagrangianArm` from its link lengths ``a1, a2``.  The
-    last point is ``model.end_effector(q)``.  Consecutive coincident points are merged, so the
-    two-link arm gives ``[shoulder, elbow, tip]``.
+    """World positions [m] of the base, the joints and the end effector: shape ``(n, 3)``
+    (:meth:`arm_sqp.ArmModel.skeleton_points`; consecutive coincident points merged, so the
+    two-link arm gives ``[shoulder, elbow, tip]``).
 
     Parameters
     ----------
@@ -232,24 +229,7 @@ def link_points(model, q) -> np.ndarray:
     q : array (nq,)
         Joint positions [rad or m].
     """
-    q = np.asarray(q, dtype=float).reshape(-1)[: model.nq]
-    tip = np.asarray(model.end_effector(q), dtype=float).reshape(3)
-    pin_model, pin_data = getattr(model, "model", None), getattr(model, "data", None)
-    if pin_model is not None and hasattr(pin_model, "njoints"):
-        import pinocchio as pin
-
-        pin.forwardKinematics(pin_model, pin_data, q)
-        points = [np.array(pin_data.oMi[j].translation) for j in range(1, pin_model.njoints)]
-    elif hasattr(model, "a1"):
-        elbow = np.array([model.a1 * np.cos(q[0]), 0.0, model.a1 * np.sin(q[0])])
-        points = [np.zeros(3), elbow]
-    else:
-        points = [np.zeros(3)]
-    out = [points[0]]
-    for p in [*points[1:], tip]:
-        if np.linalg.norm(p - out[-1]) > 1e-9:
-            out.append(p)
-    return np.array(out)
+    return model.skeleton_points(np.asarray(q, dtype=float).reshape(-1)[: model.nq])
 
 
 # -- states and inputs ------------------------------------------------------------------------

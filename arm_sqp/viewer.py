@@ -110,16 +110,9 @@ def frame_positions(arm: Any, Q: ArrayLike, frame: str) -> np.ndarray:
         Frame origin in the world frame [m].
     """
     Q = _check_Q(arm, Q)
-    if not arm.model.existFrame(frame):
-        names = [f.name for f in arm.model.frames]
-        raise InputError(f"arm.model has no frame {frame!r}; frames are {names}")
-    fid = arm.model.getFrameId(frame)
-    data = arm.model.createData()
-    out = np.empty((Q.shape[0], 3))
-    for k, q in enumerate(Q):
-        pin.framesForwardKinematics(arm.model, data, q)
-        out[k] = data.oMf[fid].translation
-    return out
+    if not isinstance(frame, str):
+        raise InputError(f"frame must be a frame name, got {frame!r}")
+    return arm.frame_position(Q, frame)
 
 
 class ArmViewer:

@@ -23,7 +23,6 @@ import html as html_lib
 import json
 
 import numpy as np
-import pinocchio as pin
 from numpy.typing import ArrayLike
 
 FOV_DEG = 75.0
@@ -35,16 +34,10 @@ FLOOR_GAP = 0.02
 
 
 def motion_points(arm, Q: ArrayLike) -> np.ndarray:
-    """World positions of every joint origin and frame of ``arm.model`` for each row of
-    ``Q`` (n_samples, nq) [rad or m]; shape (n_samples * (njoints + nframes), 3) [m]."""
-    model = arm.model
-    data = model.createData()
-    out = []
-    for q in np.asarray(Q, dtype=float):
-        pin.framesForwardKinematics(model, data, q)
-        out.extend(data.oMi[j].translation.copy() for j in range(model.njoints))
-        out.extend(data.oMf[f].translation.copy() for f in range(model.nframes))
-    return np.asarray(out)
+    """World positions of every frame of ``arm`` (``arm.frame_names``: the joint origins are
+    among them) for each row of ``Q`` (n_samples, nq) [rad or m]; shape
+    (n_samples * len(arm.frame_names), 3) [m]."""
+    return arm.frame_position(np.asarray(Q, dtype=float), arm.frame_names).reshape(-1, 3)
 
 
 def camera_for(

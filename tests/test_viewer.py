@@ -12,7 +12,6 @@ import re
 import shutil
 import socket
 import subprocess
-import types
 import urllib.request
 from pathlib import Path
 
@@ -22,6 +21,7 @@ import pytest
 from matplotlib.colors import rgb_to_hsv
 from PIL import Image
 
+from arm_sqp import Arm
 from arm_sqp.errors import InputError, ModelError
 from arm_sqp.viewer import ArmViewer, frame_positions, visual_models, write_html
 
@@ -45,23 +45,9 @@ CHROMIUM_FLAGS = [
 needs_chromium = pytest.mark.skipif(CHROMIUM is None, reason="chromium is not installed")
 
 
-def make_arm(locked_joints: tuple[str, ...] = (), q_ref: np.ndarray | None = None):
-    """Stand-in for arm_sqp.Arm with the attributes the viewer uses."""
-    full = pin.buildModelFromUrdf(str(URDF))
-    q_ref = pin.neutral(full) if q_ref is None else q_ref
-    model = full
-    if locked_joints:
-        ids = [full.getJointId(name) for name in locked_joints]
-        model = pin.buildReducedModel(full, ids, q_ref)
-    return types.SimpleNamespace(
-        urdf_path=URDF,
-        package_dirs=[str(URDF.parent)],
-        model=model,
-        locked_joints=tuple(locked_joints),
-        reference_configuration=q_ref,
-        nq=model.nq,
-        name="two_link_arm",
-    )
+def make_arm(locked_joints: tuple[str, ...] = (), q_ref: np.ndarray | None = None) -> Arm:
+    """The packaged arm, with ``locked_joints`` held at ``q_ref`` (full-model q) if given."""
+    return Arm.from_urdf(URDF, locked_joints=locked_joints, reference_configuration=q_ref)
 
 
 @pytest.fixture

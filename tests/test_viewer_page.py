@@ -63,7 +63,7 @@ def dom(page, tmp_path) -> str:
 def test_camera_frames_every_point_of_the_motion(arm):
     _, Q = motion()
     points = viewer_page.motion_points(arm, Q)
-    assert points.shape == (len(Q) * (arm.model.njoints + arm.model.nframes), 3)
+    assert points.shape == (len(Q) * len(arm.frame_names), 3)
     position, target = viewer_page.camera_for(points, [0.15, -1.0, 0.25])
     np.testing.assert_allclose(target, 0.5 * (points.min(0) + points.max(0)))
     axis = (target - position) / np.linalg.norm(target - position)

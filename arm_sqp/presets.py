@@ -112,27 +112,35 @@ class EEGoalWeights:
     Attributes
     ----------
     position : float
-        Terminal frame position target [1/m^2]: 1e4, a 1 mm error costs 1e-2.
+        Terminal frame position target [1/m^2]: 1e3 (a 1 mm error costs 1e-3).
     running_position : float
-        The same target at every stage [1/m^2]: 1e2.  Without it a receding horizon
+        The same target at every stage [1/m^2]: 10.  Without it a receding horizon
         plans to arrive only at its end and the closed loop creeps toward the target.
     velocity : float
-        Joint velocities at every stage, relative to their limits: 1.0 (smooth moves).
+        Joint velocities at every stage, relative to their limits: 1 (smooth moves).
     terminal_velocity : float
-        Joint velocities at the last node, relative to their limits: 1e2 (arrive at rest).
+        Joint velocities at the last node, relative to their limits: 10 (arrive at rest).
     input : float
-        Input at every stage relative to the torque that holds the goal pose, relative to
-        the effort limits: 1e-2.
+        Input at every stage, its difference to the torque that holds the goal pose
+        relative to the effort limits: 0.1.
 
-    Measured (README, "End-effector goals"): with these defaults the RTI closed loop brings
-    the end effector within 1e-3 m of the target on the UR5 and the Panda.
+    Why these: at rest on the target every term is zero, so the closed loop's end point
+    does not depend on them (only how it gets there); what they change is the QP's
+    conditioning.  The first choice, ten times the position weights and a tenth of the input
+    weight, spread the QP Hessian's diagonal over 2.5e6: with an obstacle (general QP path)
+    OSQP then needed 24,000 ADMM iterations per QP, and the two-link obstacle solve took
+    12.5 s (47 SQP iterations, elastic steps on OSQP's max_iter) where an interior-point
+    backend took 7 iterations and 0.05 s.  With these (spread 4e4) OSQP's solve takes 0.25 s
+    in 6 iterations, the same as clarabel's.  Measured in closed loop (README, "End-effector
+    goals"): the RTI loop brings the end effector within 1e-3 m of the target on the UR5 and
+    the Panda.
     """
 
-    position: float = 1e4
-    running_position: float = 1e2
+    position: float = 1e3
+    running_position: float = 10.0
     velocity: float = 1.0
-    terminal_velocity: float = 1e2
-    input: float = 1e-2
+    terminal_velocity: float = 10.0
+    input: float = 0.1
 
     def __post_init__(self) -> None:
         for key in ("position", "running_position", "velocity", "terminal_velocity", "input"):

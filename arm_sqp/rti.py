@@ -192,13 +192,21 @@ class RTIController:
         # continuation was tuned from the straight-line guess, which the first plan keeps (the
         # open-loop default, a tracking rollout, lands on 568,870 instead of 58,745.7 on the
         # 6 s horizon of (16) without the continuation; see the README, "Initial guess").
+        # With nonlinear cost terms or path constraints (a frame target, an obstacle) the
+        # initial solve is the open-loop default instead: Gauss-Newton ("auto": exact after
+        # 20 iterations) from the tracking rollout.  On the two-link arm's target behind a
+        # sphere (tests/test_terms.py, N = 30) the exact-Hessian solve from the line ended
+        # max_iter after 200 iterations (72 s); Gauss-Newton from the line too (its first
+        # QPs are infeasible: the line runs through the sphere and the elastic steps trade
+        # dynamics violation for it), and Gauss-Newton from the rollout converges in 8.
+        report_like = all(t.linear for t in ocp.cost_terms()) and not ocp.path_constraints()
         self._init_options = SQPOptions(
             qp_solver=o.qp_solver,
             qp_settings=o.qp_settings,
-            hessian="exact",
+            hessian="exact" if report_like else "auto",
             max_iter=o.init_iterations,
             terminal_continuation=1e4,
-            initial_guess="line",
+            initial_guess="line" if report_like else "rollout",
         )
         self.reset()
 

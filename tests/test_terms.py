@@ -10,8 +10,7 @@ import pytest
 from arm_sqp import Arm, load_robot
 from arm_sqp.errors import InputError, ProblemError
 from arm_sqp.ocp import OCP, ee_goal_ocp, make_ocp
-from arm_sqp.sqp import SQPOptions, SQPSolver
-from arm_sqp.terms import (
+from arm_sqp.ocp.terms import (
     FinalTimeCost,
     FramePositionCost,
     FrameVelocityCost,
@@ -23,7 +22,8 @@ from arm_sqp.terms import (
     TerminalConstraint,
     TerminalStateCost,
 )
-from arm_sqp.transcription import MultipleShooting
+from arm_sqp.ocp.transcription import MultipleShooting
+from arm_sqp.sqp import SQPOptions, SQPSolver
 from fd import central_difference
 
 X0 = np.array([-1.0, 0.0, 0.0, 0.0])  # the tip at (1.08, 0, -1.68) [m]
@@ -263,8 +263,7 @@ def test_guess_slacks_are_the_clipped_negative_constraint(two_link):
 
 
 def _closed_loop(ocp, samples: int = 12):
-    from arm_sqp.plant import Plant
-    from arm_sqp.rti import RTIController
+    from arm_sqp.mpc import Plant, RTIController
 
     ctrl = RTIController(ocp)
     ctrl.initialize(ocp.x0)

@@ -44,6 +44,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from ..dynamics.kernels import StepKernel, gravity_rows, make_step_kernel
+from .curvature import dynamics_curvature
 from .evaluation import PathRows, TermObjective
 from .problem import OCP
 
@@ -391,50 +392,9 @@ class MultipleShooting:
     def constraint_hessian_blocks(
         self, z: np.ndarray, y_cont: np.ndarray, lin: Linearization, rel_step: float = 1e-6
     ) -> np.ndarray:
-        """Stage blocks of ``sum_k y_k' d^2 c_k`` (``c_k = x_{k+1} - F_k``), shape (N, nb, nb).
-
-        Second derivatives are forward differences of the exact first derivatives
-        ``J_k' y_k`` along each stage variable, evaluated for all intervals in one batch.
-        """
-        N, nx, nu, nb = self.N, self.nx, self.nu, self.nb
-        X, U = z[self.ix[:-1]], z[self.iu]
-        h = self.interval_lengths(z)
-        # stage variables (x, T, u) and their steps
-        W = np.concatenate([X, (h * N)[:, None], U] if self.free_time else [X, U], axis=1)
-        step = rel_step * np.maximum(1.0, np.abs(W))  # (N, nb)
-        Xp = np.repeat(X[None], nb, axis=0)  # (nb, N, nx)
-        Up = np.repeat(U[None], nb, axis=0)
-        hp = np.repeat(h[None], nb, axis=0)
-        for j in range(nb):
-            if j < nx:
-                Xp[j, :, j] += step[:, j]
-            elif self.free_time and j == nx:
-                hp[j] += step[:, j] / N
-            else:
-                Up[j, :, j - self.na] += step[:, j]
-        _, Fx, Fu, Fh = self.kernel.sensitivities(
-            Xp.reshape(-1, nx), Up.reshape(-1, nu), hp.reshape(-1)
-        )
-        Fx, Fu, Fh = Fx.reshape(nb, N, nx, nx), Fu.reshape(nb, N, nx, nu), Fh.reshape(nb, N, nx)
-        base = self._stage_grad(lin.Fx, lin.Fu, lin.Ft, y_cont)  # (N, nb)
-        # all nb perturbed gradients in one batch: (nb * N, nb), row j * N + k
-        G = self._stage_grad(
-            Fx.reshape(nb * N, nx, nx),
-            Fu.reshape(nb * N, nx, nu),
-            Fh.reshape(nb * N, nx) / N,
-            np.tile(y_cont, (nb, 1)),
-        ).reshape(nb, N, nb)
-        H = ((G - base) / step.T[:, :, None]).transpose(1, 2, 0)  # H[k, :, j]
-        H = 0.5 * (H + H.transpose(0, 2, 1))
-        return -H
-
-    def _stage_grad(self, Fx, Fu, Ft, y) -> np.ndarray:
-        """``[Fx, (Ft), Fu]' y`` per interval: gradient of ``y_k' F_k`` wrt stage variables."""
-        parts = [np.einsum("nij,ni->nj", Fx, y)]
-        if self.free_time:
-            parts.append(np.einsum("ni,ni->n", Ft, y)[:, None])
-        parts.append(np.einsum("nij,ni->nj", Fu, y))
-        return np.concatenate(parts, axis=1)
+        """Stage blocks of ``sum_k y_k' d^2 c_k`` (``c_k = x_{k+1} - F_k``), shape (N, nb, nb):
+        :func:`arm_sqp.ocp.curvature.dynamics_curvature`."""
+        return dynamics_curvature(self, z, y_cont, lin, rel_step)
 
     def hessian_values(self, H_stage: np.ndarray, H_final: np.ndarray) -> np.ndarray:
         """Upper-triangular values of the block Hessian in the CSC order of :attr:`P`."""

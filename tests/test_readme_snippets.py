@@ -49,3 +49,10 @@ def test_sweep_block_runs_as_a_script(tmp_path):
     out = run_script(small.replace("workers=2", "workers=1"), tmp_path)
     assert (tmp_path / "sweep_report" / "runs.csv").read_text().count("\n") == 3  # header + 2
     assert "success" in out.lower()
+
+
+def test_terms_block_runs_and_keeps_out_of_the_sphere(tmp_path):
+    out = run_script(block_with("ee_goal_ocp("), tmp_path).splitlines()
+    assert out[0].startswith("converged")
+    assert float(out[1]) >= -1e-6
+    assert out[2] == "converged"

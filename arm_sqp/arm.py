@@ -217,6 +217,8 @@ class Arm(ArmModel):
             names = list(self.frame_names)
             raise ModelError(f"no frame named {self.ee_frame!r} in {self.name}; frames: {names}")
         self.ee_frame_id = self._frame_pin_ids[self.frame_names.index(self.ee_frame)]
+        # compiled kernels of lists of frames (arm_sqp.frames.frame_kernel registers them)
+        self._frame_kernels: dict[tuple[int, ...], object] = {}
 
     # -- construction ----------------------------------------------------------------------
     @classmethod
@@ -366,6 +368,12 @@ class Arm(ArmModel):
 
     # -- frame kinematics (public methods in ArmModel) ---------------------------------------
     def _frame_terms(self, Q: np.ndarray, ids: tuple[int, ...], order: int, V=None) -> tuple:
+        kernel = self._frame_kernels.get(ids)
+        if kernel is not None:  # generated C of these frames (arm_sqp.frames)
+            return kernel.evaluate(Q, order, V)
+        return self._pinocchio_frame_terms(Q, ids, order, V)
+
+    def _pinocchio_frame_terms(self, Q: np.ndarray, ids: tuple[int, ...], order: int, V=None):
         fids = [self._frame_pin_ids[i] for i in ids]
         return pinocchio_frame_terms(self.model, self.data, fids, Q, order, V)
 
@@ -418,6 +426,10 @@ class Arm(ArmModel):
         while len(pool) < size:
             pool.append(self.model.createData())
         return pool
+
+    def __getstate__(self) -> dict:
+        # compiled frame kernels (ctypes) stay in their process
+        return {**self.__dict__, "_frame_kernels": {}}
 
     def __repr__(self) -> str:
         return f"Arm({self.name!r}, nq={self.nq}, ee={self.ee_frame!r})"

@@ -63,7 +63,9 @@ def pinocchio_frame_terms(model, data, fids: Sequence[int], Q: np.ndarray, order
             Jw = pin.getFrameJacobian(model, data, fid, _LWA)
             pdot = pin.getFrameVelocity(model, data, fid, _LWA).linear
             first[k, j] = pdot
-            dq[k, j] = R @ d_dq[:3] + np.cross(Jw[3:].T, pdot).T
+            x, y, z = pdot
+            skew = np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
+            dq[k, j] = R @ d_dq[:3] - skew @ Jw[3:]  # omega_i x pdot = -[pdot]x omega_i
             J[k, j] = Jw[:3]
     return first, dq, J
 

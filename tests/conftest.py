@@ -25,7 +25,11 @@ def pytest_configure(config) -> None:
         # tested where they are made (test_compiled.py records the model path's explicitly);
         # elsewhere they are silenced, in this process and in the CLI subprocesses, so that
         # tests of exact stderr keep their meaning.
-        notes = ("compiled dynamics unavailable", "no compiled stage-wise QP path")
+        notes = (
+            "compiled dynamics unavailable",
+            "no compiled stage-wise QP path",
+            "compiled frame kinematics unavailable",
+        )
         for note in notes:
             config.addinivalue_line("filterwarnings", f"ignore:{note}")
         os.environ["PYTHONWARNINGS"] = ",".join(f"ignore:{note}" for note in notes)

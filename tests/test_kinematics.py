@@ -4,18 +4,24 @@ The two-link arm has two independent implementations (Pinocchio on the packaged 
 closed form of :class:`LagrangianArm`), which must agree on every frame.  On the UR5 and the
 Panda the Pinocchio path is held against finite differences of its own positions (the
 Jacobians) and of ``J(q) v`` (the velocity Jacobians), and positions against Pinocchio's
-``framesForwardKinematics`` called directly.
+``framesForwardKinematics`` called directly.  The compiled frame kernels (arm_sqp.frames) are
+held against Pinocchio to 1e-12 on the three arms; without a compiler they fall back.
 """
 
 from __future__ import annotations
+
+import pickle
 
 import numpy as np
 import pinocchio as pin
 import pytest
 
-from arm_sqp import Arm, LagrangianArm
+from arm_sqp import PACKAGED_URDF, Arm, LagrangianArm, frames, kernels
+from arm_sqp.codegen import CompilerUnavailableError, compiler
+from arm_sqp.compiled import CompiledPathError
 from arm_sqp.errors import InputError, ProblemError
-from arm_sqp.kinematics import inverse_kinematics
+from arm_sqp.kernels import FallbackWarning
+from arm_sqp.kinematics import inverse_kinematics, pinocchio_frame_terms
 from arm_sqp.robots import load_robot
 from fd import central_difference
 
@@ -161,3 +167,81 @@ def test_inverse_kinematics_respects_bounds_and_refuses_out_of_reach(two_link):
         inverse_kinematics(two_link, [1.0, 0.0, 0.0], bounds=([1.0, 1.0], [0.0, 0.0]))
     with pytest.raises(InputError, match="no frame"):
         inverse_kinematics(two_link, [1.0, 0.0, 0.0], frame="hand")
+
+
+# -- compiled frame kernels (arm_sqp.frames) ----------------------------------------------------
+try:
+    compiler()
+    HAVE_CC = True
+except CompilerUnavailableError:
+    HAVE_CC = False
+needs_cc = pytest.mark.skipif(not HAVE_CC, reason="no C compiler: the compiled path is off")
+
+
+def interpreted_terms(arm, names, Q, V):
+    """Pinocchio's own answer for ``names`` (never a registered compiled kernel)."""
+    data = arm.model.createData()
+    fids = [arm._frame_pin_ids[arm.frame_names.index(n)] for n in names]
+    return (
+        *pinocchio_frame_terms(arm.model, data, fids, Q, 1),
+        *pinocchio_frame_terms(arm.model, data, fids, Q, 2, V),
+    )
+
+
+@needs_cc
+@pytest.mark.parametrize("name", ["two_link", "ur5", "panda"])
+def test_compiled_frames_equal_pinocchio(two_link, name):
+    arm = Arm.from_urdf() if name == "two_link" else load_robot(name)
+    # the end effector, a frame on the base (no joint above it) and one mid-chain
+    names = [arm.ee_frame, arm.frame_names[1], arm.frame_names[len(arm.frame_names) // 2]]
+    kernel = frames.frame_kernel(arm, names)
+    assert kernel.path == "compiled" and kernel.frames == tuple(names)
+    assert kernel.check_error <= frames.TOLERANCE
+    Q, V = states(arm, 40, seed=5)
+    got = (*kernel.jacobian(Q), *kernel.velocity_jacobian(Q, V))
+    ref = interpreted_terms(arm, names, Q, V)
+    for a, b in zip(got, ref, strict=True):
+        assert a.shape == b.shape
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-12 * max(1.0, np.abs(b).max()))
+    np.testing.assert_array_equal(kernel.position(Q), got[0])
+    # registered: the arm's own methods now run on the kernel, with the same results
+    assert arm._frame_kernels[arm.frame_ids(names)[0]] is kernel
+    np.testing.assert_array_equal(arm.frame_jacobian(Q, names)[1], got[1])
+    np.testing.assert_array_equal(arm.frame_velocity_jacobian(Q[3], V[3], names)[1], got[3][3])
+    # a pickled arm leaves the kernel behind and computes the same through Pinocchio
+    copy = pickle.loads(pickle.dumps(arm))
+    assert copy._frame_kernels == {}
+    np.testing.assert_allclose(copy.frame_position(Q, names), got[0], atol=1e-12)
+
+
+@needs_cc
+def test_compiled_frame_kernel_is_refused_for_another_model(two_link):
+    kernel = frames.frame_kernel(two_link, ["ee"])
+    other = Arm.from_urdf(PACKAGED_URDF)
+    assert frames.verify(kernel, other, [other.ee_frame_id]) < 1e-12
+    ur5 = load_robot("ur5")
+    with pytest.raises(CompiledPathError, match="differ from Pinocchio"):
+        frames.verify(frames.frame_kernel(ur5, "wrist_1_link"), ur5, [ur5.ee_frame_id])
+
+
+def test_frame_kernel_falls_back_without_a_compiler(monkeypatch, tmp_path, two_link):
+    monkeypatch.setenv("CC", "/nonexistent/cc")
+    monkeypatch.setenv("ARM_SQP_CACHE", str(tmp_path))
+    monkeypatch.setattr(frames, "_LOADED", {})
+    monkeypatch.setattr(kernels, "_WARNED", set())
+    arm = Arm.from_urdf()
+    with pytest.warns(FallbackWarning, match="frame kinematics unavailable.*not found"):
+        kernel = frames.make_frame_kernel(arm, ["ee", "joint2"])
+    assert kernel.path == "pinocchio" and "not found" in kernel.note
+    assert arm._frame_kernels == {}
+    Q, V = states(arm, 5, seed=6)
+    np.testing.assert_array_equal(kernel.jacobian(Q)[1], arm.frame_jacobian(Q, ["ee", "joint2"])[1])
+    closed = frames.make_frame_kernel(LagrangianArm.exact())  # no compiled path, no warning
+    assert closed.path == "closed-form" and closed.frames == ("ee",) and closed.note == ""
+    np.testing.assert_allclose(
+        closed.velocity_jacobian(Q, V)[1], kernel.velocity_jacobian(Q, V)[1][:, :1], atol=1e-13
+    )
+    with pytest.raises(InputError, match="unknown dynamics"):
+        frames.make_frame_kernel(arm, dynamics="fast")
+    with pytest.raises(InputError, match="no frame 'hand'"):
+        frames.make_frame_kernel(arm, ["ee", "hand"])

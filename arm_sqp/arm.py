@@ -29,7 +29,7 @@ import pinocchio as pin
 
 from . import urdf_check
 from .errors import InputError, ModelError, ModelWarning
-from .kinematics import pinocchio_frame_terms
+from .kinematics import frame_table, pinocchio_frame_terms
 from .limits import current_limits
 from .model import ArmModel, as_vector
 
@@ -202,18 +202,9 @@ class Arm(ArmModel):
             if (kinds := tuple(k for k, x in (("effort", e), ("velocity", v)) if x == np.inf))
         }
         urdf_check.check_mass_matrix(model, self.urdf_path)
-        # frame names once each, in Pinocchio's order; a fixed joint and its child link may
-        # share a name: the name is then the link's (BODY) frame
-        self.frame_names = tuple(dict.fromkeys(f.name for f in model.frames))
-        by_name: dict[str, list[int]] = {}
-        for i, f in enumerate(model.frames):
-            by_name.setdefault(f.name, []).append(i)
-        self._frame_pin_ids = tuple(
-            ([i for i in by_name[n] if model.frames[i].type == pin.BODY] or by_name[n])[0]
-            for n in self.frame_names
-        )
+        self.frame_names, self._frame_pin_ids = frame_table(model)
         self.ee_frame = end_effector or self._default_end_effector()
-        if self.ee_frame not in by_name:
+        if self.ee_frame not in self.frame_names:
             names = list(self.frame_names)
             raise ModelError(f"no frame named {self.ee_frame!r} in {self.name}; frames: {names}")
         self.ee_frame_id = self._frame_pin_ids[self.frame_names.index(self.ee_frame)]

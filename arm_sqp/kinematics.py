@@ -26,6 +26,16 @@ _LOCAL = pin.ReferenceFrame.LOCAL
 _MAX_STEP = 0.5  # largest IK step [rad or m]
 
 
+def frame_table(model) -> tuple[tuple[str, ...], tuple[int, ...]]:
+    """Frame names of a ``pin.Model`` once each, in Pinocchio's order, and the frame id of
+    each (a fixed joint and its child link may share a name: the name is the link's frame)."""
+    by_name: dict[str, list[int]] = {}
+    for i, f in enumerate(model.frames):
+        by_name.setdefault(f.name, []).append(i)
+    bodies = {n: [i for i in ids if model.frames[i].type == pin.BODY] for n, ids in by_name.items()}
+    return tuple(by_name), tuple((bodies[n] or ids)[0] for n, ids in by_name.items())
+
+
 def pinocchio_frame_terms(model, data, fids: Sequence[int], Q: np.ndarray, order: int, V=None):
     """Frame kinematics of Pinocchio frames ``fids`` at the rows of ``Q (K, nq)``.
 

@@ -219,6 +219,11 @@ class ArmModel(ABC):
         Raises InputError naming the frame and listing the model's frames when one is unknown.
         """
         one = frame is None or isinstance(frame, str)
+        if not one and not isinstance(frame, (list, tuple, np.ndarray)):
+            raise InputError(
+                f"frame must be a frame name, None (the end effector) or a list of names, got "
+                f"{frame!r:.80}"
+            )
         names = [self.ee_frame if frame is None else frame] if one else list(frame)
         lookup = self._frame_lookup()
         ids = []

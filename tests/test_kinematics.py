@@ -125,6 +125,9 @@ def test_bad_frame_shape_and_nan_are_refused(two_link):
             model.frame_position(np.zeros(2), "tip")
         with pytest.raises(InputError, match="no frame"):
             model.frame_jacobian(np.zeros(2), ["ee", 3])
+        for bad in (3, b"ee", {"ee"}):
+            with pytest.raises(InputError, match="frame must be a frame name"):
+                model.frame_position(np.zeros(2), bad)
         with pytest.raises(InputError, match="non-empty"):
             model.frame_jacobian(np.zeros(2), [])
         with pytest.raises(InputError, match=r"shape \(2,\) or \(N, 2\)"):

@@ -154,6 +154,11 @@ class Arm(ArmModel):
     unlimited : dict joint -> tuple of "effort" / "velocity"
         Joints without an effort or velocity bound (URDF ``0`` or no ``<limit>``; see
         :mod:`arm_sqp.urdf_check`).
+    compiled_frames : bool
+        Frame Jacobians of a list of frames come from generated C (:mod:`arm_sqp.frames`,
+        built on the first Jacobian call for that list); set when the arm's dynamics compile
+        (:func:`~arm_sqp.kernels.make_step_kernel`).  Otherwise Pinocchio, unless a kernel
+        was registered by :func:`arm_sqp.frames.frame_kernel`.  Same results to 1e-12.
     """
 
     def __init__(
@@ -210,6 +215,7 @@ class Arm(ArmModel):
         self.ee_frame_id = self._frame_pin_ids[self.frame_names.index(self.ee_frame)]
         # compiled kernels of lists of frames (arm_sqp.frames.frame_kernel registers them)
         self._frame_kernels: dict[tuple[int, ...], object] = {}
+        self.compiled_frames = False
 
     # -- construction ----------------------------------------------------------------------
     @classmethod
@@ -360,6 +366,11 @@ class Arm(ArmModel):
     # -- frame kinematics (public methods in ArmModel) ---------------------------------------
     def _frame_terms(self, Q: np.ndarray, ids: tuple[int, ...], order: int, V=None) -> tuple:
         kernel = self._frame_kernels.get(ids)
+        if kernel is None and order and self.compiled_frames:
+            from .frames import make_frame_kernel  # registers it, or Pinocchio with a warning
+
+            names = [self.frame_names[i] for i in ids]
+            kernel = self._frame_kernels[ids] = make_frame_kernel(self, names)
         if kernel is not None:  # generated C of these frames (arm_sqp.frames)
             return kernel.evaluate(Q, order, V)
         return self._pinocchio_frame_terms(Q, ids, order, V)

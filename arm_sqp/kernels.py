@@ -198,7 +198,9 @@ def make_step_kernel(
     from .compiled import CompiledPathError, compiled_kernel
 
     try:
-        return compiled_kernel(model, integrator)
+        kernel = compiled_kernel(model, integrator)
+        model.compiled_frames = True  # its frame Jacobians go compiled too (arm_sqp.frames)
+        return kernel
     except CompiledPathError as exc:
         note = f"compiled dynamics unavailable, using Pinocchio (slower): {exc}"
         _say_once(note)

@@ -20,6 +20,7 @@ from arm_sqp import PACKAGED_URDF, Arm, LagrangianArm, frames, kernels
 from arm_sqp.codegen import CompilerUnavailableError, compiler
 from arm_sqp.compiled import CompiledPathError
 from arm_sqp.errors import InputError, ProblemError
+from arm_sqp.integrators import Integrator
 from arm_sqp.kernels import FallbackWarning
 from arm_sqp.kinematics import inverse_kinematics, pinocchio_frame_terms
 from arm_sqp.robots import load_robot
@@ -248,3 +249,23 @@ def test_frame_kernel_falls_back_without_a_compiler(monkeypatch, tmp_path, two_l
         frames.make_frame_kernel(arm, dynamics="fast")
     with pytest.raises(InputError, match="no frame 'hand'"):
         frames.make_frame_kernel(arm, ["ee", "hand"])
+
+
+@needs_cc
+def test_compiled_dynamics_turn_the_frame_jacobians_compiled():
+    arm = Arm.from_urdf()
+    assert not arm.compiled_frames
+    Q, V = states(arm, 6, seed=7)
+    names = ["ee", "link1"]
+    ref = arm.frame_velocity_jacobian(Q, V, names)
+    assert arm._frame_kernels == {}  # Pinocchio: nothing built
+    kernels.make_step_kernel(arm, Integrator("rk4", 1))
+    assert arm.compiled_frames
+    arm.frame_position(Q, names)  # positions alone never build a kernel
+    assert arm._frame_kernels == {}
+    got = arm.frame_velocity_jacobian(Q, V, names)
+    kernel = arm._frame_kernels[arm.frame_ids(names)[0]]
+    assert kernel.path == "compiled" and kernel.frames == tuple(names)
+    for a, b in zip(got, ref, strict=True):
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(arm.frame_position(Q, names), kernel.position(Q))  # now it

@@ -20,7 +20,6 @@ import pytest
 from arm_sqp import Arm, compiled, kernels
 from arm_sqp.arm import PACKAGED_URDF
 from arm_sqp.closed_loop import ClosedLoopConfig, run_closed_loop
-from arm_sqp.codegen import compiler
 from arm_sqp.compiled import CompiledKernel, CompiledPathError, check_states
 from arm_sqp.errors import InputError
 from arm_sqp.integrators import Integrator
@@ -28,14 +27,9 @@ from arm_sqp.kernels import FallbackWarning, InterpretedKernel, make_step_kernel
 from arm_sqp.ocp import make_ocp
 from arm_sqp.robots import load_robot, robot_urdf
 from arm_sqp.sqp import SQPSolver
+from compiler_check import needs_cc
 from fd import central_difference
 
-try:
-    compiler()
-    HAVE_CC = True
-except compiled.codegen.CompilerUnavailableError:
-    HAVE_CC = False
-needs_cc = pytest.mark.skipif(not HAVE_CC, reason="no C compiler: the compiled path is off")
 ROOT = Path(__file__).resolve().parent.parent
 
 

@@ -12,17 +12,12 @@ import numpy as np
 import pytest
 
 from arm_sqp import Arm, guess
-from arm_sqp.codegen import CompilerUnavailableError, compiler
 from arm_sqp.compiled import CompiledKernel
 from arm_sqp.ocp import REPORT_GOAL, REPORT_X0, make_ocp
 from arm_sqp.robots import load_robot
 from arm_sqp.transcription import MultipleShooting
+from compiler_check import HAVE_CC
 
-try:
-    compiler()
-    HAVE_CC = True
-except CompilerUnavailableError:
-    HAVE_CC = False
 pytestmark = pytest.mark.skipif(not HAVE_CC, reason="no C compiler: the compiled path is off")
 
 UR5_START = np.r_[0.3, -1.2, 1.0, -0.4, 0.5, 0.2, np.zeros(6)]

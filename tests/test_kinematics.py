@@ -17,13 +17,13 @@ import pinocchio as pin
 import pytest
 
 from arm_sqp import PACKAGED_URDF, Arm, LagrangianArm, frames, kernels
-from arm_sqp.codegen import CompilerUnavailableError, compiler
 from arm_sqp.compiled import CompiledPathError
 from arm_sqp.errors import InputError, ProblemError
 from arm_sqp.integrators import Integrator
 from arm_sqp.kernels import FallbackWarning
 from arm_sqp.kinematics import inverse_kinematics, pinocchio_frame_terms
 from arm_sqp.robots import load_robot
+from compiler_check import needs_cc, without_compiler
 from fd import central_difference
 
 
@@ -174,14 +174,6 @@ def test_inverse_kinematics_respects_bounds_and_refuses_out_of_reach(two_link):
 
 
 # -- compiled frame kernels (arm_sqp.frames) ----------------------------------------------------
-try:
-    compiler()
-    HAVE_CC = True
-except CompilerUnavailableError:
-    HAVE_CC = False
-needs_cc = pytest.mark.skipif(not HAVE_CC, reason="no C compiler: the compiled path is off")
-
-
 def interpreted_terms(arm, names, Q, V):
     """Pinocchio's own answer for ``names`` (never a registered compiled kernel)."""
     data = arm.model.createData()
@@ -229,10 +221,7 @@ def test_compiled_frame_kernel_is_refused_for_another_model(two_link):
 
 
 def test_frame_kernel_falls_back_without_a_compiler(monkeypatch, tmp_path, two_link):
-    monkeypatch.setenv("CC", "/nonexistent/cc")
-    monkeypatch.setenv("ARM_SQP_CACHE", str(tmp_path))
-    monkeypatch.setattr(frames, "_LOADED", {})
-    monkeypatch.setattr(kernels, "_WARNED", set())
+    without_compiler(monkeypatch, tmp_path, frames)
     arm = Arm.from_urdf()
     with pytest.warns(FallbackWarning, match="frame kinematics unavailable.*not found"):
         kernel = frames.make_frame_kernel(arm, ["ee", "joint2"])

@@ -134,7 +134,7 @@ def inverse_kinematics(
     max_iter, restarts = as_count(max_iter, "max_iter"), as_count(restarts, "restarts", 0)
     lo, hi = _bounds(model, bounds)
     start = np.zeros(model.nq) if q0 is None else as_vector(q0, model.nq, "q0")
-    rng = np.random.default_rng(int(seed))
+    rng = np.random.default_rng(as_count(seed, "seed", 0))
     box_lo, box_hi = np.where(np.isfinite(lo), lo, -np.pi), np.where(np.isfinite(hi), hi, np.pi)
     best_q, best = None, np.inf
     for attempt in range(restarts + 1):

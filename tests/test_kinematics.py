@@ -171,6 +171,10 @@ def test_inverse_kinematics_respects_bounds_and_refuses_out_of_reach(two_link):
         inverse_kinematics(two_link, [1.0, 0.0, 0.0], bounds=([1.0, 1.0], [0.0, 0.0]))
     with pytest.raises(InputError, match="no frame"):
         inverse_kinematics(two_link, [1.0, 0.0, 0.0], frame="hand")
+    with pytest.raises(InputError, match="seed"):
+        inverse_kinematics(two_link, [1.0, 0.0, 0.0], seed=-1)
+    with pytest.raises(InputError, match="q0"):
+        inverse_kinematics(two_link, [1.0, 0.0, 0.0], q0=[0.0, np.nan])
 
 
 # -- compiled frame kernels (arm_sqp.frames) ----------------------------------------------------

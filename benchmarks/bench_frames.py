@@ -6,9 +6,9 @@ in 0.5 ms, so the frames must cost a few tens of microseconds) and two frames (t
 effector and the elbow's link) at K = 40 nodes, the median time per call of
 
 * positions, positions + translation Jacobians, velocity Jacobians (``d(J v)/dq``, ``J``),
-  each on the compiled kernel (:mod:`arm_sqp.frames`, one ctypes call for the K nodes) and on
-  the Pinocchio loop (:func:`arm_sqp.kinematics.pinocchio_frame_terms`: K x frames calls
-  from Python), with their ratio;
+  each on the compiled kernel (:mod:`arm_sqp.dynamics.frames`, one ctypes call for the K
+  nodes) and on the Pinocchio loop (:func:`arm_sqp.model.kinematics.pinocchio_frame_terms`:
+  K x frames calls from Python), with their ratio;
 * the arm's public ``frame_jacobian`` (input checks included) once the kernel is registered;
 
 and the first build of the kernel in a fresh cache (CasADi code generation, gcc, the check
@@ -25,9 +25,10 @@ import timeit
 
 import numpy as np
 
-from arm_sqp import Arm, frames
-from arm_sqp.kinematics import pinocchio_frame_terms
-from arm_sqp.robots import load_robot
+from arm_sqp import Arm
+from arm_sqp.dynamics import frames
+from arm_sqp.model.kinematics import pinocchio_frame_terms
+from arm_sqp.model.robots import load_robot
 
 ARMS = {
     "ur5": (lambda: load_robot("ur5"), ["tool0", "forearm_link"]),

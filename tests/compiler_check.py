@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from arm_sqp import kernels
-from arm_sqp.codegen import CompilerUnavailableError, compiler
+from arm_sqp.dynamics import kernels
+from arm_sqp.dynamics.codegen import CompilerUnavailableError, compiler
 
 try:
     compiler()

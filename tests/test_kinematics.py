@@ -4,8 +4,9 @@ The two-link arm has two independent implementations (Pinocchio on the packaged 
 closed form of :class:`LagrangianArm`), which must agree on every frame.  On the UR5 and the
 Panda the Pinocchio path is held against finite differences of its own positions (the
 Jacobians) and of ``J(q) v`` (the velocity Jacobians), and positions against Pinocchio's
-``framesForwardKinematics`` called directly.  The compiled frame kernels (arm_sqp.frames) are
-held against Pinocchio to 1e-12 on the three arms; without a compiler they fall back.
+``framesForwardKinematics`` called directly.  The compiled frame kernels
+(arm_sqp.dynamics.frames) are held against Pinocchio to 1e-12 on the three arms; without a
+compiler they fall back.
 """
 
 from __future__ import annotations
@@ -16,13 +17,14 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from arm_sqp import PACKAGED_URDF, Arm, LagrangianArm, frames, kernels
-from arm_sqp.compiled import CompiledPathError
+from arm_sqp import PACKAGED_URDF, Arm, LagrangianArm
+from arm_sqp.dynamics import frames, kernels
+from arm_sqp.dynamics.compiled import CompiledPathError
+from arm_sqp.dynamics.integrators import Integrator
+from arm_sqp.dynamics.kernels import FallbackWarning
 from arm_sqp.errors import InputError, ProblemError
-from arm_sqp.integrators import Integrator
-from arm_sqp.kernels import FallbackWarning
-from arm_sqp.kinematics import inverse_kinematics, pinocchio_frame_terms
-from arm_sqp.robots import load_robot
+from arm_sqp.model.kinematics import inverse_kinematics, pinocchio_frame_terms
+from arm_sqp.model.robots import load_robot
 from compiler_check import needs_cc, without_compiler
 from fd import central_difference
 
@@ -177,7 +179,7 @@ def test_inverse_kinematics_respects_bounds_and_refuses_out_of_reach(two_link):
         inverse_kinematics(two_link, [1.0, 0.0, 0.0], q0=[0.0, np.nan])
 
 
-# -- compiled frame kernels (arm_sqp.frames) ----------------------------------------------------
+# -- compiled frame kernels (arm_sqp.dynamics.frames) -------------------------------------------
 def interpreted_terms(arm, names, Q, V):
     """Pinocchio's own answer for ``names`` (never a registered compiled kernel)."""
     data = arm.model.createData()

@@ -180,7 +180,7 @@ def test_nonlinear_hessian_changes_between_iterates_and_is_pushed(two_link):
     solver.backend.update = spy
     res = solver.solve()
     assert res.status == "converged"
-    assert not solver.subproblem.gauss_newton_hot_path
+    assert not solver.subproblem.gauss_newton_loaded  # (no constant Hessian kept)
     assert len(pushed) >= 2 and np.abs(pushed[0] - pushed[1]).max() > 0
 
 
@@ -289,6 +289,24 @@ def test_rti_with_terms_equal_on_compiled_and_interpreted_dynamics(two_link):
     assert dist.min() >= -1e-3
     U_again, _ = _closed_loop(ocp)
     np.testing.assert_array_equal(U_again, U_c)
+
+
+def test_rti_hot_path_with_a_nonlinear_hessian_equals_the_general_path(two_link, monkeypatch):
+    from arm_sqp.sqp.subproblem import Subproblem
+
+    ocp = ee_goal_ocp(two_link, TARGET, x0=X0, N=30)
+    hot, _ = _closed_loop(ocp)
+    used = []
+    real = Subproblem.prepare_gauss_newton
+    monkeypatch.setattr(
+        Subproblem, "prepare_gauss_newton", lambda *a, **k: used.append(1) or real(*a, **k)
+    )
+    again, _ = _closed_loop(ocp)
+    np.testing.assert_array_equal(again, hot)
+    assert len(used) >= 12  # every preparation took it (with the frame target's P and q)
+    monkeypatch.setattr(Subproblem, "gauss_newton_hot_path", property(lambda self: False))
+    general, _ = _closed_loop(ocp)
+    np.testing.assert_allclose(hot, general, rtol=0, atol=1e-8)
 
 
 def test_bad_terms_are_refused_with_their_names(two_link):

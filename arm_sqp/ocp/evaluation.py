@@ -97,9 +97,9 @@ class TermObjective:
             r, Jx, Ju = t.linearize(ctx, X[:-1], U)
             Wr = r @ t.weight
             f += float(np.sum(r * Wr))
-            gs[:, :nx] += 2.0 * np.einsum("kri,kr->ki", Jx, Wr)
+            gs[:, :nx] += 2.0 * np.matmul(Wr[:, None, :], Jx)[:, 0]
             if Ju is not None:
-                gs[:, na:] += 2.0 * np.einsum("kri,kr->ki", Ju, Wr)
+                gs[:, na:] += 2.0 * np.matmul(Wr[:, None, :], Ju)[:, 0]
             if fresh:
                 _add_running(Hs, Jx, Ju, 2.0 * t.weight, nx, na)
         for t in self.terminal:
@@ -134,7 +134,7 @@ class TermObjective:
 def _add_running(Hs, Jx, Ju, W2, nx: int, na: int) -> None:
     """``Hs += 2 J' W J`` over the stage variables ``(x, [T], u)`` (``W2 = 2 W``)."""
     J = Jx if Ju is None else np.concatenate([Jx, Ju], axis=2)
-    H = np.einsum("kri,rs,ksj->kij", J, W2, J)
+    H = np.matmul(J.transpose(0, 2, 1), np.matmul(W2, J))  # (matmul: einsum of three is slow)
     Hs[:, :nx, :nx] += H[:, :nx, :nx]
     if Ju is not None:
         Hs[:, :nx, na:] += H[:, :nx, nx:]

@@ -61,6 +61,7 @@ class Subproblem:
         backend.set_pattern(self._P, self._A, self._stages)
         self._setup_done = False
         self._gn_loaded = False
+        self._gn_pushed = False
         self._b_eq: np.ndarray | None = None
         self._nx = ms.nx
         self._hot: dict | None = None
@@ -72,6 +73,7 @@ class Subproblem:
         equals a fresh solver's."""
         self._setup_done = False
         self._gn_loaded = False
+        self._gn_pushed = False
         self._hot = None
 
     # -- assembly ---------------------------------------------------------------------------
@@ -112,6 +114,7 @@ class Subproblem:
             same = gauss_newton and self._gn_loaded
             self.backend.update(Px=None if same else Px, q=q, Ax=Ax, b_eq=b_eq)
         self._gn_loaded = gauss_newton and self.ms.constant_hessian
+        self._gn_pushed = gauss_newton
         self._b_eq = self.backend.b_eq
 
     def load(self, z: np.ndarray, lin: Linearization, H=None) -> None:
@@ -136,18 +139,11 @@ class Subproblem:
     # -- the RTI hot path -------------------------------------------------------------------
     @property
     def gauss_newton_hot_path(self) -> bool:
-        """Whether :meth:`prepare_gauss_newton` can run: the constant Gauss-Newton subproblem
-        is loaded (every cost residual linear) and the backend has the compiled stage-wise
-        path (fixed final time, no path constraints: the one-call preparation writes dense
-        ``A_k, B_k`` blocks and nothing else)."""
+        """Whether :meth:`prepare_gauss_newton` can run: a Gauss-Newton subproblem was loaded
+        last and the backend has the compiled stage-wise path (fixed final time, no path
+        constraints: the one-call preparation writes dense ``A_k, B_k`` blocks)."""
         ms = self.ms
-        return (
-            self._gn_loaded
-            and ms.constant_hessian
-            and self.backend.has_stage_path
-            and not ms.free_time
-            and ms.ng == 0
-        )
+        return self._gn_pushed and self.backend.has_stage_path and not ms.free_time and ms.ng == 0
 
     def prepare_gauss_newton(
         self, z: np.ndarray, y_box: np.ndarray, lin: Linearization | None = None
@@ -157,26 +153,34 @@ class Subproblem:
         (:meth:`arm_sqp.qp.QPBackend.prepare_dynamics`).  With ``lin``, a linearisation
         already made at ``z`` (the SQP's), its sensitivities are used instead of a new call.
 
-        What it relies on (both hold for the least-squares OCPs (12) and (16) with fixed
-        final time, and :attr:`gauss_newton_hot_path` checks that this subproblem was last
-        loaded with the Gauss-Newton Hessian, that every cost residual is linear and that
-        there are no path constraints):
+        What it relies on (:attr:`gauss_newton_hot_path` checks that this subproblem was last
+        loaded with the Gauss-Newton Hessian and that there are no path constraints):
 
-        * the Gauss-Newton Hessian is **constant** (the objective's own ``2Q, 2R, 2P``), so
-          ``P`` stays as loaded;
-        * the objective is exactly quadratic with that Hessian, so the QP gradient
-          ``D (grad f(z) - H z)`` does not depend on ``z`` either and ``q`` stays as loaded;
-        * only the dynamics change: ``A`` and the continuity rows of ``b_eq``, computed in C
-          from the sensitivities exactly as :meth:`values` computes them.
+        * when the Gauss-Newton Hessian is **constant** (every cost residual linear: the
+          least-squares OCPs (12) and (16)), ``P`` stays as loaded, and the objective is
+          exactly quadratic with that Hessian, so the QP gradient ``D (grad f(z) - H z)`` does
+          not depend on ``z`` either and ``q`` stays as loaded; then only the dynamics change:
+          ``A`` and the continuity rows of ``b_eq``, computed in C from the sensitivities
+          exactly as :meth:`values` computes them;
+        * otherwise (a frame target) ``P`` and ``q`` are computed from the linearisation at
+          ``z`` (its Gauss-Newton blocks and gradient, as :meth:`values` does) and written
+          into the backend's arrays first; the compiled call then reads them.
 
         Returns whether the factorisation succeeded (else :meth:`solve` takes the general
         path on the updated data).
         """
+        ms = self.ms
+        if not ms.constant_hessian:
+            lin = ms.linearize(z) if lin is None else lin
+            Hs, Hf = lin.hessian
+            self.backend.update(
+                Px=ms.hessian_values(Hs, Hf) * self._P_scale,
+                q=(lin.gradient - ms.hessian_matvec(Hs, Hf, z)) * self.D,
+            )
         if lin is not None:
             F, Fx, Fu = (np.ascontiguousarray(a, dtype=float) for a in (lin.F, lin.Fx, lin.Fu))
             z, y_box = (np.ascontiguousarray(a, dtype=float) for a in (z, y_box))
             return self.backend.prepare_dynamics(z, F, Fx, Fu, self.D, y_box)
-        ms = self.ms
         if self._hot is None:
             N, nx, nu, nb = ms.N, ms.nx, ms.nu, ms.nb
             zb, yb = np.empty(ms.nz), np.empty(ms.nz)

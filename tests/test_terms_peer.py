@@ -6,7 +6,10 @@ The two-link arm goes from rest at q0 = (-0.5, 1.5) to rest with its end effecto
 0.1 m centred on the midpoint of the straight segment from the start to the target.  The
 reference is :mod:`casadi_terms_peer`: the closed-form model with its own forward kinematics
 and its own transcription of the same costs (weights from :class:`EEGoalWeights` and the arm's
-limits, as ``ee_goal_ocp`` documents them), solved by IPOPT from the same initial guess.
+limits, as ``ee_goal_ocp`` documents them), solved by IPOPT.  The problem has two local minima
+(the two sides of the sphere): both solvers start from the same two guesses, our default
+(the straight line in state space) and the solution without the sphere, and must agree on
+each to 1e-6 in the objective, relative to IPOPT's.
 """
 
 from __future__ import annotations
@@ -17,11 +20,11 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 import pytest
-from arm_sqp.ocp.terms import FrameVelocityCost
 
 import casadi_terms_peer as tp
 from arm_sqp import Arm, LagrangianArm
 from arm_sqp.ocp import ee_goal_ocp
+from arm_sqp.ocp.terms import FrameVelocityCost
 from arm_sqp.sqp import SQPOptions, SQPSolver
 from terms_cases import peer_task
 

@@ -8,10 +8,11 @@ default weights that made a case trivial fails).
 
 The path constraints hold at the nodes only; between two nodes the end effector moves on a
 chord and cuts into a sphere by about ``d^2 / (8 r)`` for a step ``d`` along its surface.  With
-the default weights the UR5's end effector moves at up to 4.4 m/s: a 0.1 m sphere on the
-upright-to-table move of ``ur5-obstacle`` centred where the arm is fastest (0.58, 0.31, 0.14)
-is cut by 3-4 mm between nodes at h = 0.05 s (the nodes themselves keep out); the sphere below
-sits where the arm passes slower (0.2-0.3 mm, within the 1 mm of issue 11's test).
+the default weights the UR5's end effector moves at up to 4.4 m/s: on the upright-to-table
+move of ``ur5-obstacle`` a sphere of radius 0.05 m at (0.58, 0.31, 0.14), where the arm is
+fastest, is cut by 3-4 mm between nodes at h = 0.05 s (the nodes themselves keep out); the
+sphere below sits where the arm passes slower (cut by 0.2-0.3 mm, within the 1 mm of issue
+11's test).
 
 The checks here use Pinocchio directly (its own model of the URDF, the locked joints reduced
 away), never arm_sqp's kinematics or terms: :class:`PinArm` gives frame positions, signed

@@ -14,7 +14,8 @@ intervals), ``--samples`` samples (default 40: the move and the settling).  Per 
 step is the preparation (shift, linearise, load and factorise the QP) plus the feedback
 (embed the measurement, solve the QP); median and 99th percentile over the samples; the
 initial solve is not part of them.  Ours runs twice, before and after the peer (pooled: the
-machine's load changes).
+machine's load changes), then once more without the two path constraints (costs only, no peer:
+where the time goes).
 
 The peer, in the same run: :class:`casadi_terms_peer.TermsNMPC`, the same problem written in
 CasADi from adam-robotics' UR5 model and forward kinematics (``nlpsol`` built once, the measured
@@ -57,8 +58,8 @@ def stats_ms(seconds) -> dict[str, float]:
     return {"median": float(np.median(ms)), "p99": float(np.percentile(ms, 99))}
 
 
-def bench_ours(arm, pa: PinArm, samples: int) -> dict:
-    ocp = case_ocp(CASE, arm, N, H, floor=FLOOR)
+def bench_ours(arm, pa: PinArm, samples: int, constrained: bool = True) -> dict:
+    ocp = case_ocp(CASE, arm, N, H, constrained=constrained, floor=FLOOR)
     t0 = time.perf_counter()
     res, plans = run_case(ocp, arm, samples, SAMPLE_TIME)
     wall = time.perf_counter() - t0
@@ -127,6 +128,9 @@ def main() -> None:
     runs.append(bench_ours(arm, pa, args.samples))
     runs[1].pop("ocp")
     ours = stats_ms(np.concatenate([r.pop("raw_s") for r in runs]))
+    free = bench_ours(arm, pa, args.samples, constrained=False)
+    free.pop("ocp")
+    free_step = stats_ms(free.pop("raw_s"))
     ps = stats_ms(peer.pop("raw_s"))
     for i, r in enumerate(runs):
         print(
@@ -143,6 +147,12 @@ def main() -> None:
         f"final |p - p*| {peer['ee_error_m']:.1e} m, plans' min sphere distance "
         f"{peer['min_plan_distance_m']:.1e} m ({peer['wall_s']:.1f} s)"
     )
+    print(
+        f"ours without the sphere and the floor (costs only): RTI step median "
+        f"{free_step['median']:.3f} ms, p99 {free_step['p99']:.3f} ms (prepare median "
+        f"{free['prepare']['median']:.3f}, feedback median {free['feedback']['median']:.3f}); "
+        f"final |p - p*| {free['ee_error_m']:.1e} m"
+    )
     verdict = "met" if ours["median"] <= TARGET_MS else "not met"
     print(
         f"\nRTI step (prepare + feedback): median {ours['median']:.3f} ms, p99 "
@@ -152,7 +162,8 @@ def main() -> None:
         f"({ours['median'] / TARGET_MS:.2f} x the target)"
     )
     if args.json:
-        out = {"ours": ours, "ours_runs": runs, "ipopt": ps, "ipopt_run": peer}
+        out = {"ours": ours, "ours_runs": runs, "ipopt": ps, "ipopt_run": peer,
+               "ours_costs_only": {"step": free_step, **free}}  # fmt: skip
         Path(args.json).write_text(json.dumps(out, indent=1, default=float))
 
 

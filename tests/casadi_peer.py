@@ -47,6 +47,7 @@ __all__ = [
     "OCPResult",
     "CasadiOCP",
     "solve_ocp",
+    "timed_solve",
     "CasadiNMPC",
     "ClosedLoopResult",
     "simulate_closed_loop",
@@ -288,6 +289,14 @@ class OCPResult:
             "kind",
         )
         return {k: getattr(self, k) for k in keys}
+
+
+def timed_solve(solver: ca.Function, args: dict[str, Any]) -> tuple[dict, np.ndarray, float, dict]:
+    """Call an ``nlpsol`` with ``args``: ``(solution, w (flat), seconds of the call, stats)``."""
+    t0 = time.perf_counter()
+    sol = solver(**args)
+    dt = time.perf_counter() - t0
+    return sol, np.asarray(sol["x"]).ravel(), dt, solver.stats()
 
 
 class CasadiOCP:
@@ -552,11 +561,7 @@ class CasadiOCP:
             args["lam_g0"] = lam_g0
             if self.warm_solver is not None:
                 solver = self.warm_solver
-        t0 = time.perf_counter()
-        sol = solver(**args)
-        dt = time.perf_counter() - t0
-        stats = solver.stats()
-        w = np.asarray(sol["x"]).ravel()
+        sol, w, dt, stats = timed_solve(solver, args)
         X, U, tf = self.unpack(w)
         return OCPResult(
             objective=float(sol["f"]),

@@ -25,14 +25,13 @@ loop (:class:`TermsNMPC`, primal and dual warm start shifted by ``m`` intervals)
 
 from __future__ import annotations
 
-import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import casadi as ca
 import numpy as np
 
-from casadi_peer import EXACT_PARAMS, OCPResult, closed_form_dynamics
+from casadi_peer import EXACT_PARAMS, OCPResult, closed_form_dynamics, timed_solve
 from casadi_urdf_peer import urdf_dynamics
 
 
@@ -287,11 +286,7 @@ class TermsOCP:
         if lam_x0 is not None and self.warm_solver is not None:
             args.update(lam_x0=lam_x0, lam_g0=lam_g0)
             solver = self.warm_solver
-        t0 = time.perf_counter()
-        sol = solver(**args)
-        dt = time.perf_counter() - t0
-        stats = solver.stats()
-        w = np.asarray(sol["x"]).ravel()
+        sol, w, dt, stats = timed_solve(solver, args)
         Xs, Us = self.unpack(w)
         return OCPResult(
             objective=float(sol["f"]), t_final=self.N * self.task.h, X=Xs, U=Us,

@@ -14,7 +14,7 @@ from arm_sqp.mpc.closed_loop import ClosedLoopConfig, run_closed_loop
 from arm_sqp.mpc.rti import RTIOptions
 from arm_sqp.ocp import make_ocp
 from arm_sqp.ocp.transcription import MultipleShooting
-from arm_sqp.qp import make_backend
+from arm_sqp.qp import make_backend, riccati_kernel
 from arm_sqp.qp import riccati as ric
 from arm_sqp.qp.active_set import ActiveSetRefiner
 from arm_sqp.qp.riccati import RiccatiSolver, stage_layout
@@ -271,9 +271,9 @@ def test_rti_inputs_equal_across_paths_on_the_nominal_loop() -> None:
 def test_no_compiler_falls_back_and_says_why(monkeypatch, tmp_path) -> None:
     monkeypatch.setenv("CC", str(tmp_path / "no-such-cc"))
     monkeypatch.setenv("ARM_SQP_CACHE", str(tmp_path / "cache"))
-    monkeypatch.setattr(ric, "_LIBS", {})
-    monkeypatch.setattr(ric, "_LIB_ERROR", "")
-    monkeypatch.setattr(ric, "_WARNED", set())
+    monkeypatch.setattr(riccati_kernel, "_LIBS", {})
+    monkeypatch.setattr(riccati_kernel, "_LIB_ERROR", "")
+    monkeypatch.setattr(riccati_kernel, "_WARNED", set())
     ms, P, q, A, b, lb, ub = random_stage_qp(LagrangianArm.exact(), "terminal-penalty", 10, 7)
     backend = make_backend("osqp")
     with pytest.warns(RuntimeWarning, match="no-such-cc") as caught:

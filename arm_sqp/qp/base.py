@@ -1,92 +1,28 @@
-"""QP backend base: one interface with a fixed sparsity pattern, one result type, two paths.
+"""QP backend base: one interface with a fixed sparsity pattern, two paths.
 
 The form of every QP, the multiplier convention and the two paths (stage-wise Riccati and
 general) are described in :mod:`arm_sqp.qp`; this module holds what every backend shares: the
 pattern and values (:meth:`QPBackend.setup` / :meth:`QPBackend.update`), the active-set polish
 (the compiled Riccati of :mod:`arm_sqp.qp.riccati` where the QP has a stage layout, else the band
 LU of :mod:`arm_sqp.qp.active_set`), the prepared factorisation of the RTI feedback and the
-labelling of every :class:`QPResult` with the path that solved it.
+labelling of every :class:`~arm_sqp.qp.result.QPResult` with the path that solved it.
 """
 
 from __future__ import annotations
 
 import time
 from abc import ABC, abstractmethod
-from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.sparse as sp
 
 from .active_set import ActiveSetRefiner
+from .result import QP_STATUSES, QPResult, polished
 from .riccati import RiccatiSolver, StageLayout
+from .settings import BackendSettings
 from .stage_ipm import StageIPM
 
-QP_STATUSES = ("solved", "inaccurate", "infeasible", "max_iter", "failed")
-
-
-@dataclass
-class QPResult:
-    """How one QP solve ended.
-
-    Attributes
-    ----------
-    status : str
-        One of ``solved``, ``inaccurate``, ``infeasible``, ``max_iter``, ``failed``.
-    x, y_eq, y_box : arrays
-        Primal solution and multipliers (``None`` when the backend returned none).
-    iterations : int
-        Backend iterations (ADMM or interior-point), 0 when the backend does not say.
-    solve_time_s : float
-        Wall time of the solve, polishing included [s].
-    info : dict
-        Backend details (``refined``: polished to an exact KKT point).
-    message : str
-        Why the solve did not end ``solved``: the backend's own error (exception type and
-        text) or what stopped it; ``""`` when solved.
-    path : str
-        What solved it: ``"riccati"`` (the stage-wise path alone), ``"band-lu"`` (the band-LU
-        polish alone), or the backend's name with the polish that finished its iterate
-        (``"osqp+riccati"``, ``"piqp+band-lu"``, plain ``"osqp"``).
-    fallback_reason : str
-        Why the stage-wise path did not solve it alone (``""`` when it did).
-
-    Only an :attr:`ok` result may be used: ``max_iter`` and ``inaccurate`` results carry an
-    ``x`` that solves the QP to no known accuracy, so the SQP stops on them and the RTI
-    controller falls back (and says so) instead of applying them.
-    """
-
-    status: str
-    x: np.ndarray | None
-    y_eq: np.ndarray | None
-    y_box: np.ndarray | None
-    iterations: int = 0
-    solve_time_s: float = 0.0
-    info: dict = field(default_factory=dict)
-    message: str = ""
-    path: str = ""
-    fallback_reason: str = ""
-
-    @property
-    def ok(self) -> bool:
-        """Solved, with a finite ``x``: the only result the SQP steps on or the RTI applies.
-        (A polished ``x``, ``info["refined"]``, was checked finite by the polish itself.)"""
-        if self.status != "solved" or self.x is None:
-            return False
-        return bool(self.info.get("refined")) or bool(np.all(np.isfinite(self.x)))
-
-    def describe(self) -> str:
-        """``status`` and, when there is one, the reason: ``"failed (TypeError: ...)"``."""
-        return f"{self.status} ({self.message})" if self.message else self.status
-
-
-def _polished(out, t0: float, how: str, path: str, reason: str) -> QPResult | None:
-    """The result of a polish that settled without the solver (``None`` passes through)."""
-    if out is None:
-        return None
-    x, y_eq, y_box, steps = out
-    info = {how: True, "refined": True, "active_set_steps": steps}
-    dt = time.perf_counter() - t0
-    return QPResult("solved", x, y_eq, y_box, 0, dt, info, path=path, fallback_reason=reason)
+__all__ = ["QP_STATUSES", "QPBackend", "QPResult"]
 
 
 class QPBackend(ABC):
@@ -94,41 +30,21 @@ class QPBackend(ABC):
 
     Parameters
     ----------
-    refine : bool
-        Polish every solution on its active set (exact KKT solve).
-    warm_polish_steps : int
-        Active-set corrections tried from the warm start's active set before running the
-        solver at all (0: always run the solver).
-    stage_path : bool
-        Use the compiled stage-wise (Riccati) polish when :meth:`setup` gets a stage layout.
-    stage_polish_steps : int
-        Active-set corrections tried from the warm start on the stage-wise path.
-    stage_ipm : bool or "auto"
-        When the warm start's active set does not solve the QP, find the active set with the
-        interior-point method of :mod:`arm_sqp.qp.stage_ipm` on the Riccati before running the
-        backend's own solver (which then runs only if that fails).  ``"auto"``: for
-        free-time layouts (bang-bang inputs, where ADMM needs thousands of iterations), not
-        for fixed time (whose warm starts mostly succeed).  Used by the OSQP backend; a
-        qpsolvers backend is always its named solver.
+    settings : BackendSettings
+        The polish and stage-wise path settings (:class:`~arm_sqp.qp.settings.BackendSettings`,
+        whose fields the subclass's keyword settings also accept).
     """
 
     name = "abstract"
 
-    def __init__(
-        self,
-        refine: bool = True,
-        warm_polish_steps: int = 6,
-        stage_path: bool = True,
-        stage_polish_steps: int = 40,
-        stage_ipm: bool | str = "auto",
-    ) -> None:
-        self.refine = refine
-        self.warm_polish_steps = warm_polish_steps if refine else 0
-        self.stage_path = bool(stage_path)
-        self.stage_polish_steps = int(stage_polish_steps)
-        if stage_ipm not in (True, False, "auto"):
-            raise ValueError(f"stage_ipm must be True, False or 'auto', got {stage_ipm!r}")
-        self.stage_ipm = stage_ipm
+    def __init__(self, settings: BackendSettings | None = None) -> None:
+        settings = settings or BackendSettings()
+        self.config = settings
+        self.refine = settings.refine
+        self.warm_polish_steps = settings.warm_polish_steps if settings.refine else 0
+        self.stage_path = bool(settings.stage_path)
+        self.stage_polish_steps = int(settings.stage_polish_steps)
+        self.stage_ipm = settings.stage_ipm
 
     def set_pattern(
         self, P: sp.csc_matrix, A_eq: sp.csc_matrix, stages: StageLayout | str | None = None
@@ -280,9 +196,9 @@ class QPBackend(ABC):
             out = self._stage.refine(*args, x0, y_box0, steps)
             if out is None:
                 self._why = self._stage.last_failure
-            return _polished(out, t0, "warm_polish", "riccati", "")
+            return polished(out, t0, "warm_polish", "riccati", "")
         out, how = self._polish(x0, y_box0, steps, max(steps, self.stage_polish_steps))
-        return _polished(out, t0, "warm_polish", how, self._reason(how))
+        return polished(out, t0, "warm_polish", how, self._reason(how))
 
     def _interior_point(self, x0, t0: float) -> QPResult | None:
         """The QP solved by the stage-wise interior-point method (:mod:`arm_sqp.qp.stage_ipm`)
@@ -373,9 +289,9 @@ class QPBackend(ABC):
             out = self._stage.solve_prepared(*args)
             if out is None:
                 self._why = self._stage.last_failure
-            return _polished(out, t0, "prepared", "riccati", "")
+            return polished(out, t0, "prepared", "riccati", "")
         out = self._band_lu().solve_prepared(*args)
-        return _polished(out, t0, "prepared", "band-lu", self._why)
+        return polished(out, t0, "prepared", "band-lu", self._why)
 
     def polish_with(self, P_data, q, x, y_box):
         """Exact KKT point of the QP with Hessian ``P_data`` and gradient ``q`` instead of the

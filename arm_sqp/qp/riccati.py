@@ -42,80 +42,16 @@ workspace.  Every failure leaves a reason in :attr:`RiccatiSolver.last_failure`.
 from __future__ import annotations
 
 import ctypes
-import warnings
-from importlib import resources
 
 import numpy as np
 import scipy.sparse as sp
 
-from ..dynamics.codegen import CompilerUnavailableError, build_library
+from .riccati_kernel import Workspace, load_library, warn_once
 from .stage_layout import StageLayout, _maps, stage_layout
 
 __all__ = ["RiccatiSolver", "StageLayout", "load_library", "stage_layout", "warn_once"]
 
 _I32 = np.int32
-
-
-_FIELDS = (
-    [(n, ctypes.c_int) for n in ("N", "nx", "nu", "nz", "m", "nterm", "nP", "nA", "nsmax", "n0")]
-    + [(n, ctypes.c_void_p) for n in ("Pd", "Ad", "q", "b", "lb", "ub", "pmap1", "pmap2")]
-    + [(n, ctypes.c_void_p) for n in ("amap", "H", "AB", "Pk", "K", "L", "fix", "free_idx")]
-    + [(n, ctypes.c_void_p) for n in ("nfree", "sidx", "sterm", "S", "spiv")]
-    + [("ns", ctypes.c_int)]
-    + [(n, ctypes.c_void_p) for n in ("vq", "vc", "vx0", "vfix", "sval", "p", "kff", "w")]
-    + [(n, ctypes.c_void_p) for n in ("lam", "mu", "tmp", "x", "y", "ybox", "grad", "dy")]
-    + [("mu0", ctypes.c_void_p), ("L0", ctypes.c_void_p)]
-    + [("lpiv", ctypes.c_void_p), ("lkind", ctypes.c_void_p), ("indefinite", ctypes.c_int)]
-    + [("tie", ctypes.c_int), ("tol", ctypes.c_double)]
-    + [("refine", ctypes.c_int), ("n_bad", ctypes.c_int), ("n_refined", ctypes.c_int)]
-    + [("W", ctypes.c_void_p), ("changed", ctypes.c_int), ("schur_ok", ctypes.c_int)]
-)
-
-
-class _Workspace(ctypes.Structure):
-    _fields_ = _FIELDS
-
-
-_LIBS: dict[tuple[int, int], ctypes.CDLL] = {}
-_LIB_ERROR: str = ""
-_WARNED: set[str] = set()
-
-
-def load_library(nx: int, nu: int) -> tuple[ctypes.CDLL | None, str]:
-    """The compiled kernel for ``nx`` states and ``nu`` inputs (the sizes are compile-time
-    constants, so the stage loops unroll), built once per machine and cached; or ``None`` and
-    the reason.  Without a C compiler the reason is also issued once per process as a
-    ``RuntimeWarning``."""
-    global _LIB_ERROR
-    key = (int(nx), int(nu))
-    if key not in _LIBS and not _LIB_ERROR:
-        source = resources.files("arm_sqp").joinpath("csrc/riccati.c").read_text()
-        source = f"#define FIXED_NX {key[0]}\n#define FIXED_NU {key[1]}\n" + source
-        try:
-            lib, _ = build_library(f"riccati_{key[0]}x{key[1]}", source)
-        except CompilerUnavailableError as exc:
-            _LIB_ERROR = f"no compiled stage-wise QP path: {exc}"
-        else:
-            for fn in (lib.rc_factor, lib.rc_refactor, lib.rc_solve):
-                fn.argtypes, fn.restype = [ctypes.c_void_p], ctypes.c_int
-            lib.rc_guess.argtypes = [ctypes.c_void_p] * 3
-            lib.rc_guess.restype = None
-            lib.rc_prepare_dynamics.argtypes = [ctypes.c_void_p] * 7
-            lib.rc_prepare_dynamics.restype = ctypes.c_int
-            lib.rc_ipm.argtypes = [ctypes.c_void_p] * 5 + [ctypes.c_int, ctypes.c_double]
-            lib.rc_ipm.restype = ctypes.c_int
-            _LIBS[key] = lib
-    if key not in _LIBS:
-        warn_once(_LIB_ERROR + "; the band-LU polish and the general QP path are used")
-        return None, _LIB_ERROR
-    return _LIBS[key], ""
-
-
-def warn_once(message: str) -> None:
-    """Issue ``message`` as a RuntimeWarning the first time only (per process)."""
-    if message not in _WARNED:
-        _WARNED.add(message)
-        warnings.warn(message, RuntimeWarning, stacklevel=3)
 
 
 class RiccatiSolver:
@@ -158,7 +94,7 @@ class RiccatiSolver:
         # leading ns x ns block, the fixed set's columns) first; zeroing costs more than a solve)
         kept = ("pmap1", "pmap2", "amap", "S", "W")
         self._values = [arr for name, arr in a.items() if name not in kept]
-        ws = _Workspace()
+        ws = Workspace()
         ws.N, ws.nx, ws.nu, ws.nz, ws.m, ws.nterm = N, nx, nu, nz, m, nt
         ws.nP, ws.nA, ws.nsmax, ws.tol, ws.refine = len(pmap1), len(amap), nsmax, tol, 1
         ws.n0, ws.tie = n0, 1
@@ -345,6 +281,41 @@ class RiccatiSolver:
             self._ref, ptr(z), ptr(F), ptr(Fx), ptr(Fu), ptr(D), ptr(y_box)
         )
         return self._factored_as(rc)
+
+    def ipm_work_size(self) -> int:
+        """Length of the float64 work array :meth:`interior_point` needs (the barrier stage
+        blocks and the interior point's vectors)."""
+        lay = self.layout
+        nb = lay.nx + lay.nu
+        n, m = lay.N * nb + lay.nx, lay.n0 + lay.N * lay.nx + lay.n_terminal
+        return lay.N * nb * nb + lay.nx * lay.nx + 13 * n + 2 * m
+
+    def interior_point(
+        self, P_data, q, A_data, b, lb, ub, x, y, y_box, work, max_iter: int, tol: float
+    ) -> tuple[int, str]:
+        """Run the interior point ``rc_ipm`` (:mod:`arm_sqp.qp.stage_ipm`) on this QP from
+        ``x``, on this solver's workspace; ``x``, ``y``, ``y_box`` (C-contiguous float64) hold
+        the last iterate afterwards, ``work`` is :meth:`ipm_work_size` long.
+
+        Returns ``(rc, why)``: ``rc >= 0`` converged in ``rc`` iterations; ``-1 - max_iter``
+        not converged; ``-1 - k`` stopped after ``k`` iterations by a numerical failure;
+        ``-1000000`` failed before a first iterate (also when the values could not be
+        loaded).  ``why`` says what failed (``""`` when nothing did).  Any prepared
+        factorisation is gone afterwards (the workspace holds the barrier system)."""
+        if not self._load(P_data, A_data, q, b, lb, ub):
+            return -1000000, self.last_failure
+        ptr = lambda a: a.ctypes.data  # noqa: E731
+        rc = self.lib.rc_ipm(self._ref, ptr(x), ptr(y), ptr(y_box), ptr(work), max_iter, tol)
+        self._factored = False
+        if rc >= 0 or rc == -1 - max_iter:
+            return rc, ""
+        code = self._ws.n_bad
+        if code == -20:
+            return rc, "a box with no interior (lb >= ub)"
+        if code == 0:
+            return rc, "non-finite step"
+        self._factored_as(code)  # (code != 0: names the failure, leaves nothing factorised)
+        return rc, self.last_failure
 
     def _pointer(self, arr: np.ndarray) -> int:
         """Data address of a float64 C array (cached for reused buffers: ``.ctypes.data``

@@ -56,43 +56,29 @@ class StageIPM:
     def __init__(self, stage: RiccatiSolver, max_iter: int = 50, tol: float = 1e-9) -> None:
         self.stage, self.max_iter, self.tol = stage, max_iter, tol
         lay = stage.layout
-        nb = lay.nx + lay.nu
-        n_h = lay.N * nb * nb + lay.nx * lay.nx
-        self._n, self._m = lay.N * nb + lay.nx, lay.n0 + lay.N * lay.nx + lay.n_terminal
-        self._work = np.zeros(n_h + 13 * self._n + 2 * self._m)
+        self._n, self._m = (
+            lay.N * (lay.nx + lay.nu) + lay.nx,
+            lay.n0 + lay.N * lay.nx + lay.n_terminal,
+        )
+        self._work = np.zeros(stage.ipm_work_size())
         self.last_failure = ""
 
     def solve(self, P_data, q, A_data, b, lb, ub, x0=None):
         """``(x, y_eq, y_box, iterations, converged)``: the last interior point (near the
         QP's solution when ``converged``), or ``None`` on a numerical failure; the reason is
         in :attr:`last_failure`."""
-        st = self.stage
         x = np.zeros(self._n) if x0 is None else np.array(x0, dtype=float)
         y, y_box = np.zeros(self._m), np.zeros(self._n)
-        if not st._load(P_data, A_data, q, b, lb, ub):
-            self.last_failure = st.last_failure
+        data = (P_data, q, A_data, b, lb, ub)
+        rc, why = self.stage.interior_point(*data, x, y, y_box, self._work, self.max_iter, self.tol)
+        if rc == -1000000:
+            self.last_failure = f"interior point: {why}"
             return None
-        ptr = lambda a: a.ctypes.data  # noqa: E731
-        rc = st.lib.rc_ipm(
-            st._ref, ptr(x), ptr(y), ptr(y_box), ptr(self._work), self.max_iter, self.tol
-        )
-        st._factored = False  # the workspace holds the barrier system now
-        code = st._ws.n_bad
-        if rc == -1000000 or (rc < 0 and rc != -1 - self.max_iter):
-            if code == -20:
-                why = "a box with no interior (lb >= ub)"
-            elif code == 0:
-                why = "non-finite step"
-            else:
-                st._factored_as(code)
-                why = st.last_failure
-            if rc == -1000000:
-                self.last_failure = f"interior point: {why}"
-                return None
-            self.last_failure = f"interior point stopped after {-1 - rc} iterations: {why}"
-            return x, y, y_box, -1 - rc, False
-        if rc < 0:
+        if rc == -1 - self.max_iter:
             self.last_failure = f"no interior-point convergence in {self.max_iter} iterations"
             return x, y, y_box, self.max_iter, False
+        if rc < 0:
+            self.last_failure = f"interior point stopped after {-1 - rc} iterations: {why}"
+            return x, y, y_box, -1 - rc, False
         self.last_failure = ""
         return x, y, y_box, rc, True

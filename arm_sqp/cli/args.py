@@ -1,10 +1,13 @@
 """Pieces of the command line that ``app`` and every command module share: exit codes,
-vector options (``--q 0.3,-pi/2``) and the options that choose an arm.
+vector options (``--q 0.3,-pi/2``), the options that choose an arm, and the defaults and
+choices the options read from the library (its dataclasses and registries) instead of
+restating them.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import math
 from collections.abc import Sequence
 
@@ -92,6 +95,39 @@ def _jsonable(value):
     return value
 
 
+# -- defaults and choices read from the library ------------------------------------------------
+def default_of(cls: type, name: str):
+    """The default of field ``name`` of the dataclass ``cls`` (a default factory's value), the
+    one place an option's documented default comes from."""
+    for f in dataclasses.fields(cls):
+        if f.name == name:
+            if f.default is not dataclasses.MISSING:
+                return f.default
+            if f.default_factory is not dataclasses.MISSING:
+                return f.default_factory()
+            break
+    raise KeyError(f"{cls.__name__} has no field {name!r} with a default")
+
+
+def qp_solver_option() -> dict:
+    """Keywords of ``add_argument("--qp-solver", ...)``: the SQP's default backend and the
+    names of the backend registry (:mod:`arm_sqp.qp.registry`), those installed here and
+    those that are not with how to install them.  The name itself is checked by
+    :func:`arm_sqp.qp.make_backend` (one line naming the choices and the install command)."""
+    from ..qp.registry import registered_backends
+    from ..sqp.options import SQPOptions
+
+    default = default_of(SQPOptions, "qp_solver")
+    specs = registered_backends()
+    text = f"QP backend (default {default}); available: "
+    text += ", ".join(s.name for s in specs if s.available)
+    missing = [s for s in specs if not s.available and s.install_hint]
+    if missing:
+        hint = missing[0].install_hint
+        text += f"; with {hint}: " + ", ".join(s.name for s in missing)
+    return dict(default=default, metavar="NAME", help=text)
+
+
 # -- shared arm options -----------------------------------------------------------------------
 def _add_arm_options(parser: argparse.ArgumentParser) -> None:
     """``--urdf`` / ``--robot``, ``--lock``, ``--ee``: which arm a command works on."""
@@ -136,6 +172,8 @@ __all__ = [
     "EXIT_USAGE",
     "MAX_NESTING",
     "add_vector_argument",
+    "default_of",
     "parse_number",
     "parse_vector",
+    "qp_solver_option",
 ]

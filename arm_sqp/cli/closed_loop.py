@@ -19,7 +19,8 @@ from typing import TYPE_CHECKING, TextIO
 import numpy as np
 
 from ..errors import InputError
-from ..mpc.closed_loop import APPLY_MODES, CONVERGE_RULES, SCENARIOS, STOP_ON
+from ..mpc.closed_loop import APPLY_MODES, CONVERGE_RULES, SCENARIOS, STOP_ON, ClosedLoopConfig
+from ..mpc.rti import SHIFT_STRATEGIES
 from .closed_loop_text import (
     SCENARIO_TEXT,
     closed_loop_summary,
@@ -42,7 +43,7 @@ from .solve import (
 if TYPE_CHECKING:
     from ..model.arm import Arm
     from ..model.base import ArmModel
-    from ..mpc.closed_loop import ClosedLoopConfig, ClosedLoopResult
+    from ..mpc.closed_loop import ClosedLoopResult
 
 PLOT_FILES = ("closed_loop.png", "states_inputs.png", "approach.png", "convergence.png")
 """Figures of ``--plot DIR``: planes against the prediction with the approach and the errors;
@@ -57,15 +58,8 @@ def _cli():
 
 # -- shared helpers -----------------------------------------------------------------------------
 def add_qp_solver_option(parser: argparse.ArgumentParser) -> None:
-    """``--qp-solver NAME`` (default osqp)."""
-    from ..qp.backends import available_backends
-
-    parser.add_argument(
-        "--qp-solver",
-        default="osqp",
-        metavar="NAME",
-        help=f"QP backend (default osqp); available: {', '.join(available_backends())}",
-    )
+    """``--qp-solver NAME`` (default and names from the backend registry)."""
+    parser.add_argument("--qp-solver", **_cli().qp_solver_option())
 
 
 def check_qp_solver(name: str) -> str:
@@ -211,61 +205,79 @@ def add_parser(subparsers) -> None:
             "  arm-sqp closed-loop --scenario nominal --html nominal.html --meshcat"
         ),
     )
+    d = ClosedLoopConfig()  # the documented defaults
     p.add_argument(
-        "--scenario", choices=SCENARIOS, default="nominal", help="which scenario (default nominal)"
-    )
+        "--scenario", choices=SCENARIOS, default=d.scenario,
+        help=f"which scenario (default {d.scenario})",
+    )  # fmt: skip
     loop = p.add_argument_group("loop")
     loop.add_argument(
         "--max-samples", dest="samples", type=integer, metavar="K",
-        help="samples at most (150)",
+        help=f"samples at most (default {d.max_samples})",
     )  # fmt: skip
     loop.add_argument(
-        "--tol", type=number, metavar="T", help="converged when ||x - x_goal|| < T (1e-3)"
+        "--tol",
+        type=number,
+        metavar="T",
+        help=f"converged when ||x - x_goal|| < T (default {d.tol:g})",
     )
     loop.add_argument(
-        "--stop-on", choices=STOP_ON, default="true",
+        "--stop-on", choices=STOP_ON, default=d.stop_on,
         help="whose error the rule watches: the true plant state (default) or the measurement",
     )  # fmt: skip
     loop.add_argument(
-        "--converge", choices=CONVERGE_RULES, default="stay",
+        "--converge", choices=CONVERGE_RULES, default=d.converge,
         help="first: first sample within --tol; stay (default): within --tol for --stay-time",
     )  # fmt: skip
     loop.add_argument(
-        "--stay-time", type=number, metavar="S", help="[s] of --converge stay (default 1.0)"
+        "--stay-time",
+        type=number,
+        metavar="S",
+        help=f"[s] of --converge stay (default {d.stay_time:g})",
     )
     loop.add_argument(
         "--noise-std",
         type=number,
         metavar="S",
-        help="measurement noise standard deviation of the noise scenarios (default 1e-3)",
+        help="measurement noise standard deviation of the noise scenarios "
+        f"(default {d.noise_std:g})",
     )
-    loop.add_argument("--seed", type=integer, metavar="S", help="noise seed (default 0)")
+    loop.add_argument("--seed", type=integer, metavar="S", help=f"noise seed (default {d.seed})")
     ctrl = p.add_argument_group("controller")
-    ctrl.add_argument("--N", type=integer, metavar="N", help="horizon in intervals (60)")
-    ctrl.add_argument("--dt", type=number, metavar="H", help="controller interval h [s] (0.05)")
+    ctrl.add_argument(
+        "--N", type=integer, metavar="N", help=f"horizon in intervals (default {d.N})"
+    )
+    ctrl.add_argument(
+        "--dt", type=number, metavar="H", help=f"controller interval h [s] (default {d.h:g})"
+    )
     ctrl.add_argument(
         "--sample-time", type=number, metavar="T",
-        help="sampling time [s], a whole multiple of --dt (0.1)",
+        help=f"sampling time [s], a whole multiple of --dt (default {d.sample_time:g})",
     )  # fmt: skip
     ctrl.add_argument(
-        "--apply", choices=APPLY_MODES, default="plan",
+        "--apply", choices=APPLY_MODES, default=d.apply,
         help="plan (default): the plan's first sample-time/dt inputs, each for dt; hold: the "
         "first input for the whole sample",
     )  # fmt: skip
     ctrl.add_argument(
-        "--substeps", type=integer, metavar="K", help="RK4 steps per interval in the controller (1)"
+        "--substeps",
+        type=integer,
+        metavar="K",
+        help=f"RK4 steps per interval in the controller (default {d.substeps})",
     )
     ctrl.add_argument(
         "--sqp-iterations",
         type=integer,
         metavar="K",
-        help="QPs per sample: 1 is pure RTI (default), more iterate toward the converged NMPC",
+        help=f"QPs per sample (default {d.rti.sqp_iterations}): 1 is pure RTI, more iterate "
+        "toward the converged NMPC",
     )
     ctrl.add_argument(
         "--shift",
-        choices=("shift", "none"),
-        default="shift",
-        help="warm start: shift the previous plan by one sample (default) or reuse it as is",
+        choices=SHIFT_STRATEGIES,
+        default=d.rti.shift,
+        help="warm start: shift the previous plan by one sample or reuse it as is (none); "
+        f"default {d.rti.shift}",
     )
     add_qp_solver_option(ctrl)
     task = p.add_argument_group("start and goal")

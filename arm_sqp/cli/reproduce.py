@@ -239,9 +239,10 @@ def _closed_loop(model, say) -> list[list[str]]:
     only b1 = 180 and b2 = 45 (a URDF cannot change b2 without b4 and g2: for the packaged arm
     ``arm-sqp closed-loop`` scales every inertial parameter by 0.9, also reported)."""
     from ..model.lagrangian import LagrangianArm
-    from ..mpc.closed_loop import ClosedLoopConfig, run_closed_loop
+    from ..mpc.closed_loop import SCENARIOS, ClosedLoopConfig, run_closed_loop
 
-    report_mismatch = LagrangianArm.exact().with_parameters(b1=180.0, b2=45.0)
+    # the report's mismatch (b1 = 180, b2 = 45): the default of the closed-form mismatch
+    report_mismatch = LagrangianArm.exact().with_parameters(**ClosedLoopConfig().mismatch)
 
     def run(**kw):
         config = ClosedLoopConfig(**kw)
@@ -252,7 +253,7 @@ def _closed_loop(model, say) -> list[list[str]]:
         return f"{res.convergence_time_s:.1f} s" if res.converged else res.status
 
     rows = []
-    base = {s: run(scenario=s) for s in ("nominal", "mismatch", "noise", "mismatch+noise")}
+    base = {s: run(scenario=s) for s in SCENARIOS}
     say("  closed loop: four scenarios")
     hold = {s: run(scenario=s, apply="hold") for s in ("nominal", "mismatch")}
     six = {

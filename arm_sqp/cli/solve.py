@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..dynamics.integrators import INTEGRATORS
 from ..errors import InputError
 from ..ocp.presets import OCP_NAMES
 from ..ocp.problem import REPORT_GOAL, REPORT_X0
@@ -77,18 +78,15 @@ def dynamics_of(args: argparse.Namespace) -> str:
 
 def add_solver_options(parser: argparse.ArgumentParser) -> None:
     """``--qp-solver``, ``--max-iter``, ``--tol``."""
-    from ..qp.backends import available_backends
+    from ..sqp.options import HESSIANS, SQPOptions
 
+    defaults = SQPOptions()
     group = parser.add_argument_group("SQP solver")
+    group.add_argument("--qp-solver", **_cli().qp_solver_option())
     group.add_argument(
-        "--qp-solver",
-        default="osqp",
-        metavar="NAME",
-        help=f"QP backend (default osqp); available: {', '.join(available_backends())}",
-    )
-    group.add_argument(
-        "--max-iter", type=integer, metavar="K", help="SQP iterations at most (default 400)"
-    )
+        "--max-iter", type=integer, metavar="K",
+        help=f"SQP iterations at most (default {defaults.max_iter})",
+    )  # fmt: skip
     group.add_argument(
         "--time-limit",
         type=number,
@@ -101,14 +99,15 @@ def add_solver_options(parser: argparse.ArgumentParser) -> None:
         type=number,
         metavar="T",
         help="tolerance on the relative stationarity and complementarity residuals "
-        "(default 1e-6; the constraint residual tolerance stays 1e-9)",
+        f"(default {defaults.tol_stationarity:g}; the constraint residual tolerance stays "
+        f"{defaults.tol_primal:g})",
     )
     group.add_argument(
         "--hessian",
-        choices=("auto", "gauss-newton", "exact"),
-        default="auto",
+        choices=HESSIANS,
+        default=defaults.hessian,
         help="SQP Hessian: auto = Gauss-Newton for fixed time, regularised Lagrangian for "
-        "free time (default auto)",
+        f"free time (default {defaults.hessian})",
     )
     group.add_argument(
         "--continuation",
@@ -254,7 +253,7 @@ def add_parser(subparsers) -> None:
     grid = p.add_argument_group("discretisation")
     grid.add_argument(
         "--integrator",
-        choices=("euler", "heun", "rk4"),
+        choices=INTEGRATORS,
         help="integrator (default rk4 for (12)/(16), heun for (20)/(22))",
     )
     grid.add_argument(

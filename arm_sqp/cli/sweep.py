@@ -57,8 +57,12 @@ def _assignment(text: str) -> tuple[str, str]:
 
 def add_parser(subparsers) -> None:
     """Add ``sweep`` to the ``arm-sqp`` sub-parsers."""
+    from ..model.robots import robot_names
+    from ..sweep.spec import MODEL_KINDS, RANDOM_RUNS, SweepSpec
+    from ..sweep.summary import WORST_SHOWN
     from .solve import integer
 
+    default_of = _cli().default_of
     p = subparsers.add_parser(
         "sweep",
         help="Monte-Carlo sweep of closed loops (model error, noise, starts, ...) on Dask",
@@ -96,17 +100,23 @@ def add_parser(subparsers) -> None:
         "--runs",
         type=integer,
         metavar="N",
-        help="runs per grid point (default 100 with a random input, else 1)",
+        help=f"runs per grid point (default {RANDOM_RUNS} with a random input, else 1)",
     )
-    what.add_argument("--seed", type=integer, metavar="S", help="seed of the plan (default 0)")
+    what.add_argument(
+        "--seed", type=integer, metavar="S",
+        help=f"seed of the plan (default {default_of(SweepSpec, 'seed')})",
+    )  # fmt: skip
     what.add_argument(
         "--model",
-        choices=("pinocchio", "closed-form"),
-        help="the arm: its URDF through Pinocchio (default; the controller runs its generated "
-        "C unless --set dynamics=interpreted) or the report's eq. 8 in closed form",
+        choices=MODEL_KINDS,
+        help=f"the arm (default {default_of(SweepSpec, 'model')}): pinocchio, its URDF through "
+        "Pinocchio (the controller runs its generated C unless --set dynamics=interpreted), "
+        "or closed-form, the report's eq. 8",
     )
     arm = what.add_mutually_exclusive_group()
-    arm.add_argument("--robot", metavar="NAME", help="example-robot-data arm")
+    arm.add_argument(
+        "--robot", metavar="NAME", help="example-robot-data arm: " + ", ".join(robot_names())
+    )
     arm.add_argument("--urdf", metavar="PATH", help="URDF file (default the packaged arm)")
     eng = p.add_argument_group("engine")
     eng.add_argument(
@@ -124,7 +134,11 @@ def add_parser(subparsers) -> None:
     )
     out.add_argument("--resume", action="store_true", help="continue the sweep in --out")
     out.add_argument(
-        "--worst", type=integer, default=5, metavar="K", help="worst runs shown (default 5)"
+        "--worst",
+        type=integer,
+        default=WORST_SHOWN,
+        metavar="K",
+        help=f"worst runs shown (default {WORST_SHOWN})",
     )
     out.add_argument("--no-progress", action="store_true", help="no progress bar")
     out.add_argument("--json", action="store_true", help="last stdout line: summary as JSON")

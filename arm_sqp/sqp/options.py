@@ -8,6 +8,10 @@ import numpy as np
 
 from ..errors import InputError
 from ..ocp.guess import GUESSES
+from ..qp.registry import DEFAULT_BACKEND
+
+HESSIANS = ("auto", "gauss-newton", "exact")
+"""The SQP's Hessian choices (see :mod:`arm_sqp.sqp.solver`)."""
 
 
 @dataclass(frozen=True)
@@ -90,7 +94,7 @@ class SQPOptions:
     min_step: float = 1e-10
     terminal_continuation: float | None = None
     continuation_iterations: int = 2
-    qp_solver: str = "osqp"
+    qp_solver: str = DEFAULT_BACKEND
     qp_settings: dict = field(default_factory=dict)
     scale_inputs: bool = True
     initial_guess: str = "rollout"
@@ -99,8 +103,8 @@ class SQPOptions:
     verbose: bool = False
 
     def __post_init__(self) -> None:
-        if self.hessian not in ("auto", "gauss-newton", "exact"):
-            raise InputError(f"hessian must be auto, gauss-newton or exact, got {self.hessian!r}")
+        if self.hessian not in HESSIANS:
+            raise InputError(f"hessian must be one of {', '.join(HESSIANS)}, got {self.hessian!r}")
         if self.initial_guess not in GUESSES:
             raise InputError(
                 f"initial_guess must be one of {', '.join(GUESSES)}, got {self.initial_guess!r}"

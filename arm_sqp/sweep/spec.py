@@ -39,6 +39,8 @@ from ..mpc.closed_loop import ClosedLoopConfig
 from .distributions import Distribution, parse_distribution
 
 MODEL_KINDS = ("pinocchio", "closed-form")
+RANDOM_RUNS = 100
+"""Runs per grid point of a sweep with a random input when the spec gives no ``runs``."""
 FACTOR_KINDS = ("scale", "mass", "inertia", "armature")
 """``mismatch.<kind>...`` inputs that are positive scale factors."""
 _INDEXED = re.compile(r"^([A-Za-z_]\w*)\[(\d+)\]$")
@@ -57,7 +59,8 @@ class SweepSpec:
         Fields of :class:`ClosedLoopConfig` fixed for every run (``rti`` as a dict of
         :class:`~arm_sqp.mpc.rti.RTIOptions` fields).
     runs : int or None
-        Runs per grid point (random draws); default 1 without random inputs, else 100.
+        Runs per grid point (random draws); default 1 without random inputs, else
+        :data:`RANDOM_RUNS`.
     seed : int
         Seed of the plan.
     model : {"pinocchio", "closed-form"}
@@ -96,7 +99,7 @@ class SweepSpec:
     def n_runs(self) -> int:
         if self.runs is not None:
             return int(self.runs)
-        return 100 if any(d.random for d in self.params.values()) else 1
+        return RANDOM_RUNS if any(d.random for d in self.params.values()) else 1
 
     def to_dict(self) -> dict:
         """JSON-ready form that :func:`spec_from_dict` reads back (written next to results)."""

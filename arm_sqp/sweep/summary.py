@@ -19,6 +19,9 @@ import numpy as np
 
 from .runner import METRIC_COLUMNS
 
+WORST_SHOWN = 5
+"""Worst runs a summary lists (with the command that reruns each) unless told."""
+
 QUANTILES = (0.05, 0.25, 0.5, 0.75, 0.95, 1.0)
 _Z95 = 1.959963984540054
 
@@ -80,7 +83,7 @@ def _median(df, column: str) -> float | None:
     return float(np.median(v)) if v.size else None
 
 
-def summarize(df, sweep_file: str | Path, worst: int = 5) -> dict:
+def summarize(df, sweep_file: str | Path, worst: int = WORST_SHOWN) -> dict:
     """JSON-ready summary of a sweep table (``df`` as :func:`run_sweep` returns it).
 
     ``success`` counts ``converged`` (the config's ``stop_on`` rule); ``success_true`` and

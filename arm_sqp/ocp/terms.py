@@ -161,12 +161,13 @@ class StateCost(CostTerm):
     name: str = "state"
     stage = "running"
     linear = True
+    letter = "Q"  # (the weight's name in messages)
 
     def bind(self, ctx):
         ref = ctx.x_goal if self.x_ref is None else self.x_ref
         return replace(
             self,
-            weight=weight_matrix(self.weight, ctx.nx, f"{self.name} (Q)"),
+            weight=weight_matrix(self.weight, ctx.nx, f"{self.name} ({self.letter})"),
             x_ref=as_vector(ref, ctx.nx, f"{self.name}: x_ref"),
         )
 
@@ -214,6 +215,7 @@ class TerminalStateCost(CostTerm):
     name: str = "terminal_state"
     stage = "terminal"
     linear = True
+    letter = "P"
 
     bind = StateCost.bind
     residual = StateCost.residual

@@ -8,7 +8,7 @@ block-diagonal per stage ``(x_k, [T_k], u_k)`` and for the final node.  Why Gaus
 not the exact Hessian of the costs: it is positive semi-definite by construction, so a sum of
 terms never makes the QP non-convex, and the neglected part ``2 sum_i (W r)_i d^2 r_i``
 vanishes with the residuals (a reached target); the dynamics' curvature is what the exact mode
-of the SQP adds (:meth:`arm_sqp.transcription.MultipleShooting.constraint_hessian_blocks`).
+of the SQP adds (:func:`arm_sqp.ocp.curvature.dynamics_curvature`).
 When every term is ``linear`` the blocks do not depend on the iterate: they are computed once
 (:attr:`TermObjective.constant`), which is what the compiled hot paths of the SQP and the RTI
 rely on; otherwise they are recomputed at every linearisation.
@@ -23,14 +23,13 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..errors import InputError
 from .terms import InputCost, PathConstraint, StateCost, TerminalStateCost
-
-_ON_X = (StateCost, TerminalStateCost)
 
 
 class TermObjective:
     """The cost terms of ``ms.ocp`` over the layout of ``ms`` (a
-    :class:`~arm_sqp.transcription.MultipleShooting`).
+    :class:`~arm_sqp.ocp.transcription.MultipleShooting`).
 
     Attributes
     ----------
@@ -127,7 +126,7 @@ class TermObjective:
         if self._blocks is not None:
             return self._blocks
         if z is None:
-            raise ValueError("the Gauss-Newton Hessian of nonlinear cost terms needs an iterate")
+            raise InputError("the Gauss-Newton Hessian of nonlinear cost terms needs an iterate z")
         return self.value_gradient(z)[2]
 
 

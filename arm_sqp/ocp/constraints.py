@@ -14,7 +14,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..model.base import ArmModel, as_scalar, as_vector
-from .terms import TermContext, _frames
+from .term_base import TermContext, _frames
 
 
 class ConstraintTerm(ABC):

@@ -16,23 +16,19 @@ Equality constraints ``c(z) = 0``, in row order::
     x_N - x_goal                              (nx rows, if terminal_constraint)
     g(x_k) + s_k                              (ng rows per node k = 1..N, path constraints)
 
-Path inequalities ``g(x_k) <= 0`` (:mod:`arm_sqp.ocp.terms`) enter as equalities with slacks
-``s_k >= 0`` appended at the end of ``z``, so the QP keeps its form (equality rows and box
-bounds) and every backend solves it as it is.  The slacks have no curvature and no cost;
-their box is ``[0, inf)``; a guess's slacks are ``max(0, -g)`` (:meth:`MultipleShooting.pack`).
-The slack block breaks the stage-wise layout, so such a QP takes the general path (stage
-layout ``None``).
-
-The objective, its gradient and its Gauss-Newton blocks come from the OCP's cost terms
+Path inequalities ``g(x_k) <= 0`` (:mod:`arm_sqp.ocp.terms`) enter with slacks ``s_k >= 0``
+at the end of ``z``: the QP keeps its form (equality rows, box bounds) for every backend; the
+slacks have no cost, no curvature, the box ``[0, inf)``, and ``max(0, -g)`` in a guess
+(:meth:`MultipleShooting.pack`).  Their block breaks the stage-wise layout (such a QP takes
+the general path).  The objective, gradient and Gauss-Newton blocks come from the cost terms
 (:class:`~arm_sqp.ocp.evaluation.TermObjective`).
 
-The sparsity pattern of the constraint Jacobian and of the (upper-triangular) Hessian is built
-once; :meth:`MultipleShooting.linearize` only computes values, in the order of those patterns.
-
-The integrator steps of all intervals are evaluated by one
-:class:`~arm_sqp.dynamics.kernels.StepKernel`
-(:attr:`MultipleShooting.kernel`): generated C for an :class:`~arm_sqp.Arm` when
-``ocp.dynamics == "compiled"`` (the default) and it can be built, else the interpreted path.
+The sparsity patterns of the constraint Jacobian and of the (upper-triangular) Hessian are
+built once; :meth:`MultipleShooting.linearize` only computes values, in their order.  The
+integrator steps of all intervals are evaluated by one
+:class:`~arm_sqp.dynamics.kernels.StepKernel` (:attr:`MultipleShooting.kernel`): generated C
+for an :class:`~arm_sqp.Arm` when ``ocp.dynamics == "compiled"`` (the default) and it can be
+built, else the interpreted path.
 """
 
 from __future__ import annotations
@@ -237,12 +233,9 @@ class MultipleShooting:
         return np.full(self.N, self.ocp.h)
 
     def initial_guess(self) -> np.ndarray:
-        """Straight line in state space from x0 to x_goal; inputs compensate gravity.
-
-        Both end states are at rest, so the line has zero velocities; ``u_k = G(q_k)`` clipped
-        into the input bounds holds each interpolated pose, which starts the SQP near a
-        physically sensible trajectory.  ``G`` is the kernel's compiled gravity (one call for
-        all nodes) where it has one, else the model's.
+        """Straight line in state space from x0 to x_goal (at rest: zero velocities); the
+        inputs ``u_k = G(q_k)`` clipped into the bounds hold each pose.  ``G`` is the
+        kernel's compiled gravity (one call for all nodes) where it has one, else the model's.
         """
         ocp = self.ocp
         s = np.linspace(0.0, 1.0, self.N + 1)[:, None]

@@ -31,6 +31,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from .errors import InputError
+from .task_geometry import TaskGeometry, plane_section
 from .trajectories import joint_units
 
 DPI = 120
@@ -47,6 +48,11 @@ _START_STYLE = dict(marker="o", markersize=8, markerfacecolor="white", markeredg
                     markeredgewidth=1.8, linestyle="none", zorder=6)  # fmt: skip
 _GOAL_STYLE = dict(marker="*", markersize=15, markerfacecolor="gold", markeredgecolor="black",
                    markeredgewidth=1.0, linestyle="none", zorder=6)  # fmt: skip
+_TARGET_STYLE = dict(marker="P", markersize=13, markerfacecolor="#cc33cc", markeredgecolor="black",
+                     markeredgewidth=1.0, linestyle="none", zorder=7)  # fmt: skip
+_OBSTACLE_STYLE = dict(facecolor="#d62728", edgecolor="#8b0000", alpha=0.28, hatch="//",
+                       linewidth=1.5, zorder=1)  # fmt: skip
+_FLOOR_STYLE = dict(color="#8b5a2b", linewidth=2.5, zorder=1)
 
 
 @runtime_checkable
@@ -448,7 +454,50 @@ def _auto_plane(runs, model) -> str:
     return "xyz"[a] + "xyz"[b]
 
 
-def _draw_ee_plane(ax: Axes, runs, preds, model, plane: str, goal, draw_arm: bool) -> None:
+def _draw_task(ax: Axes, geometry: TaskGeometry | None, plane: str) -> None:
+    """The end-effector target (magenta cross), keep-out spheres (red hatched discs: their
+    outline seen along the third axis) and half-spaces whose normal lies in ``plane`` (their
+    boundary, brown, hatched on the forbidden side) on an end-effector plane; the view keeps
+    what was drawn before, the spheres, the target and the nearest stretch of each boundary."""
+    if geometry is None or geometry.empty:
+        return
+    from matplotlib.patches import Circle
+
+    section = plane_section(geometry, plane)
+    for k, (center, radius) in enumerate(section["circles"]):
+        ax.add_patch(Circle(tuple(center), radius, label="obstacle" if k == 0 else None,
+                            **_OBSTACLE_STYLE))  # fmt: skip
+    if section["target"] is not None:
+        tx, ty = section["target"]
+        ax.plot(tx, ty, label="end-effector target", **_TARGET_STYLE)
+    if not section["lines"]:
+        return
+    ax.autoscale_view()
+    span = max(np.ptp(ax.get_xlim()), np.ptp(ax.get_ylim())) or 1.0
+    band = 0.04 * span  # depth of the hatched band on the forbidden side [m]
+    hatch = dict(facecolor="none", edgecolor=_FLOOR_STYLE["color"], hatch="//", linewidth=0)
+    for k, (n, off) in enumerate(section["lines"]):
+        unit = n / float(np.linalg.norm(n))
+        level = off / float(np.linalg.norm(n))  # unit' p = level on the boundary
+        foot = level * unit
+        name = "floor" if plane[1] == "z" and np.allclose(unit, (0.0, 1.0)) else "half-space"
+        ax.axline(tuple(foot), tuple(foot + np.array([-unit[1], unit[0]])),
+                  label=name if k == 0 else None, **_FLOOR_STYLE)  # fmt: skip
+        if abs(unit[0]) < 1e-12:  # horizontal boundary: the forbidden side below or above
+            side = np.sign(unit[1])
+            ax.axhspan(foot[1] - side * band, foot[1], zorder=1, **hatch)
+        elif abs(unit[1]) < 1e-12:
+            side = np.sign(unit[0])
+            ax.axvspan(foot[0] - side * band, foot[0], zorder=1, **hatch)
+        else:  # tilted: keep the boundary's nearest point in view
+            centre = np.array([np.mean(ax.get_xlim()), np.mean(ax.get_ylim())])
+            ax.update_datalim([centre + (level - unit @ centre) * unit])
+    ax.autoscale_view()
+
+
+def _draw_ee_plane(
+    ax: Axes, runs, preds, model, plane: str, goal, draw_arm: bool, geometry=None
+) -> None:
     if plane == "auto":
         plane = _auto_plane(runs, model)
     if plane not in _PLANES:
@@ -483,6 +532,7 @@ def _draw_ee_plane(ax: Axes, runs, preds, model, plane: str, goal, draw_arm: boo
     if qg is not None:
         tip = np.asarray(model.end_effector(qg)).reshape(3)
         ax.plot(tip[a], tip[b], label="goal", **_GOAL_STYLE)
+    _draw_task(ax, geometry, plane)
     ax.set_xlabel(f"world {plane[0]} [m]")
     ax.set_ylabel(f"world {plane[1]} [m]")
     ax.set_title(f"End-effector path (world {plane[0]}-{plane[1]} plane)", fontsize=11)
@@ -499,6 +549,7 @@ def plot_ee_plane(
     prediction: Runs | None = None,
     draw_arm: bool = True,
     title: str | None = None,
+    geometry: TaskGeometry | None = None,
 ) -> Figure:
     """End-effector paths in a world plane, with the arm drawn at the start and at the goal.
 
@@ -518,13 +569,19 @@ def plot_ee_plane(
     draw_arm : bool
         Draw the arm (a line through its joints) at the first run's start and at the goal.
     title : str, optional
+    geometry : TaskGeometry, optional
+        End-effector target, obstacles and floor to draw (e.g.
+        :meth:`TaskGeometry.from_ocp`): the target as a magenta cross, each keep-out sphere
+        as a red hatched disc (its outline seen along the third world axis), a floor or other
+        half-space whose normal lies in the plane as a brown line hatched on the forbidden
+        side.
     """
     runs, preds = _runs(results), _runs(prediction)
     if not runs:
         raise InputError("plot_ee_plane needs at least one run")
     fig = _new_figure((6.8, 6.0))
     ax = fig.add_subplot()
-    _draw_ee_plane(ax, runs, preds, model, plane, goal, draw_arm)
+    _draw_ee_plane(ax, runs, preds, model, plane, goal, draw_arm, geometry)
     ax.legend(fontsize=9, loc="best")
     if title:
         fig.suptitle(title, fontsize=12)

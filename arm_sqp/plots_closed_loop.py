@@ -168,6 +168,7 @@ def plot_closed_loop(
     *,
     plane: str = "auto",
     joints: tuple[int, int] = (0, 1),
+    geometry=None,
 ) -> Figure:
     """One closed-loop run against its open-loop prediction (the report's Figs. 10-17).
 
@@ -182,6 +183,9 @@ def plot_closed_loop(
         World plane of the end-effector panel (see :func:`arm_sqp.plots.plot_ee_plane`).
     joints : (int, int)
         Joints of the joint-plane panels.
+    geometry : TaskGeometry, optional
+        End-effector target, obstacles and floor drawn on the end-effector panel (see
+        :func:`arm_sqp.plots.plot_ee_plane`).
 
     Returns
     -------
@@ -196,7 +200,7 @@ def plot_closed_loop(
     fig = _new_figure((13.0, 11.0))
     (ax_q, ax_ee), (ax_z, ax_e) = fig.subplots(2, 2)
     _draw_joint_plane(ax_q, runs, preds, model, res.x_goal, joints)
-    _draw_ee_plane(ax_ee, runs, preds, model, plane, res.x_goal, True)
+    _draw_ee_plane(ax_ee, runs, preds, model, plane, res.x_goal, True, geometry)
     ax_q.legend(fontsize=8, loc="best")
     ax_ee.legend(fontsize=8, loc="best")
     _draw_zoom(ax_z, res, joints, approach_time({res.config.scenario: res}))

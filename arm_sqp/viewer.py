@@ -31,6 +31,7 @@ from pinocchio.visualize import MeshcatVisualizer
 
 from arm_sqp import viewer_page, viewer_server
 from arm_sqp.errors import InputError, ModelError
+from arm_sqp.task_geometry import TaskGeometry
 
 __all__ = ["ArmViewer", "frame_positions", "visual_models", "write_html"]
 
@@ -40,6 +41,10 @@ CAMERA_DIRECTION = np.array([0.15, -1.0, 0.25])
 EE_PATH_COLOR = 0x22AA44
 GOAL_COLOR = 0xCC33CC
 """Magenta goal marker (a hue far from the links' orange and blue and the path's green)."""
+OBSTACLE_COLOR = 0xD62728
+"""Red, translucent keep-out spheres (as in the figures)."""
+FLOOR_COLOR = 0x8B5A2B
+"""Brown, translucent half-spaces (a floor or table the frames stay above)."""
 
 
 def visual_models(arm: Any) -> pin.GeometryModel:
@@ -300,20 +305,52 @@ class ArmViewer:
         )
         self.vis[name].set_transform(meshcat.transformations.translation_matrix(point))
 
-    def frame_motion(self, Q: ArrayLike) -> float:
+    def show_task(self, geometry: TaskGeometry) -> None:
+        """Draw a task's geometry: the end-effector target as a magenta sphere
+        (:meth:`show_goal`), each keep-out sphere as a translucent red sphere of its radius,
+        each half-space as a translucent brown slab on its boundary (on the forbidden side,
+        spanning three times the arm's reach)."""
+        reach = max(_reach(self.arm.model), 0.3)
+        if geometry.target is not None:
+            self.show_goal(geometry.target, radius=0.045 * reach, name="target")
+        for k, (center, radius) in enumerate(geometry.spheres):
+            node = self.vis[f"obstacles/sphere_{k + 1}"]
+            node.set_object(
+                mg.Sphere(float(radius)),
+                mg.MeshLambertMaterial(color=OBSTACLE_COLOR, opacity=0.45, transparent=True),
+            )
+            node.set_transform(meshcat.transformations.translation_matrix(center))
+        for k, (normal, offset) in enumerate(geometry.planes):
+            depth = 0.01 * reach
+            node = self.vis[f"obstacles/half_space_{k + 1}"]
+            node.set_object(
+                mg.Box([3 * reach, 3 * reach, depth]),
+                mg.MeshLambertMaterial(color=FLOOR_COLOR, opacity=0.35, transparent=True),
+            )
+            pose = _z_to(normal)
+            pose[:3, 3] = (offset - 0.5 * depth) * normal
+            node.set_transform(pose)
+
+    def frame_motion(
+        self, Q: ArrayLike, extra_points: ArrayLike | None = None, floor: float | None = None
+    ) -> float:
         """Fit the camera to every pose of ``Q`` (n, nq) and put the floor under them.
 
-        The camera looks from :data:`CAMERA_DIRECTION` at the centre of the motion's bounding
-        box (:func:`arm_sqp.viewer_page.camera_for`); the grid moves down to just below the
-        lowest point reached, and a grey pedestal carries the base down to it.  Returns the
-        floor height [m].
+        The camera looks from :data:`CAMERA_DIRECTION` at the centre of the bounding box of
+        the motion and of ``extra_points`` (m, 3) [m] (e.g. :meth:`TaskGeometry.points`)
+        (:func:`arm_sqp.viewer_page.camera_for`); the grid moves down to just below the
+        lowest point reached, or to ``floor`` [m] (a task's floor) when that is lower, and a
+        grey pedestal carries the base down to it.  Returns the floor height [m].
         """
         Q = _check_Q(self.arm, Q)
         points = viewer_page.motion_points(self.arm, Q)
+        if extra_points is not None and len(extra_points):
+            points = np.vstack([points, np.asarray(extra_points, dtype=float).reshape(-1, 3)])
         reach = max(_reach(self.arm.model), 0.3)
         position, target = viewer_page.camera_for(points, CAMERA_DIRECTION, 0.5 * reach)
         self.set_camera(position, target)
-        floor = viewer_page.floor_height(points, 0.0)
+        lowest = viewer_page.floor_height(points, 0.0)
+        floor = lowest if floor is None else min(lowest, float(floor))
         self.vis["/Grid"].set_transform(meshcat.transformations.translation_matrix([0, 0, floor]))
         if floor < 0.0:
             width = 0.08 * reach
@@ -360,6 +397,7 @@ def write_html(
     title: str | None = None,
     caption: str = "",
     goal: ArrayLike | None = None,
+    geometry: TaskGeometry | None = None,
 ) -> Path:
     """Write a self-contained HTML page animating a joint trajectory.
 
@@ -388,6 +426,9 @@ def write_html(
     goal : array_like, shape (nq,), optional
         Goal joint positions [rad or m]: the end-effector frame's position there is marked
         with a magenta sphere.
+    geometry : TaskGeometry, optional
+        End-effector target, keep-out spheres and half-spaces (floor) to draw
+        (:meth:`ArmViewer.show_task`); the camera frames them with the motion.
 
     Returns
     -------
@@ -403,11 +444,15 @@ def write_html(
         goal_point = frame_positions(arm, goal_q, arm.ee_frame)[0]
     path = Path(path)
     with ArmViewer(arm) as viewer:
-        viewer.frame_motion(Q if goal is None else np.vstack([Q, goal_q]))
+        extra = None if geometry is None else geometry.points()
+        floor = None if geometry is None else geometry.floor
+        viewer.frame_motion(Q if goal is None else np.vstack([Q, goal_q]), extra, floor)
         if ee_path is not None:
             viewer.show_path(ee_path)
         if goal_point is not None:
             viewer.show_goal(goal_point, radius=0.045 * max(_reach(arm.model), 0.3))
+        if geometry is not None:
+            viewer.show_task(geometry)
         viewer.animate(times, Q, repeat=repeat)
         html = viewer.static_html()
     if title is not None:
@@ -461,6 +506,17 @@ def _reach(model: pin.Model) -> float:
     return float(
         max(bound[f.parentJoint] + np.linalg.norm(f.placement.translation) for f in model.frames)
     )
+
+
+def _z_to(normal: np.ndarray) -> np.ndarray:
+    """A 4x4 rotation taking the z axis to the unit vector ``normal``."""
+    z = np.asarray(normal, dtype=float)
+    helper = np.array([1.0, 0.0, 0.0]) if abs(z[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    x = np.cross(helper, z)
+    x /= np.linalg.norm(x)
+    pose = np.eye(4)
+    pose[:3, :3] = np.column_stack([x, np.cross(z, x), z])
+    return pose
 
 
 def _connect(zmq_url: str, timeout: float = 3.0) -> ViewerWindow:

@@ -21,11 +21,23 @@ import numpy as np
 from ..closed_loop import APPLY_MODES, CONVERGE_RULES, SCENARIOS, STOP_ON
 from ..errors import InputError
 from .closed_loop_text import (
+    EE_PROBLEM,
     SCENARIO_TEXT,
     closed_loop_summary,
     describe_controller,
     status_text,
     text_report,
+)
+from .ee_task import (
+    add_task_options,
+    check_task,
+    constraint_terms,
+    distances,
+    ee_goal_ocp_of,
+    refuse_with_ee_goal,
+    task_of,
+    task_rows,
+    task_summary,
 )
 from .solve import (
     _state,
@@ -90,16 +102,18 @@ def write_closed_loop_plots(
     directory: str | Path,
     names: tuple[str, ...] = PLOT_FILES,
     artifacts=None,
+    geometry=None,
 ) -> list[Path]:
     """The four figures of :data:`PLOT_FILES` for one run, written into ``directory`` (each
-    on its own through ``artifacts`` when given)."""
+    on its own through ``artifacts`` when given); ``geometry`` (a
+    :class:`~arm_sqp.task_geometry.TaskGeometry`) is drawn on the end-effector panel."""
     from .. import plots
     from .. import plots_closed_loop as cl
 
     directory = Path(directory)
     runs = {res.config.scenario: res}
     figures = (
-        cl.plot_closed_loop(res, model),
+        cl.plot_closed_loop(res, model, geometry=geometry),
         cl.plot_scenarios(runs, model),
         cl.plot_approach(runs, model),
         cl.plot_convergence(runs, f"Closed-loop NMPC (RTI), {res.config.scenario}"),
@@ -110,17 +124,22 @@ def write_closed_loop_plots(
     return [p for fig, n in pairs for p in artifacts.figure("--plot", fig, directory / n)]
 
 
-def closed_loop_html(res: ClosedLoopResult, model: ArmModel, path: str | Path) -> Path:
-    """Offline Meshcat page animating the true closed-loop trajectory, end-effector path drawn."""
+def closed_loop_html(
+    res: ClosedLoopResult, model: ArmModel, path: str | Path, geometry=None
+) -> Path:
+    """Offline Meshcat page animating the true closed-loop trajectory, end-effector path
+    drawn, with the task's target, obstacles and floor (``geometry``) when given."""
     from .. import viewer
 
     arm = display_arm(model)
     traj = res.trajectory()
     cfg = res.config
     title = f"{model.name}: closed-loop NMPC, scenario {cfg.scenario}"
+    problem = EE_PROBLEM if geometry is not None and geometry.target is not None else "OCP (16)"
     caption = (
-        f"{SCENARIO_TEXT[cfg.scenario]}; {describe_controller(cfg, model)}; "
-        f"{status_text(res)}. Green: end-effector path; magenta: end-effector goal."
+        f"{SCENARIO_TEXT[cfg.scenario]}; {describe_controller(cfg, model, problem)}; "
+        f"{status_text(res)}. Green: end-effector path; magenta: end-effector goal"
+        f"{_geometry_caption(geometry)}."
     )
     return viewer.write_html(
         arm,
@@ -131,7 +150,18 @@ def closed_loop_html(res: ClosedLoopResult, model: ArmModel, path: str | Path) -
         title=title,
         caption=caption,
         goal=np.asarray(res.x_goal)[: arm.nq],
+        geometry=geometry,
     )
+
+
+def _geometry_caption(geometry) -> str:
+    """What the page's colours mean beyond the path and the goal."""
+    if geometry is None:
+        return ""
+    parts = ["red: obstacles"] if geometry.spheres else []
+    if geometry.planes:
+        parts.append("brown: floor")
+    return "".join(f"; {p}" for p in parts)
 
 
 def show_meshcat(
@@ -141,6 +171,7 @@ def show_meshcat(
     wait: bool | None = None,
     out: TextIO | None = None,
     host: str = "127.0.0.1",
+    geometry=None,
 ) -> str:
     """Play the closed loop in a live Meshcat viewer; returns its URL.
 
@@ -156,6 +187,8 @@ def show_meshcat(
         Where the URL and prompts are printed (default stdout).
     host : str
         Address the viewer's web page listens on (default 127.0.0.1: this machine only).
+    geometry : TaskGeometry, optional
+        End-effector target, obstacles and floor to show with the motion.
     """
     from .. import viewer
 
@@ -169,6 +202,8 @@ def show_meshcat(
         url = live.url
         print(f"meshcat viewer at {url}", file=out, flush=True)
         live.show_path(viewer.frame_positions(arm, Q, arm.ee_frame))
+        if geometry is not None:
+            live.show_task(geometry)
         live.animate(traj.times, Q)
         if wait:
             with contextlib.suppress(EOFError, KeyboardInterrupt):
@@ -268,6 +303,7 @@ def add_parser(subparsers) -> None:
         help="warm start: shift the previous plan by one sample (default) or reuse it as is",
     )
     add_qp_solver_option(ctrl)
+    add_task_options(p, "then they constrain the controller's OCP (16)")
     task = p.add_argument_group("start and goal")
     start = task.add_mutually_exclusive_group()
     cli.add_vector_argument(start, "--q0", help="start joint positions at rest [rad or m]")
@@ -311,10 +347,10 @@ def add_parser(subparsers) -> None:
 
 
 def _run_with_progress(
-    config: ClosedLoopConfig, model: ArmModel, verbose: bool, log: TextIO
+    config: ClosedLoopConfig, model: ArmModel, verbose: bool, log: TextIO, controller=None
 ) -> ClosedLoopResult:
-    """:func:`~arm_sqp.closed_loop.run_closed_loop` with ``--verbose`` lines on ``log`` and,
-    on a terminal, a progress line."""
+    """:func:`~arm_sqp.closed_loop.run_closed_loop` (with ``controller`` when given) with
+    ``--verbose`` lines on ``log`` and, on a terminal, a progress line."""
     from ..closed_loop import run_closed_loop
     from .progress import Progress
 
@@ -347,7 +383,7 @@ def _run_with_progress(
         )
 
     try:
-        return run_closed_loop(config, model, on_sample=on_sample)
+        return run_closed_loop(config, model, on_sample=on_sample, controller=controller)
     finally:
         progress.done()
 
@@ -448,6 +484,51 @@ def build_config(args: argparse.Namespace, model: ArmModel, report_arm: bool) ->
     return ClosedLoopConfig(rti=rti, **kw)
 
 
+EE_REFUSED = {"--qgoal": "qgoal", "--goal": "goal"}
+"""``closed-loop`` options refused with ``--ee-goal`` (the goal state is then the IK pose)."""
+
+
+def task_controller(config: ClosedLoopConfig, model: ArmModel, task):
+    """``(controller, config)`` of a task: the RTI controller on the scenario's controller
+    model with the ``--ee-goal`` OCP (``ee_goal_ocp`` on the config's grid, RK4) or OCP (16)
+    with the ``--obstacle``/``--floor`` constraints; the config's goal becomes the OCP's goal
+    state (for ``--ee-goal`` the inverse-kinematics rest pose, which the stopping rule
+    watches)."""
+    from dataclasses import replace
+
+    from ..closed_loop import controller_ocp, scenario_models
+    from ..rti import RTIController
+
+    ctrl_model = scenario_models(config, model)
+    if task.target is not None:
+        ocp = ee_goal_ocp_of(
+            task,
+            ctrl_model,
+            np.asarray(config.x0, float),
+            N=config.N,
+            h=config.h,
+            integrator="rk4",
+            substeps=config.substeps,
+            dynamics=config.dynamics,
+        )
+    else:
+        ocp = controller_ocp(config, ctrl_model)
+        ocp = replace(ocp, constraints=(*ocp.constraints, *constraint_terms(task)))
+    check_task(task, ocp)
+    config = replace(config, x_goal=tuple(float(v) for v in ocp.x_goal))
+    return RTIController(ocp, config.rti, sample_time=config.sample_time), config
+
+
+def _task_summary(res: ClosedLoopResult, ocp, nq: int) -> dict:
+    """:func:`task_summary` along the plant's path (every controller interval), with each
+    constraint's smallest distance over the first plan's nodes beside it."""
+    out = task_summary(ocp, res.X_path[:, :nq], key="min_distance_plant")
+    plan = distances(ocp, np.asarray(res.prediction[0])[:, :nq])
+    for entry, first in zip(out["constraints"], plan, strict=True):
+        entry["min_distance_plan"] = first["min_distance"]
+    return out
+
+
 def run(args: argparse.Namespace) -> int:
     """Run ``arm-sqp closed-loop``; 0 if the loop converged, 1 if not (reason on stderr)."""
     from .. import trajectories
@@ -460,9 +541,21 @@ def run(args: argparse.Namespace) -> int:
     save_path = check_save(args.save)
     same_targets(**{"--html": html_path, "--save": save_path})
     model, report_arm = load_model(args)
+    task = task_of(args)
+    if task.target is not None:
+        refuse_with_ee_goal(args, EE_REFUSED)
     config = build_config(args, model, report_arm)
-    res = _run_with_progress(config, model, args.verbose, sys.stderr if args.json else sys.stdout)
+    controller, geometry = None, None
+    if task.target is not None or task.constrained:
+        from ..task_geometry import TaskGeometry
+
+        controller, config = task_controller(config, model, task)
+        geometry = TaskGeometry.from_ocp(controller.ocp)
+    log = sys.stderr if args.json else sys.stdout
+    res = _run_with_progress(config, model, args.verbose, log, controller)
     summary = closed_loop_summary(res, model)
+    if controller is not None:
+        summary.update(_task_summary(res, controller.ocp, model.nq))
     drawable = res.samples_run > 0
     if not drawable and (args.plot or args.html or args.meshcat):
         why = (
@@ -476,21 +569,22 @@ def run(args: argparse.Namespace) -> int:
         )
     artifacts = Artifacts()
     if plot_dir is not None and drawable:
-        write_closed_loop_plots(res, model, plot_dir, artifacts=artifacts)
+        write_closed_loop_plots(res, model, plot_dir, artifacts=artifacts, geometry=geometry)
     if html_path is not None and drawable:
-        artifacts.write("--html", html_path.name, closed_loop_html, res, model, html_path)
+        artifacts.write("--html", html_path.name, closed_loop_html, res, model, html_path, geometry)
     if save_path is not None:
         traj = trajectories.from_closed_loop(res, model)
         artifacts.write("--save", save_path.name, trajectories.save, traj, save_path)
     summary["files"] = [str(p) for p in artifacts.written]
     summary["write_errors"] = artifacts.failed
     if not args.json:
-        print(text_report(res, model, summary))
+        problem = EE_PROBLEM if task.target is not None else "OCP (16)"
+        print(text_report(res, model, summary, problem, task_rows(summary)))
         for path in artifacts.written:
             print(f"wrote {path}")
     if args.meshcat and drawable:
         summary["meshcat_url"] = show_meshcat(
-            res, model, out=sys.stderr if args.json else sys.stdout, host=host
+            res, model, out=sys.stderr if args.json else sys.stdout, host=host, geometry=geometry
         )
     if args.json:
         print(json_line(summary))

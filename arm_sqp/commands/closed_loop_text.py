@@ -39,7 +39,13 @@ def model_kind(model: ArmModel) -> str:
     return "closed-form" if type(model).__name__ == "LagrangianArm" else "pinocchio"
 
 
-def describe_controller(config: ClosedLoopConfig, model: ArmModel) -> str:
+EE_PROBLEM = "the end-effector OCP (ee_goal_ocp)"
+"""How the controller's problem is named with ``--ee-goal``."""
+
+
+def describe_controller(
+    config: ClosedLoopConfig, model: ArmModel, problem: str = "OCP (16)"
+) -> str:
     """One line: OCP, integrator, grid, QP and the controller model's error."""
     cfg, rti = config, config.rti
     its = "1 QP (RTI)" if rti.sqp_iterations == 1 else f"{rti.sqp_iterations} SQP iterations"
@@ -50,7 +56,7 @@ def describe_controller(config: ClosedLoopConfig, model: ArmModel) -> str:
     else:
         applied = f"first input held for {cfg.sample_time:g} s"
     text = (
-        f"OCP (16), RK4 x {cfg.substeps}, N = {cfg.N}, h = {cfg.h:g} s "
+        f"{problem}, RK4 x {cfg.substeps}, N = {cfg.N}, h = {cfg.h:g} s "
         f"({cfg.N * cfg.h:g} s horizon), sample {cfg.sample_time:g} s ({applied}); {its} per "
         f"sample, QP {rti.qp_solver}, warm start {WARM_START[rti.shift]}"
     )
@@ -142,8 +148,15 @@ def status_text(res: ClosedLoopResult) -> str:
     return text
 
 
-def text_report(res: ClosedLoopResult, model: ArmModel, summary: dict) -> str:
-    """The table ``arm-sqp closed-loop`` prints: settings, outcome, errors, timings."""
+def text_report(
+    res: ClosedLoopResult,
+    model: ArmModel,
+    summary: dict,
+    problem: str = "OCP (16)",
+    extra: list[tuple[str, str]] | None = None,
+) -> str:
+    """The table ``arm-sqp closed-loop`` prints: settings, outcome, errors, timings, and the
+    ``extra`` rows (a task's end-effector error and distances)."""
     cfg = res.config
 
     def ms(stats: dict) -> str:
@@ -163,7 +176,7 @@ def text_report(res: ClosedLoopResult, model: ArmModel, summary: dict) -> str:
         rows = [
             ("scenario", f"{cfg.scenario} ({SCENARIO_TEXT[cfg.scenario]}{noise})"),
             ("plant", model_description(model)),
-            ("controller", describe_controller(cfg, model)),
+            ("controller", describe_controller(cfg, model, problem)),
             ("dynamics", res.dynamics),
             ("status", status_text(res)),
             (
@@ -175,6 +188,7 @@ def text_report(res: ClosedLoopResult, model: ArmModel, summary: dict) -> str:
             ("x0", str(np.asarray(cfg.x0))),
             ("x_final", str(res.X[-1])),
             ("goal", str(res.x_goal)),
+            *(extra or []),
         ]
     if res.samples_run:
         rows += [

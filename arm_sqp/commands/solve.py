@@ -17,6 +17,17 @@ import numpy as np
 
 from ..errors import InputError
 from ..ocp import OCP_NAMES, REPORT_GOAL, REPORT_X0
+from .ee_task import (
+    add_task_options,
+    check_task,
+    constraint_terms,
+    ee_defaults,
+    ee_goal_ocp_of,
+    refuse_with_ee_goal,
+    task_of,
+    task_rows,
+    task_summary,
+)
 
 REPORT_TF = 3.0
 """Final time [s] of the report's fixed-time problems (12) and (16)."""
@@ -240,16 +251,22 @@ def add_parser(subparsers) -> None:
             f"N = round({REPORT_TF:g} / H); with only --N, h = {REPORT_TF:g} s / N (t_f stays "
             f"{REPORT_TF:g} s).\n"
             "The free-time problems (20)/(22) use --N (default 100) and --tf-min/max/guess.\n\n"
+            f"{ee_help()}\n\n"
             "Exit code: 0 when the SQP converged, 1 when it ran but did not, 2 for bad input."
         ),
         epilog=(
             "examples:\n"
             "  arm-sqp solve --ocp terminal-penalty --integrator heun --dt 0.1 --json\n"
             "  arm-sqp solve --ocp min-time --qp-solver piqp --plot figures/\n"
-            "  arm-sqp solve --ocp terminal-penalty --q0 -pi/2,0 --qgoal pi/2,0 --umax 800"
+            "  arm-sqp solve --ocp terminal-penalty --q0 -pi/2,0 --qgoal pi/2,0 --umax 800\n"
+            "  arm-sqp solve --ee-goal 1.2,0,1.2 --obstacle 1.4,0,0.4,0.3 --floor -1.5 --json"
         ),
     )
-    p.add_argument("--ocp", required=True, choices=OCP_NAMES, help="which problem (required)")
+    p.add_argument(
+        "--ocp",
+        choices=OCP_NAMES,
+        help="which problem (required unless --ee-goal poses the end-effector OCP)",
+    )
     grid = p.add_argument_group("discretisation")
     grid.add_argument(
         "--integrator",
@@ -299,6 +316,7 @@ def add_parser(subparsers) -> None:
         metavar="W",
         help="weight of t_f [1/s] (1 for (20), 1e6 for (22), else 0)",
     )
+    add_task_options(p, "then they constrain the --ocp problem")
     add_solver_options(p)
     arm = p.add_argument_group("arm")
     cli._add_arm_options(arm)
@@ -379,8 +397,94 @@ def _state(args, model, report_arm: bool) -> tuple[np.ndarray, np.ndarray]:
     return x0, xg
 
 
+def ee_help() -> str:
+    """The ``--ee-goal`` paragraph of ``solve --help`` (defaults read from ee_goal_ocp)."""
+    d = ee_defaults()
+    return (
+        "End-effector task: --ee-goal X,Y,Z instead of --ocp poses ee_goal_ocp, fixed time\n"
+        f"(defaults {d['integrator']}, N = {d['N']}, h = {d['h']:g} s: t_f = "
+        f"{d['N'] * d['h']:g} s; --dt, --N, --integrator,\n"
+        "--substeps, --umax, --vmax, --q0/--x0 apply; --Q/--R/--P/--wT, --qgoal/--goal and\n"
+        "--tf-* are refused).  --obstacle and --floor constrain the end effector at every\n"
+        "node, with --ee-goal or with --ocp."
+    )
+
+
+def _grid(args: argparse.Namespace, kw: dict, tf: float) -> None:
+    """``--dt``/``--N`` of a fixed-time problem whose default horizon is ``tf`` [s]."""
+    if args.dt is not None:
+        n = args.N if args.N is not None else round(tf / args.dt)
+        if n < 1:
+            raise InputError(
+                f"--dt {args.dt:g} s is longer than the {tf:g} s horizon; give --N too"
+            )
+        kw.update(h=args.dt, N=n)
+    elif args.N is not None:
+        kw.update(N=args.N, h=tf / args.N)
+
+
+def _bounds(args: argparse.Namespace, model, kw: dict) -> None:
+    """``--umax`` and ``--vmax`` as the OCP's bounds."""
+    nq = model.nq
+    if args.umax is not None:
+        umax = _vector_bound(args.umax, nq, "--umax", "a torque bound [Nm]")
+        kw.update(u_lower=-umax, u_upper=umax)
+    if args.vmax is not None:
+        vmax = _vector_bound(args.vmax, nq, "--vmax", "a velocity bound [rad/s]")
+        kw.update(
+            x_lower=np.concatenate([model.position_lower, -vmax]),
+            x_upper=np.concatenate([model.position_upper, vmax]),
+        )
+
+
+EE_REFUSED = {
+    "--ocp": "ocp", "--Q": "Q", "--R": "R", "--P": "P", "--wT": "wT", "--qgoal": "qgoal",
+    "--goal": "goal", "--tf-min": "tf_min", "--tf-max": "tf_max", "--tf-guess": "tf_guess",
+}  # fmt: skip
+"""``solve`` options that fix a report OCP's cost, goal or free time: refused with --ee-goal."""
+
+
+def _ee_ocp(args: argparse.Namespace, model, report_arm: bool, task):
+    """``ee_goal_ocp`` of the ``--ee-goal`` task (start from ``--q0``/``--x0``)."""
+    refuse_with_ee_goal(args, EE_REFUSED)
+    kw: dict = {"dynamics": dynamics_of(args)}
+    if args.integrator is not None:
+        kw["integrator"] = args.integrator
+    if args.substeps is not None:
+        kw["substeps"] = args.substeps
+    d = ee_defaults()
+    _grid(args, kw, d["N"] * d["h"])
+    _bounds(args, model, kw)
+    x0, _ = _state(args, model, report_arm)
+    return ee_goal_ocp_of(task, model, x0, **kw)
+
+
 def build_ocp(args: argparse.Namespace, model, report_arm: bool):
-    """The :class:`~arm_sqp.ocp.OCP` that ``solve``'s options describe."""
+    """The :class:`~arm_sqp.ocp.OCP` that ``solve``'s options describe, with the
+    ``--obstacle``/``--floor`` constraints, checked against its start and goal."""
+    from dataclasses import replace
+
+    task = task_of(args)
+    if args.substeps is not None and args.substeps < 1:
+        raise InputError(f"--substeps must be a positive integer, got {args.substeps}")
+    if args.N is not None and args.N < 1:
+        raise InputError(f"--N (number of intervals) must be a positive integer, got {args.N}")
+    if args.dt is not None and not args.dt > 0:
+        raise InputError(f"--dt (interval length) must be positive [s], got {args.dt:g}")
+    if task.target is not None:
+        ocp = _ee_ocp(args, model, report_arm, task)
+    elif args.ocp is None:
+        raise InputError("solve needs --ocp NAME (one of the report's problems) or --ee-goal X,Y,Z")
+    else:
+        ocp = _report_ocp(args, model, report_arm)
+        if task.constrained:
+            ocp = replace(ocp, constraints=(*ocp.constraints, *constraint_terms(task)))
+    check_task(task, ocp)
+    return ocp
+
+
+def _report_ocp(args: argparse.Namespace, model, report_arm: bool):
+    """The report's OCP ``--ocp`` with the grid, start, goal, bounds and weights given."""
     from ..ocp import make_ocp
 
     name = args.ocp
@@ -389,13 +493,7 @@ def build_ocp(args: argparse.Namespace, model, report_arm: bool):
     if args.integrator is not None:
         kw["integrator"] = args.integrator
     if args.substeps is not None:
-        if args.substeps < 1:
-            raise InputError(f"--substeps must be a positive integer, got {args.substeps}")
         kw["substeps"] = args.substeps
-    if args.N is not None and args.N < 1:
-        raise InputError(f"--N (number of intervals) must be a positive integer, got {args.N}")
-    if args.dt is not None and not args.dt > 0:
-        raise InputError(f"--dt (interval length) must be positive [s], got {args.dt:g}")
     tf_args = {"--tf-min": args.tf_min, "--tf-max": args.tf_max, "--tf-guess": args.tf_guess}
     if free:
         if args.dt is not None:
@@ -420,27 +518,10 @@ def build_ocp(args: argparse.Namespace, model, report_arm: bool):
                 f"{', '.join(given)}: only for the free-time OCPs {' and '.join(FREE_TIME)}; "
                 f"{name} has t_f = N * dt (use --dt and --N)"
             )
-        if args.dt is not None:
-            n = args.N if args.N is not None else round(REPORT_TF / args.dt)
-            if n < 1:
-                raise InputError(
-                    f"--dt {args.dt:g} s is longer than the {REPORT_TF:g} s horizon; give --N too"
-                )
-            kw.update(h=args.dt, N=n)
-        elif args.N is not None:
-            kw.update(N=args.N, h=REPORT_TF / args.N)
+        _grid(args, kw, REPORT_TF)
     x0, xg = _state(args, model, report_arm)
     kw.update(x0=x0, x_goal=xg)
-    nq = model.nq
-    if args.umax is not None:
-        umax = _vector_bound(args.umax, nq, "--umax", "a torque bound [Nm]")
-        kw.update(u_lower=-umax, u_upper=umax)
-    if args.vmax is not None:
-        vmax = _vector_bound(args.vmax, nq, "--vmax", "a velocity bound [rad/s]")
-        kw.update(
-            x_lower=np.concatenate([model.position_lower, -vmax]),
-            x_upper=np.concatenate([model.position_upper, vmax]),
-        )
+    _bounds(args, model, kw)
     for key in ("Q", "R", "P"):
         value = _weight(getattr(args, key))
         if value is not None:
@@ -528,8 +609,10 @@ def write_plots(
     """
     from .. import plots
     from ..integrators import INTEGRATOR_LABELS
+    from ..task_geometry import TaskGeometry
 
     directory = Path(directory)
+    geometry = TaskGeometry.from_ocp(ocp)
     title = title.replace("t_f", "$t_f$")
     nq = ocp.model.nq
     runs = {f"{ocp.name}, {INTEGRATOR_LABELS[ocp.integrator]}": res}
@@ -543,7 +626,9 @@ def write_plots(
             goal=ocp.x_goal,
         ),
         plots.plot_joint_plane(runs, ocp.model, goal=ocp.x_goal, title=title),
-        plots.plot_ee_plane(runs, ocp.model, "auto", goal=ocp.x_goal, title=title),
+        plots.plot_ee_plane(
+            runs, ocp.model, "auto", goal=ocp.x_goal, title=title, geometry=geometry
+        ),
     )
     pairs = zip(figures, PLOT_FILES, strict=True)
     if artifacts is None:
@@ -588,6 +673,7 @@ def run(args: argparse.Namespace) -> int:
         traj = trajectories.from_solve(ocp, res, {"qp_solver": options.qp_solver})
         artifacts.write("--save", save_path.name, trajectories.save, traj, save_path)
     summary = ocp_summary(ocp, res, options.qp_solver)
+    summary.update(task_summary(ocp, res.X[:, : model.nq]))
     summary["plots"] = [str(p) for p in written]
     summary["files"] = [str(p) for p in artifacts.written]
     summary["write_errors"] = artifacts.failed
@@ -613,6 +699,7 @@ def run(args: argparse.Namespace) -> int:
                 ("|x_N - goal|", f"{err:.3e} (last node of the solution)"),
                 ("|rollout - goal|", f"{err_rollout:.3e} (inputs U simulated from x0)"),
                 ("max constraint violation", f"{res.max_constraint_violation:.3e}"),
+                *task_rows(summary),
             ]
             width = max(len(k) for k, _ in rows)
             for key, value in rows:

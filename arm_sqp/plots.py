@@ -223,21 +223,6 @@ def _stairs(times: np.ndarray, values: np.ndarray) -> tuple[np.ndarray, np.ndarr
     return np.asarray(times), np.append(values, values[-1])
 
 
-# -- kinematics for drawing -------------------------------------------------------------------
-def link_points(model, q) -> np.ndarray:
-    """World positions [m] of the base, the joints and the end effector: shape ``(n, 3)``
-    (:meth:`arm_sqp.ArmModel.skeleton_points`; consecutive coincident points merged, so the
-    two-link arm gives ``[shoulder, elbow, tip]``).
-
-    Parameters
-    ----------
-    model : ArmModel
-    q : array (nq,)
-        Joint positions [rad or m].
-    """
-    return model.skeleton_points(np.asarray(q, dtype=float).reshape(-1)[: model.nq])
-
-
 # -- states and inputs ------------------------------------------------------------------------
 def plot_states_inputs(
     results: Runs,
@@ -429,7 +414,7 @@ def _auto_plane(runs, model) -> str:
     """The world plane in which the end-effector paths spread most."""
     nq = model.nq
     P = np.vstack([np.asarray(model.end_effector(np.asarray(r.X)[:, :nq])) for _, r in runs])
-    pts = np.vstack([P, link_points(model, np.asarray(runs[0][1].X)[0, :nq])])
+    pts = np.vstack([P, model.skeleton_points(np.asarray(runs[0][1].X)[0, :nq])])
     a, b = sorted(np.argsort(np.ptp(pts, axis=0))[-2:])
     return "xyz"[a] + "xyz"[b]
 
@@ -491,11 +476,11 @@ def _draw_ee_plane(
     q_end = qg if qg is not None else np.asarray(runs[0][1].X)[-1, :nq]
     if draw_arm:
         for q, shade, lab in ((q_start, "0.6", "arm at start"), (q_end, "0.2", "arm at goal")):
-            pts = link_points(model, q)
+            pts = model.skeleton_points(q)
             ax.plot(pts[:, a], pts[:, b], color=shade, lw=4.0, solid_capstyle="round",
                     marker="o", markersize=6, markerfacecolor="white", markeredgecolor=shade,
                     alpha=0.85, label=lab, zorder=2)  # fmt: skip
-        base = link_points(model, q_start)[0]
+        base = model.skeleton_points(q_start)[0]
         ax.plot(base[a], base[b], marker="s", markersize=9, color="0.1", linestyle="none",
                 zorder=5)  # fmt: skip
     styles = _line_styles(len(runs))
@@ -537,7 +522,8 @@ def plot_ee_plane(
     ----------
     results : {label: run} or run(s)
     model : ArmModel
-        Gives the end-effector position and the joint positions (:func:`link_points`).
+        Gives the end-effector position and the joint positions
+        (:meth:`~arm_sqp.ArmModel.skeleton_points`).
     plane : {"xz", "xy", "yz", "auto"}
         World plane; the two-link arm moves in ``xz`` (the report's "x-y plane").  ``auto``
         picks the two world axes along which the paths and the start pose spread most.
@@ -749,7 +735,6 @@ __all__ = [
     "DPI",
     "Trajectory",
     "TrajectoryLike",
-    "link_points",
     "plot_comparison",
     "plot_ee_plane",
     "plot_joint_plane",

@@ -33,7 +33,7 @@ from arm_sqp import viewer_page, viewer_server
 from arm_sqp.errors import InputError, ModelError
 from arm_sqp.task_geometry import TaskGeometry
 
-__all__ = ["ArmViewer", "frame_positions", "visual_models", "write_html"]
+__all__ = ["ArmViewer", "visual_models", "write_html"]
 
 #: Direction from the camera target to the camera (world frame): mostly from -y, slightly
 #: from the right and from above, so that a planar x-z arm is seen face on with some depth.
@@ -95,29 +95,6 @@ def visual_models(arm: Any) -> pin.GeometryModel:
             "from this URDF with the same locked joints"
         )
     return visual
-
-
-def frame_positions(arm: Any, Q: ArrayLike, frame: str) -> np.ndarray:
-    """World positions of a frame of ``arm.model`` along a joint trajectory.
-
-    Parameters
-    ----------
-    arm : arm_sqp.Arm
-        The arm; ``arm.model`` must hold a frame called ``frame``.
-    Q : array_like, shape (n_samples, nq)
-        Joint positions [rad] (or [m] for prismatic joints).
-    frame : str
-        Frame name, e.g. ``"ee"`` for the packaged two-link arm.
-
-    Returns
-    -------
-    np.ndarray, shape (n_samples, 3)
-        Frame origin in the world frame [m].
-    """
-    Q = _check_Q(arm, Q)
-    if not isinstance(frame, str):
-        raise InputError(f"frame must be a frame name, got {frame!r}")
-    return arm.frame_position(Q, frame)
 
 
 class ArmViewer:
@@ -268,7 +245,7 @@ class ArmViewer:
         Parameters
         ----------
         points : array_like, shape (n_points, 3)
-            Vertices in the world frame [m] (see :func:`frame_positions`).
+            Vertices in the world frame [m] (e.g. ``arm.frame_position(Q, arm.ee_frame)``).
         name : str
             Scene node; drawing again under the same name replaces the line.
         color : int
@@ -430,11 +407,11 @@ def write_html(
     """
     times, Q = _check_trajectory(arm, times, Q)
     if isinstance(ee_path, str):
-        ee_path = frame_positions(arm, Q, ee_path)
+        ee_path = arm.frame_position(Q, ee_path)
     goal_point = None
     if goal is not None:
         goal_q = np.asarray(goal, dtype=float).reshape(1, -1)
-        goal_point = frame_positions(arm, goal_q, arm.ee_frame)[0]
+        goal_point = arm.frame_position(goal_q[0], arm.ee_frame)
     path = Path(path)
     with ArmViewer(arm) as viewer:
         extra = None if geometry is None else geometry.points()

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from matplotlib.figure import Figure
 
-from arm_sqp import Arm, InputError, LagrangianArm, plots
+from arm_sqp import Arm, InputError, plots
 from arm_sqp.ocp import REPORT_GOAL, REPORT_X0
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
@@ -109,20 +109,6 @@ def test_joint_plane_of_a_larger_arm_says_which_joints():
         plots.plot_joint_plane([rest_to_rest(x0, xg)], joints=(0, 3))
 
 
-def test_link_points_pinocchio_and_closed_form_agree(arm):
-    rng = np.random.default_rng(0)
-    closed = LagrangianArm.exact()
-    for q in rng.uniform(-np.pi, np.pi, size=(5, 2)):
-        pts = plots.link_points(arm, q)
-        assert pts.shape == (3, 3)  # shoulder, elbow, tip
-        np.testing.assert_allclose(pts, plots.link_points(closed, q), atol=1e-12)
-        np.testing.assert_allclose(pts[1], [np.cos(q[0]), 0.0, np.sin(q[0])], atol=1e-12)
-        np.testing.assert_allclose(pts[2], arm.end_effector(q), atol=1e-12)
-    np.testing.assert_allclose(
-        plots.link_points(arm, REPORT_GOAL), [[0, 0, 0], [0, 0, 1], [0, 0, 2]], atol=1e-12
-    )
-
-
 def test_ee_plane_draws_paths_and_the_arm_in_the_xz_plane(runs, arm):
     pred = rest_to_rest(REPORT_X0, REPORT_GOAL, N=20, wobble=-0.2, label="prediction")
     fig = plots.plot_ee_plane(runs, arm, goal=REPORT_GOAL, prediction=pred)
@@ -137,7 +123,7 @@ def test_ee_plane_draws_paths_and_the_arm_in_the_xz_plane(runs, arm):
     goal_arm = by_label["arm at goal"]
     np.testing.assert_allclose(goal_arm.get_xdata(), [0, 0, 0], atol=1e-12)
     np.testing.assert_allclose(goal_arm.get_ydata(), [0, 1, 2], atol=1e-12)
-    start_arm = plots.link_points(arm, REPORT_X0)
+    start_arm = arm.skeleton_points(REPORT_X0[:2])
     np.testing.assert_allclose(by_label["arm at start"].get_xdata(), start_arm[:, 0])
     assert by_label["prediction"].get_linestyle() == "--"
     assert ax.get_xlabel() == "world x [m]" and ax.get_ylabel() == "world z [m]"

@@ -23,7 +23,7 @@ from PIL import Image
 
 from arm_sqp import Arm
 from arm_sqp.errors import InputError, ModelError
-from arm_sqp.viewer import ArmViewer, frame_positions, visual_models, write_html
+from arm_sqp.viewer import ArmViewer, visual_models, write_html
 
 URDF = Path(__file__).resolve().parents[1] / "urdf" / "two_link.urdf"
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
@@ -222,7 +222,7 @@ def test_reduced_visual_model_follows_the_locked_joint():
     pin.forwardKinematics(reduced.model, data, np.array([q1]))
     pin.updateGeometryPlacements(reduced.model, data, visual, gdata)
     ee_visual = gdata.oMg[visual.getGeometryId("ee_0")].translation
-    expected = frame_positions(full, np.array([[q1, q2]]), "ee")[0]
+    expected = full.frame_position(np.array([q1, q2]), "ee")
     # The URDF's convention: [cos q1 + cos(q1 + q2), sin q1 + sin(q1 + q2)] in world (x, z).
     np.testing.assert_allclose(
         expected[[0, 2]], [np.cos(q1) + np.cos(q1 + q2), np.sin(q1) + np.sin(q1 + q2)], atol=1e-12

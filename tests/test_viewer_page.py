@@ -12,7 +12,7 @@ import pytest
 from matplotlib.colors import rgb_to_hsv
 
 from arm_sqp import Arm, viewer_page
-from arm_sqp.viewer import ArmViewer, frame_positions, write_html
+from arm_sqp.viewer import ArmViewer, write_html
 from test_viewer import CHROMIUM, CHROMIUM_FLAGS, link_pixels, needs_chromium, screenshot
 
 GOAL = np.array([np.pi / 2, 0.0])
@@ -137,4 +137,4 @@ def test_page_without_goal_has_no_marker(arm, tmp_path):
     times, Q = motion()
     page = write_html(arm, times, Q, tmp_path / "plain.html")
     assert magenta(screenshot(page, tmp_path)).sum() < 20
-    assert frame_positions(arm, Q[-1:], "ee")[0][2] == pytest.approx(2.0)
+    assert arm.frame_position(Q[-1], "ee")[2] == pytest.approx(2.0)

@@ -201,7 +201,7 @@ def show_meshcat(
     with viewer.ArmViewer(arm, host=host) as live:
         url = live.url
         print(f"meshcat viewer at {url}", file=out, flush=True)
-        live.show_path(viewer.frame_positions(arm, Q, arm.ee_frame))
+        live.show_path(arm.frame_position(Q, arm.ee_frame))
         if geometry is not None:
             live.show_task(geometry)
         live.animate(traj.times, Q)

@@ -99,7 +99,7 @@ class TaskGeometry:
         one); spheres and half-spaces are every :class:`~arm_sqp.ocp.terms.KeepOutSphere`
         and :class:`~arm_sqp.ocp.terms.HalfSpace` constraint.
         """
-        from .ocp.terms import FramePositionCost, HalfSpace, KeepOutSphere
+        from .terms import FramePositionCost, HalfSpace, KeepOutSphere
 
         costs = [t for t in ocp.cost_terms() if isinstance(t, FramePositionCost)]
         costs.sort(key=lambda t: t.stage != "terminal")

@@ -34,7 +34,7 @@ def obstacle_name(k: int) -> str:
 
 def weights_text() -> str:
     """The default weights of :class:`EEGoalWeights`, for ``--help``."""
-    from ..terms import EEGoalWeights
+    from ..presets import EEGoalWeights
 
     defaults = EEGoalWeights()
     return ", ".join(f"{f.name} {getattr(defaults, f.name):g}" for f in fields(defaults))
@@ -44,7 +44,7 @@ def ee_defaults() -> dict:
     """``N``, ``h`` [s] and ``integrator`` defaults of ``ee_goal_ocp`` (read from it)."""
     import inspect
 
-    from ..terms import ee_goal_ocp
+    from ..presets import ee_goal_ocp
 
     params = inspect.signature(ee_goal_ocp).parameters
     return {k: params[k].default for k in ("N", "h", "integrator")}
@@ -149,11 +149,10 @@ def constraint_terms(task: Task) -> tuple:
 
 def ee_goal_ocp_of(task: Task, model, x0: np.ndarray, **kw):
     """:func:`~arm_sqp.ocp.terms.ee_goal_ocp` of ``task`` from ``x0`` (``kw``: grid,
-    integrator, dynamics, bounds)."""
-    from ..terms import ee_goal_ocp
+    integrator, dynamics, bounds); the floor goes in as the ``--floor`` half-space."""
+    from ..presets import ee_goal_ocp
 
-    obstacles = [c for c in constraint_terms(task) if c.name != FLOOR_NAME]
-    return ee_goal_ocp(model, task.target, x0=x0, obstacles=obstacles, floor=task.floor, **kw)
+    return ee_goal_ocp(model, task.target, x0=x0, obstacles=constraint_terms(task), **kw)
 
 
 def _path_terms(ocp) -> list:

@@ -547,7 +547,9 @@ def describe_ocp(ocp) -> str:
 def plot_title(ocp, res) -> str:
     """Figure title of one solve: the OCP, its grid, the optimal ``t_f`` of a free-time
     problem, and the status when it did not converge."""
-    title = f"OCP {REPORT_EQUATION.get(ocp.name, '')} {ocp.name}: {describe_ocp(ocp)}"
+    eq = REPORT_EQUATION.get(ocp.name)
+    title = f"OCP {eq} {ocp.name}" if eq else f"OCP {ocp.name}"
+    title += f": {describe_ocp(ocp)}"
     if ocp.free_time:
         title += f"; optimal t_f = {res.t_final:.4g} s"
     if not res.converged:

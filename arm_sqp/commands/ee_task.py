@@ -162,8 +162,8 @@ def _path_terms(ocp) -> list:
 def check_task(task: Task, ocp) -> None:
     """Refuse a task the start or the goal already violates, naming the option.
 
-    The start is ``ocp.x0``; the goal is the ``--ee-goal`` point itself (for a sphere or the
-    floor that point must be outside / above), else the goal state's end effector.
+    The start is ``ocp.x0``'s end effector; the goal is the ``--ee-goal`` point itself,
+    else the goal state's end effector.  Inside a sphere, or below the floor, is refused.
     """
     model = ocp.model
     q0 = np.asarray(ocp.x0)[None, : model.nq]
@@ -171,17 +171,15 @@ def check_task(task: Task, ocp) -> None:
     for term in _path_terms(ocp):
         start = float(np.min(term.signed_distance(model, q0)))
         if start < 0:
-            raise InputError(f"{_describe(term)} contains the {_where(term)} at the start "
-                             f"(signed distance {start:.3g} m): move it or the start")  # fmt: skip
+            raise InputError(f"the {_where(term)} at the start is {_inside(term, start)}: "
+                             "move the obstacle or the start")  # fmt: skip
         if task.target is not None:
-            goal = _point_distance(term, task.target)
-            what = "--ee-goal point"
+            goal, what = _point_distance(term, task.target), "the --ee-goal point"
         else:
             goal = float(np.min(term.signed_distance(model, qg)))
-            what = f"{_where(term)} at the goal"
+            what = f"the {_where(term)} at the goal"
         if goal < 0:
-            raise InputError(f"{_describe(term)} contains the {what} (signed distance "
-                             f"{goal:.3g} m): the goal cannot be reached")  # fmt: skip
+            raise InputError(f"{what} is {_inside(term, goal)}: the goal cannot be reached")
 
 
 def _point_distance(term, p: np.ndarray) -> float:
@@ -196,13 +194,15 @@ def _where(term) -> str:
     return "end effector" if len(frames) == 1 else f"frames {', '.join(frames)}"
 
 
-def _describe(term) -> str:
+def _inside(term, distance: float) -> str:
+    """Where a point at ``distance`` < 0 [m] lies, naming the term."""
     if hasattr(term, "radius"):
         c = ", ".join(f"{v:g}" for v in term.center)
-        return f"{term.name} (center {c}, radius {term.radius:g} m)"
+        return (f"inside {term.name} (center {c}, radius {term.radius:g} m; "
+                f"{-distance:.3g} m deep)")  # fmt: skip
     if np.allclose(term.normal, (0.0, 0.0, 1.0)):
-        return f"{term.name} {term.offset:g} (the half-space z >= {term.offset:g} m)"
-    return f"{term.name} (normal {term.normal.tolist()}, offset {term.offset:g} m)"
+        return f"{-distance:.3g} m below {term.name} {term.offset:g}"
+    return f"{-distance:.3g} m on the wrong side of {term.name}"
 
 
 def distances(ocp, Q: np.ndarray) -> list[dict]:

@@ -30,7 +30,6 @@ from .closed_loop_text import (
 )
 from .ee_task import (
     add_task_options,
-    check_task,
     constraint_terms,
     distances,
     ee_goal_ocp_of,
@@ -514,7 +513,6 @@ def task_controller(config: ClosedLoopConfig, model: ArmModel, task):
     else:
         ocp = controller_ocp(config, ctrl_model)
         ocp = replace(ocp, constraints=(*ocp.constraints, *constraint_terms(task)))
-    check_task(task, ocp)
     config = replace(config, x_goal=tuple(float(v) for v in ocp.x_goal))
     return RTIController(ocp, config.rti, sample_time=config.sample_time), config
 

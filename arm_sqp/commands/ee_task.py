@@ -7,10 +7,12 @@ joint-velocity and input regularisation; weights :class:`~arm_sqp.ocp.terms.EEGo
 above a height; they constrain the nodes ``1..N`` of whichever OCP the command poses.
 
 Parsing is strict: each option has its number of finite values (a NaN or an infinity is
-refused by :func:`arm_sqp.cli.parse_number`), the library's terms validate radius and frame,
-and the task is checked against the start and the goal before anything is solved (an
-obstacle containing the end effector at the start or the goal, a floor above either, is a
-one-line error naming the option, exit 2).  :func:`task_summary` gives what the JSON
+refused by :func:`arm_sqp.cli.parse_number`); the library validates the rest when the OCP is
+built, before anything is solved: the terms' radius and frame, and the start and the goal
+state against each path constraint (an obstacle containing the end effector at the start or
+at the goal, a floor above either).  The terms carry their option as their name
+(``--obstacle 2``, ``--floor``), so each of those errors is one line naming the option,
+exit 2.  :func:`task_summary` gives what the JSON
 reports: the end-effector error at the end and the smallest signed distance to each
 obstacle and the floor.
 """
@@ -159,52 +161,6 @@ def _path_terms(ocp) -> list:
     return [t for t in ocp.constraint_terms() if hasattr(t, "signed_distance")]
 
 
-def check_task(task: Task, ocp) -> None:
-    """Refuse a task the start or the goal already violates, naming the option.
-
-    The start is ``ocp.x0``'s end effector; the goal is the ``--ee-goal`` point itself,
-    else the goal state's end effector.  Inside a sphere, or below the floor, is refused.
-    """
-    model = ocp.model
-    q0 = np.asarray(ocp.x0)[None, : model.nq]
-    qg = np.asarray(ocp.x_goal)[None, : model.nq]
-    for term in _path_terms(ocp):
-        start = float(np.min(term.signed_distance(model, q0)))
-        if start < 0:
-            raise InputError(f"the {_where(term)} at the start is {_inside(term, start)}: "
-                             "move the obstacle or the start")  # fmt: skip
-        if task.target is not None:
-            goal, what = _point_distance(term, task.target), "the --ee-goal point"
-        else:
-            goal = float(np.min(term.signed_distance(model, qg)))
-            what = f"the {_where(term)} at the goal"
-        if goal < 0:
-            raise InputError(f"{what} is {_inside(term, goal)}: the goal cannot be reached")
-
-
-def _point_distance(term, p: np.ndarray) -> float:
-    """Signed distance [m] of the point ``p`` (3,) to a sphere's or half-space's boundary."""
-    if hasattr(term, "radius"):
-        return float(np.linalg.norm(p - term.center) - term.radius)
-    return float(term.normal @ p - term.offset)
-
-
-def _where(term) -> str:
-    frames = list(term.frames)
-    return "end effector" if len(frames) == 1 else f"frames {', '.join(frames)}"
-
-
-def _inside(term, distance: float) -> str:
-    """Where a point at ``distance`` < 0 [m] lies, naming the term."""
-    if hasattr(term, "radius"):
-        c = ", ".join(f"{v:g}" for v in term.center)
-        return (f"inside {term.name} (center {c}, radius {term.radius:g} m; "
-                f"{-distance:.3g} m deep)")  # fmt: skip
-    if np.allclose(term.normal, (0.0, 0.0, 1.0)):
-        return f"{-distance:.3g} m below {term.name} {term.offset:g}"
-    return f"{-distance:.3g} m on the wrong side of {term.name}"
-
-
 def distances(ocp, Q: np.ndarray) -> list[dict]:
     """Each path constraint of ``ocp`` with the smallest signed distance [m] of its frames
     over the joint positions ``Q (K, nq)`` (>= 0: never inside)."""
@@ -266,7 +222,6 @@ def task_rows(summary: dict) -> list[tuple[str, str]]:
 __all__ = [
     "Task",
     "add_task_options",
-    "check_task",
     "constraint_terms",
     "distances",
     "ee_defaults",

@@ -19,7 +19,6 @@ from ..errors import InputError
 from ..ocp import OCP_NAMES, REPORT_GOAL, REPORT_X0
 from .ee_task import (
     add_task_options,
-    check_task,
     constraint_terms,
     ee_defaults,
     ee_goal_ocp_of,
@@ -479,7 +478,6 @@ def build_ocp(args: argparse.Namespace, model, report_arm: bool):
         ocp = _report_ocp(args, model, report_arm)
         if task.constrained:
             ocp = replace(ocp, constraints=(*ocp.constraints, *constraint_terms(task)))
-    check_task(task, ocp)
     return ocp
 
 

@@ -4,10 +4,14 @@ forward kinematics of the saved trajectories."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pinocchio as pin
 import pytest
+from matplotlib.patches import Circle
 
+from arm_sqp import plots
 from arm_sqp.arm import PACKAGED_URDF
 from cli_helpers import last_json, run_main
 
@@ -75,14 +79,27 @@ def test_obstacle_without_ee_goal_constrains_the_report_ocp(capsys, tmp_path):
     assert -1e-6 <= sphere["min_distance"] < 1e-4
 
 
-def test_closed_loop_ee_goal_reaches_the_target_around_the_obstacle(capsys, tmp_path):
+def test_closed_loop_ee_goal_reaches_the_target_around_the_obstacle(capsys, tmp_path, monkeypatch):
     save = tmp_path / "loop.npz"
     obstacle = ["--obstacle", "0.4,0,1.45,0.2", "--floor", "-1.5"]
+    figures = {}
+    real_save = plots.save
+
+    def keep(fig, path, **kw):
+        figures[Path(path).name] = fig
+        return real_save(fig, path, **kw)
+
+    monkeypatch.setattr(plots, "save", keep)
     code, out, err = run_main(
         capsys, "closed-loop", "--ee-goal", "1.2,0,1.2", *obstacle, "--max-samples", "60",
-        "--json", "--save", str(save),
+        "--json", "--save", str(save), "--plot", str(tmp_path / "figs"),
     )  # fmt: skip
     assert code == 0, err
+    # the closed-loop figure's end-effector panel shows the obstacle, the target and the floor
+    ee_panel = figures["closed_loop.png"].axes[1]
+    (circle,) = [p for p in ee_panel.patches if isinstance(p, Circle)]
+    assert circle.center == (0.4, 1.45) and circle.radius == 0.2
+    assert {"end-effector target", "floor"} <= {line.get_label() for line in ee_panel.lines}
     res = last_json(out)
     assert res["status"] == "converged"
     data = np.load(save)

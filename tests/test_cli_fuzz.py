@@ -133,6 +133,8 @@ def test_every_option_keeps_the_exit_code_contract(capsys, in_tmp, command):
         (["closed-loop", "--scenario", "noise", "--seed", "-1"], "--seed must be >= 0"),
         (["closed-loop", "--seed", "5"], "scenario nominal measures the exact state"),
         (["solve", "--ocp", "terminal-penalty", "--N", "nan"], "is not an integer"),
+        (["solve", "--ee-goal", "1,0,1", "--obstacle", "0,0,1,nan"], "is not a finite number"),
+        (["closed-loop", "--obstacle", "1,2,3,0"], "--obstacle 1: radius must be positive"),
     ],
 )
 def test_known_hostile_inputs_are_one_line(capsys, argv, message):

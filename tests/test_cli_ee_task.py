@@ -171,3 +171,7 @@ def test_help_states_the_defaults(capsys):
     assert f"position {weights.position:g}" in text and f"input {weights.input:g}" in text
     assert "N = 40, h = 0.05 s" in text  # ee_goal_ocp's own defaults
     assert "default none" in text
+    # the README's CLI section states the same default weights
+    readme = " ".join((Path(__file__).resolve().parents[1] / "README.md").read_text().split())
+    for name, value in vars(weights).items():
+        assert f"`{name}` = {value:g}" in readme, name

@@ -52,6 +52,12 @@ STOP_ON = ("true", "measured")
 """Which state's distance to the goal stops the loop."""
 CONVERGE_RULES = ("first", "stay")
 """``first``: first sample within tol; ``stay``: within tol for ``stay_time`` seconds."""
+GOAL_ERRORS = ("state", "end-effector")
+"""What the loop's error measures: ``state``, ``||x - x_goal||``; ``end-effector``,
+``sqrt(|p(q) - p(q_goal)|^2 + |J(q) dq|^2)`` with ``p`` the model's end-effector frame and
+``J dq`` its velocity [m, m/s] (an end-effector target at rest: on a redundant arm any pose
+with the frame there has reached it, and a slow drift of the joints that leaves the frame
+in place is not counted)."""
 
 
 def _choice(value, choices: tuple, name: str) -> None:
@@ -111,6 +117,11 @@ class ClosedLoopConfig:
         (the controller has no usable plan any more).
     rti : RTIOptions
     dynamics : "compiled" or "interpreted", the controller OCP's ``dynamics``
+    goal_error : {"state", "end-effector"}
+        What ``tol`` bounds (:data:`GOAL_ERRORS`): the state's distance to ``x_goal``, or
+        the end effector's distance to its position at ``x_goal`` (a rest goal) with its
+        speed (for an end-effector target, whose goal state is one of many rest poses with
+        the frame there).
     """
 
     scenario: str = "nominal"
@@ -138,10 +149,12 @@ class ClosedLoopConfig:
     max_fallbacks: int = 10
     rti: RTIOptions = field(default_factory=RTIOptions)
     dynamics: str = "compiled"
+    goal_error: str = "state"
 
     def __post_init__(self) -> None:
         setv = object.__setattr__
         _choice(self.scenario, SCENARIOS, "scenario")
+        _choice(self.goal_error, GOAL_ERRORS, "goal_error")
         _choice(self.apply, APPLY_MODES, "apply mode")
         _choice(self.stop_on, STOP_ON, "stop_on")
         _choice(self.converge, CONVERGE_RULES, "converge rule")
@@ -264,6 +277,25 @@ def build_controller(
     return RTIController(ocp, config.rti, sample_time=config.sample_time)
 
 
+def goal_errors(config: ClosedLoopConfig, model: ArmModel, x_goal) -> Callable:
+    """``errors(X)``: the distance to the goal of each row of ``X (K, nx)`` that
+    ``config.goal_error`` names (see :data:`GOAL_ERRORS`), kinematics from ``model``."""
+    x_goal = np.asarray(x_goal, dtype=float)
+    if config.goal_error == "state":
+        return lambda X: np.linalg.norm(np.atleast_2d(X) - x_goal, axis=1)
+    nq, frame = model.nq, model.ee_frame
+    p_goal = np.asarray(model.frame_position(x_goal[:nq], frame)).reshape(3)
+
+    def errors(X) -> np.ndarray:
+        X = np.atleast_2d(np.asarray(X, dtype=float))
+        P, J = model.frame_jacobian(X[:, :nq], frame)  # (K, 3), (K, 3, nq)
+        v = np.einsum("kij,kj->ki", np.asarray(J).reshape(-1, 3, nq), X[:, nq:])
+        dp = np.asarray(P).reshape(-1, 3) - p_goal
+        return np.sqrt(np.sum(dp**2, axis=1) + np.sum(v**2, axis=1))
+
+    return errors
+
+
 INITIAL_SOLVE_USABLE = ("converged", "max_iter")
 """Initial-solve statuses whose plan the loop starts from (``max_iter``: close to converged,
 still a dynamically consistent warm start); any other status stops the loop at once."""
@@ -327,6 +359,7 @@ def run_closed_loop(
     prediction = ctrl.plan
     prep_time = ctrl.prepare_s
     goal = ocp.x_goal
+    error = goal_errors(cfg, plant_model, goal)
     stay = cfg.stay_samples
     k, entry, status, streak = 0, None, "max_samples", 0
     if init.status not in INITIAL_SOLVE_USABLE:
@@ -334,7 +367,7 @@ def run_closed_loop(
     while status != "initial_solve_failed":
         Y[k] = plant.measure()
         watched = X[k] if cfg.stop_on == "true" else Y[k]
-        inside = bool(np.linalg.norm(watched - goal) < cfg.tol)
+        inside = bool(error(watched)[0] < cfg.tol)
         entry = (k if entry is None else entry) if inside else None
         if entry is not None and k - entry >= stay:
             status = "converged"
@@ -380,4 +413,6 @@ def run_closed_loop(
         init_iterations=init.iterations,
         init_message=init.message,
         dynamics=init.dynamics,
+        errors_true=error(X[: k + 1]),
+        errors_measured=error(Y[: k + 1]),
     )

@@ -51,6 +51,10 @@ class ClosedLoopResult:
     init_iterations : its SQP iterations
     init_message : its message (why it ended so)
     dynamics : what evaluated the controller's integrator steps (see ``SQPResult.dynamics``)
+    errors_true, errors_measured : (K+1,), optional
+        The loop's distance to the goal of the true state and of the measurement at each
+        sample, as ``config.goal_error`` measures it (:func:`~arm_sqp.closed_loop.goal_errors`);
+        None: ``||x - x_goal||``.
     """
 
     config: ClosedLoopConfig
@@ -73,6 +77,8 @@ class ClosedLoopResult:
     init_iterations: int = 0
     init_message: str = ""
     dynamics: str = ""
+    errors_true: np.ndarray | None = None
+    errors_measured: np.ndarray | None = None
 
     @property
     def samples_run(self) -> int:
@@ -92,12 +98,18 @@ class ClosedLoopResult:
 
     @property
     def errors(self) -> np.ndarray:
-        """``||x - x_goal||`` of the true plant state at each sample, ``(K+1,)``."""
+        """Distance to the goal of the true plant state at each sample, ``(K+1,)``:
+        ``||x - x_goal||``, or what ``config.goal_error`` measures."""
+        if self.errors_true is not None:
+            return np.asarray(self.errors_true)
         return np.linalg.norm(self.X - self.x_goal, axis=1)
 
     @property
     def measured_errors(self) -> np.ndarray:
-        """``||y - x_goal||`` of the measurement at each sample, ``(K+1,)``."""
+        """Distance to the goal of the measurement at each sample, ``(K+1,)`` (as
+        :attr:`errors`)."""
+        if self.errors_measured is not None:
+            return np.asarray(self.errors_measured)
         return np.linalg.norm(self.Y - self.x_goal, axis=1)
 
     @property

@@ -24,12 +24,14 @@ import numpy as np
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
+from .closed_loop import goal_errors
 from .errors import InputError
 from .plots import (
     _BOUND_STYLE,
     _COLORS,
     _GOAL_STYLE,
     Trajectory,
+    _auto_plane,
     _draw_ee_plane,
     _draw_joint_plane,
     _line_styles,
@@ -108,10 +110,31 @@ def approach_time(results: Mapping[str, object]) -> float:
     return 0.6 * max(float(r.times[-1]) for r in results.values())
 
 
-def _draw_zoom(ax: Axes, res, joints: tuple[int, int], t_from: float) -> None:
+def _ee_coordinates(res, model, plane: str):
+    """``coords(X)``: the end effector's offset from its goal position in the world
+    ``plane`` [m] for rows of ``X (K, nx)``, and the two axis labels."""
+    a, b = "xyz".index(plane[0]), "xyz".index(plane[1])
+    nq, frame = model.nq, model.ee_frame
+    p_goal = np.asarray(model.frame_position(res.x_goal[:nq], frame)).reshape(3)
+
+    def coords(X):
+        P = np.asarray(model.frame_position(np.atleast_2d(X)[:, :nq], frame)).reshape(-1, 3)
+        return (P - p_goal)[:, [a, b]]
+
+    return coords, [rf"world ${c}$ - ${c}_g$ [m]" for c in plane]
+
+
+def _draw_zoom(ax: Axes, res, joints: tuple[int, int], t_from: float, model=None,
+               plane: str = "xz") -> None:  # fmt: skip
+    """The approach, zoomed: in the joint plane ``joints`` (deviation from the goal state),
+    or for ``goal_error="end-effector"`` the end effector's offset from its goal position in
+    the world ``plane``."""
     i, j = joints
     goal = res.x_goal
     traj, pred = res.trajectory(), closed_loop_prediction(res)
+    if res.config.goal_error == "end-effector":
+        _draw_ee_zoom(ax, res, model, plane, t_from)
+        return
     keep = traj.times >= t_from - 1e-12
     P = traj.X[keep][:, [i, j]] - goal[[i, j]]
     samples = res.times >= t_from - 1e-12
@@ -141,6 +164,44 @@ def _draw_zoom(ax: Axes, res, joints: tuple[int, int], t_from: float) -> None:
     _style(ax)
 
 
+def _draw_ee_zoom(ax: Axes, res, model, plane: str, t_from: float) -> None:
+    coords, labels = _ee_coordinates(res, model, plane)
+    traj, pred = res.trajectory(), closed_loop_prediction(res)
+    P = coords(traj.X[traj.times >= t_from - 1e-12])
+    samples = res.times >= t_from - 1e-12
+    Ps, Pp = coords(res.X[samples]), coords(pred.X)
+    ax.plot(Pp[:, 0], Pp[:, 1], color="black", ls="--", lw=1.2, label=PREDICTION_LABEL)
+    ax.plot(P[:, 0], P[:, 1], color=_COLORS[0], lw=1.6, label="end effector (true)")
+    ax.plot(Ps[:, 0], Ps[:, 1], color=_COLORS[0], ls="none", marker="o", ms=2.5)
+    if res.config.has_noise:
+        Py = coords(res.Y[samples])
+        ax.plot(Py[:, 0], Py[:, 1], color=_COLORS[1], ls="none", marker=".", ms=4, alpha=0.7,
+                label="measured state")  # fmt: skip
+    tol = res.config.tol
+    phi = np.linspace(0, 2 * np.pi, 200)
+    ax.plot(tol * np.cos(phi), tol * np.sin(phi), **{**_BOUND_STYLE, "label": "tolerance"})
+    ax.plot(0.0, 0.0, label="target", **{**_GOAL_STYLE, "markersize": 10, "alpha": 0.8})
+    near = np.flatnonzero(res.errors < ZOOM_ERROR)
+    box = Ps if near.size == 0 else coords(res.X[near[0] :])
+    half = max(3 * tol, float(np.max(np.abs(box))) * 1.15)
+    ax.set_xlim(-half, half)
+    ax.set_ylim(-half, half)
+    ax.set_aspect("equal")
+    ax.set_xlabel(labels[0])
+    ax.set_ylabel(labels[1])
+    ax.set_title(f"End effector's approach, zoomed (from t = {t_from:.1f} s)", fontsize=11)
+    ax.legend(fontsize=8, loc="upper right")
+    _style(ax)
+
+
+def error_label(results) -> str:
+    """y label of the error panels: what ``goal_error`` the runs measure."""
+    kinds = {r.config.goal_error for r in results.values()}
+    if kinds == {"end-effector"}:
+        return r"$\sqrt{|p - p_g|^2 + |\dot p|^2}$ [m, m/s]"
+    return r"$\|x - x_g\|$"
+
+
 def _draw_errors(ax: Axes, results: Mapping[str, object], dots: bool = True) -> None:
     styles = _line_styles(len(results))
     for n, ((name, res), (ls, lw)) in enumerate(zip(results.items(), styles, strict=True)):
@@ -157,7 +218,7 @@ def _draw_errors(ax: Axes, results: Mapping[str, object], dots: bool = True) -> 
     for k, tol in enumerate(tols):
         ax.axhline(tol, label="tolerance" if k == 0 else None, **_BOUND_STYLE)
     ax.set_xlabel("time [s]")
-    ax.set_ylabel(r"$\|x - x_g\|$")
+    ax.set_ylabel(error_label(results))
     _style(ax)
 
 
@@ -203,11 +264,14 @@ def plot_closed_loop(
     _draw_ee_plane(ax_ee, runs, preds, model, plane, res.x_goal, True, geometry)
     ax_q.legend(fontsize=8, loc="best")
     ax_ee.legend(fontsize=8, loc="best")
-    _draw_zoom(ax_z, res, joints, approach_time({res.config.scenario: res}))
+    ee_plane = _auto_plane(runs, model) if plane == "auto" else plane
+    t_from = approach_time({res.config.scenario: res})
+    _draw_zoom(ax_z, res, joints, t_from, model, ee_plane)
     _draw_errors(ax_e, {res.config.scenario: res})
     t_pred = closed_loop_prediction(res)
-    ax_e.semilogy(t_pred.times, np.linalg.norm(t_pred.X - res.x_goal, axis=1), color="black",
-                  ls="--", lw=1.2, label=PREDICTION_LABEL)  # fmt: skip
+    pred_errors = goal_errors(res.config, model, res.x_goal)(t_pred.X)
+    ax_e.semilogy(t_pred.times, pred_errors, color="black", ls="--", lw=1.2,
+                  label=PREDICTION_LABEL)  # fmt: skip
     ax_e.set_title("Distance to the goal (log scale)", fontsize=11)
     ax_e.legend(fontsize=8, loc="upper right")
     fig.suptitle(title or _title(res), fontsize=12)

@@ -175,3 +175,35 @@ def test_help_states_the_defaults(capsys):
     readme = " ".join((Path(__file__).resolve().parents[1] / "README.md").read_text().split())
     for name, value in vars(weights).items():
         assert f"`{name}` = {value:g}" in readme, name
+
+
+def test_closed_loop_on_a_redundant_arm_stops_on_the_end_effector(capsys, tmp_path):
+    """UR5 (6 joints, a 3-D target): the loop ends at a rest pose with the frame on the
+    target, not at the inverse-kinematics pose, so the stopping rule watches the frame."""
+    from arm_sqp.robots import load_robot
+
+    save = tmp_path / "ur5.npz"
+    code, out, err = run_main(
+        capsys, "closed-loop", "--robot", "ur5", "--ee-goal", "0.4,0.4,0.4",
+        "--obstacle", "0.65,0.3,0.2,0.08", "--floor", "-0.1", "--N", "40", "--json",
+        "--save", str(save),
+    )  # fmt: skip
+    assert code == 0, err
+    res = last_json(out)
+    assert res["status"] == "converged" and res["goal_error"] == "end-effector"
+    assert res["ee_error"] < 1e-3
+    assert min(c["min_distance_plant"] for c in res["constraints"]) >= -1e-3
+    assert min(c["min_distance_plan"] for c in res["constraints"]) >= -1e-6
+    # the final error is the frame's distance to the target with its speed, by Pinocchio
+    arm = load_robot("ur5")
+    x = np.load(save)["X"][-1]
+    data, fid = arm.model.createData(), arm.model.getFrameId("tool0")
+    pin.forwardKinematics(arm.model, data, x[:6], x[6:])
+    pin.updateFramePlacements(arm.model, data)
+    p = data.oMf[fid].translation
+    v = pin.getFrameVelocity(arm.model, data, fid, pin.LOCAL_WORLD_ALIGNED).linear
+    expected = np.sqrt(np.sum((p - [0.4, 0.4, 0.4]) ** 2) + np.sum(v**2))
+    assert res["final_error"] == pytest.approx(expected, rel=1e-6, abs=1e-10)
+    assert res["final_error"] < 1e-3
+    # ... while the joints rest elsewhere than the inverse-kinematics pose
+    assert np.linalg.norm(x[:6] - np.array(res["x_goal"][:6])) > 1e-2

@@ -491,8 +491,10 @@ def task_controller(config: ClosedLoopConfig, model: ArmModel, task):
     """``(controller, config)`` of a task: the RTI controller on the scenario's controller
     model with the ``--ee-goal`` OCP (``ee_goal_ocp`` on the config's grid, RK4) or OCP (16)
     with the ``--obstacle``/``--floor`` constraints; the config's goal becomes the OCP's goal
-    state (for ``--ee-goal`` the inverse-kinematics rest pose, which the stopping rule
-    watches)."""
+    state (for ``--ee-goal`` the inverse-kinematics rest pose), and with ``--ee-goal`` the
+    stopping rule watches the end effector's distance to the target with the joint
+    velocities (``goal_error="end-effector"``: any rest pose with the frame on the target
+    has arrived, on a redundant arm too)."""
     from dataclasses import replace
 
     from ..closed_loop import controller_ocp, scenario_models
@@ -513,7 +515,8 @@ def task_controller(config: ClosedLoopConfig, model: ArmModel, task):
     else:
         ocp = controller_ocp(config, ctrl_model)
         ocp = replace(ocp, constraints=(*ocp.constraints, *constraint_terms(task)))
-    config = replace(config, x_goal=tuple(float(v) for v in ocp.x_goal))
+    goal_error = "end-effector" if task.target is not None else config.goal_error
+    config = replace(config, x_goal=tuple(float(v) for v in ocp.x_goal), goal_error=goal_error)
     return RTIController(ocp, config.rti, sample_time=config.sample_time), config
 
 

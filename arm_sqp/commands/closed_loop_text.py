@@ -88,6 +88,7 @@ def closed_loop_summary(res: ClosedLoopResult, model: ArmModel) -> dict:
         x0=np.asarray(cfg.x0, float),
         x_goal=np.asarray(cfg.x_goal, float),
         x_final=res.X[-1],
+        goal_error=cfg.goal_error,
     )
     return out
 

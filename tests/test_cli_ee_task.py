@@ -11,8 +11,8 @@ import pinocchio as pin
 import pytest
 from matplotlib.patches import Circle
 
-from arm_sqp import plots
-from arm_sqp.arm import PACKAGED_URDF
+from arm_sqp.model.arm import PACKAGED_URDF
+from arm_sqp.viz import plots
 from cli_helpers import last_json, run_main
 
 TARGET = np.array([1.2, 0.0, 1.2])
@@ -162,7 +162,7 @@ def test_refused_task_options_are_one_line(capsys, argv, message):
 
 
 def test_help_states_the_defaults(capsys):
-    from arm_sqp.presets import EEGoalWeights
+    from arm_sqp.ocp import EEGoalWeights
 
     code, out, _ = run_main(capsys, "solve", "--help")
     assert code == 0
@@ -180,7 +180,7 @@ def test_help_states_the_defaults(capsys):
 def test_closed_loop_on_a_redundant_arm_stops_on_the_end_effector(capsys, tmp_path):
     """UR5 (6 joints, a 3-D target): the loop ends at a rest pose with the frame on the
     target, not at the inverse-kinematics pose, so the stopping rule watches the frame."""
-    from arm_sqp.robots import load_robot
+    from arm_sqp.model.robots import load_robot
 
     save = tmp_path / "ur5.npz"
     code, out, err = run_main(

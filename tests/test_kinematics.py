@@ -15,8 +15,8 @@ import pytest
 
 from arm_sqp import Arm, LagrangianArm
 from arm_sqp.errors import InputError, ProblemError
-from arm_sqp.kinematics import inverse_kinematics
-from arm_sqp.robots import load_robot
+from arm_sqp.model import load_robot
+from arm_sqp.model.kinematics import inverse_kinematics
 from fd import central_difference
 
 

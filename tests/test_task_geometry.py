@@ -12,10 +12,11 @@ import pytest
 import umsgpack
 from matplotlib.patches import Circle
 
-from arm_sqp import Arm, InputError, plots
-from arm_sqp.presets import ee_goal_ocp
-from arm_sqp.task_geometry import TaskGeometry, plane_section
-from arm_sqp.viewer import write_html
+from arm_sqp import Arm, InputError
+from arm_sqp.ocp import ee_goal_ocp
+from arm_sqp.viz import plots
+from arm_sqp.viz.task_geometry import TaskGeometry, plane_section
+from arm_sqp.viz.viewer import write_html
 
 X0 = np.array([-5.0, -4.0, 0.0, 0.0])
 TARGET = (1.2, 0.0, 1.2)

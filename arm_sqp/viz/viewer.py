@@ -23,15 +23,16 @@ import meshcat
 import meshcat.geometry as mg
 import numpy as np
 import pinocchio as pin
-import zmq
 from meshcat.animation import Animation
-from meshcat.visualizer import ViewerWindow
 from numpy.typing import ArrayLike
 from pinocchio.visualize import MeshcatVisualizer
 
-from ..errors import InputError, ModelError
+from ..errors import InputError
 from . import viewer_page, viewer_server
 from .task_geometry import TaskGeometry
+from .viewer_task import draw_obstacles
+from .viewer_window import connect, window_on
+from .visuals import reach_of, visual_models
 
 __all__ = ["ArmViewer", "visual_models", "write_html"]
 
@@ -41,60 +42,6 @@ CAMERA_DIRECTION = np.array([0.15, -1.0, 0.25])
 EE_PATH_COLOR = 0x22AA44
 GOAL_COLOR = 0xCC33CC
 """Magenta goal marker (a hue far from the links' orange and blue and the path's green)."""
-OBSTACLE_COLOR = 0xD62728
-"""Red, translucent keep-out spheres (as in the figures)."""
-FLOOR_COLOR = 0x8B5A2B
-"""Brown, translucent half-spaces (a floor or table the frames stay above)."""
-
-
-def visual_models(arm: Any) -> pin.GeometryModel:
-    """Build the visual geometry of ``arm``, reduced like ``arm.model`` when joints are locked.
-
-    Parameters
-    ----------
-    arm : arm_sqp.Arm
-        Uses ``urdf_path``, ``package_dirs`` (where meshes are found), ``model``,
-        ``locked_joints`` (joint names) and ``reference_configuration`` (q of the full model,
-        shape (nq_full,), [rad] or [m]).
-
-    Returns
-    -------
-    pin.GeometryModel
-        Visual geometry whose parent joints and frames refer to ``arm.model``.
-
-    Raises
-    ------
-    ModelError
-        When the URDF cannot be read, a locked joint is unknown, or the rebuilt model does not
-        match ``arm.model`` (different joints or frames).
-    """
-    try:
-        full, visual = pin.buildModelsFromUrdf(
-            str(arm.urdf_path), list(arm.package_dirs), geometry_types=pin.GeometryType.VISUAL
-        )
-    except (RuntimeError, ValueError) as exc:
-        raise ModelError(f"cannot read the visuals of {arm.urdf_path}: {exc}") from exc
-    model = full
-    locked = tuple(arm.locked_joints)
-    if locked:
-        unknown = [name for name in locked if not full.existJointName(name)]
-        if unknown:
-            raise ModelError(f"locked joints {unknown} are not joints of {arm.urdf_path}")
-        q_ref = np.asarray(arm.reference_configuration, dtype=float)
-        if q_ref.shape != (full.nq,):
-            raise ModelError(
-                f"reference_configuration has shape {q_ref.shape}, the full model of "
-                f"{arm.urdf_path} needs ({full.nq},)"
-            )
-        ids = [full.getJointId(name) for name in locked]
-        model, visual = pin.buildReducedModel(full, visual, ids, q_ref)
-    if list(model.names) != list(arm.model.names) or model.nframes != arm.model.nframes:
-        raise ModelError(
-            f"the visual model rebuilt from {arm.urdf_path} (joints {list(model.names)[1:]}) "
-            f"does not match arm.model (joints {list(arm.model.names)[1:]}); build the Arm "
-            "from this URDF with the same locked joints"
-        )
-    return visual
 
 
 class ArmViewer:
@@ -139,12 +86,12 @@ class ArmViewer:
         if zmq_url is None:
             proc, zmq_url, web_url = viewer_server.start(host)
             try:
-                window = _window(zmq_url, web_url, proc)
+                window = window_on(zmq_url, web_url, proc)
             except BaseException:
                 viewer_server.stop(proc)
                 raise
         else:
-            window = _connect(zmq_url)
+            window = connect(zmq_url)
         self.vis = meshcat.Visualizer(window=window)
         self.camera_target = np.zeros(3)
         self._closed = False
@@ -155,7 +102,7 @@ class ArmViewer:
             self.viz.setBackgroundColor("gray")  # neutral, unlike meshcat's blue default
             self.vis["/Axes"].set_property("visible", False)  # its blue z axis looks like link 2
             if camera_position is None:
-                reach = max(_reach(arm.model), 0.3)
+                reach = max(reach_of(arm.model), 0.3)
                 camera_position = np.asarray(camera_target, float) + 1.85 * reach * (
                     CAMERA_DIRECTION / np.linalg.norm(CAMERA_DIRECTION)
                 )
@@ -280,26 +227,10 @@ class ArmViewer:
         (:meth:`show_goal`), each keep-out sphere as a translucent red sphere of its radius,
         each half-space as a translucent brown slab on its boundary (on the forbidden side,
         spanning three times the arm's reach)."""
-        reach = max(_reach(self.arm.model), 0.3)
+        reach = max(reach_of(self.arm.model), 0.3)
         if geometry.target is not None:
             self.show_goal(geometry.target, radius=0.045 * reach, name="target")
-        for k, (center, radius) in enumerate(geometry.spheres):
-            node = self.vis[f"obstacles/sphere_{k + 1}"]
-            node.set_object(
-                mg.Sphere(float(radius)),
-                mg.MeshLambertMaterial(color=OBSTACLE_COLOR, opacity=0.45, transparent=True),
-            )
-            node.set_transform(meshcat.transformations.translation_matrix(center))
-        for k, (normal, offset) in enumerate(geometry.planes):
-            depth = 0.01 * reach
-            node = self.vis[f"obstacles/half_space_{k + 1}"]
-            node.set_object(
-                mg.Box([3 * reach, 3 * reach, depth]),
-                mg.MeshLambertMaterial(color=FLOOR_COLOR, opacity=0.35, transparent=True),
-            )
-            pose = _z_to(normal)
-            pose[:3, 3] = (offset - 0.5 * depth) * normal
-            node.set_transform(pose)
+        draw_obstacles(self.vis, geometry, reach)
 
     def frame_motion(
         self, Q: ArrayLike, extra_points: ArrayLike | None = None, floor: float | None = None
@@ -316,7 +247,7 @@ class ArmViewer:
         points = viewer_page.motion_points(self.arm, Q)
         if extra_points is not None and len(extra_points):
             points = np.vstack([points, np.asarray(extra_points, dtype=float).reshape(-1, 3)])
-        reach = max(_reach(self.arm.model), 0.3)
+        reach = max(reach_of(self.arm.model), 0.3)
         position, target = viewer_page.camera_for(points, CAMERA_DIRECTION, 0.5 * reach)
         self.set_camera(position, target)
         lowest = viewer_page.floor_height(points, 0.0)
@@ -420,7 +351,7 @@ def write_html(
         if ee_path is not None:
             viewer.show_path(ee_path)
         if goal_point is not None:
-            viewer.show_goal(goal_point, radius=0.045 * max(_reach(arm.model), 0.3))
+            viewer.show_goal(goal_point, radius=0.045 * max(reach_of(arm.model), 0.3))
         if geometry is not None:
             viewer.show_task(geometry)
         viewer.animate(times, Q, repeat=repeat)
@@ -466,55 +397,3 @@ def _check_trajectory(arm: Any, times: ArrayLike, Q: ArrayLike) -> tuple[np.ndar
             f"times[{k}] = {times[k]}"
         )
     return times, Q
-
-
-def _reach(model: pin.Model) -> float:
-    """Upper bound [m] of the distance from the base to any frame, from the kinematic tree."""
-    bound = np.zeros(model.njoints)
-    for j in range(1, model.njoints):
-        bound[j] = bound[model.parents[j]] + np.linalg.norm(model.jointPlacements[j].translation)
-    return float(
-        max(bound[f.parentJoint] + np.linalg.norm(f.placement.translation) for f in model.frames)
-    )
-
-
-def _z_to(normal: np.ndarray) -> np.ndarray:
-    """A 4x4 rotation taking the z axis to the unit vector ``normal``."""
-    z = np.asarray(normal, dtype=float)
-    helper = np.array([1.0, 0.0, 0.0]) if abs(z[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-    x = np.cross(helper, z)
-    x /= np.linalg.norm(x)
-    pose = np.eye(4)
-    pose[:3, :3] = np.column_stack([x, np.cross(z, x), z])
-    return pose
-
-
-def _connect(zmq_url: str, timeout: float = 3.0) -> ViewerWindow:
-    """Window on a running server; fails clearly, instead of blocking, when none answers.
-
-    ``ViewerWindow(zmq_url, start_server=False, ...)`` would block forever without a server,
-    and leaks the first of the two sockets it opens.
-    """
-    socket = zmq.Context.instance().socket(zmq.REQ)
-    socket.setsockopt(zmq.LINGER, 0)
-    socket.setsockopt(zmq.RCVTIMEO, int(timeout * 1000))
-    try:
-        socket.connect(zmq_url)
-        socket.send(b"url")
-        web_url = socket.recv().decode("utf-8")
-    except zmq.ZMQError as exc:
-        raise InputError(
-            f"no meshcat server answered at zmq_url={zmq_url!r} within {timeout} s ({exc}); "
-            "start one with `meshcat-server` or pass zmq_url=None to start one here"
-        ) from exc
-    finally:
-        socket.close()
-    return _window(zmq_url, web_url, None)
-
-
-def _window(zmq_url: str, web_url: str, proc: subprocess.Popen | None) -> ViewerWindow:
-    """A meshcat window on the server at ``zmq_url`` (``proc``: the child that runs it)."""
-    window = ViewerWindow.__new__(ViewerWindow)
-    window.server_proc, window.zmq_url, window.web_url = proc, zmq_url, web_url
-    window.connect_zmq()
-    return window

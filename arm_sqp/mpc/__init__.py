@@ -10,6 +10,7 @@ from .closed_loop import (
     build_controller,
     run_closed_loop,
 )
+from .goal_error import GOAL_ERRORS, goal_errors
 from .plant import Plant
 from .result import ClosedLoopResult
 from .rti import FeedbackResult, RTIController, RTIOptions, sample_multiple
@@ -17,6 +18,7 @@ from .rti import FeedbackResult, RTIController, RTIOptions, sample_multiple
 __all__ = [
     "APPLY_MODES",
     "CONVERGE_RULES",
+    "GOAL_ERRORS",
     "SCENARIOS",
     "STOP_ON",
     "ClosedLoopConfig",
@@ -26,6 +28,7 @@ __all__ = [
     "RTIController",
     "RTIOptions",
     "build_controller",
+    "goal_errors",
     "run_closed_loop",
     "sample_multiple",
 ]

@@ -42,6 +42,7 @@ from ..model.base import ArmModel, as_count, as_float_array, as_scalar
 from ..model.lagrangian import LagrangianArm
 from ..ocp.presets import terminal_penalty_ocp
 from ..ocp.problem import OCP, REPORT_GOAL, REPORT_X0
+from .goal_error import GOAL_ERRORS, goal_errors
 from .plant import Plant
 from .result import ClosedLoopResult
 from .rti import FeedbackResult, RTIController, RTIOptions, sample_multiple
@@ -53,12 +54,6 @@ STOP_ON = ("true", "measured")
 """Which state's distance to the goal stops the loop."""
 CONVERGE_RULES = ("first", "stay")
 """``first``: first sample within tol; ``stay``: within tol for ``stay_time`` seconds."""
-GOAL_ERRORS = ("state", "end-effector")
-"""What the loop's error measures: ``state``, ``||x - x_goal||``; ``end-effector``,
-``sqrt(|p(q) - p(q_goal)|^2 + |J(q) dq|^2)`` with ``p`` the model's end-effector frame and
-``J dq`` its velocity [m, m/s] (an end-effector target at rest: on a redundant arm any pose
-with the frame there has reached it, and a slow drift of the joints that leaves the frame
-in place is not counted)."""
 
 
 def _choice(value, choices: tuple, name: str) -> None:
@@ -276,25 +271,6 @@ def build_controller(
     ctrl_model = controller_model or scenario_models(config, plant_model)
     ocp = controller_ocp(config, ctrl_model, **(ocp_overrides or {}))
     return RTIController(ocp, config.rti, sample_time=config.sample_time)
-
-
-def goal_errors(config: ClosedLoopConfig, model: ArmModel, x_goal) -> Callable:
-    """``errors(X)``: the distance to the goal of each row of ``X (K, nx)`` that
-    ``config.goal_error`` names (see :data:`GOAL_ERRORS`), kinematics from ``model``."""
-    x_goal = np.asarray(x_goal, dtype=float)
-    if config.goal_error == "state":
-        return lambda X: np.linalg.norm(np.atleast_2d(X) - x_goal, axis=1)
-    nq, frame = model.nq, model.ee_frame
-    p_goal = np.asarray(model.frame_position(x_goal[:nq], frame)).reshape(3)
-
-    def errors(X) -> np.ndarray:
-        X = np.atleast_2d(np.asarray(X, dtype=float))
-        P, J = model.frame_jacobian(X[:, :nq], frame)  # (K, 3), (K, 3, nq)
-        v = np.einsum("kij,kj->ki", np.asarray(J).reshape(-1, 3, nq), X[:, nq:])
-        dp = np.asarray(P).reshape(-1, 3) - p_goal
-        return np.sqrt(np.sum(dp**2, axis=1) + np.sum(v**2, axis=1))
-
-    return errors
 
 
 INITIAL_SOLVE_USABLE = ("converged", "max_iter")

@@ -25,7 +25,7 @@ from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
 from ..errors import InputError
-from ..mpc.closed_loop import goal_errors
+from ..mpc.goal_error import goal_errors
 from .plot_base import (
     _BOUND_STYLE,
     _COLORS,

@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 from arm_sqp.cli import app as cli
+from arm_sqp.cli import ocp_options, solve_options
 from arm_sqp.cli import solve as solve_cmd
 from arm_sqp.ocp import REPORT_GOAL
 from cli_helpers import last_json, run_main
@@ -96,8 +97,8 @@ def test_solve_rest_to_rest_options_and_bounds():
             [*FAST, "--q0", "-pi/2,0.5", "--qgoal", "pi/2,0", "--umax", "800,700", "--vmax", "3"]
         )
     )
-    model, report = solve_cmd.load_model(args)
-    ocp = solve_cmd.build_ocp(args, model, report)
+    model, report = solve_options.load_model(args)
+    ocp = ocp_options.build_ocp(args, model, report)
     np.testing.assert_allclose(ocp.x0, [-np.pi / 2, 0.5, 0, 0])
     np.testing.assert_allclose(ocp.x_goal, [np.pi / 2, 0, 0, 0])
     np.testing.assert_allclose(ocp.u_upper, [800, 700])
@@ -187,7 +188,7 @@ def test_default_start_goal_of_other_arms():
         position_lower = np.array([-1.0, -np.inf, 0.0])
         position_upper = np.array([1.0, np.inf, 0.2])
 
-    x0, xg = solve_cmd.default_start_goal(Fake(), report_arm=False)
+    x0, xg = ocp_options.default_start_goal(Fake(), report_arm=False)
     np.testing.assert_allclose(x0, np.zeros(6))
     # toward the middle of the range, at most 0.5 and at most a quarter of the range
     np.testing.assert_allclose(xg, [0.5, 0.5, 0.05, 0, 0, 0])

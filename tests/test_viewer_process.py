@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 
 from arm_sqp import Arm, InputError
-from arm_sqp.cli.closed_loop import check_host
+from arm_sqp.cli.closed_loop_outputs import check_host
 from arm_sqp.viz.viewer import ArmViewer
 
 pytestmark = pytest.mark.skipif(

@@ -3,219 +3,67 @@
 The controller solves OCP (16) (the report's Table III: RK4, N = 60 intervals of h = 0.05 s,
 sampling time 0.1 s) by real-time iteration against a separately simulated plant; the scenarios
 and stopping rules are those of :mod:`arm_sqp.mpc.closed_loop`.  The helpers below (QP option,
-summaries, table rows, figures, Meshcat page and live viewer) are shared with
-:mod:`arm_sqp.cli.demo`.
+summaries, table rows, figures, Meshcat page and live viewer) are in
+:mod:`.closed_loop_config`, :mod:`.closed_loop_outputs` and :mod:`.closed_loop_text`, shared
+with :mod:`arm_sqp.cli.demo`.
 """
 
 from __future__ import annotations
 
 import argparse
-import contextlib
 import sys
 import time
-from pathlib import Path
 from typing import TYPE_CHECKING, TextIO
 
 import numpy as np
 
-from ..errors import InputError
 from ..mpc.closed_loop import APPLY_MODES, CONVERGE_RULES, SCENARIOS, STOP_ON
+from . import args as cli_args
+from .closed_loop_config import (
+    EE_REFUSED,
+    _task_summary,
+    add_qp_solver_option,
+    build_config,
+    task_controller,
+)
+from .closed_loop_outputs import (
+    PLOT_FILES,
+    check_host,
+    closed_loop_html,
+    show_meshcat,
+    write_closed_loop_plots,
+)
 from .closed_loop_text import (
     EE_PROBLEM,
-    SCENARIO_TEXT,
     closed_loop_summary,
-    describe_controller,
     status_text,
     text_report,
 )
 from .ee_task import (
     add_task_options,
-    constraint_terms,
-    distances,
-    ee_goal_ocp_of,
     refuse_with_ee_goal,
     task_of,
     task_rows,
-    task_summary,
 )
-from .solve import (
-    _state,
+from .report import json_line
+from .solve_options import (
     add_model_option,
     add_save_option,
     check_save,
-    dynamics_of,
     integer,
-    json_line,
     load_model,
     number,
 )
 
 if TYPE_CHECKING:
-    from ..model.arm import Arm
     from ..model.base import ArmModel
     from ..mpc.closed_loop import ClosedLoopConfig, ClosedLoopResult
-
-PLOT_FILES = ("closed_loop.png", "states_inputs.png", "approach.png", "convergence.png")
-"""Figures of ``--plot DIR``: planes against the prediction with the approach and the errors;
-states and inputs; the approach to the goal per state; errors and RTI time per sample."""
-
-
-def _cli():
-    from . import args as cli
-
-    return cli
-
-
-# -- shared helpers -----------------------------------------------------------------------------
-def add_qp_solver_option(parser: argparse.ArgumentParser) -> None:
-    """``--qp-solver NAME`` (default osqp)."""
-    from ..qp.backends import available_backends
-
-    parser.add_argument(
-        "--qp-solver",
-        default="osqp",
-        metavar="NAME",
-        help=f"QP backend (default osqp); available: {', '.join(available_backends())}",
-    )
-
-
-def check_qp_solver(name: str) -> str:
-    """``name`` after checking the backend exists (one clear error before any solve)."""
-    from ..qp.backends import make_backend
-
-    make_backend(name)
-    return name
-
-
-def display_arm(model: ArmModel) -> Arm:
-    """The :class:`~arm_sqp.Arm` to draw in Meshcat: ``model`` itself, or for the closed-form
-    model the packaged URDF of the same arm."""
-    from ..model.arm import Arm
-
-    return model if isinstance(model, Arm) else Arm.from_urdf()
-
-
-def write_closed_loop_plots(
-    res: ClosedLoopResult,
-    model: ArmModel,
-    directory: str | Path,
-    names: tuple[str, ...] = PLOT_FILES,
-    artifacts=None,
-    geometry=None,
-) -> list[Path]:
-    """The four figures of :data:`PLOT_FILES` for one run, written into ``directory`` (each
-    on its own through ``artifacts`` when given); ``geometry`` (a
-    :class:`~arm_sqp.viz.task_geometry.TaskGeometry`) is drawn on the end-effector panel."""
-    from ..viz import plots
-    from ..viz import plots_closed_loop as cl
-
-    directory = Path(directory)
-    runs = {res.config.scenario: res}
-    figures = (
-        cl.plot_closed_loop(res, model, geometry=geometry),
-        cl.plot_scenarios(runs, model),
-        cl.plot_approach(runs, model),
-        cl.plot_convergence(runs, f"Closed-loop NMPC (RTI), {res.config.scenario}"),
-    )
-    pairs = zip(figures, names, strict=True)
-    if artifacts is None:
-        return [plots.save(fig, directory / n) for fig, n in pairs]
-    return [p for fig, n in pairs for p in artifacts.figure("--plot", fig, directory / n)]
-
-
-def closed_loop_html(
-    res: ClosedLoopResult, model: ArmModel, path: str | Path, geometry=None
-) -> Path:
-    """Offline Meshcat page animating the true closed-loop trajectory, end-effector path
-    drawn, with the task's target, obstacles and floor (``geometry``) when given."""
-    from ..viz import viewer
-
-    arm = display_arm(model)
-    traj = res.trajectory()
-    cfg = res.config
-    title = f"{model.name}: closed-loop NMPC, scenario {cfg.scenario}"
-    problem = EE_PROBLEM if geometry is not None and geometry.target is not None else "OCP (16)"
-    caption = (
-        f"{SCENARIO_TEXT[cfg.scenario]}; {describe_controller(cfg, model, problem)}; "
-        f"{status_text(res)}. Green: end-effector path; magenta: end-effector goal"
-        f"{_geometry_caption(geometry)}."
-    )
-    return viewer.write_html(
-        arm,
-        traj.times,
-        traj.X[:, : arm.nq],
-        path,
-        ee_path=arm.ee_frame,
-        title=title,
-        caption=caption,
-        goal=np.asarray(res.x_goal)[: arm.nq],
-        geometry=geometry,
-    )
-
-
-def _geometry_caption(geometry) -> str:
-    """What the page's colours mean beyond the path and the goal."""
-    if geometry is None:
-        return ""
-    parts = ["red: obstacles"] if geometry.spheres else []
-    if geometry.planes:
-        parts.append("brown: floor")
-    return "".join(f"; {p}" for p in parts)
-
-
-def show_meshcat(
-    res: ClosedLoopResult,
-    model: ArmModel,
-    *,
-    wait: bool | None = None,
-    out: TextIO | None = None,
-    host: str = "127.0.0.1",
-    geometry=None,
-) -> str:
-    """Play the closed loop in a live Meshcat viewer; returns its URL.
-
-    Parameters
-    ----------
-    res : ClosedLoopResult
-    model : ArmModel
-    wait : bool, optional
-        Keep the server until Enter or Ctrl-C.  Default: when stdin is a terminal.  Otherwise
-        the server is kept while the animation plays once (``res.times[-1]`` [s]) and then
-        ended, so that a script or CI job never hangs.
-    out : file, optional
-        Where the URL and prompts are printed (default stdout).
-    host : str
-        Address the viewer's web page listens on (default 127.0.0.1: this machine only).
-    geometry : TaskGeometry, optional
-        End-effector target, obstacles and floor to show with the motion.
-    """
-    from ..viz import viewer
-
-    out = sys.stdout if out is None else out
-    if wait is None:
-        wait = bool(getattr(sys.stdin, "isatty", lambda: False)())
-    arm = display_arm(model)
-    traj = res.trajectory()
-    Q = traj.X[:, : arm.nq]
-    with viewer.ArmViewer(arm, host=host) as live:
-        url = live.url
-        print(f"meshcat viewer at {url}", file=out, flush=True)
-        live.show_path(arm.frame_position(Q, arm.ee_frame))
-        if geometry is not None:
-            live.show_task(geometry)
-        live.animate(traj.times, Q)
-        if wait:
-            with contextlib.suppress(EOFError, KeyboardInterrupt):
-                input("press Enter (or Ctrl-C) to close the viewer ")
-        else:
-            time.sleep(float(res.times[-1] - res.times[0]))
-    return url
 
 
 # -- the command --------------------------------------------------------------------------------
 def add_parser(subparsers) -> None:
     """Add ``closed-loop`` to the ``arm-sqp`` sub-parsers."""
-    cli = _cli()
+    cli = cli_args
     p = subparsers.add_parser(
         "closed-loop",
         help="run one closed-loop NMPC scenario (real-time iteration) against a simulated plant",
@@ -387,155 +235,12 @@ def _run_with_progress(
         progress.done()
 
 
-def check_host(host: str | None, meshcat: bool) -> str:
-    """``--host`` as an IP address (default loopback); warns when it opens the page."""
-    import ipaddress
-
-    from ..viz.viewer_server import LOOPBACK
-
-    if host is None:
-        return LOOPBACK
-    if not meshcat:
-        raise InputError("--host is the address of the live viewer: give it with --meshcat")
-    try:
-        address = ipaddress.ip_address(host.strip("[]"))
-    except ValueError:
-        raise InputError(
-            f"--host {host!r} is not an IP address (e.g. 127.0.0.1, 0.0.0.0, 192.168.1.5)"
-        ) from None
-    if not address.is_loopback:
-        print(
-            f"arm-sqp: warning: the Meshcat page will listen on {address} "
-            f"({'every interface' if address.is_unspecified else 'a network address'}): other "
-            "machines that reach this one can open it; the scene control port stays on "
-            "127.0.0.1",
-            file=sys.stderr,
-        )
-    return str(address)
-
-
-def _positive_int(value: int | None, option: str, default: int) -> int:
-    if value is None:
-        return default
-    if value < 1:
-        raise InputError(f"{option} must be a positive integer, got {value}")
-    return value
-
-
-def _positive(value: float | None, option: str) -> float | None:
-    if value is not None and not value > 0:
-        raise InputError(f"{option} must be positive, got {value:g}")
-    return value
-
-
-def build_config(args: argparse.Namespace, model: ArmModel, report_arm: bool) -> ClosedLoopConfig:
-    """The :class:`~arm_sqp.mpc.closed_loop.ClosedLoopConfig` that the options describe."""
-    from ..mpc.closed_loop import ClosedLoopConfig
-    from ..mpc.rti import RTIOptions, sample_multiple
-
-    kw: dict = {"scenario": args.scenario}
-    kw["max_samples"] = _positive_int(args.samples, "--max-samples", 150)
-    kw["N"] = _positive_int(args.N, "--N (horizon in intervals)", 60)
-    kw["substeps"] = _positive_int(args.substeps, "--substeps", 1)
-    sqp_iterations = _positive_int(args.sqp_iterations, "--sqp-iterations", 1)
-    h = _positive(args.dt, "--dt (controller interval) [s]")
-    sample_time = _positive(args.sample_time, "--sample-time [s]")
-    if h is not None or sample_time is not None:
-        defaults = ClosedLoopConfig()
-        h = defaults.h if h is None else h
-        sample_time = defaults.sample_time if sample_time is None else sample_time
-        try:
-            sample_multiple(h, sample_time)
-        except InputError:
-            raise InputError(
-                f"--sample-time {sample_time:g} s must be a whole multiple of --dt {h:g} s "
-                "(the controller interval)"
-            ) from None
-        kw.update(h=h, sample_time=sample_time)
-    if _positive(args.tol, "--tol") is not None:
-        kw["tol"] = args.tol
-    if args.stay_time is not None:
-        if not args.stay_time >= 0:
-            raise InputError(f"--stay-time must be >= 0 [s], got {args.stay_time:g}")
-        kw["stay_time"] = args.stay_time
-    # the noise options are refused alike where there is no noise (nothing is silently ignored)
-    for option, key, value, what in (
-        ("--noise-std", "noise_std", args.noise_std, "sets"),
-        ("--seed", "seed", args.seed, "seeds"),
-    ):
-        if value is None:
-            continue
-        if value < 0:
-            raise InputError(f"{option} must be >= 0, got {value:g}")
-        if "noise" not in args.scenario:
-            raise InputError(
-                f"{option} {what} the measurement noise of the noise scenarios only (noise, "
-                f"mismatch+noise); scenario {args.scenario} measures the exact state"
-            )
-        kw[key] = value
-    x0, xg = _state(args, model, report_arm)
-    kw.update(x0=tuple(float(v) for v in x0), x_goal=tuple(float(v) for v in xg))
-    kw["dynamics"] = dynamics_of(args)
-    kw.update(apply=args.apply, stop_on=args.stop_on, converge=args.converge)
-    rti = RTIOptions(
-        sqp_iterations=sqp_iterations, shift=args.shift, qp_solver=check_qp_solver(args.qp_solver)
-    )
-    return ClosedLoopConfig(rti=rti, **kw)
-
-
-EE_REFUSED = {"--qgoal": "qgoal", "--goal": "goal"}
-"""``closed-loop`` options refused with ``--ee-goal`` (the goal state is then the IK pose)."""
-
-
-def task_controller(config: ClosedLoopConfig, model: ArmModel, task):
-    """``(controller, config)`` of a task: the RTI controller on the scenario's controller
-    model with the ``--ee-goal`` OCP (``ee_goal_ocp`` on the config's grid, RK4) or OCP (16)
-    with the ``--obstacle``/``--floor`` constraints; the config's goal becomes the OCP's goal
-    state (for ``--ee-goal`` the inverse-kinematics rest pose), and with ``--ee-goal`` the
-    stopping rule watches the end effector's distance to the target with the joint
-    velocities (``goal_error="end-effector"``: any rest pose with the frame on the target
-    has arrived, on a redundant arm too)."""
-    from dataclasses import replace
-
-    from ..mpc.closed_loop import controller_ocp, scenario_models
-    from ..mpc.rti import RTIController
-
-    ctrl_model = scenario_models(config, model)
-    if task.target is not None:
-        ocp = ee_goal_ocp_of(
-            task,
-            ctrl_model,
-            np.asarray(config.x0, float),
-            N=config.N,
-            h=config.h,
-            integrator="rk4",
-            substeps=config.substeps,
-            dynamics=config.dynamics,
-        )
-    else:
-        ocp = controller_ocp(config, ctrl_model)
-        ocp = replace(ocp, constraints=(*ocp.constraints, *constraint_terms(task)))
-    goal_error = "end-effector" if task.target is not None else config.goal_error
-    config = replace(config, x_goal=tuple(float(v) for v in ocp.x_goal), goal_error=goal_error)
-    return RTIController(ocp, config.rti, sample_time=config.sample_time), config
-
-
-def _task_summary(res: ClosedLoopResult, ocp, nq: int) -> dict:
-    """:func:`task_summary` along the plant's path (every controller interval), with each
-    constraint's smallest distance over the first plan's nodes beside it."""
-    out = task_summary(ocp, res.X_path[:, :nq], key="min_distance_plant")
-    plan = distances(ocp, np.asarray(res.prediction[0])[:, :nq])
-    for entry, first in zip(out["constraints"], plan, strict=True):
-        entry["min_distance_plan"] = first["min_distance"]
-    return out
-
-
 def run(args: argparse.Namespace) -> int:
     """Run ``arm-sqp closed-loop``; 0 if the loop converged, 1 if not (reason on stderr)."""
     from .. import trajectories
     from .outputs import Artifacts, check_dir, check_file, same_targets
 
-    cli = _cli()
+    cli = cli_args
     host = check_host(args.host, args.meshcat)
     plot_dir = check_dir(args.plot, "--plot")
     html_path = check_file(args.html, "--html")

@@ -7,7 +7,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .solve import model_description
+from .solve_options import model_description
 
 if TYPE_CHECKING:
     from ..model.base import ArmModel

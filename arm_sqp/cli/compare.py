@@ -16,18 +16,9 @@ import sys
 from dataclasses import dataclass, field
 
 from ..dynamics.integrators import INTEGRATOR_LABELS
-from .solve import (
-    REPORT_EQUATION,
-    RESULT_HEADER,
-    add_model_option,
-    add_solver_options,
-    dynamics_of,
-    format_table,
-    json_line,
-    ocp_summary,
-    result_row,
-    solver_options,
-)
+from .report import RESULT_HEADER, format_table, json_line, result_row
+from .solve import REPORT_EQUATION, ocp_summary
+from .solve_options import add_model_option, add_solver_options, dynamics_of, solver_options
 
 WHAT = ("integrators", "ocps")
 STEPS = ((0.05, 60), (0.10, 30))

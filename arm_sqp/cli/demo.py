@@ -45,7 +45,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .closed_loop import add_qp_solver_option, check_qp_solver, closed_loop_html, display_arm
+from .closed_loop_config import add_qp_solver_option, check_qp_solver
+from .closed_loop_outputs import closed_loop_html, display_arm
 from .closed_loop_text import (
     SCENARIO_HEADER,
     closed_loop_summary,
@@ -55,19 +56,9 @@ from .closed_loop_text import (
 )
 from .compare import comparisons
 from .outputs import Artifacts, check_dir
-from .solve import (
-    REPORT_EQUATION,
-    RESULT_HEADER,
-    add_model_option,
-    dynamics_of,
-    format_table,
-    json_line,
-    model_description,
-    ocp_summary,
-    plot_title,
-    result_row,
-    write_plots,
-)
+from .report import RESULT_HEADER, format_table, json_line, result_row
+from .solve import REPORT_EQUATION, ocp_summary, plot_title, write_plots
+from .solve_options import add_model_option, dynamics_of, model_description
 
 if TYPE_CHECKING:
     from ..model.base import ArmModel

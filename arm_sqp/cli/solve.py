@@ -1,36 +1,34 @@
-"""``arm-sqp solve``: solve one of the report's open-loop OCPs by SQP, print, plot.
+"""``arm-sqp solve``: solve one of the report's open-loop OCPs, or the end-effector problem of
+``--ee-goal``, by SQP; print, plot, save.
 
-The helpers below (model loading, solver options, tables, JSON) are shared with
-:mod:`arm_sqp.cli.compare`.  The CLI helpers of :mod:`arm_sqp.cli` are imported inside
-the functions: ``cli`` imports this module to register it.
+The pieces it shares with the other commands are in :mod:`.solve_options` (options),
+:mod:`.report` (text and JSON) and :mod:`.ocp_options` (the OCP from the options).
 """
 
 from __future__ import annotations
 
 import argparse
-import json
-import sys
-from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 
-from ..errors import InputError
 from ..ocp.presets import OCP_NAMES
-from ..ocp.problem import REPORT_GOAL, REPORT_X0
-from .ee_task import (
-    add_task_options,
-    constraint_terms,
-    ee_defaults,
-    ee_goal_ocp_of,
-    refuse_with_ee_goal,
-    task_of,
-    task_rows,
-    task_summary,
+from . import args as cli_args
+from .ee_task import add_task_options, task_rows, task_summary
+from .ocp_options import GOAL_STEP, REPORT_TF, build_ocp, ee_help
+from .report import _fail_line, json_line
+from .solve_options import (
+    add_model_option,
+    add_save_option,
+    add_solver_options,
+    check_save,
+    integer,
+    load_model,
+    model_description,
+    number,
+    solver_options,
 )
 
-REPORT_TF = 3.0
-"""Final time [s] of the report's fixed-time problems (12) and (16)."""
 REPORT_EQUATION = {
     "terminal-constraint": "(12)",
     "terminal-penalty": "(16)",
@@ -38,202 +36,13 @@ REPORT_EQUATION = {
     "energy-time": "(22)",
 }
 """Equation number of each OCP in the report."""
-FREE_TIME = ("min-time", "energy-time")
-GOAL_STEP = 0.5
-"""Default goal offset of each joint from the start for arms other than the report's [rad/m]."""
 PLOT_FILES = ("states_inputs.png", "joint_plane.png", "ee_plane.png")
-
-
-def _cli():
-    from . import args as cli
-
-    return cli
-
-
-# -- argument types ---------------------------------------------------------------------------
-def number(text: str) -> float:
-    """argparse type: a finite number or expression such as ``pi/2`` or ``1e-3``."""
-    try:
-        return _cli().parse_number(text)
-    except ValueError as exc:
-        raise argparse.ArgumentTypeError(str(exc)) from None
-
-
-def integer(text: str) -> int:
-    """argparse type: an integer (its range is checked by the command, with a message)."""
-    try:
-        return int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-
-
-# -- shared options ---------------------------------------------------------------------------
-def add_model_option(parser: argparse.ArgumentParser) -> None:
-    """``--model compiled|pinocchio|closed-form``."""
-    parser.add_argument(
-        "--model",
-        choices=("compiled", "pinocchio", "closed-form"),
-        default="compiled",
-        help="dynamics: the URDF's model as generated C (default; needs a C compiler, else "
-        "Pinocchio with a warning), Pinocchio called from Python, or the report's eq. 8 in "
-        "closed form with unrounded parameters (LagrangianArm.exact(), two-link arm only)",
-    )
-
-
-def dynamics_of(args: argparse.Namespace) -> str:
-    """``OCP.dynamics`` for the ``--model`` option: ``compiled`` or ``interpreted``."""
-    return "compiled" if args.model == "compiled" else "interpreted"
-
-
-def add_solver_options(parser: argparse.ArgumentParser) -> None:
-    """``--qp-solver``, ``--max-iter``, ``--tol``."""
-    from ..qp.backends import available_backends
-
-    group = parser.add_argument_group("SQP solver")
-    group.add_argument(
-        "--qp-solver",
-        default="osqp",
-        metavar="NAME",
-        help=f"QP backend (default osqp); available: {', '.join(available_backends())}",
-    )
-    group.add_argument(
-        "--max-iter", type=integer, metavar="K", help="SQP iterations at most (default 400)"
-    )
-    group.add_argument(
-        "--time-limit",
-        type=number,
-        metavar="S",
-        help="stop a solve after S seconds of wall time with status time_limit (exit 1); "
-        "default none",
-    )
-    group.add_argument(
-        "--tol",
-        type=number,
-        metavar="T",
-        help="tolerance on the relative stationarity and complementarity residuals "
-        "(default 1e-6; the constraint residual tolerance stays 1e-9)",
-    )
-    group.add_argument(
-        "--hessian",
-        choices=("auto", "gauss-newton", "exact"),
-        default="auto",
-        help="SQP Hessian: auto = Gauss-Newton for fixed time, regularised Lagrangian for "
-        "free time (default auto)",
-    )
-    group.add_argument(
-        "--continuation",
-        type=number,
-        metavar="P",
-        help="approach a terminal weight above P from P first (e.g. 1e4; robust for long "
-        "horizons from the straight-line guess; default off)",
-    )
-
-
-def solver_options(args: argparse.Namespace):
-    """:class:`~arm_sqp.sqp.SQPOptions` from the ``add_solver_options`` arguments."""
-    from ..qp.backends import make_backend
-    from ..sqp.solver import SQPOptions
-
-    make_backend(args.qp_solver)  # unknown or missing solver: one clear error, before solving
-    kw = {"qp_solver": args.qp_solver}
-    if args.max_iter is not None:
-        if args.max_iter < 1:
-            raise InputError(f"--max-iter must be a positive integer, got {args.max_iter}")
-        kw["max_iter"] = args.max_iter
-    if args.time_limit is not None:
-        if not args.time_limit > 0:
-            raise InputError(f"--time-limit must be positive [s], got {args.time_limit:g}")
-        kw["time_limit"] = args.time_limit
-    if args.tol is not None:
-        if not args.tol > 0:
-            raise InputError(f"--tol must be positive, got {args.tol}")
-        kw["tol_stationarity"] = kw["tol_complementarity"] = args.tol
-    kw["hessian"] = getattr(args, "hessian", "auto")
-    continuation = getattr(args, "continuation", None)
-    if continuation is not None:
-        if not continuation > 0:
-            raise InputError(f"--continuation must be positive, got {continuation}")
-        kw["terminal_continuation"] = continuation
-    return SQPOptions(**kw)
-
-
-def load_model(args: argparse.Namespace):
-    """``(model, is_report_arm)``: the arm the options name, and whether it is the report's."""
-    from ..model.lagrangian import LagrangianArm
-
-    custom = args.urdf is not None or args.robot is not None or bool(args.lock)
-    if args.model == "closed-form":
-        if custom or args.ee:
-            raise InputError(
-                "--model closed-form is the report's two-link arm: it cannot be combined "
-                "with --urdf, --robot, --lock or --ee"
-            )
-        return LagrangianArm.exact(), True
-    return _cli()._load_arm(args), not custom
-
-
-def model_description(model) -> str:
-    kind = "closed form" if type(model).__name__ == "LagrangianArm" else "pinocchio"
-    return f"{model.name} ({kind}, {model.nq} joints)"
-
-
-# -- output helpers ---------------------------------------------------------------------------
-def jsonable(value):
-    """numpy scalars and arrays -> Python; non-finite floats -> None."""
-    if isinstance(value, np.generic):
-        value = value.item()
-    if isinstance(value, dict):
-        return {str(k): jsonable(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [jsonable(v) for v in value]
-    return _cli()._jsonable(value)
-
-
-def json_line(obj: dict) -> str:
-    """One line of strict JSON (no NaN or infinity)."""
-    return json.dumps(jsonable(obj), allow_nan=False)
-
-
-def format_table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
-    """A plain text table: the first column left-aligned, the others right-aligned."""
-    widths = [max(len(str(r[i])) for r in [header, *rows]) for i in range(len(header))]
-
-    def line(row) -> str:
-        cells = [
-            str(c).ljust(w) if i == 0 else str(c).rjust(w)
-            for i, (c, w) in enumerate(zip(row, widths, strict=True))
-        ]
-        return "  ".join(cells).rstrip()
-
-    rule = "  ".join("-" * w for w in widths)
-    return "\n".join([line(header), rule, *(line(r) for r in rows)])
-
-
-def result_row(label: str, res, x_goal: np.ndarray) -> list[str]:
-    """Table row: label, status, iterations, objective, t_f [s], terminal error, solve [ms]."""
-    err = float(np.linalg.norm(res.X[-1] - x_goal))
-    return [
-        label,
-        res.status,
-        str(res.iterations),
-        f"{res.objective:.8g}",
-        f"{res.t_final:.4f}",
-        f"{err:.2e}",
-        f"{1e3 * res.timings['total']:.1f}",
-    ]
-
-
-RESULT_HEADER = ("run", "status", "iter", "objective", "t_f [s]", "|x_N - x_g|", "solve [ms]")
-
-
-def _fail_line(what: str, res) -> None:
-    print(f"arm-sqp: {what} did not converge: {res.status}: {res.message}", file=sys.stderr)
 
 
 # -- the command ------------------------------------------------------------------------------
 def add_parser(subparsers) -> None:
     """Add ``solve`` to the ``arm-sqp`` sub-parsers."""
-    cli = _cli()
+    cli = cli_args
     p = subparsers.add_parser(
         "solve",
         help="solve one of the report's open-loop OCPs by SQP",
@@ -335,201 +144,6 @@ def add_parser(subparsers) -> None:
     p.set_defaults(func=run)
 
 
-def _vector_bound(value: np.ndarray, n: int, option: str, what: str) -> np.ndarray:
-    if value.size == 1:
-        value = np.full(n, float(value[0]))
-    if value.shape != (n,):
-        raise InputError(f"{option} needs one value or {n} (one per joint), got {value.size}")
-    if np.any(value <= 0):
-        raise InputError(f"{option} must be positive ({what}), got {value.tolist()}")
-    return value
-
-
-def _weight(value: np.ndarray | None):
-    """One value -> scalar weight (times identity), several -> diagonal."""
-    if value is None:
-        return None
-    return float(value[0]) if value.size == 1 else value
-
-
-def default_start_goal(model, report_arm: bool) -> tuple[np.ndarray, np.ndarray]:
-    """The report's x0 and goal for its arm; otherwise neutral q0 and a nearby goal at rest."""
-    if report_arm:
-        return REPORT_X0.copy(), REPORT_GOAL.copy()
-    lo, hi = np.asarray(model.position_lower), np.asarray(model.position_upper)
-    pin_model = getattr(model, "model", None)
-    if pin_model is not None and hasattr(pin_model, "njoints"):
-        import pinocchio as pin
-
-        q0 = np.array(pin.neutral(pin_model), dtype=float)
-    else:
-        q0 = np.zeros(model.nq)
-    q0 = np.clip(q0, lo, hi)
-    bounded = np.isfinite(lo) & np.isfinite(hi)
-    span = np.where(bounded, hi - lo, np.inf)
-    step = np.minimum(GOAL_STEP, 0.25 * span)
-    mid = np.where(bounded, 0.5 * (np.where(bounded, lo, 0.0) + np.where(bounded, hi, 0.0)), np.inf)
-    direction = np.where(mid >= q0, 1.0, -1.0)
-    qg = np.clip(q0 + direction * step, lo, hi)
-    zeros = np.zeros(model.nq)
-    return np.concatenate([q0, zeros]), np.concatenate([qg, zeros])
-
-
-def _state(args, model, report_arm: bool) -> tuple[np.ndarray, np.ndarray]:
-    cli = _cli()
-    x0, xg = default_start_goal(model, report_arm)
-    nq, nx = model.nq, model.nx
-    names = list(model.joint_names)
-    if args.q0 is not None:
-        x0 = np.concatenate([cli._check_length(args.q0, names, "--q0"), np.zeros(nq)])
-    if args.qgoal is not None:
-        xg = np.concatenate([cli._check_length(args.qgoal, names, "--qgoal"), np.zeros(nq)])
-    for value, option in ((args.x0, "--x0"), (args.goal, "--goal")):
-        if value is not None and value.shape != (nx,):
-            raise InputError(
-                f"{option} has {value.size} values but the state of {model.name} has {nx} "
-                f"(q then dq for joints {', '.join(names)})"
-            )
-    if args.x0 is not None:
-        x0 = args.x0
-    if args.goal is not None:
-        xg = args.goal
-    return x0, xg
-
-
-def ee_help() -> str:
-    """The ``--ee-goal`` paragraph of ``solve --help`` (defaults read from ee_goal_ocp)."""
-    d = ee_defaults()
-    return (
-        "End-effector task: --ee-goal X,Y,Z instead of --ocp poses ee_goal_ocp, fixed time\n"
-        f"(defaults {d['integrator']}, N = {d['N']}, h = {d['h']:g} s: t_f = "
-        f"{d['N'] * d['h']:g} s; --dt, --N, --integrator,\n"
-        "--substeps, --umax, --vmax, --q0/--x0 apply; --Q/--R/--P/--wT, --qgoal/--goal and\n"
-        "--tf-* are refused).  --obstacle and --floor constrain the end effector at every\n"
-        "node, with --ee-goal or with --ocp."
-    )
-
-
-def _grid(args: argparse.Namespace, kw: dict, tf: float) -> None:
-    """``--dt``/``--N`` of a fixed-time problem whose default horizon is ``tf`` [s]."""
-    if args.dt is not None:
-        n = args.N if args.N is not None else round(tf / args.dt)
-        if n < 1:
-            raise InputError(
-                f"--dt {args.dt:g} s is longer than the {tf:g} s horizon; give --N too"
-            )
-        kw.update(h=args.dt, N=n)
-    elif args.N is not None:
-        kw.update(N=args.N, h=tf / args.N)
-
-
-def _bounds(args: argparse.Namespace, model, kw: dict) -> None:
-    """``--umax`` and ``--vmax`` as the OCP's bounds."""
-    nq = model.nq
-    if args.umax is not None:
-        umax = _vector_bound(args.umax, nq, "--umax", "a torque bound [Nm]")
-        kw.update(u_lower=-umax, u_upper=umax)
-    if args.vmax is not None:
-        vmax = _vector_bound(args.vmax, nq, "--vmax", "a velocity bound [rad/s]")
-        kw.update(
-            x_lower=np.concatenate([model.position_lower, -vmax]),
-            x_upper=np.concatenate([model.position_upper, vmax]),
-        )
-
-
-EE_REFUSED = {
-    "--ocp": "ocp", "--Q": "Q", "--R": "R", "--P": "P", "--wT": "wT", "--qgoal": "qgoal",
-    "--goal": "goal", "--tf-min": "tf_min", "--tf-max": "tf_max", "--tf-guess": "tf_guess",
-}  # fmt: skip
-"""``solve`` options that fix a report OCP's cost, goal or free time: refused with --ee-goal."""
-
-
-def _ee_ocp(args: argparse.Namespace, model, report_arm: bool, task):
-    """``ee_goal_ocp`` of the ``--ee-goal`` task (start from ``--q0``/``--x0``)."""
-    refuse_with_ee_goal(args, EE_REFUSED)
-    kw: dict = {"dynamics": dynamics_of(args)}
-    if args.integrator is not None:
-        kw["integrator"] = args.integrator
-    if args.substeps is not None:
-        kw["substeps"] = args.substeps
-    d = ee_defaults()
-    _grid(args, kw, d["N"] * d["h"])
-    _bounds(args, model, kw)
-    x0, _ = _state(args, model, report_arm)
-    return ee_goal_ocp_of(task, model, x0, **kw)
-
-
-def build_ocp(args: argparse.Namespace, model, report_arm: bool):
-    """The :class:`~arm_sqp.ocp.OCP` that ``solve``'s options describe, with the
-    ``--obstacle``/``--floor`` constraints, checked against its start and goal."""
-    from dataclasses import replace
-
-    task = task_of(args)
-    if args.substeps is not None and args.substeps < 1:
-        raise InputError(f"--substeps must be a positive integer, got {args.substeps}")
-    if args.N is not None and args.N < 1:
-        raise InputError(f"--N (number of intervals) must be a positive integer, got {args.N}")
-    if args.dt is not None and not args.dt > 0:
-        raise InputError(f"--dt (interval length) must be positive [s], got {args.dt:g}")
-    if task.target is not None:
-        ocp = _ee_ocp(args, model, report_arm, task)
-    elif args.ocp is None:
-        raise InputError("solve needs --ocp NAME (one of the report's problems) or --ee-goal X,Y,Z")
-    else:
-        ocp = _report_ocp(args, model, report_arm)
-        if task.constrained:
-            ocp = replace(ocp, constraints=(*ocp.constraints, *constraint_terms(task)))
-    return ocp
-
-
-def _report_ocp(args: argparse.Namespace, model, report_arm: bool):
-    """The report's OCP ``--ocp`` with the grid, start, goal, bounds and weights given."""
-    from ..ocp.presets import make_ocp
-
-    name = args.ocp
-    free = name in FREE_TIME
-    kw: dict = {}
-    if args.integrator is not None:
-        kw["integrator"] = args.integrator
-    if args.substeps is not None:
-        kw["substeps"] = args.substeps
-    tf_args = {"--tf-min": args.tf_min, "--tf-max": args.tf_max, "--tf-guess": args.tf_guess}
-    if free:
-        if args.dt is not None:
-            raise InputError(
-                f"OCP {name} has a free final time, so h = t_f / N is not fixed: drop --dt "
-                "and use --N and --tf-min/--tf-max/--tf-guess"
-            )
-        if args.N is not None:
-            kw["N"] = args.N
-        lo = 0.1 if args.tf_min is None else args.tf_min
-        hi = 10.0 if args.tf_max is None else args.tf_max
-        if not 0 < lo <= hi:
-            raise InputError(f"need 0 < --tf-min <= --tf-max [s], got {lo:g} and {hi:g}")
-        guess = min(max(REPORT_TF, lo), hi) if args.tf_guess is None else args.tf_guess
-        if not lo <= guess <= hi:
-            raise InputError(f"--tf-guess {guess:g} s lies outside [{lo:g}, {hi:g}] s")
-        kw.update(tf_bounds=(lo, hi), tf_guess=guess)
-    else:
-        given = [k for k, v in tf_args.items() if v is not None]
-        if given:
-            raise InputError(
-                f"{', '.join(given)}: only for the free-time OCPs {' and '.join(FREE_TIME)}; "
-                f"{name} has t_f = N * dt (use --dt and --N)"
-            )
-        _grid(args, kw, REPORT_TF)
-    x0, xg = _state(args, model, report_arm)
-    kw.update(x0=x0, x_goal=xg)
-    _bounds(args, model, kw)
-    for key in ("Q", "R", "P"):
-        value = _weight(getattr(args, key))
-        if value is not None:
-            kw[key] = value
-    if args.wT is not None:
-        kw["w_T"] = args.wT
-    return make_ocp(name, model, dynamics=dynamics_of(args), **kw)
-
-
 def describe_ocp(ocp) -> str:
     """One line: integrator, grid, final time."""
     from ..dynamics.integrators import INTEGRATOR_LABELS
@@ -580,26 +194,6 @@ def ocp_summary(ocp, res, qp_solver: str) -> dict:
     return out
 
 
-def add_save_option(group, what: str) -> None:
-    """``--save FILE``: trajectories as .npz, .csv or .json (by extension)."""
-    group.add_argument(
-        "--save",
-        metavar="FILE",
-        help=f"write {what} with units to FILE: .npz, .csv or .json by its extension",
-    )
-
-
-def check_save(path: str | None) -> Path | None:
-    """``--save`` after checking its format and that it can be written."""
-    from ..trajectories import check_save_path
-    from .outputs import check_file
-
-    if path is None:
-        return None
-    check_save_path(path, "--save")
-    return check_file(path, "--save")
-
-
 def write_plots(
     ocp, res, directory: str | Path, title: str, artifacts=None, option: str = "--plot"
 ) -> list[Path]:
@@ -644,7 +238,7 @@ def run(args: argparse.Namespace) -> int:
     from .outputs import Artifacts, check_dir, same_targets
     from .progress import Progress
 
-    cli = _cli()
+    cli = cli_args
     plot_dir = check_dir(args.plot, "--plot")
     save_path = check_save(args.save)
     same_targets(**{"--save": save_path})

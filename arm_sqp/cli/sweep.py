@@ -57,7 +57,7 @@ def _assignment(text: str) -> tuple[str, str]:
 
 def add_parser(subparsers) -> None:
     """Add ``sweep`` to the ``arm-sqp`` sub-parsers."""
-    from .solve import integer
+    from .solve_options import integer
 
     p = subparsers.add_parser(
         "sweep",
@@ -171,7 +171,7 @@ def load_spec(args: argparse.Namespace):
 def run(args: argparse.Namespace) -> int:
     """Run ``arm-sqp sweep``."""
     from ..sweep import format_summary, prepare_sweep, require_sweep_extra, summarize
-    from .solve import json_line
+    from .report import json_line
 
     cli = _cli()
     require_sweep_extra()
@@ -228,8 +228,8 @@ def run(args: argparse.Namespace) -> int:
 def _one_run(prepared, args: argparse.Namespace) -> int:
     """``--run ID``: the planned run alone, in this process; its row (and figures)."""
     from ..sweep import run_alone
-    from .closed_loop import write_closed_loop_plots
-    from .solve import json_line
+    from .closed_loop_outputs import write_closed_loop_plots
+    from .report import json_line
 
     cli = _cli()
     row, res, plant = run_alone(prepared.task(args.run))

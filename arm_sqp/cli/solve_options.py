@@ -1,0 +1,157 @@
+"""Options the solving commands share (``solve``, ``compare``, ``closed-loop``, ``demo``):
+number and integer types, the dynamics model, the SQP solver, the arm, ``--save``."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from ..errors import InputError
+from . import args as cli_args
+
+
+# -- argument types ---------------------------------------------------------------------------
+def number(text: str) -> float:
+    """argparse type: a finite number or expression such as ``pi/2`` or ``1e-3``."""
+    try:
+        return cli_args.parse_number(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def integer(text: str) -> int:
+    """argparse type: an integer (its range is checked by the command, with a message)."""
+    try:
+        return int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+
+
+# -- shared options ---------------------------------------------------------------------------
+def add_model_option(parser: argparse.ArgumentParser) -> None:
+    """``--model compiled|pinocchio|closed-form``."""
+    parser.add_argument(
+        "--model",
+        choices=("compiled", "pinocchio", "closed-form"),
+        default="compiled",
+        help="dynamics: the URDF's model as generated C (default; needs a C compiler, else "
+        "Pinocchio with a warning), Pinocchio called from Python, or the report's eq. 8 in "
+        "closed form with unrounded parameters (LagrangianArm.exact(), two-link arm only)",
+    )
+
+
+def dynamics_of(args: argparse.Namespace) -> str:
+    """``OCP.dynamics`` for the ``--model`` option: ``compiled`` or ``interpreted``."""
+    return "compiled" if args.model == "compiled" else "interpreted"
+
+
+def add_solver_options(parser: argparse.ArgumentParser) -> None:
+    """``--qp-solver``, ``--max-iter``, ``--tol``."""
+    from ..qp.backends import available_backends
+
+    group = parser.add_argument_group("SQP solver")
+    group.add_argument(
+        "--qp-solver",
+        default="osqp",
+        metavar="NAME",
+        help=f"QP backend (default osqp); available: {', '.join(available_backends())}",
+    )
+    group.add_argument(
+        "--max-iter", type=integer, metavar="K", help="SQP iterations at most (default 400)"
+    )
+    group.add_argument(
+        "--time-limit",
+        type=number,
+        metavar="S",
+        help="stop a solve after S seconds of wall time with status time_limit (exit 1); "
+        "default none",
+    )
+    group.add_argument(
+        "--tol",
+        type=number,
+        metavar="T",
+        help="tolerance on the relative stationarity and complementarity residuals "
+        "(default 1e-6; the constraint residual tolerance stays 1e-9)",
+    )
+    group.add_argument(
+        "--hessian",
+        choices=("auto", "gauss-newton", "exact"),
+        default="auto",
+        help="SQP Hessian: auto = Gauss-Newton for fixed time, regularised Lagrangian for "
+        "free time (default auto)",
+    )
+    group.add_argument(
+        "--continuation",
+        type=number,
+        metavar="P",
+        help="approach a terminal weight above P from P first (e.g. 1e4; robust for long "
+        "horizons from the straight-line guess; default off)",
+    )
+
+
+def solver_options(args: argparse.Namespace):
+    """:class:`~arm_sqp.sqp.SQPOptions` from the ``add_solver_options`` arguments."""
+    from ..qp.backends import make_backend
+    from ..sqp.solver import SQPOptions
+
+    make_backend(args.qp_solver)  # unknown or missing solver: one clear error, before solving
+    kw = {"qp_solver": args.qp_solver}
+    if args.max_iter is not None:
+        if args.max_iter < 1:
+            raise InputError(f"--max-iter must be a positive integer, got {args.max_iter}")
+        kw["max_iter"] = args.max_iter
+    if args.time_limit is not None:
+        if not args.time_limit > 0:
+            raise InputError(f"--time-limit must be positive [s], got {args.time_limit:g}")
+        kw["time_limit"] = args.time_limit
+    if args.tol is not None:
+        if not args.tol > 0:
+            raise InputError(f"--tol must be positive, got {args.tol}")
+        kw["tol_stationarity"] = kw["tol_complementarity"] = args.tol
+    kw["hessian"] = getattr(args, "hessian", "auto")
+    continuation = getattr(args, "continuation", None)
+    if continuation is not None:
+        if not continuation > 0:
+            raise InputError(f"--continuation must be positive, got {continuation}")
+        kw["terminal_continuation"] = continuation
+    return SQPOptions(**kw)
+
+
+def load_model(args: argparse.Namespace):
+    """``(model, is_report_arm)``: the arm the options name, and whether it is the report's."""
+    from ..model.lagrangian import LagrangianArm
+
+    custom = args.urdf is not None or args.robot is not None or bool(args.lock)
+    if args.model == "closed-form":
+        if custom or args.ee:
+            raise InputError(
+                "--model closed-form is the report's two-link arm: it cannot be combined "
+                "with --urdf, --robot, --lock or --ee"
+            )
+        return LagrangianArm.exact(), True
+    return cli_args._load_arm(args), not custom
+
+
+def model_description(model) -> str:
+    kind = "closed form" if type(model).__name__ == "LagrangianArm" else "pinocchio"
+    return f"{model.name} ({kind}, {model.nq} joints)"
+
+
+def add_save_option(group, what: str) -> None:
+    """``--save FILE``: trajectories as .npz, .csv or .json (by extension)."""
+    group.add_argument(
+        "--save",
+        metavar="FILE",
+        help=f"write {what} with units to FILE: .npz, .csv or .json by its extension",
+    )
+
+
+def check_save(path: str | None) -> Path | None:
+    """``--save`` after checking its format and that it can be written."""
+    from ..trajectories import check_save_path
+    from .outputs import check_file
+
+    if path is None:
+        return None
+    check_save_path(path, "--save")
+    return check_file(path, "--save")

@@ -19,7 +19,6 @@ import pytest
 
 from arm_sqp import Arm
 from arm_sqp.dynamics import compiled, kernels
-from arm_sqp.dynamics.codegen import compiler
 from arm_sqp.dynamics.compiled import CompiledKernel, CompiledPathError, check_states
 from arm_sqp.dynamics.integrators import Integrator
 from arm_sqp.dynamics.kernels import FallbackWarning, InterpretedKernel, make_step_kernel
@@ -29,14 +28,9 @@ from arm_sqp.model.robots import load_robot, robot_urdf
 from arm_sqp.mpc.closed_loop import ClosedLoopConfig, run_closed_loop
 from arm_sqp.ocp import make_ocp
 from arm_sqp.sqp import SQPSolver
+from compiler_check import needs_cc
 from fd import central_difference
 
-try:
-    compiler()
-    HAVE_CC = True
-except compiled.codegen.CompilerUnavailableError:
-    HAVE_CC = False
-needs_cc = pytest.mark.skipif(not HAVE_CC, reason="no C compiler: the compiled path is off")
 ROOT = Path(__file__).resolve().parent.parent
 
 

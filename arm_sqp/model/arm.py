@@ -31,7 +31,7 @@ from ..errors import InputError, ModelError, ModelWarning
 from ..limits import current_limits
 from . import urdf_check
 from .base import ArmModel, as_vector
-from .kinematics import pinocchio_frame_terms
+from .kinematics import frame_table, pinocchio_frame_terms
 
 PACKAGED_URDF = Path(__file__).parent.parent / "data" / "two_link.urdf"
 """The report's two-link arm, shipped inside the package."""
@@ -154,6 +154,11 @@ class Arm(ArmModel):
     unlimited : dict joint -> tuple of "effort" / "velocity"
         Joints without an effort or velocity bound (URDF ``0`` or no ``<limit>``; see
         :mod:`arm_sqp.model.urdf_check`).
+    compiled_frames : bool
+        Frame Jacobians of a list of frames come from generated C (:mod:`arm_sqp.dynamics.frames`,
+        built on the first Jacobian call for that list); set when the arm's dynamics compile
+        (:func:`~arm_sqp.dynamics.kernels.make_step_kernel`).  Otherwise Pinocchio, unless a kernel
+        was registered by :func:`arm_sqp.dynamics.frames.frame_kernel`.  Same results to 1e-12.
     """
 
     def __init__(
@@ -202,21 +207,15 @@ class Arm(ArmModel):
             if (kinds := tuple(k for k, x in (("effort", e), ("velocity", v)) if x == np.inf))
         }
         urdf_check.check_mass_matrix(model, self.urdf_path)
-        # frame names once each, in Pinocchio's order; a fixed joint and its child link may
-        # share a name: the name is then the link's (BODY) frame
-        self.frame_names = tuple(dict.fromkeys(f.name for f in model.frames))
-        by_name: dict[str, list[int]] = {}
-        for i, f in enumerate(model.frames):
-            by_name.setdefault(f.name, []).append(i)
-        self._frame_pin_ids = tuple(
-            ([i for i in by_name[n] if model.frames[i].type == pin.BODY] or by_name[n])[0]
-            for n in self.frame_names
-        )
+        self.frame_names, self._frame_pin_ids = frame_table(model)
         self.ee_frame = end_effector or self._default_end_effector()
-        if self.ee_frame not in by_name:
+        if self.ee_frame not in self.frame_names:
             names = list(self.frame_names)
             raise ModelError(f"no frame named {self.ee_frame!r} in {self.name}; frames: {names}")
         self.ee_frame_id = self._frame_pin_ids[self.frame_names.index(self.ee_frame)]
+        # compiled kernels of lists of frames (arm_sqp.dynamics.frames.frame_kernel registers them)
+        self._frame_kernels: dict[tuple[int, ...], object] = {}
+        self.compiled_frames = False
 
     # -- construction ----------------------------------------------------------------------
     @classmethod
@@ -366,6 +365,17 @@ class Arm(ArmModel):
 
     # -- frame kinematics (public methods in ArmModel) ---------------------------------------
     def _frame_terms(self, Q: np.ndarray, ids: tuple[int, ...], order: int, V=None) -> tuple:
+        kernel = self._frame_kernels.get(ids)
+        if kernel is None and order and self.compiled_frames:
+            from ..dynamics.frames import make_frame_kernel  # registers it, or Pinocchio
+
+            names = [self.frame_names[i] for i in ids]
+            kernel = self._frame_kernels[ids] = make_frame_kernel(self, names)
+        if kernel is not None:  # generated C of these frames (dynamics.frames)
+            return kernel.evaluate(Q, order, V)
+        return self._pinocchio_frame_terms(Q, ids, order, V)
+
+    def _pinocchio_frame_terms(self, Q: np.ndarray, ids: tuple[int, ...], order: int, V=None):
         fids = [self._frame_pin_ids[i] for i in ids]
         return pinocchio_frame_terms(self.model, self.data, fids, Q, order, V)
 
@@ -418,6 +428,10 @@ class Arm(ArmModel):
         while len(pool) < size:
             pool.append(self.model.createData())
         return pool
+
+    def __getstate__(self) -> dict:
+        # compiled frame kernels (ctypes) stay in their process
+        return {**self.__dict__, "_frame_kernels": {}}
 
     def __repr__(self) -> str:
         return f"Arm({self.name!r}, nq={self.nq}, ee={self.ee_frame!r})"

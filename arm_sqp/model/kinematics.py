@@ -1,10 +1,11 @@
 """Frame kinematics through Pinocchio, and inverse kinematics for any :class:`ArmModel`.
 
 :func:`pinocchio_frame_terms` is the interpreted path of :meth:`Arm.frame_position
-<arm_sqp.ArmModel.frame_position>`, :meth:`~arm_sqp.ArmModel.frame_jacobian` and
-:meth:`~arm_sqp.ArmModel.frame_velocity_jacobian` (the compiled path is
-:mod:`arm_sqp.frames`): world positions of frame origins, their translation Jacobians in world
-axes (``LOCAL_WORLD_ALIGNED``) and the derivatives of the origin's world velocity ``J(q) v``.
+<arm_sqp.model.ArmModel.frame_position>`, :meth:`~arm_sqp.model.ArmModel.frame_jacobian` and
+:meth:`~arm_sqp.model.ArmModel.frame_velocity_jacobian` (the compiled path is
+:mod:`arm_sqp.dynamics.frames`): world positions of frame origins, their translation
+Jacobians in world axes (``LOCAL_WORLD_ALIGNED``) and the derivatives of the origin's world
+velocity ``J(q) v``.
 
 :func:`inverse_kinematics` finds joint positions that put a frame's origin at a target point:
 damped least squares (Levenberg-Marquardt on ``|p(q) - target|^2``) within the position
@@ -24,6 +25,16 @@ from .base import ArmModel, as_count, as_float_array, as_scalar, as_vector
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 _LOCAL = pin.ReferenceFrame.LOCAL
 _MAX_STEP = 0.5  # largest IK step [rad or m]
+
+
+def frame_table(model) -> tuple[tuple[str, ...], tuple[int, ...]]:
+    """Frame names of a ``pin.Model`` once each, in Pinocchio's order, and the frame id of
+    each (a fixed joint and its child link may share a name: the name is the link's frame)."""
+    by_name: dict[str, list[int]] = {}
+    for i, f in enumerate(model.frames):
+        by_name.setdefault(f.name, []).append(i)
+    bodies = {n: [i for i in ids if model.frames[i].type == pin.BODY] for n, ids in by_name.items()}
+    return tuple(by_name), tuple((bodies[n] or ids)[0] for n, ids in by_name.items())
 
 
 def pinocchio_frame_terms(model, data, fids: Sequence[int], Q: np.ndarray, order: int, V=None):
@@ -63,7 +74,9 @@ def pinocchio_frame_terms(model, data, fids: Sequence[int], Q: np.ndarray, order
             Jw = pin.getFrameJacobian(model, data, fid, _LWA)
             pdot = pin.getFrameVelocity(model, data, fid, _LWA).linear
             first[k, j] = pdot
-            dq[k, j] = R @ d_dq[:3] + np.cross(Jw[3:].T, pdot).T
+            x, y, z = pdot
+            skew = np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
+            dq[k, j] = R @ d_dq[:3] - skew @ Jw[3:]  # omega_i x pdot = -[pdot]x omega_i
             J[k, j] = Jw[:3]
     return first, dq, J
 
@@ -122,7 +135,7 @@ def inverse_kinematics(
     max_iter, restarts = as_count(max_iter, "max_iter"), as_count(restarts, "restarts", 0)
     lo, hi = _bounds(model, bounds)
     start = np.zeros(model.nq) if q0 is None else as_vector(q0, model.nq, "q0")
-    rng = np.random.default_rng(int(seed))
+    rng = np.random.default_rng(as_count(seed, "seed", 0))
     box_lo, box_hi = np.where(np.isfinite(lo), lo, -np.pi), np.where(np.isfinite(hi), hi, np.pi)
     best_q, best = None, np.inf
     for attempt in range(restarts + 1):

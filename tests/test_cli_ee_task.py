@@ -14,6 +14,7 @@ from matplotlib.patches import Circle
 from arm_sqp.model.arm import PACKAGED_URDF
 from arm_sqp.viz import plots
 from cli_helpers import last_json, run_main
+from test_task_geometry import scene, translation
 
 TARGET = np.array([1.2, 0.0, 1.2])
 SPHERE = np.array([0.5, 0.0, 1.5, 0.2])  # in the way of the unconstrained path's arc
@@ -37,8 +38,10 @@ def by_name(summary: dict) -> dict:
 
 
 def test_solve_ee_goal_with_obstacle_and_floor_matches_pinocchio(capsys, tmp_path):
-    save = tmp_path / "traj.npz"
-    code, out, err = run_main(capsys, "solve", *TASK, "--json", "--save", str(save))
+    save, page = tmp_path / "traj.npz", tmp_path / "solve.html"
+    code, out, err = run_main(
+        capsys, "solve", *TASK, "--json", "--save", str(save), "--html", str(page)
+    )
     assert code == 0, err
     res = last_json(out)
     assert res["status"] == "converged" and res["ocp"] == "ee-goal"
@@ -57,6 +60,13 @@ def test_solve_ee_goal_with_obstacle_and_floor_matches_pinocchio(capsys, tmp_pat
     assert floor["min_distance"] > 0
     assert obstacle["type"] == "sphere" and obstacle["radius"] == SPHERE[3]
     assert floor["type"] == "half_space" and floor["offset"] == 0.0
+    # the page shows the sphere, the target and the floor, and the end-effector path
+    commands = scene(page.read_text())
+    np.testing.assert_allclose(translation(commands["/meshcat/obstacles/sphere_1"]), SPHERE[:3])
+    np.testing.assert_allclose(translation(commands["/meshcat/target"]), TARGET)
+    assert "/meshcat/obstacles/half_space_1" in commands
+    (line,) = [c for c in commands["/meshcat/ee_path"] if c["type"] == "set_object"]
+    assert str(page) in res["files"]
 
 
 def test_obstacle_without_ee_goal_constrains_the_report_ocp(capsys, tmp_path):

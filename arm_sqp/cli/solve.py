@@ -139,6 +139,12 @@ def add_parser(subparsers) -> None:
         metavar="DIR",
         help=f"write {', '.join(PLOT_FILES)} into DIR (created if needed)",
     )
+    out.add_argument(
+        "--html",
+        metavar="FILE",
+        help="write an offline Meshcat page of the solution's motion (its nodes) with the "
+        "end-effector path, and the --ee-goal target, obstacles and floor",
+    )
     add_save_option(out, "the nodes X, inputs U and the input rollout")
     out.add_argument("--verbose", action="store_true", help="print the per-iteration SQP log")
     p.set_defaults(func=run)
@@ -231,17 +237,47 @@ def write_plots(
     return [p for fig, name in pairs for p in artifacts.figure(option, fig, directory / name)]
 
 
+def solve_html(ocp, res, path: str | Path, title: str) -> Path:
+    """Offline Meshcat page of a solution's nodes, end-effector path drawn, with the OCP's
+    target, obstacles and floor (:class:`~arm_sqp.viz.task_geometry.TaskGeometry`)."""
+    from ..viz import viewer
+    from ..viz.task_geometry import TaskGeometry
+    from .closed_loop_outputs import display_arm
+
+    arm = display_arm(ocp.model)
+    geometry = TaskGeometry.from_ocp(ocp)
+    parts = ["Green: end-effector path"]
+    if geometry.target is not None:
+        parts.append("magenta: end-effector target")
+    if geometry.spheres:
+        parts.append("red: obstacles")
+    if geometry.planes:
+        parts.append("brown: floor")
+    caption = f"{res.status} in {res.iterations} SQP iterations. {'; '.join(parts)}."
+    return viewer.write_html(
+        arm,
+        np.asarray(res.times),
+        np.asarray(res.X)[:, : arm.nq],
+        path,
+        ee_path=arm.ee_frame,
+        title=f"{ocp.model.name}: {title}",
+        caption=caption,
+        geometry=geometry,
+    )
+
+
 def run(args: argparse.Namespace) -> int:
     """Run ``arm-sqp solve``; 0 if the SQP converged, 1 if not (reason on stderr)."""
     from .. import trajectories
     from ..sqp.solver import SQPSolver
-    from .outputs import Artifacts, check_dir, same_targets
+    from .outputs import Artifacts, check_dir, check_file, same_targets
     from .progress import Progress
 
     cli = cli_args
     plot_dir = check_dir(args.plot, "--plot")
+    html_path = check_file(args.html, "--html")
     save_path = check_save(args.save)
-    same_targets(**{"--save": save_path})
+    same_targets(**{"--html": html_path, "--save": save_path})
     options = solver_options(args)
     model, report_arm = load_model(args)
     ocp = build_ocp(args, model, report_arm)
@@ -264,6 +300,8 @@ def run(args: argparse.Namespace) -> int:
     title = plot_title(ocp, res)
     artifacts = Artifacts()
     written = write_plots(ocp, res, plot_dir, title, artifacts) if plot_dir else []
+    if html_path is not None:
+        artifacts.write("--html", html_path.name, solve_html, ocp, res, html_path, title)
     if save_path is not None:
         traj = trajectories.from_solve(ocp, res, {"qp_solver": options.qp_solver})
         artifacts.write("--save", save_path.name, trajectories.save, traj, save_path)

@@ -87,25 +87,31 @@ def _ee_coordinates(res, model, plane: str):
     return coords, [rf"world ${c}$ - ${c}_g$ [m]" for c in plane]
 
 
-def _draw_zoom(ax: Axes, res, joints: tuple[int, int], t_from: float, model=None,
-               plane: str = "xz") -> None:  # fmt: skip
+def _draw_zoom(
+    ax: Axes, res, joints: tuple[int, int], t_from: float, model=None, plane: str = "xz"
+) -> None:
     """The approach, zoomed: in the joint plane ``joints`` (deviation from the goal state),
     or for ``goal_error="end-effector"`` the end effector's offset from its goal position in
-    the world ``plane``."""
+    the world ``plane``; true state through the samples, measurements as dots, the tolerance
+    circle."""
     i, j = joints
     goal = res.x_goal
-    traj, pred = res.trajectory(), closed_loop_prediction(res)
     if res.config.goal_error == "end-effector":
-        _draw_ee_zoom(ax, res, model, plane, t_from)
-        return
-    keep = traj.times >= t_from - 1e-12
-    P = traj.X[keep][:, [i, j]] - goal[[i, j]]
+        coords, labels = _ee_coordinates(res, model, plane)
+        title, line, centre = "End effector's approach", "end effector (true)", "target"
+    else:
+
+        def coords(X):
+            return np.atleast_2d(X)[:, [i, j]] - goal[[i, j]]
+
+        labels = [rf"$q_{{{k + 1}}} - q_{{{k + 1},g}}$ [rad]" for k in (i, j)]
+        title, line, centre = "Approach to the goal", "true state", "goal"
+    traj, pred = res.trajectory(), closed_loop_prediction(res)
+    P = coords(traj.X[traj.times >= t_from - 1e-12])
     samples = res.times >= t_from - 1e-12
-    Ys = res.Y[samples][:, [i, j]] - goal[[i, j]]
-    Pp = pred.X[:, [i, j]] - goal[[i, j]]
+    Xs, Ys, Pp = coords(res.X[samples]), coords(res.Y[samples]), coords(pred.X)
     ax.plot(Pp[:, 0], Pp[:, 1], color="black", ls="--", lw=1.2, label=PREDICTION_LABEL)
-    ax.plot(P[:, 0], P[:, 1], color=_COLORS[0], lw=1.6, label="true state")
-    Xs = res.X[samples][:, [i, j]] - goal[[i, j]]
+    ax.plot(P[:, 0], P[:, 1], color=_COLORS[0], lw=1.6, label=line)
     ax.plot(Xs[:, 0], Xs[:, 1], color=_COLORS[0], ls="none", marker="o", ms=2.5)
     if res.config.has_noise:
         ax.plot(Ys[:, 0], Ys[:, 1], color=_COLORS[1], ls="none", marker=".", ms=4, alpha=0.7,
@@ -113,46 +119,16 @@ def _draw_zoom(ax: Axes, res, joints: tuple[int, int], t_from: float, model=None
     tol = res.config.tol
     phi = np.linspace(0, 2 * np.pi, 200)
     ax.plot(tol * np.cos(phi), tol * np.sin(phi), **{**_BOUND_STYLE, "label": "tolerance"})
-    ax.plot(0.0, 0.0, label="goal", **{**_GOAL_STYLE, "markersize": 10, "alpha": 0.8})
+    ax.plot(0.0, 0.0, label=centre, **{**_GOAL_STYLE, "markersize": 10, "alpha": 0.8})
     near = np.flatnonzero(res.errors < ZOOM_ERROR)
-    box = np.vstack([Xs, Ys]) if near.size == 0 else (res.Y[near[0] :] - goal)[:, [i, j]]
-    half = max(3 * tol, float(np.max(np.abs(box))) * 1.15)
-    ax.set_xlim(-half, half)
-    ax.set_ylim(-half, half)
-    ax.set_aspect("equal")
-    ax.set_xlabel(rf"$q_{{{i + 1}}} - q_{{{i + 1},g}}$ [rad]")
-    ax.set_ylabel(rf"$q_{{{j + 1}}} - q_{{{j + 1},g}}$ [rad]")
-    ax.set_title(f"Approach to the goal, zoomed (from t = {t_from:.1f} s)", fontsize=11)
-    ax.legend(fontsize=8, loc="upper right")
-    _style(ax)
-
-
-def _draw_ee_zoom(ax: Axes, res, model, plane: str, t_from: float) -> None:
-    coords, labels = _ee_coordinates(res, model, plane)
-    traj, pred = res.trajectory(), closed_loop_prediction(res)
-    P = coords(traj.X[traj.times >= t_from - 1e-12])
-    samples = res.times >= t_from - 1e-12
-    Ps, Pp = coords(res.X[samples]), coords(pred.X)
-    ax.plot(Pp[:, 0], Pp[:, 1], color="black", ls="--", lw=1.2, label=PREDICTION_LABEL)
-    ax.plot(P[:, 0], P[:, 1], color=_COLORS[0], lw=1.6, label="end effector (true)")
-    ax.plot(Ps[:, 0], Ps[:, 1], color=_COLORS[0], ls="none", marker="o", ms=2.5)
-    if res.config.has_noise:
-        Py = coords(res.Y[samples])
-        ax.plot(Py[:, 0], Py[:, 1], color=_COLORS[1], ls="none", marker=".", ms=4, alpha=0.7,
-                label="measured state")  # fmt: skip
-    tol = res.config.tol
-    phi = np.linspace(0, 2 * np.pi, 200)
-    ax.plot(tol * np.cos(phi), tol * np.sin(phi), **{**_BOUND_STYLE, "label": "tolerance"})
-    ax.plot(0.0, 0.0, label="target", **{**_GOAL_STYLE, "markersize": 10, "alpha": 0.8})
-    near = np.flatnonzero(res.errors < ZOOM_ERROR)
-    box = Ps if near.size == 0 else coords(res.X[near[0] :])
+    box = np.vstack([Xs, Ys]) if near.size == 0 else coords(res.Y[near[0] :])
     half = max(3 * tol, float(np.max(np.abs(box))) * 1.15)
     ax.set_xlim(-half, half)
     ax.set_ylim(-half, half)
     ax.set_aspect("equal")
     ax.set_xlabel(labels[0])
     ax.set_ylabel(labels[1])
-    ax.set_title(f"End effector's approach, zoomed (from t = {t_from:.1f} s)", fontsize=11)
+    ax.set_title(f"{title}, zoomed (from t = {t_from:.1f} s)", fontsize=11)
     ax.legend(fontsize=8, loc="upper right")
     _style(ax)
 

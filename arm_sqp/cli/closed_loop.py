@@ -78,6 +78,10 @@ def add_parser(subparsers) -> None:
             "--max-samples samples.  The earlier 6 s-horizon controller is\n"
             "--dt 0.1 --sample-time 0.1 --substeps 2 (--dt alone keeps the 0.1 s sample, which\n"
             "must be a whole multiple of it).\n\n"
+            "End-effector task: --ee-goal X,Y,Z makes the controller's OCP ee_goal_ocp on the\n"
+            "same grid (its goal state the inverse-kinematics rest pose), and the stopping rule\n"
+            "watches the end effector's distance to the target with its speed instead of the\n"
+            "state error.  --obstacle and --floor constrain the end effector at every node.\n\n"
             "Scenarios: nominal (exact model, exact state); mismatch (controller model with\n"
             "b1 = 180, b2 = 45 for the closed form, masses/inertias x0.9 for a URDF);\n"
             "noise (white Gaussian noise of standard deviation --noise-std on the measured\n"
@@ -102,7 +106,11 @@ def add_parser(subparsers) -> None:
         help="samples at most (150)",
     )  # fmt: skip
     loop.add_argument(
-        "--tol", type=number, metavar="T", help="converged when ||x - x_goal|| < T (1e-3)"
+        "--tol",
+        type=number,
+        metavar="T",
+        help="converged when ||x - x_goal|| < T, with --ee-goal when the end effector's "
+        "distance to the target and speed, sqrt(|p - p_target|^2 + |dp/dt|^2), is (1e-3)",
     )
     loop.add_argument(
         "--stop-on", choices=STOP_ON, default="true",

@@ -17,7 +17,8 @@ from typing import TYPE_CHECKING, TextIO
 
 import numpy as np
 
-from ..mpc.closed_loop import APPLY_MODES, CONVERGE_RULES, SCENARIOS, STOP_ON
+from ..mpc.closed_loop import APPLY_MODES, CONVERGE_RULES, SCENARIOS, STOP_ON, ClosedLoopConfig
+from ..mpc.rti import SHIFT_STRATEGIES
 from . import args as cli_args
 from .closed_loop_config import (
     EE_REFUSED,
@@ -57,7 +58,7 @@ from .solve_options import (
 
 if TYPE_CHECKING:
     from ..model.base import ArmModel
-    from ..mpc.closed_loop import ClosedLoopConfig, ClosedLoopResult
+    from ..mpc.closed_loop import ClosedLoopResult
 
 
 # -- the command --------------------------------------------------------------------------------
@@ -97,65 +98,81 @@ def add_parser(subparsers) -> None:
             "  arm-sqp closed-loop --scenario nominal --html nominal.html --meshcat"
         ),
     )
+    d = ClosedLoopConfig()  # the documented defaults
     p.add_argument(
-        "--scenario", choices=SCENARIOS, default="nominal", help="which scenario (default nominal)"
-    )
+        "--scenario", choices=SCENARIOS, default=d.scenario,
+        help=f"which scenario (default {d.scenario})",
+    )  # fmt: skip
     loop = p.add_argument_group("loop")
     loop.add_argument(
         "--max-samples", dest="samples", type=integer, metavar="K",
-        help="samples at most (150)",
+        help=f"samples at most (default {d.max_samples})",
     )  # fmt: skip
     loop.add_argument(
         "--tol",
         type=number,
         metavar="T",
         help="converged when ||x - x_goal|| < T, with --ee-goal when the end effector's "
-        "distance to the target and speed, sqrt(|p - p_target|^2 + |dp/dt|^2), is (1e-3)",
+        "distance to the target and speed, sqrt(|p - p_target|^2 + |dp/dt|^2), is "
+        f"(default {d.tol:g})",
     )
     loop.add_argument(
-        "--stop-on", choices=STOP_ON, default="true",
+        "--stop-on", choices=STOP_ON, default=d.stop_on,
         help="whose error the rule watches: the true plant state (default) or the measurement",
     )  # fmt: skip
     loop.add_argument(
-        "--converge", choices=CONVERGE_RULES, default="stay",
+        "--converge", choices=CONVERGE_RULES, default=d.converge,
         help="first: first sample within --tol; stay (default): within --tol for --stay-time",
     )  # fmt: skip
     loop.add_argument(
-        "--stay-time", type=number, metavar="S", help="[s] of --converge stay (default 1.0)"
+        "--stay-time",
+        type=number,
+        metavar="S",
+        help=f"[s] of --converge stay (default {d.stay_time:g})",
     )
     loop.add_argument(
         "--noise-std",
         type=number,
         metavar="S",
-        help="measurement noise standard deviation of the noise scenarios (default 1e-3)",
+        help="measurement noise standard deviation of the noise scenarios "
+        f"(default {d.noise_std:g})",
     )
-    loop.add_argument("--seed", type=integer, metavar="S", help="noise seed (default 0)")
+    loop.add_argument("--seed", type=integer, metavar="S", help=f"noise seed (default {d.seed})")
     ctrl = p.add_argument_group("controller")
-    ctrl.add_argument("--N", type=integer, metavar="N", help="horizon in intervals (60)")
-    ctrl.add_argument("--dt", type=number, metavar="H", help="controller interval h [s] (0.05)")
+    ctrl.add_argument(
+        "--N", type=integer, metavar="N", help=f"horizon in intervals (default {d.N})"
+    )
+    ctrl.add_argument(
+        "--dt", type=number, metavar="H", help=f"controller interval h [s] (default {d.h:g})"
+    )
     ctrl.add_argument(
         "--sample-time", type=number, metavar="T",
-        help="sampling time [s], a whole multiple of --dt (0.1)",
+        help=f"sampling time [s], a whole multiple of --dt (default {d.sample_time:g})",
     )  # fmt: skip
     ctrl.add_argument(
-        "--apply", choices=APPLY_MODES, default="plan",
+        "--apply", choices=APPLY_MODES, default=d.apply,
         help="plan (default): the plan's first sample-time/dt inputs, each for dt; hold: the "
         "first input for the whole sample",
     )  # fmt: skip
     ctrl.add_argument(
-        "--substeps", type=integer, metavar="K", help="RK4 steps per interval in the controller (1)"
+        "--substeps",
+        type=integer,
+        metavar="K",
+        help=f"RK4 steps per interval in the controller (default {d.substeps})",
     )
     ctrl.add_argument(
         "--sqp-iterations",
         type=integer,
         metavar="K",
-        help="QPs per sample: 1 is pure RTI (default), more iterate toward the converged NMPC",
+        help=f"QPs per sample (default {d.rti.sqp_iterations}): 1 is pure RTI, more iterate "
+        "toward the converged NMPC",
     )
     ctrl.add_argument(
         "--shift",
-        choices=("shift", "none"),
-        default="shift",
-        help="warm start: shift the previous plan by one sample (default) or reuse it as is",
+        choices=SHIFT_STRATEGIES,
+        default=d.rti.shift,
+        help="warm start: shift the previous plan by one sample or reuse it as is (none); "
+        f"default {d.rti.shift}",
     )
     add_qp_solver_option(ctrl)
     add_task_options(p, "then they constrain the controller's OCP (16)")

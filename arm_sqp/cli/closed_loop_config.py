@@ -11,6 +11,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ..errors import InputError
+from . import args as cli_args
 from .ee_task import constraint_terms, distances, ee_goal_ocp_of, task_summary
 from .ocp_options import _state
 from .solve_options import dynamics_of
@@ -22,15 +23,8 @@ if TYPE_CHECKING:
 
 # -- shared helpers -----------------------------------------------------------------------------
 def add_qp_solver_option(parser: argparse.ArgumentParser) -> None:
-    """``--qp-solver NAME`` (default osqp)."""
-    from ..qp.backends import available_backends
-
-    parser.add_argument(
-        "--qp-solver",
-        default="osqp",
-        metavar="NAME",
-        help=f"QP backend (default osqp); available: {', '.join(available_backends())}",
-    )
+    """``--qp-solver NAME`` (default and names from the backend registry)."""
+    parser.add_argument("--qp-solver", **cli_args.qp_solver_option())
 
 
 def check_qp_solver(name: str) -> str:

@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..dynamics.integrators import INTEGRATORS
 from ..ocp.presets import OCP_NAMES
 from . import args as cli_args
 from .ee_task import add_task_options, task_rows, task_summary
@@ -79,7 +80,7 @@ def add_parser(subparsers) -> None:
     grid = p.add_argument_group("discretisation")
     grid.add_argument(
         "--integrator",
-        choices=("euler", "heun", "rk4"),
+        choices=INTEGRATORS,
         help="integrator (default rk4 for (12)/(16), heun for (20)/(22))",
     )
     grid.add_argument(

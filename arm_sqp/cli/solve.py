@@ -315,6 +315,7 @@ def run(args: argparse.Namespace) -> int:
         print(json_line(summary))
     else:
         err, err_rollout = summary["terminal_error"], summary["rollout_terminal_error"]
+        ik = "; goal: the inverse-kinematics rest pose" if summary["ee_target"] is not None else ""
         with np.printoptions(precision=6, suppress=True, linewidth=100):
             rows = [
                 ("OCP", f"{ocp.name} {eq}"),
@@ -330,7 +331,7 @@ def run(args: argparse.Namespace) -> int:
                 ("x0", str(ocp.x0)),
                 ("x_final", str(res.X[-1])),
                 ("goal", str(ocp.x_goal)),
-                ("|x_N - goal|", f"{err:.3e} (last node of the solution)"),
+                ("|x_N - goal|", f"{err:.3e} (last node of the solution{ik})"),
                 ("|rollout - goal|", f"{err_rollout:.3e} (inputs U simulated from x0)"),
                 ("max constraint violation", f"{res.max_constraint_violation:.3e}"),
                 *task_rows(summary),

@@ -60,7 +60,7 @@ def add_parser(subparsers) -> None:
     from ..model.robots import robot_names
     from ..sweep.spec import MODEL_KINDS, RANDOM_RUNS, SweepSpec
     from ..sweep.summary import WORST_SHOWN
-    from .solve import integer
+    from .solve_options import integer
 
     default_of = _cli().default_of
     p = subparsers.add_parser(
@@ -185,7 +185,7 @@ def load_spec(args: argparse.Namespace):
 def run(args: argparse.Namespace) -> int:
     """Run ``arm-sqp sweep``."""
     from ..sweep import format_summary, prepare_sweep, require_sweep_extra, summarize
-    from .solve import json_line
+    from .report import json_line
 
     cli = _cli()
     require_sweep_extra()
@@ -242,8 +242,8 @@ def run(args: argparse.Namespace) -> int:
 def _one_run(prepared, args: argparse.Namespace) -> int:
     """``--run ID``: the planned run alone, in this process; its row (and figures)."""
     from ..sweep import run_alone
-    from .closed_loop import write_closed_loop_plots
-    from .solve import json_line
+    from .closed_loop_outputs import write_closed_loop_plots
+    from .report import json_line
 
     cli = _cli()
     row, res, plant = run_alone(prepared.task(args.run))

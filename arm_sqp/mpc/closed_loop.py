@@ -42,6 +42,7 @@ from ..model.base import ArmModel, as_count, as_float_array, as_scalar
 from ..model.lagrangian import LagrangianArm
 from ..ocp.presets import terminal_penalty_ocp
 from ..ocp.problem import OCP, REPORT_GOAL, REPORT_X0
+from .goal_error import GOAL_ERRORS, goal_errors
 from .plant import Plant
 from .result import ClosedLoopResult
 from .rti import FeedbackResult, RTIController, RTIOptions, sample_multiple
@@ -112,6 +113,11 @@ class ClosedLoopConfig:
         (the controller has no usable plan any more).
     rti : RTIOptions
     dynamics : "compiled" or "interpreted", the controller OCP's ``dynamics``
+    goal_error : {"state", "end-effector"}
+        What ``tol`` bounds (:data:`GOAL_ERRORS`): the state's distance to ``x_goal``, or
+        the end effector's distance to its position at ``x_goal`` (a rest goal) with its
+        speed (for an end-effector target, whose goal state is one of many rest poses with
+        the frame there).
     """
 
     scenario: str = "nominal"
@@ -139,10 +145,12 @@ class ClosedLoopConfig:
     max_fallbacks: int = 10
     rti: RTIOptions = field(default_factory=RTIOptions)
     dynamics: str = "compiled"
+    goal_error: str = "state"
 
     def __post_init__(self) -> None:
         setv = object.__setattr__
         _choice(self.scenario, SCENARIOS, "scenario")
+        _choice(self.goal_error, GOAL_ERRORS, "goal_error")
         _choice(self.apply, APPLY_MODES, "apply mode")
         _choice(self.stop_on, STOP_ON, "stop_on")
         _choice(self.converge, CONVERGE_RULES, "converge rule")
@@ -328,6 +336,7 @@ def run_closed_loop(
     prediction = ctrl.plan
     prep_time = ctrl.prepare_s
     goal = ocp.x_goal
+    error = goal_errors(cfg, plant_model, goal)
     stay = cfg.stay_samples
     k, entry, status, streak = 0, None, "max_samples", 0
     if init.status not in INITIAL_SOLVE_USABLE:
@@ -335,7 +344,7 @@ def run_closed_loop(
     while status != "initial_solve_failed":
         Y[k] = plant.measure()
         watched = X[k] if cfg.stop_on == "true" else Y[k]
-        inside = bool(np.linalg.norm(watched - goal) < cfg.tol)
+        inside = bool(error(watched)[0] < cfg.tol)
         entry = (k if entry is None else entry) if inside else None
         if entry is not None and k - entry >= stay:
             status = "converged"
@@ -381,4 +390,6 @@ def run_closed_loop(
         init_iterations=init.iterations,
         init_message=init.message,
         dynamics=init.dynamics,
+        errors_true=error(X[: k + 1]),
+        errors_measured=error(Y[: k + 1]),
     )

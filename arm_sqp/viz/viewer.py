@@ -23,16 +23,18 @@ import meshcat
 import meshcat.geometry as mg
 import numpy as np
 import pinocchio as pin
-import zmq
 from meshcat.animation import Animation
-from meshcat.visualizer import ViewerWindow
 from numpy.typing import ArrayLike
 from pinocchio.visualize import MeshcatVisualizer
 
-from ..errors import InputError, ModelError
+from ..errors import InputError
 from . import viewer_page, viewer_server
+from .task_geometry import TaskGeometry
+from .viewer_task import draw_obstacles
+from .viewer_window import connect, window_on
+from .visuals import reach_of, visual_models
 
-__all__ = ["ArmViewer", "frame_positions", "visual_models", "write_html"]
+__all__ = ["ArmViewer", "visual_models", "write_html"]
 
 #: Direction from the camera target to the camera (world frame): mostly from -y, slightly
 #: from the right and from above, so that a planar x-z arm is seen face on with some depth.
@@ -40,79 +42,6 @@ CAMERA_DIRECTION = np.array([0.15, -1.0, 0.25])
 EE_PATH_COLOR = 0x22AA44
 GOAL_COLOR = 0xCC33CC
 """Magenta goal marker (a hue far from the links' orange and blue and the path's green)."""
-
-
-def visual_models(arm: Any) -> pin.GeometryModel:
-    """Build the visual geometry of ``arm``, reduced like ``arm.model`` when joints are locked.
-
-    Parameters
-    ----------
-    arm : arm_sqp.Arm
-        Uses ``urdf_path``, ``package_dirs`` (where meshes are found), ``model``,
-        ``locked_joints`` (joint names) and ``reference_configuration`` (q of the full model,
-        shape (nq_full,), [rad] or [m]).
-
-    Returns
-    -------
-    pin.GeometryModel
-        Visual geometry whose parent joints and frames refer to ``arm.model``.
-
-    Raises
-    ------
-    ModelError
-        When the URDF cannot be read, a locked joint is unknown, or the rebuilt model does not
-        match ``arm.model`` (different joints or frames).
-    """
-    try:
-        full, visual = pin.buildModelsFromUrdf(
-            str(arm.urdf_path), list(arm.package_dirs), geometry_types=pin.GeometryType.VISUAL
-        )
-    except (RuntimeError, ValueError) as exc:
-        raise ModelError(f"cannot read the visuals of {arm.urdf_path}: {exc}") from exc
-    model = full
-    locked = tuple(arm.locked_joints)
-    if locked:
-        unknown = [name for name in locked if not full.existJointName(name)]
-        if unknown:
-            raise ModelError(f"locked joints {unknown} are not joints of {arm.urdf_path}")
-        q_ref = np.asarray(arm.reference_configuration, dtype=float)
-        if q_ref.shape != (full.nq,):
-            raise ModelError(
-                f"reference_configuration has shape {q_ref.shape}, the full model of "
-                f"{arm.urdf_path} needs ({full.nq},)"
-            )
-        ids = [full.getJointId(name) for name in locked]
-        model, visual = pin.buildReducedModel(full, visual, ids, q_ref)
-    if list(model.names) != list(arm.model.names) or model.nframes != arm.model.nframes:
-        raise ModelError(
-            f"the visual model rebuilt from {arm.urdf_path} (joints {list(model.names)[1:]}) "
-            f"does not match arm.model (joints {list(arm.model.names)[1:]}); build the Arm "
-            "from this URDF with the same locked joints"
-        )
-    return visual
-
-
-def frame_positions(arm: Any, Q: ArrayLike, frame: str) -> np.ndarray:
-    """World positions of a frame of ``arm.model`` along a joint trajectory.
-
-    Parameters
-    ----------
-    arm : arm_sqp.Arm
-        The arm; ``arm.model`` must hold a frame called ``frame``.
-    Q : array_like, shape (n_samples, nq)
-        Joint positions [rad] (or [m] for prismatic joints).
-    frame : str
-        Frame name, e.g. ``"ee"`` for the packaged two-link arm.
-
-    Returns
-    -------
-    np.ndarray, shape (n_samples, 3)
-        Frame origin in the world frame [m].
-    """
-    Q = _check_Q(arm, Q)
-    if not isinstance(frame, str):
-        raise InputError(f"frame must be a frame name, got {frame!r}")
-    return arm.frame_position(Q, frame)
 
 
 class ArmViewer:
@@ -157,12 +86,12 @@ class ArmViewer:
         if zmq_url is None:
             proc, zmq_url, web_url = viewer_server.start(host)
             try:
-                window = _window(zmq_url, web_url, proc)
+                window = window_on(zmq_url, web_url, proc)
             except BaseException:
                 viewer_server.stop(proc)
                 raise
         else:
-            window = _connect(zmq_url)
+            window = connect(zmq_url)
         self.vis = meshcat.Visualizer(window=window)
         self.camera_target = np.zeros(3)
         self._closed = False
@@ -173,7 +102,7 @@ class ArmViewer:
             self.viz.setBackgroundColor("gray")  # neutral, unlike meshcat's blue default
             self.vis["/Axes"].set_property("visible", False)  # its blue z axis looks like link 2
             if camera_position is None:
-                reach = max(_reach(arm.model), 0.3)
+                reach = max(reach_of(arm.model), 0.3)
                 camera_position = np.asarray(camera_target, float) + 1.85 * reach * (
                     CAMERA_DIRECTION / np.linalg.norm(CAMERA_DIRECTION)
                 )
@@ -263,7 +192,7 @@ class ArmViewer:
         Parameters
         ----------
         points : array_like, shape (n_points, 3)
-            Vertices in the world frame [m] (see :func:`frame_positions`).
+            Vertices in the world frame [m] (e.g. ``arm.frame_position(Q, arm.ee_frame)``).
         name : str
             Scene node; drawing again under the same name replaces the line.
         color : int
@@ -293,20 +222,36 @@ class ArmViewer:
         )
         self.vis[name].set_transform(meshcat.transformations.translation_matrix(point))
 
-    def frame_motion(self, Q: ArrayLike) -> float:
+    def show_task(self, geometry: TaskGeometry) -> None:
+        """Draw a task's geometry: the end-effector target as a magenta sphere
+        (:meth:`show_goal`), each keep-out sphere as a translucent red sphere of its radius,
+        each half-space as a translucent brown slab on its boundary (on the forbidden side,
+        spanning three times the arm's reach)."""
+        reach = max(reach_of(self.arm.model), 0.3)
+        if geometry.target is not None:
+            self.show_goal(geometry.target, radius=0.045 * reach, name="target")
+        draw_obstacles(self.vis, geometry, reach)
+
+    def frame_motion(
+        self, Q: ArrayLike, extra_points: ArrayLike | None = None, floor: float | None = None
+    ) -> float:
         """Fit the camera to every pose of ``Q`` (n, nq) and put the floor under them.
 
-        The camera looks from :data:`CAMERA_DIRECTION` at the centre of the motion's bounding
-        box (:func:`arm_sqp.viz.viewer_page.camera_for`); the grid moves down to just below the
-        lowest point reached, and a grey pedestal carries the base down to it.  Returns the
-        floor height [m].
+        The camera looks from :data:`CAMERA_DIRECTION` at the centre of the bounding box of
+        the motion and of ``extra_points`` (m, 3) [m] (e.g. :meth:`TaskGeometry.points`)
+        (:func:`arm_sqp.viz.viewer_page.camera_for`); the grid moves down to just below the
+        lowest point reached, or to ``floor`` [m] (a task's floor) when that is lower, and a
+        grey pedestal carries the base down to it.  Returns the floor height [m].
         """
         Q = _check_Q(self.arm, Q)
         points = viewer_page.motion_points(self.arm, Q)
-        reach = max(_reach(self.arm.model), 0.3)
+        if extra_points is not None and len(extra_points):
+            points = np.vstack([points, np.asarray(extra_points, dtype=float).reshape(-1, 3)])
+        reach = max(reach_of(self.arm.model), 0.3)
         position, target = viewer_page.camera_for(points, CAMERA_DIRECTION, 0.5 * reach)
         self.set_camera(position, target)
-        floor = viewer_page.floor_height(points, 0.0)
+        lowest = viewer_page.floor_height(points, 0.0)
+        floor = lowest if floor is None else min(lowest, float(floor))
         self.vis["/Grid"].set_transform(meshcat.transformations.translation_matrix([0, 0, floor]))
         if floor < 0.0:
             width = 0.08 * reach
@@ -353,6 +298,7 @@ def write_html(
     title: str | None = None,
     caption: str = "",
     goal: ArrayLike | None = None,
+    geometry: TaskGeometry | None = None,
 ) -> Path:
     """Write a self-contained HTML page animating a joint trajectory.
 
@@ -381,6 +327,9 @@ def write_html(
     goal : array_like, shape (nq,), optional
         Goal joint positions [rad or m]: the end-effector frame's position there is marked
         with a magenta sphere.
+    geometry : TaskGeometry, optional
+        End-effector target, keep-out spheres and half-spaces (floor) to draw
+        (:meth:`ArmViewer.show_task`); the camera frames them with the motion.
 
     Returns
     -------
@@ -389,18 +338,22 @@ def write_html(
     """
     times, Q = _check_trajectory(arm, times, Q)
     if isinstance(ee_path, str):
-        ee_path = frame_positions(arm, Q, ee_path)
+        ee_path = arm.frame_position(Q, ee_path)
     goal_point = None
     if goal is not None:
         goal_q = np.asarray(goal, dtype=float).reshape(1, -1)
-        goal_point = frame_positions(arm, goal_q, arm.ee_frame)[0]
+        goal_point = arm.frame_position(goal_q[0], arm.ee_frame)
     path = Path(path)
     with ArmViewer(arm) as viewer:
-        viewer.frame_motion(Q if goal is None else np.vstack([Q, goal_q]))
+        extra = None if geometry is None else geometry.points()
+        floor = None if geometry is None else geometry.floor
+        viewer.frame_motion(Q if goal is None else np.vstack([Q, goal_q]), extra, floor)
         if ee_path is not None:
             viewer.show_path(ee_path)
         if goal_point is not None:
-            viewer.show_goal(goal_point, radius=0.045 * max(_reach(arm.model), 0.3))
+            viewer.show_goal(goal_point, radius=0.045 * max(reach_of(arm.model), 0.3))
+        if geometry is not None:
+            viewer.show_task(geometry)
         viewer.animate(times, Q, repeat=repeat)
         html = viewer.static_html()
     if title is not None:
@@ -444,44 +397,3 @@ def _check_trajectory(arm: Any, times: ArrayLike, Q: ArrayLike) -> tuple[np.ndar
             f"times[{k}] = {times[k]}"
         )
     return times, Q
-
-
-def _reach(model: pin.Model) -> float:
-    """Upper bound [m] of the distance from the base to any frame, from the kinematic tree."""
-    bound = np.zeros(model.njoints)
-    for j in range(1, model.njoints):
-        bound[j] = bound[model.parents[j]] + np.linalg.norm(model.jointPlacements[j].translation)
-    return float(
-        max(bound[f.parentJoint] + np.linalg.norm(f.placement.translation) for f in model.frames)
-    )
-
-
-def _connect(zmq_url: str, timeout: float = 3.0) -> ViewerWindow:
-    """Window on a running server; fails clearly, instead of blocking, when none answers.
-
-    ``ViewerWindow(zmq_url, start_server=False, ...)`` would block forever without a server,
-    and leaks the first of the two sockets it opens.
-    """
-    socket = zmq.Context.instance().socket(zmq.REQ)
-    socket.setsockopt(zmq.LINGER, 0)
-    socket.setsockopt(zmq.RCVTIMEO, int(timeout * 1000))
-    try:
-        socket.connect(zmq_url)
-        socket.send(b"url")
-        web_url = socket.recv().decode("utf-8")
-    except zmq.ZMQError as exc:
-        raise InputError(
-            f"no meshcat server answered at zmq_url={zmq_url!r} within {timeout} s ({exc}); "
-            "start one with `meshcat-server` or pass zmq_url=None to start one here"
-        ) from exc
-    finally:
-        socket.close()
-    return _window(zmq_url, web_url, None)
-
-
-def _window(zmq_url: str, web_url: str, proc: subprocess.Popen | None) -> ViewerWindow:
-    """A meshcat window on the server at ``zmq_url`` (``proc``: the child that runs it)."""
-    window = ViewerWindow.__new__(ViewerWindow)
-    window.server_proc, window.zmq_url, window.web_url = proc, zmq_url, web_url
-    window.connect_zmq()
-    return window

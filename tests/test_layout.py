@@ -18,14 +18,9 @@ import arm_sqp
 PACKAGE = Path(arm_sqp.__file__).parent
 MAX_LINES = 400
 OVER_LIMIT_ALLOWED = {
-    # being split by other helpers of issue 11; the lead removes each entry as its split lands
-    "viz/plots.py",
-    "viz/viewer.py",
-    "cli/solve.py",
-    "cli/closed_loop.py",
+    # split by the lead after issue 11's stage-wise rows land; remove each entry as it is split
     "ocp/transcription.py",
     "sqp/solver.py",
-    "model/arm.py",
 }
 
 

@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError, ModelError
-from .arm import _prepare_urdf
+from .urdf_load import prepare_urdf
 
 
 def scale_inertia(
@@ -94,7 +94,7 @@ def _rewrite(path, out, mass_of, inertia_of, armature_factor, links, tag) -> Pat
     import yourdfpy
 
     src = Path(path)
-    _, armature, _ = _prepare_urdf(src)  # validates the file and reads <armature>
+    _, armature, _ = prepare_urdf(src)  # validates the file and reads <armature>
     try:
         urdf = yourdfpy.URDF.load(str(src), build_scene_graph=False, load_meshes=False)
     except Exception as exc:  # yourdfpy raises various errors on bad files

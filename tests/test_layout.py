@@ -182,3 +182,33 @@ def test_no_module_over_the_line_limit() -> None:
         assert name in sizes, f"{name} of the allow-list no longer exists: remove it"
     over = {n: k for n, k in sizes.items() if k > MAX_LINES and n not in OVER_LIMIT_ALLOWED}
     assert over == {}, f"modules over {MAX_LINES} lines (split them by concept): {over}"
+
+
+def readme_tree() -> set[str]:
+    """The files the README's layout block lists (``model/arm.py``, ``csrc/riccati.c``, ...)."""
+    text = (PACKAGE.parent / "README.md").read_text()
+    block = text.split("Inside the package, one line per module", 1)[1]
+    block = block.split("```\n", 1)[1].split("```", 1)[0]
+    listed, folder = set(), ""
+    for line in block.splitlines()[1:]:  # the first line is "arm_sqp/"
+        name = line.split()[0]
+        depth = (len(line) - len(line.lstrip())) // 2
+        if depth == 1 and name.endswith("/") and not name.startswith(("data", "csrc")):
+            folder = name
+        elif depth == 1:
+            folder = ""
+            listed.add(name)
+        else:
+            listed.add(folder + name)
+    return listed
+
+
+def test_readme_lists_every_module_once() -> None:
+    files = {
+        str(p.relative_to(PACKAGE))
+        for p in [*PACKAGE.rglob("*.py"), *PACKAGE.glob("csrc/*.c")]
+        if p.name != "__init__.py" or p.parent in (PACKAGE, PACKAGE / "cli")
+    }
+    listed = readme_tree()
+    assert files - listed == set(), "modules the README's layout block does not list"
+    assert listed - files - {"data/two_link.urdf"} == set(), "README lists modules that are gone"

@@ -11,13 +11,22 @@ with :mod:`arm_sqp.cli.demo`.
 from __future__ import annotations
 
 import argparse
+import re
 import sys
+import textwrap
 import time
 from typing import TYPE_CHECKING, TextIO
 
 import numpy as np
 
-from ..mpc.closed_loop import APPLY_MODES, CONVERGE_RULES, SCENARIOS, STOP_ON, ClosedLoopConfig
+from ..mpc.closed_loop import (
+    APPLY_MODES,
+    CONTROLLER_INTEGRATOR,
+    CONVERGE_RULES,
+    SCENARIOS,
+    STOP_ON,
+    ClosedLoopConfig,
+)
 from ..mpc.rti import SHIFT_STRATEGIES
 from . import args as cli_args
 from .closed_loop_config import (
@@ -46,7 +55,7 @@ from .ee_task import (
     task_of,
     task_rows,
 )
-from .report import json_line
+from .report import json_line, number_text
 from .solve_options import (
     add_model_option,
     add_save_option,
@@ -61,24 +70,57 @@ if TYPE_CHECKING:
     from ..mpc.closed_loop import ClosedLoopResult
 
 
+STOP_ON_HELP = {"true": "the true plant state", "measured": "the measurement"}
+"""What each ``--stop-on`` choice (:data:`arm_sqp.mpc.closed_loop.STOP_ON`) watches."""
+CONVERGE_HELP = {
+    "first": "at the first sample within --tol of the goal",
+    "stay": "once within --tol of the goal for --stay-time",
+}
+"""When each ``--converge`` rule (:data:`arm_sqp.mpc.closed_loop.CONVERGE_RULES`) stops."""
+APPLY_HELP = {
+    "plan": "the plan's first sample-time/dt inputs, each for dt",
+    "hold": "the first input for the whole sample",
+}
+"""What each ``--apply`` mode (:data:`arm_sqp.mpc.closed_loop.APPLY_MODES`) sends the plant."""
+
+
+def _choices_help(texts: dict[str, str], default: str) -> str:
+    return "; ".join(f"{k}: {v}" for k, v in texts.items()) + f" (default {default})"
+
+
+def table_iii(d: ClosedLoopConfig) -> str:
+    """The description's first paragraph: the controller and the loop of ``d`` (the
+    defaults are the report's Table III), wrapped for ``--help``."""
+    m = round(d.sample_time / d.h)
+    apply = APPLY_HELP[d.apply].replace("sample-time/dt", str(m)).replace("dt", f"{d.h:g} s")
+    text = (
+        "Closed-loop NMPC by real-time iteration, the report's Table III: OCP (16) with "
+        f"{CONTROLLER_INTEGRATOR.upper()}, N = {d.N} intervals of h = {d.h:g} s (a "
+        f"{d.N * d.h:g} s horizon), Q = {number_text(d.Q)} I, R = {number_text(d.R)} I, "
+        f"P = {number_text(d.P)} I, "
+        f"sampling time {d.sample_time:g} s (--apply {d.apply}: {apply}), against a plant "
+        f"simulated with its own model ({d.plant_substeps} {d.plant_method.upper()} steps per "
+        f"interval).  The loop stops {CONVERGE_HELP[d.converge]} ({STOP_ON_HELP[d.stop_on]}'s "
+        "error; convergence time: the first sample of that stretch), or after --max-samples "
+        "samples.  The earlier 6 s-horizon controller is --dt 0.1 --sample-time 0.1 "
+        "--substeps 2 (--dt alone keeps the 0.1 s sample, which must be a whole multiple of it)."
+    )
+    # no line break inside "N = 60", "0.05 s", "10 I": those spaces wrap as one word
+    text = re.sub(r" = |(?<=\d) (?=s\b|I\b|s-)", lambda m: m[0].replace(" ", "\0"), text)
+    return textwrap.fill(text, 86, break_on_hyphens=False).replace("\0", " ")
+
+
 # -- the command --------------------------------------------------------------------------------
 def add_parser(subparsers) -> None:
     """Add ``closed-loop`` to the ``arm-sqp`` sub-parsers."""
     cli = cli_args
+    d = ClosedLoopConfig()  # the documented defaults
     p = subparsers.add_parser(
         "closed-loop",
         help="run one closed-loop NMPC scenario (real-time iteration) against a simulated plant",
         formatter_class=argparse.RawDescriptionHelpFormatter,
         description=(
-            "Closed-loop NMPC by real-time iteration, the report's Table III: OCP (16) with\n"
-            "RK4, N = 60 intervals of h = 0.05 s (a 3 s horizon), Q = 10 I, R = 0.1 I,\n"
-            "P = 1e8 I, sampling time 0.1 s (the plan's first two inputs applied, 0.05 s\n"
-            "each), against a plant simulated with its own model (10 RK4 steps per interval).\n"
-            "The loop stops when the true state has stayed within --tol of the goal for\n"
-            "--stay-time (convergence time: the first sample of that stretch), or after\n"
-            "--max-samples samples.  The earlier 6 s-horizon controller is\n"
-            "--dt 0.1 --sample-time 0.1 --substeps 2 (--dt alone keeps the 0.1 s sample, which\n"
-            "must be a whole multiple of it).\n\n"
+            f"{table_iii(d)}\n\n"
             "End-effector task: --ee-goal X,Y,Z makes the controller's OCP ee_goal_ocp on the\n"
             "same grid (its goal state the inverse-kinematics rest pose), and the stopping rule\n"
             "watches the end effector's distance to the target with its speed instead of the\n"
@@ -98,7 +140,6 @@ def add_parser(subparsers) -> None:
             "  arm-sqp closed-loop --scenario nominal --html nominal.html --meshcat"
         ),
     )
-    d = ClosedLoopConfig()  # the documented defaults
     p.add_argument(
         "--scenario", choices=SCENARIOS, default=d.scenario,
         help=f"which scenario (default {d.scenario})",
@@ -118,11 +159,11 @@ def add_parser(subparsers) -> None:
     )
     loop.add_argument(
         "--stop-on", choices=STOP_ON, default=d.stop_on,
-        help="whose error the rule watches: the true plant state (default) or the measurement",
+        help="whose error the rule watches: " + _choices_help(STOP_ON_HELP, d.stop_on),
     )  # fmt: skip
     loop.add_argument(
         "--converge", choices=CONVERGE_RULES, default=d.converge,
-        help="first: first sample within --tol; stay (default): within --tol for --stay-time",
+        help="when the loop stops: " + _choices_help(CONVERGE_HELP, d.converge),
     )  # fmt: skip
     loop.add_argument(
         "--stay-time",
@@ -151,14 +192,14 @@ def add_parser(subparsers) -> None:
     )  # fmt: skip
     ctrl.add_argument(
         "--apply", choices=APPLY_MODES, default=d.apply,
-        help="plan (default): the plan's first sample-time/dt inputs, each for dt; hold: the "
-        "first input for the whole sample",
+        help="what the plant gets: " + _choices_help(APPLY_HELP, d.apply),
     )  # fmt: skip
     ctrl.add_argument(
         "--substeps",
         type=integer,
         metavar="K",
-        help=f"RK4 steps per interval in the controller (default {d.substeps})",
+        help=f"{CONTROLLER_INTEGRATOR.upper()} steps per interval in the controller "
+        f"(default {d.substeps})",
     )
     ctrl.add_argument(
         "--sqp-iterations",

@@ -16,8 +16,9 @@ import sys
 from dataclasses import dataclass, field
 
 from ..dynamics.integrators import INTEGRATOR_LABELS
+from ..ocp.presets import REPORT_EQUATION
 from .report import RESULT_HEADER, format_table, json_line, result_row
-from .solve import REPORT_EQUATION, ocp_summary
+from .solve import ocp_summary
 from .solve_options import add_model_option, add_solver_options, dynamics_of, solver_options
 
 WHAT = ("integrators", "ocps")

@@ -45,6 +45,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from ..ocp.presets import REPORT_EQUATION
 from .closed_loop_config import add_qp_solver_option, check_qp_solver
 from .closed_loop_outputs import closed_loop_html, display_arm
 from .closed_loop_text import (
@@ -57,7 +58,7 @@ from .closed_loop_text import (
 from .compare import comparisons
 from .outputs import Artifacts, check_dir
 from .report import RESULT_HEADER, format_table, json_line, result_row
-from .solve import REPORT_EQUATION, ocp_summary, plot_title, write_plots
+from .solve import ocp_summary, plot_title, write_plots
 from .solve_options import add_model_option, dynamics_of, model_description
 
 if TYPE_CHECKING:

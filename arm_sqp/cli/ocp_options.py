@@ -10,16 +10,27 @@ from dataclasses import replace
 import numpy as np
 
 from ..errors import InputError
+from ..ocp.presets import FREE_TIME_OCPS, OCP_NAMES, REPORT_EQUATION, preset_value
 from ..ocp.problem import REPORT_GOAL, REPORT_X0
 from . import args as cli_args
 from .ee_task import constraint_terms, ee_defaults, ee_goal_ocp_of, refuse_with_ee_goal, task_of
+from .report import number_text
 from .solve_options import dynamics_of
 
-REPORT_TF = 3.0
-"""Final time [s] of the report's fixed-time problems (12) and (16)."""
 
-
-FREE_TIME = ("min-time", "energy-time")
+def by_problem(name: str, problems=OCP_NAMES, index: int | None = None) -> str:
+    """The presets' value of the OCP field ``name`` (item ``index`` of it) as ``--help``
+    writes it: ``"0.05"`` when ``problems`` share it, else ``"60 for (12)/(16), 100 for
+    (20)/(22)"`` (read from :func:`arm_sqp.ocp.presets.preset_value`)."""
+    groups: dict[str, list[str]] = {}
+    for problem in problems:
+        value = preset_value(problem, name)
+        value = value if index is None else value[index]
+        text = value if isinstance(value, str) else number_text(value)
+        groups.setdefault(text, []).append(REPORT_EQUATION[problem])
+    if len(groups) == 1:
+        return next(iter(groups))
+    return ", ".join(f"{text} for {'/'.join(eqs)}" for text, eqs in groups.items())
 
 
 GOAL_STEP = 0.5
@@ -175,7 +186,7 @@ def _report_ocp(args: argparse.Namespace, model, report_arm: bool):
     from ..ocp.presets import make_ocp
 
     name = args.ocp
-    free = name in FREE_TIME
+    free = name in FREE_TIME_OCPS
     kw: dict = {}
     if args.integrator is not None:
         kw["integrator"] = args.integrator
@@ -190,11 +201,14 @@ def _report_ocp(args: argparse.Namespace, model, report_arm: bool):
             )
         if args.N is not None:
             kw["N"] = args.N
-        lo = 0.1 if args.tf_min is None else args.tf_min
-        hi = 10.0 if args.tf_max is None else args.tf_max
+        lo, hi = preset_value(name, "tf_bounds")
+        lo = lo if args.tf_min is None else args.tf_min
+        hi = hi if args.tf_max is None else args.tf_max
         if not 0 < lo <= hi:
             raise InputError(f"need 0 < --tf-min <= --tf-max [s], got {lo:g} and {hi:g}")
-        guess = min(max(REPORT_TF, lo), hi) if args.tf_guess is None else args.tf_guess
+        guess = args.tf_guess
+        if guess is None:  # the preset's guess, moved into the bounds given
+            guess = min(max(preset_value(name, "tf_guess"), lo), hi)
         if not lo <= guess <= hi:
             raise InputError(f"--tf-guess {guess:g} s lies outside [{lo:g}, {hi:g}] s")
         kw.update(tf_bounds=(lo, hi), tf_guess=guess)
@@ -202,10 +216,10 @@ def _report_ocp(args: argparse.Namespace, model, report_arm: bool):
         given = [k for k, v in tf_args.items() if v is not None]
         if given:
             raise InputError(
-                f"{', '.join(given)}: only for the free-time OCPs {' and '.join(FREE_TIME)}; "
+                f"{', '.join(given)}: only for the free-time OCPs {' and '.join(FREE_TIME_OCPS)}; "
                 f"{name} has t_f = N * dt (use --dt and --N)"
             )
-        _grid(args, kw, REPORT_TF)
+        _grid(args, kw, preset_value(name, "N") * preset_value(name, "h"))
     x0, xg = _state(args, model, report_arm)
     kw.update(x0=x0, x_goal=xg)
     _bounds(args, model, kw)

@@ -12,6 +12,11 @@ from . import args as cli_args
 
 
 # -- output helpers ---------------------------------------------------------------------------
+def number_text(value: float) -> str:
+    """``value`` as ``--help`` writes it: ``%g`` with short exponents (``1e8``, ``1e-3``)."""
+    return f"{value:g}".replace("e+0", "e").replace("e+", "e").replace("e-0", "e-")
+
+
 def jsonable(value):
     """numpy scalars and arrays -> Python; non-finite floats -> None."""
     if isinstance(value, np.generic):

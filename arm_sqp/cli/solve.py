@@ -13,10 +13,16 @@ from pathlib import Path
 import numpy as np
 
 from ..dynamics.integrators import INTEGRATORS
-from ..ocp.presets import OCP_NAMES
+from ..ocp.presets import (
+    FIXED_TIME_OCPS,
+    FREE_TIME_OCPS,
+    OCP_NAMES,
+    REPORT_EQUATION,
+    REPORT_TF,
+)
 from . import args as cli_args
 from .ee_task import add_task_options, task_rows, task_summary
-from .ocp_options import GOAL_STEP, REPORT_TF, build_ocp, ee_help
+from .ocp_options import GOAL_STEP, build_ocp, by_problem, ee_help
 from .report import _fail_line, json_line
 from .solve_options import (
     add_model_option,
@@ -30,13 +36,6 @@ from .solve_options import (
     solver_options,
 )
 
-REPORT_EQUATION = {
-    "terminal-constraint": "(12)",
-    "terminal-penalty": "(16)",
-    "min-time": "(20)",
-    "energy-time": "(22)",
-}
-"""Equation number of each OCP in the report."""
 PLOT_FILES = ("states_inputs.png", "joint_plane.png", "ee_plane.png")
 
 
@@ -44,23 +43,27 @@ PLOT_FILES = ("states_inputs.png", "joint_plane.png", "ee_plane.png")
 def add_parser(subparsers) -> None:
     """Add ``solve`` to the ``arm-sqp`` sub-parsers."""
     cli = cli_args
+    fixed = "/".join(REPORT_EQUATION[n] for n in FIXED_TIME_OCPS)
+    free = "/".join(REPORT_EQUATION[n] for n in FREE_TIME_OCPS)
+    ocps = ", ".join(f"{n} {REPORT_EQUATION[n]}" for n in OCP_NAMES)
     p = subparsers.add_parser(
         "solve",
         help="solve one of the report's open-loop OCPs by SQP",
         formatter_class=argparse.RawDescriptionHelpFormatter,
         description=(
             "Solve an open-loop optimal control problem of the report by SQP and print how it\n"
-            "ended.  OCPs: terminal-constraint (12), terminal-penalty (16), min-time (20),\n"
-            "energy-time (22); every default is the report's value.\n\n"
+            "ended.  Every default is the report's value.\n"
+            f"OCPs: {ocps}.\n\n"
             "Start and goal: --q0/--qgoal are joint positions at rest (zero velocities),\n"
             "--x0/--goal full states [q, dq].  Defaults for the report's two-link arm:\n"
             "x0 = (-5, -4, 0, 0), goal = (pi/2, 0, 0, 0).  For other arms: q0 = the neutral\n"
             "configuration clipped into the joint limits, and the goal moves every joint by\n"
             f"min({GOAL_STEP}, range/4) [rad or m] from q0 toward the middle of its range.\n\n"
-            "Time grid of (12)/(16): --dt H and --N N set h and N; with only --dt,\n"
+            f"Time grid of {fixed}: --dt H and --N N set h and N; with only --dt,\n"
             f"N = round({REPORT_TF:g} / H); with only --N, h = {REPORT_TF:g} s / N (t_f stays "
             f"{REPORT_TF:g} s).\n"
-            "The free-time problems (20)/(22) use --N (default 100) and --tf-min/max/guess.\n\n"
+            f"The free-time problems {free} use --N (default "
+            f"{by_problem('N', FREE_TIME_OCPS)}) and --tf-min/max/guess.\n\n"
             f"{ee_help()}\n\n"
             "Exit code: 0 when the SQP converged, 1 when it ran but did not, 2 for bad input."
         ),
@@ -81,22 +84,31 @@ def add_parser(subparsers) -> None:
     grid.add_argument(
         "--integrator",
         choices=INTEGRATORS,
-        help="integrator (default rk4 for (12)/(16), heun for (20)/(22))",
+        help=f"integrator (default {by_problem('integrator')})",
     )
     grid.add_argument(
-        "--dt", type=number, metavar="H", help="interval length [s] of (12)/(16) (default 0.05)"
-    )
+        "--dt", type=number, metavar="H",
+        help=f"interval length [s] of {fixed} (default {by_problem('h', FIXED_TIME_OCPS)})",
+    )  # fmt: skip
     grid.add_argument(
-        "--N", type=integer, metavar="N", help="shooting intervals (default 60, or 100 free-time)"
-    )
+        "--N", type=integer, metavar="N",
+        help=f"shooting intervals (default {by_problem('N')})",
+    )  # fmt: skip
     grid.add_argument(
-        "--substeps", type=integer, metavar="K", help="integrator steps per interval (default 1)"
-    )
-    grid.add_argument("--tf-min", type=number, metavar="T", help="free t_f lower bound [s] (0.1)")
-    grid.add_argument("--tf-max", type=number, metavar="T", help="free t_f upper bound [s] (10)")
+        "--substeps", type=integer, metavar="K",
+        help=f"integrator steps per interval (default {by_problem('substeps')})",
+    )  # fmt: skip
+    for flag, what, index in (("--tf-min", "lower", 0), ("--tf-max", "upper", 1)):
+        grid.add_argument(
+            flag, type=number, metavar="T",
+            help=f"free t_f {what} bound [s] "
+            f"(default {by_problem('tf_bounds', FREE_TIME_OCPS, index)})",
+        )  # fmt: skip
     grid.add_argument(
-        "--tf-guess", type=number, metavar="T", help="initial guess of a free t_f [s] (3)"
-    )
+        "--tf-guess", type=number, metavar="T",
+        help=f"initial guess of a free t_f [s] (default {by_problem('tf_guess', FREE_TIME_OCPS)}, "
+        "clipped into the bounds)",
+    )  # fmt: skip
     task = p.add_argument_group("start and goal")
     start = task.add_mutually_exclusive_group()
     cli.add_vector_argument(start, "--q0", help="start joint positions at rest [rad or m]")
@@ -111,21 +123,15 @@ def add_parser(subparsers) -> None:
     cli.add_vector_argument(
         bw, "--vmax", help="|dq| bound [rad/s]: one value or one per joint (default: URDF)"
     )
-    cli.add_vector_argument(
-        bw, "--Q", help="stage state weight: scalar or diagonal (10 for (12)/(16), else 0)"
-    )
-    cli.add_vector_argument(
-        bw, "--R", help="stage input weight: scalar or diagonal (0.1 for (12)/(16), 0 (20), 1 (22))"
-    )
-    cli.add_vector_argument(
-        bw, "--P", help="terminal weight: scalar or diagonal (1e8 for (16), else 0)"
-    )
+    for flag, what in (("--Q", "stage state"), ("--R", "stage input"), ("--P", "terminal")):
+        cli.add_vector_argument(
+            bw, flag,
+            help=f"{what} weight: scalar or diagonal (default {by_problem(flag[2:])})",
+        )  # fmt: skip
     bw.add_argument(
-        "--wT",
-        type=number,
-        metavar="W",
-        help="weight of t_f [1/s] (1 for (20), 1e6 for (22), else 0)",
-    )
+        "--wT", type=number, metavar="W",
+        help=f"weight of t_f [1/s] (default {by_problem('w_T')})",
+    )  # fmt: skip
     add_task_options(p, "then they constrain the --ocp problem")
     add_solver_options(p)
     arm = p.add_argument_group("arm")

@@ -28,21 +28,37 @@ def integer(text: str) -> int:
 
 
 # -- shared options ---------------------------------------------------------------------------
+MODEL_PATHS = {
+    "compiled": ("pinocchio", "compiled"),
+    "pinocchio": ("pinocchio", "interpreted"),
+    "closed-form": ("closed-form", "interpreted"),
+}
+"""``--model`` choices: the model kind of each (:data:`arm_sqp.sweep.spec.MODEL_KINDS`: the URDF
+through Pinocchio, or the report's eq. 8 in closed form) and its ``OCP.dynamics``
+(:data:`arm_sqp.dynamics.DYNAMICS`)."""
+
+
 def add_model_option(parser: argparse.ArgumentParser) -> None:
-    """``--model compiled|pinocchio|closed-form``."""
+    """``--model compiled|pinocchio|closed-form``; the default is the choice whose dynamics
+    are :class:`~arm_sqp.ocp.OCP`'s default."""
+    from ..ocp.problem import OCP
+
+    dynamics = OCP.__dataclass_fields__["dynamics"].default
+    default = next(name for name, (_, dyn) in MODEL_PATHS.items() if dyn == dynamics)
     parser.add_argument(
         "--model",
-        choices=("compiled", "pinocchio", "closed-form"),
-        default="compiled",
-        help="dynamics: the URDF's model as generated C (default; needs a C compiler, else "
+        choices=tuple(MODEL_PATHS),
+        default=default,
+        help="dynamics: the URDF's model as generated C (compiled; needs a C compiler, else "
         "Pinocchio with a warning), Pinocchio called from Python, or the report's eq. 8 in "
-        "closed form with unrounded parameters (LagrangianArm.exact(), two-link arm only)",
+        "closed form with unrounded parameters (LagrangianArm.exact(), two-link arm only); "
+        f"default {default}",
     )
 
 
 def dynamics_of(args: argparse.Namespace) -> str:
     """``OCP.dynamics`` for the ``--model`` option: ``compiled`` or ``interpreted``."""
-    return "compiled" if args.model == "compiled" else "interpreted"
+    return MODEL_PATHS[args.model][1]
 
 
 def add_solver_options(parser: argparse.ArgumentParser) -> None:

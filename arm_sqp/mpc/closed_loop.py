@@ -54,6 +54,8 @@ STOP_ON = ("true", "measured")
 """Which state's distance to the goal stops the loop."""
 CONVERGE_RULES = ("first", "stay")
 """``first``: first sample within tol; ``stay``: within tol for ``stay_time`` seconds."""
+CONTROLLER_INTEGRATOR = "rk4"
+"""The integrator of the controller's OCP (16), as the report's Table III."""
 
 
 def _choice(value, choices: tuple, name: str) -> None:
@@ -242,13 +244,14 @@ def scenario_models(config: ClosedLoopConfig, plant_model: ArmModel) -> ArmModel
 
 
 def controller_ocp(config: ClosedLoopConfig, model: ArmModel, **overrides) -> OCP:
-    """OCP (16) as the closed loop uses it (RK4, N, h, substeps, weights from ``config``)."""
+    """OCP (16) as the closed loop uses it (:data:`CONTROLLER_INTEGRATOR`; N, h, substeps and
+    weights from ``config``)."""
     opts = dict(
         x0=np.asarray(config.x0, float),
         x_goal=np.asarray(config.x_goal, float),
         N=config.N,
         h=config.h,
-        integrator="rk4",
+        integrator=CONTROLLER_INTEGRATOR,
         substeps=config.substeps,
         Q=config.Q,
         R=config.R,

@@ -24,7 +24,7 @@ regularisation, and path constraints (see :class:`EEGoalWeights` for the weights
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import MISSING, dataclass, fields
 
 import numpy as np
 
@@ -66,6 +66,33 @@ REPORT_PROBLEMS: dict[str, dict] = {
     ),
 }  # fmt: skip
 """The report's settings of each problem (fields of :class:`OCP`); see :data:`OCP_NAMES`."""
+
+REPORT_EQUATION = dict(zip(OCP_NAMES, ("(12)", "(16)", "(20)", "(22)"), strict=True))
+"""Equation number of each problem in the report."""
+
+
+def preset_value(problem: str, name: str):
+    """The value ``make_ocp(problem)`` gives the :class:`OCP` field ``name``: the preset's
+    (:data:`REPORT_PROBLEMS`), else the field's default.  Raises InputError for an unknown
+    problem or field."""
+    if problem not in REPORT_PROBLEMS:
+        raise InputError(f"unknown OCP {problem!r}; choose one of {', '.join(OCP_NAMES)}")
+    if name in REPORT_PROBLEMS[problem]:
+        return REPORT_PROBLEMS[problem][name]
+    for f in fields(OCP):
+        if f.name == name and f.default is not MISSING:
+            return f.default
+        if f.name == name and f.default_factory is not MISSING:
+            return f.default_factory()
+    raise InputError(f"OCP has no field {name!r} with a default")
+
+
+FREE_TIME_OCPS = tuple(n for n in OCP_NAMES if preset_value(n, "free_time"))
+"""The report's problems with a free final time, (20) and (22)."""
+FIXED_TIME_OCPS = tuple(n for n in OCP_NAMES if n not in FREE_TIME_OCPS)
+"""The report's problems with t_f = N h fixed, (12) and (16)."""
+REPORT_TF = float(preset_value(FIXED_TIME_OCPS[0], "N") * preset_value(FIXED_TIME_OCPS[0], "h"))
+"""Final time t_f = N h [s] of the report's fixed-time problems (12) and (16): 3 s."""
 
 
 def make_ocp(problem: str, model: ArmModel | None = None, /, **kw) -> OCP:
@@ -249,15 +276,20 @@ def ee_goal_ocp(
 
 
 __all__ = [
+    "FIXED_TIME_OCPS",
+    "FREE_TIME_OCPS",
     "OCP_NAMES",
     "REPORT_GOAL",
+    "REPORT_EQUATION",
     "REPORT_PROBLEMS",
+    "REPORT_TF",
     "REPORT_X0",
     "EEGoalWeights",
     "ee_goal_ocp",
     "energy_time_ocp",
     "make_ocp",
     "min_time_ocp",
+    "preset_value",
     "terminal_constraint_ocp",
     "terminal_penalty_ocp",
 ]

@@ -12,9 +12,9 @@ import numpy as np
 import pytest
 
 from arm_sqp import InputError, ProblemError, load_robot, make_ocp
-from arm_sqp.integrators import Integrator
-from arm_sqp.kernels import make_step_kernel
-from arm_sqp.terminal import terminal_ingredients
+from arm_sqp.dynamics.integrators import Integrator
+from arm_sqp.dynamics.kernels import make_step_kernel
+from arm_sqp.ocp.terminal import terminal_ingredients
 from fd import central_difference
 
 UR5_REST = np.concatenate([[0.0, -np.pi / 2, 0.0, -np.pi / 2, 0.0, 0.0], np.zeros(6)])

@@ -50,8 +50,8 @@ import numpy as np
 import scipy.linalg as sla
 from scipy.optimize import minimize
 
-from .errors import InputError, ProblemError
-from .kernels import make_step_kernel
+from ..dynamics.kernels import make_step_kernel
+from ..errors import InputError, ProblemError
 
 METHODS = ("lyapunov", "lqr")
 """Ways to compute the terminal weight ``P`` (see the module docstring)."""
@@ -450,7 +450,7 @@ def check_decrease(
     Returns ``inside`` (in ``X_f``), ``margin`` (``V_f(e) - V_f(e+) - l``), ``successor_level``
     (``V_f(e+) / alpha``) and ``law_in_bounds`` per state.
     """
-    from .integrators import Integrator
+    from ..dynamics.integrators import Integrator
 
     ing = ingredients
     X = np.atleast_2d(np.asarray(X, dtype=float))

@@ -16,7 +16,7 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from .errors import InputError
+from ..errors import InputError
 from .plots import _COLORS, _GOAL_STYLE, _new_figure, _style
 
 

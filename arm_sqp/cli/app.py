@@ -32,7 +32,7 @@ import numpy as np
 
 from .. import __version__
 from ..errors import ArmSQPError
-from . import closed_loop, compare, demo, reproduce, solve, sweep
+from . import closed_loop, compare, demo, reproduce, solve, sweep, terminal
 from .args import (
     EXIT_INTERRUPTED,
     EXIT_OK,
@@ -166,6 +166,7 @@ COMMANDS: list[Callable] = [
     demo.add_parser,
     reproduce.add_parser,
     sweep.add_parser,
+    terminal.add_parser,
 ]
 """Sub-parser builders, one per command, in the order ``--help`` lists them."""
 

@@ -76,10 +76,7 @@ def goal_ocp(args: argparse.Namespace, model, report_arm: bool):
     from ..ocp.presets import REPORT_GOAL, make_ocp
     from .solve import default_start_goal
 
-    if report_arm:
-        xg = REPORT_GOAL.copy()
-    else:
-        xg = default_start_goal(model, False)[1]
+    xg = REPORT_GOAL.copy() if report_arm else default_start_goal(model, False)[1]
     if args.qgoal is not None:
         from .args import _check_length
 

@@ -12,7 +12,21 @@ from .mpc import (
     RTIOptions,
     run_closed_loop,
 )
-from .ocp import OCP, OCP_NAMES, make_ocp
+from .ocp import (
+    OCP,
+    OCP_NAMES,
+    EEGoalWeights,
+    FinalTimeCost,
+    FramePositionCost,
+    FrameVelocityCost,
+    HalfSpace,
+    InputCost,
+    KeepOutSphere,
+    StateCost,
+    TerminalStateCost,
+    ee_goal_ocp,
+    make_ocp,
+)
 from .qp import available_backends, make_backend
 from .sqp import SQPOptions, SQPResult, SQPSolver, Subproblem
 
@@ -29,6 +43,13 @@ __all__ = [
     "ArmSQPError",
     "ClosedLoopConfig",
     "ClosedLoopResult",
+    "EEGoalWeights",
+    "FinalTimeCost",
+    "FramePositionCost",
+    "FrameVelocityCost",
+    "HalfSpace",
+    "InputCost",
+    "KeepOutSphere",
     "InputError",
     "Integrator",
     "LagrangianArm",
@@ -41,9 +62,12 @@ __all__ = [
     "SQPResult",
     "SQPSolver",
     "SolverError",
+    "StateCost",
     "Subproblem",
+    "TerminalStateCost",
     "__version__",
     "available_backends",
+    "ee_goal_ocp",
     "get_integrator",
     "load_robot",
     "make_backend",

@@ -192,13 +192,21 @@ class RTIController:
         # continuation was tuned from the straight-line guess, which the first plan keeps (the
         # open-loop default, a tracking rollout, lands on 568,870 instead of 58,745.7 on the
         # 6 s horizon of (16) without the continuation; see the README, "Initial guess").
+        # With nonlinear cost terms or path constraints (a frame target, an obstacle) the
+        # initial solve is the open-loop default instead: Gauss-Newton ("auto": exact after
+        # 20 iterations) from the tracking rollout.  On the two-link arm's target behind a
+        # sphere (tests/test_terms.py, N = 30) the exact-Hessian solve from the line ended
+        # max_iter after 200 iterations (72 s); Gauss-Newton from the line too (its first
+        # QPs are infeasible: the line runs through the sphere and the elastic steps trade
+        # dynamics violation for it), and Gauss-Newton from the rollout converges in 8.
+        report_like = all(t.linear for t in ocp.cost_terms()) and not ocp.path_constraints()
         self._init_options = SQPOptions(
             qp_solver=o.qp_solver,
             qp_settings=o.qp_settings,
-            hessian="exact",
+            hessian="exact" if report_like else "auto",
             max_iter=o.init_iterations,
             terminal_continuation=1e4,
-            initial_guess="line",
+            initial_guess="line" if report_like else "rollout",
         )
         self.reset()
 
@@ -264,8 +272,10 @@ class RTIController:
         sub = self.subproblem
         # factorise for the active set of the shifted plan: the feedback then usually needs
         # one back-substitution (the QP only changes in the initial-state rows).  Gauss-Newton
-        # Hessian, assumed constant (the objective's own 2Q, 2R, 2P): pushed once, after
-        # which one sensitivity call and one compiled call refresh and factorise the QP
+        # Hessian: when constant (the objective's own 2Q, 2R, 2P) pushed once, after which
+        # one sensitivity call and one compiled call refresh and factorise the QP; with frame
+        # terms the linearisation's P and q are written first (Subproblem.prepare_gauss_newton).
+        # Path constraints (no stage layout) take the general load and band-LU preparation
         if sub.gauss_newton_hot_path:
             sub.prepare_gauss_newton(self.z, self.y_box)
         else:
@@ -341,7 +351,8 @@ class RTIController:
         Stages ``m .. N-1`` move to ``0 .. N-m-1``; the last ``m`` stages take the old final
         node ``x_N`` and the old last input ``u_{N-1}`` (their multipliers the old last
         stage's); ``x_N`` stays: a resting goal is a fixed point, and the next linearisation
-        corrects the rest.
+        corrects the rest.  The slacks of path constraints (nodes 1..N) and their rows'
+        multipliers move the same way.
         """
         if self.options.shift == "none":
             return
@@ -359,3 +370,12 @@ class RTIController:
         cont = self.y_eq[nx : nx + ms.n_cont].reshape(N, na)
         cont[: N - m] = cont[m:].copy()
         cont[N - m :] = cont[-1]
+        if ms.ng:
+            for arr, rows in ((z, ms.i_s), (self.y_box, ms.i_s)):
+                block = arr[rows]
+                block[: N - m] = block[m:].copy()
+                block[N - m :] = block[-1]
+                arr[rows] = block
+            path = self.y_eq[ms.path_row0 :].reshape(N, ms.ng)
+            path[: N - m] = path[m:].copy()
+            path[N - m :] = path[-1]

@@ -280,7 +280,11 @@ class RTIController:
             sub.prepare_gauss_newton(self.z, self.y_box)
         else:
             lin = self.ms.linearize(self.z)
-            sub.load(self.z, lin)
+            H = None
+            if self.ms.nt:  # terminal inequalities: their curvature with the last multipliers
+                Hs, Hf = lin.hessian
+                H = (Hs, Hf + self.ms.terminal_curvature(self.z, self.y_eq))
+            sub.load(self.z, lin, H)
             sub.prepare(self.z, self.y_box)
             self._lin = lin
         self.prepare_s = time.perf_counter() - t0
@@ -376,6 +380,6 @@ class RTIController:
                 block[: N - m] = block[m:].copy()
                 block[N - m :] = block[-1]
                 arr[rows] = block
-            path = self.y_eq[ms.path_row0 :].reshape(N, ms.ng)
+            path = self.y_eq[ms.path_row0 : ms.term_row0].reshape(N, ms.ng)
             path[: N - m] = path[m:].copy()
             path[N - m :] = path[-1]

@@ -29,6 +29,8 @@ from .terms import (
     StateCost,
     TermContext,
     TerminalConstraint,
+    TerminalInequality,
+    TerminalRegion,
     TerminalStateCost,
 )
 from .transcription import Linearization, MultipleShooting
@@ -56,6 +58,8 @@ __all__ = [
     "StateCost",
     "TermContext",
     "TerminalConstraint",
+    "TerminalInequality",
+    "TerminalRegion",
     "TerminalStateCost",
     "ee_goal_ocp",
     "energy_time_ocp",

@@ -141,6 +141,95 @@ class HalfSpace(PathConstraint):
         return np.broadcast_to(-self.normal, P.shape)
 
 
+_EPS2 = 0.01
+"""Smoothing of the norm in :class:`TerminalRegion` (its value at the goal: -0.905)."""
+
+
+class TerminalInequality(ConstraintTerm):
+    """``g(x_N) <= 0`` at the last node only (rows with slacks after the path slacks)."""
+
+    kind = "terminal_inequality"
+
+    @abstractmethod
+    def size(self) -> int:
+        """Rows ``nt`` of the term."""
+
+    @abstractmethod
+    def value(self, ctx: TermContext, X) -> np.ndarray:
+        """``g`` at the rows ``X (K, nx)``: ``(K, nt)``."""
+
+    @abstractmethod
+    def jacobian(self, ctx: TermContext, X) -> np.ndarray:
+        """``dg/dx`` at the rows ``X``: ``(K, nt, nx)``."""
+
+    @abstractmethod
+    def hessian(self, ctx: TermContext, x) -> np.ndarray:
+        """``d^2 g / dx^2`` at one state ``x (nx,)``: ``(nt, nx, nx)``.  The SQP and the RTI
+        add ``sum_j max(y_j, 0) d^2 g_j`` to the last node's Hessian block (see
+        :meth:`arm_sqp.ocp.transcription.MultipleShooting.terminal_curvature`)."""
+
+
+@dataclass(frozen=True, eq=False)
+class TerminalRegion(TerminalInequality):
+    """``(x_N - x_ref)' P (x_N - x_ref) <= alpha``: the end of the horizon inside an ellipsoid
+    (the terminal region of :mod:`arm_sqp.ocp.terminal`).
+
+    The row is convex; its curvature enters the Hessian with the row's multiplier (without
+    it the QP may put ``x_N`` anywhere on the tangent half-space, and the SQP oscillated:
+    measured, ``max_iter`` from the report's start even for ``P = I``).
+    The row is written as a (smoothed) norm, ``g = sqrt(r + eps^2) - sqrt(1 + eps^2)`` with the
+    level ``r = e' P e / alpha`` and ``eps^2 = 0.01``: the same set ``r <= 1``, dimensionless.
+    The quadratic form ``r - 1`` itself was measured first: its linearisation only halves the
+    distance to the region per SQP step (the constraint's curvature ``2 P / alpha`` is not in the
+    Gauss-Newton Hessian), and from the report's start the SQP ended ``max_iter`` at N = 60 with
+    ``r = 43``.  The norm's linearisation from far away reaches the boundary in one step along
+    ``e``, as for the distance of :class:`KeepOutSphere`; ``eps`` keeps it smooth at the goal.
+    ``x_ref`` defaults to the OCP's goal.
+    """
+
+    P: Any
+    alpha: Any
+    x_ref: Any = None
+    name: str = "terminal_region"
+
+    def size(self) -> int:
+        return 1
+
+    def bind(self, ctx):
+        nx = ctx.nx
+        P = np.asarray(self.P, dtype=float)
+        if P.shape != (nx, nx) or not np.all(np.isfinite(P)) or not np.allclose(P, P.T):
+            raise InputError(f"{self.name}: P must be a finite symmetric ({nx}, {nx}) matrix")
+        if np.linalg.eigvalsh(0.5 * (P + P.T)).min() <= 0:
+            raise InputError(f"{self.name}: P must be positive definite")
+        alpha = as_scalar(self.alpha, f"{self.name}: alpha")
+        if not alpha > 0:
+            raise InputError(f"{self.name}: alpha must be positive, got {alpha}")
+        x_ref = ctx.x_goal if self.x_ref is None else self.x_ref
+        x_ref = as_vector(x_ref, nx, f"{self.name}: x_ref")
+        return replace(self, P=0.5 * (P + P.T), alpha=alpha, x_ref=x_ref)
+
+    def level(self, X) -> np.ndarray:
+        """``(x - x_ref)' P (x - x_ref)`` at the rows ``X (K, nx)``."""
+        E = np.atleast_2d(np.asarray(X, dtype=float)) - self.x_ref
+        return np.einsum("ki,ij,kj->k", E, self.P, E)
+
+    def value(self, ctx, X):
+        r = self.level(X) / self.alpha
+        return (np.sqrt(r + _EPS2) - np.sqrt(1.0 + _EPS2))[:, None]
+
+    def jacobian(self, ctx, X):
+        E = np.atleast_2d(np.asarray(X, dtype=float)) - self.x_ref
+        r = self.level(X) / self.alpha
+        return ((E @ self.P) / (self.alpha * np.sqrt(r + _EPS2))[:, None])[:, None, :]
+
+    def hessian(self, ctx, x):
+        M = self.P / self.alpha
+        Me = M @ (np.asarray(x, dtype=float) - self.x_ref)
+        root = float(np.sqrt(self.level(x)[0] / self.alpha + _EPS2))
+        return (M / root - np.outer(Me, Me) / root**3)[None]
+
+
 @dataclass(frozen=True, eq=False)
 class JointBounds(ConstraintTerm):
     """The box ``x_lower <= x_k <= x_upper`` (nodes 1..N), ``u_lower <= u_k <= u_upper``
@@ -184,4 +273,6 @@ __all__ = [
     "KeepOutSphere",
     "PathConstraint",
     "TerminalConstraint",
+    "TerminalInequality",
+    "TerminalRegion",
 ]

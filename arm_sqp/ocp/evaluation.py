@@ -167,3 +167,36 @@ class PathRows:
     def names(self) -> list[str]:
         """One label per row: ``term:frame``."""
         return [f"{t.name}:{f}" for t in self.terms for f in t.frames]
+
+
+class TerminalRows:
+    """The terminal inequalities ``g(x_N) <= 0`` of ``ocp``, stacked: ``nt`` rows."""
+
+    def __init__(self, ocp) -> None:
+        self.ctx = ocp.term_context()
+        self.terms = ocp.terminal_inequalities()
+        self.nt = int(sum(t.size() for t in self.terms))
+
+    def value(self, x: np.ndarray) -> np.ndarray:
+        """``g`` at the last node ``x (nx,)``: ``(nt,)``."""
+        if not self.terms:
+            return np.zeros(0)
+        return np.concatenate([t.value(self.ctx, x[None])[0] for t in self.terms])
+
+    def jacobian(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(g (nt,), dg/dx (nt, nx))`` at the last node."""
+        if not self.terms:
+            return np.zeros(0), np.zeros((0, x.size))
+        g = self.value(x)
+        return g, np.concatenate([t.jacobian(self.ctx, x[None])[0] for t in self.terms])
+
+    def curvature(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """``sum_j max(y_j, 0) d^2 g_j(x)`` (nx, nx) for the rows' multipliers ``y (nt,)``."""
+        out = np.zeros((x.size, x.size))
+        if not self.terms:
+            return out
+        H = np.concatenate([t.hessian(self.ctx, x) for t in self.terms])
+        return np.einsum("j,jab->ab", np.maximum(np.asarray(y, dtype=float), 0.0), H)
+
+    def names(self) -> list[str]:
+        return [t.name for t in self.terms for _ in range(t.size())]

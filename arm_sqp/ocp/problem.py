@@ -49,6 +49,7 @@ from .terms import (
     StateCost,
     TermContext,
     TerminalConstraint,
+    TerminalInequality,
     TerminalStateCost,
     weight_matrix,
 )
@@ -116,10 +117,12 @@ class OCP:
         to 1e-10; see :mod:`arm_sqp.dynamics.kernels`.
     costs : tuple of CostTerm
         Cost terms added to the quadratic ones (:mod:`arm_sqp.ocp.terms`): frame targets, ...
-    constraints : tuple of PathConstraint
+    constraints : tuple of PathConstraint or TerminalInequality
         Path inequalities ``g(x_k) <= 0`` at nodes 1..N (:class:`~arm_sqp.ocp.terms.KeepOutSphere`,
         :class:`~arm_sqp.ocp.terms.HalfSpace`).  Refused when one holds a frame inside at the
         start or the goal (an obstacle there, a floor above it): no trajectory could meet it.
+        Inequalities of the last node alone (:class:`~arm_sqp.ocp.terms.TerminalRegion`);
+        refused when the goal itself violates one.
     """
 
     model: ArmModel
@@ -241,7 +244,8 @@ class OCP:
     def _bind_terms(self) -> None:
         """Validate ``costs`` and ``constraints`` and keep their bound copies."""
         ctx = self.term_context()
-        for key, base in (("costs", CostTerm), ("constraints", PathConstraint)):
+        bases = {"costs": CostTerm, "constraints": (PathConstraint, TerminalInequality)}
+        for key, base in bases.items():
             value = getattr(self, key)
             if isinstance(value, (CostTerm, ConstraintTerm)):
                 value = (value,)
@@ -256,8 +260,9 @@ class OCP:
                         "x_upper, u_lower, u_upper, terminal_constraint), not as a term"
                     )
                 if not isinstance(term, base):
+                    kinds = " or ".join(b.__name__ for b in (base if isinstance(base, tuple) else (base,)))
                     raise InputError(
-                        f"{key} must hold {base.__name__} objects (arm_sqp.ocp.terms), got "
+                        f"{key} must hold {kinds} objects (arm_sqp.ocp.terms), got "
                         f"{term!r:.80}"
                     )
             object.__setattr__(self, key, value)
@@ -268,7 +273,15 @@ class OCP:
                     f"cost term {t.name!r} (FinalTimeCost) needs a free final time "
                     "(free_time=True); this OCP has t_f fixed at N h"
                 )
-        paths = tuple(t.bind(ctx) for t in self.constraints)
+        paths = tuple(t.bind(ctx) for t in self.constraints if isinstance(t, PathConstraint))
+        ends = tuple(t.bind(ctx) for t in self.constraints if isinstance(t, TerminalInequality))
+        for t in ends:
+            g = t.value(ctx, self.x_goal[None])[0]
+            if np.any(g > 0):
+                raise ProblemError(
+                    f"terminal inequality {t.name!r} excludes the goal x_goal itself "
+                    f"(g = {float(g.max()):.6g} > 0)"
+                )
         nq = self.model.nq
         for t in paths:
             for q, where in ((self.x0[:nq], "start x0"), (self.x_goal[:nq], "goal x_goal")):
@@ -290,6 +303,7 @@ class OCP:
                         )
         object.__setattr__(self, "_costs_bound", costs)
         object.__setattr__(self, "_paths_bound", paths)
+        object.__setattr__(self, "_ends_bound", ends)
 
     def cost_terms(self) -> tuple[CostTerm, ...]:
         """Every cost term of the objective, validated: the quadratic fields' terms with a
@@ -317,11 +331,15 @@ class OCP:
         ]
         if self.terminal_constraint:
             out.append(TerminalConstraint(self.x_goal))
-        return (*out, *self._paths_bound)
+        return (*out, *self._paths_bound, *self._ends_bound)
 
     def path_constraints(self) -> tuple[PathConstraint, ...]:
         """The validated path inequalities alone (``constraint_terms()`` of kind ``path``)."""
         return self._paths_bound
+
+    def terminal_inequalities(self) -> tuple[TerminalInequality, ...]:
+        """The validated inequalities of the last node (kind ``terminal_inequality``)."""
+        return self._ends_bound
 
     @property
     def t_final(self) -> float | None:

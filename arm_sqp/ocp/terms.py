@@ -315,6 +315,8 @@ from .constraints import (  # noqa: E402  (they build on TermContext and the fra
     KeepOutSphere,
     PathConstraint,
     TerminalConstraint,
+    TerminalInequality,
+    TerminalRegion,
 )
 
 __all__ = [
@@ -332,6 +334,8 @@ __all__ = [
     "StateCost",
     "TermContext",
     "TerminalConstraint",
+    "TerminalInequality",
+    "TerminalRegion",
     "TerminalStateCost",
     "weight_matrix",
 ]

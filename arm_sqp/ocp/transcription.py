@@ -3,7 +3,7 @@
 Decision vector ``z`` (stage-major, so the KKT matrix is banded)::
 
     z = [x_0, (T_0), u_0,  x_1, (T_1), u_1,  ...,  x_{N-1}, (T_{N-1}), u_{N-1},  x_N, (T_N),
-         (s_1, ..., s_N)]
+         (s_1, ..., s_N), (s_T)]
 
 ``T_k`` is present only for free-final-time problems: every node carries a copy of ``t_f`` with
 ``T_{k+1} = T_k`` and ``h_k = T_k / N``.  Copies keep the Lagrangian Hessian block-diagonal per
@@ -15,11 +15,14 @@ Equality constraints ``c(z) = 0``, in row order::
     x_{k+1} - F(x_k, u_k, T_k / N)  [and T_{k+1} - T_k]     for k = 0..N-1
     x_N - x_goal                              (nx rows, if terminal_constraint)
     g(x_k) + s_k                              (ng rows per node k = 1..N, path constraints)
+    g_T(x_N) + s_T                            (nt rows, terminal inequalities)
 
 Path inequalities ``g(x_k) <= 0`` (:mod:`arm_sqp.ocp.terms`) enter as equalities with slacks
 ``s_k >= 0`` appended at the end of ``z``, so the QP keeps its form (equality rows and box
 bounds) and every backend solves it as it is.  The slacks have no curvature and no cost;
 their box is ``[0, inf)``; a guess's slacks are ``max(0, -g)`` (:meth:`MultipleShooting.pack`).
+Terminal inequalities ``g_T(x_N) <= 0`` (e.g. the terminal region of
+:mod:`arm_sqp.ocp.terminal`) take the same form with their slacks ``s_T`` last.
 The slack block breaks the stage-wise layout, so such a QP takes the general path (stage
 layout ``None``).
 
@@ -45,7 +48,7 @@ import scipy.sparse as sp
 
 from ..dynamics.kernels import StepKernel, gravity_rows, make_step_kernel
 from .curvature import dynamics_curvature
-from .evaluation import PathRows, TermObjective
+from .evaluation import PathRows, TermObjective, TerminalRows
 from .problem import OCP
 
 
@@ -100,7 +103,10 @@ class MultipleShooting:
         N, nx, nu, na, nb = self.N, self.nx, self.nu, self.na, self.nb
         self.path = PathRows(ocp)
         self.ng = ng = self.path.ng  # path-constraint rows per node
-        self.nz = N * nb + na + N * ng
+        self.ends = TerminalRows(ocp)
+        self.nt = nt = self.ends.nt  # terminal-inequality rows
+        self.n_slack = N * ng + nt
+        self.nz = N * nb + na + self.n_slack
         base = np.arange(N + 1) * nb
         self.ix = base[:, None] + np.arange(nx)  # (N+1, nx)
         self.iu = base[:N, None] + na + np.arange(nu)  # (N, nu)
@@ -108,11 +114,13 @@ class MultipleShooting:
         self.i_s = (N * nb + na + np.arange(N * ng)).reshape(N, ng)  # slacks of nodes 1..N
         self.n_cont = N * na
         self.path_row0 = nx + self.n_cont + (nx if ocp.terminal_constraint else 0)
-        self.neq = self.path_row0 + N * ng
+        self.i_t = N * nb + na + N * ng + np.arange(nt)  # slacks of the terminal rows
+        self.term_row0 = self.path_row0 + N * ng
+        self.neq = self.term_row0 + nt
         self._build_patterns()
         self._build_bounds()
         self.costs = TermObjective(self)
-        self.constant_hessian = self.costs.constant
+        self.constant_hessian = self.costs.constant and not self.nt
         """Whether the Gauss-Newton Hessian is constant (every cost residual linear)."""
         self.x0 = ocp.x0.copy()  # the initial-state constraint; moved by an MPC every sample
         self._build_compiled_rows()
@@ -157,14 +165,21 @@ class MultipleShooting:
         if self.ocp.terminal_constraint:
             r0 = nx + self.n_cont
             add_const(r0 + np.arange(nx), self.ix[N], 1.0)
-        ng = self.ng
+        ng, nt = self.ng, self.nt
+        if nt:  # g_T(x_N) + s_T: +I on its slacks (constant entries come before variable ones)
+            add_const(self.term_row0 + np.arange(nt), self.i_t, 1.0)
         if ng:  # g(x_k) + s_k: +I on the slacks, then the dense dg/dx_k blocks (variable)
             add_const(self.path_row0 + np.arange(N * ng), self.i_s.reshape(-1), 1.0)
             r = self.path_row0 + np.arange(N * ng).reshape(N, ng)
             rows.append(np.repeat(r, nx, axis=1).reshape(-1))
             cols.append(np.tile(self.ix[1:], (1, ng)).reshape(-1))
+        if nt:  # the dense dg_T/dx_N block (variable), after the path blocks
+            rows.append(np.repeat(self.term_row0 + np.arange(nt), nx))
+            cols.append(np.tile(self.ix[N], nt))
         n_const = int(sum(len(c) for c in const))
-        self._path_entries = slice(self.n_var_entries + n_const, None)
+        start = self.n_var_entries + n_const
+        self._path_entries = slice(start, start + N * ng * nx)
+        self._term_entries = slice(start + N * ng * nx, None)
         rows_a, cols_a = np.concatenate(rows), np.concatenate(cols)
         self.A, self._A_perm = _csc_with_order(rows_a, cols_a, (self.neq, self.nz))
         self._A_const = np.concatenate(const)
@@ -209,6 +224,7 @@ class MultipleShooting:
         # bound infeasible (acados leaves x_0 unbounded for the same reason)
         lb[self.ix[0]], ub[self.ix[0]] = -np.inf, np.inf
         lb[self.i_s], ub[self.i_s] = 0.0, np.inf
+        lb[self.i_t], ub[self.i_t] = 0.0, np.inf
         self.lb, self.ub = lb, ub
 
     # -- packing ----------------------------------------------------------------------------
@@ -223,6 +239,8 @@ class MultipleShooting:
             z[self.iT] = self.ocp.tf_guess if T is None else T
         if self.ng:
             z[self.i_s] = np.maximum(0.0, -self.path.value(np.asarray(X)[1:]))
+        if self.nt:
+            z[self.i_t] = np.maximum(0.0, -self.ends.value(np.asarray(X)[-1]))
         return z
 
     def unpack(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
@@ -277,7 +295,9 @@ class MultipleShooting:
             c[nx + self.n_cont : self.path_row0] = X[-1] - ocp.x_goal
         if self.ng:
             G = self.path.value(X[1:]) if G is None else G
-            c[self.path_row0 :] = (G + z[self.i_s]).reshape(-1)
+            c[self.path_row0 : self.term_row0] = (G + z[self.i_s]).reshape(-1)
+        if self.nt:
+            c[self.term_row0 :] = self.ends.value(X[-1]) + z[self.i_t]
         return c
 
     def constraints(self, z: np.ndarray) -> np.ndarray:
@@ -328,6 +348,8 @@ class MultipleShooting:
         if self.ng:
             G, dG = self.path.jacobian(z[self.ix[1:]])
             self._A_vals[self._path_entries] = dG.reshape(-1)
+        if self.nt:
+            self._A_vals[self._term_entries] = self.ends.jacobian(z[self.ix[-1]])[1].reshape(-1)
         objective, gradient, hessian = self.costs.value_gradient(z)
         return Linearization(
             objective=objective,
@@ -359,7 +381,7 @@ class MultipleShooting:
         (:meth:`_linearize_compiled`); fixed final time without path constraints and a kernel
         that has the call only."""
         self._rows_in_c = None
-        if self.free_time or self.ng or not hasattr(self.kernel, "linearize_rows"):
+        if self.free_time or self.n_slack or not hasattr(self.kernel, "linearize_rows"):
             return
         where = np.empty(len(self._A_perm), dtype=np.int64)
         where[self._A_perm] = np.arange(len(self._A_perm))
@@ -409,6 +431,18 @@ class MultipleShooting:
         out = np.zeros(self.nz)  # (the slacks have no curvature)
         out[: N * nb] = np.einsum("kij,kj->ki", H_stage, z[: N * nb].reshape(N, nb)).reshape(-1)
         out[N * nb : N * nb + na] = H_final @ z[N * nb : N * nb + na]
+        return out
+
+    def terminal_curvature(self, z: np.ndarray, y_eq: np.ndarray | None) -> np.ndarray:
+        """The terminal inequalities' part of the Lagrangian Hessian, on the last node's block
+        (na, na): ``sum_j max(y_j, 0) d^2 g_j(x_N)`` with the rows' multipliers ``y_j`` (>= 0
+        at an active row in the convention ``P w + q + A'y + y_box = 0``; clipped at zero, so a
+        convex row adds a positive semi-definite block).  Zero without such rows or
+        multipliers."""
+        out = np.zeros((self.na, self.na))
+        if self.nt and y_eq is not None:
+            y = np.asarray(y_eq, dtype=float)[self.term_row0 :]
+            out[: self.nx, : self.nx] = self.ends.curvature(z[self.ix[-1]], y)
         return out
 
     def continuity_multipliers(self, y_eq: np.ndarray) -> np.ndarray:

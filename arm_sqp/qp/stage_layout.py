@@ -43,10 +43,10 @@ def stage_layout(ms) -> tuple[StageLayout | None, str]:
     transcription of the package has one, fixed or free final time; the pair keeps the
     ``(None, why)`` form for callers that pass a QP without one), or ``(None, why)`` when
     the transcription has path constraints (their slack block follows the last node)."""
-    if getattr(ms, "ng", 0):
+    if getattr(ms, "ng", 0) or getattr(ms, "nt", 0):
         return None, (
-            f"path constraints ({ms.ng} rows per node, slacks after the last node): the "
-            "stage-wise path does not take them"
+            f"path or terminal inequalities ({ms.ng} rows per node, {ms.nt} at the last node; "
+            "slacks after the last node): the stage-wise path does not take them"
         )
     n_term = ms.nx if ms.ocp.terminal_constraint else 0
     if ms.free_time:  # node (x_k, T_k): T_{k+1} = T_k is a dynamics row, T_0 has no x0 row

@@ -133,9 +133,11 @@ class SQPSolver(Globalisation):
         """``(H_stage, H_final)`` for the QP and, with the exact Hessian, the unconvexified
         Lagrangian Hessian as a second pair (``None`` otherwise)."""
         Hs, Hf = lin.hessian  # Gauss-Newton blocks of the cost terms at z
+        ms = self.ms
+        if ms.nt:  # the convex terminal inequalities' curvature, in either Hessian
+            Hf = Hf + ms.terminal_curvature(z, y_eq)
         if not self.exact:
             return (Hs, Hf), None
-        ms = self.ms
         Hs = Hs + ms.constraint_hessian_blocks(z, ms.continuity_multipliers(y_eq), lin)
         d_stage = self.D[: ms.N * ms.nb].reshape(ms.N, ms.nb)
         d_final = self.D[ms.N * ms.nb : ms.N * ms.nb + ms.na][None]

@@ -143,7 +143,7 @@ class Subproblem:
         last and the backend has the compiled stage-wise path (fixed final time, no path
         constraints: the one-call preparation writes dense ``A_k, B_k`` blocks)."""
         ms = self.ms
-        return self._gn_pushed and self.backend.has_stage_path and not ms.free_time and ms.ng == 0
+        return self._gn_pushed and self.backend.has_stage_path and not ms.free_time and ms.n_slack == 0
 
     def prepare_gauss_newton(
         self, z: np.ndarray, y_box: np.ndarray, lin: Linearization | None = None

@@ -1,27 +1,35 @@
-"""``arm-sqp solve``: solve one of the report's open-loop OCPs by SQP, print, plot.
+"""``arm-sqp solve``: solve one of the report's open-loop OCPs, or the end-effector problem of
+``--ee-goal``, by SQP; print, plot, save.
 
-The helpers below (model loading, solver options, tables, JSON) are shared with
-:mod:`arm_sqp.cli.compare`.  The CLI helpers of :mod:`arm_sqp.cli` are imported inside
-the functions: ``cli`` imports this module to register it.
+The pieces it shares with the other commands are in :mod:`.solve_options` (options),
+:mod:`.report` (text and JSON) and :mod:`.ocp_options` (the OCP from the options).
 """
 
 from __future__ import annotations
 
 import argparse
-import json
-import sys
-from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 
 from ..dynamics.integrators import INTEGRATORS
-from ..errors import InputError
 from ..ocp.presets import OCP_NAMES
-from ..ocp.problem import REPORT_GOAL, REPORT_X0
+from . import args as cli_args
+from .ee_task import add_task_options, task_rows, task_summary
+from .ocp_options import GOAL_STEP, REPORT_TF, build_ocp, ee_help
+from .report import _fail_line, json_line
+from .solve_options import (
+    add_model_option,
+    add_save_option,
+    add_solver_options,
+    check_save,
+    integer,
+    load_model,
+    model_description,
+    number,
+    solver_options,
+)
 
-REPORT_TF = 3.0
-"""Final time [s] of the report's fixed-time problems (12) and (16)."""
 REPORT_EQUATION = {
     "terminal-constraint": "(12)",
     "terminal-penalty": "(16)",
@@ -29,200 +37,13 @@ REPORT_EQUATION = {
     "energy-time": "(22)",
 }
 """Equation number of each OCP in the report."""
-FREE_TIME = ("min-time", "energy-time")
-GOAL_STEP = 0.5
-"""Default goal offset of each joint from the start for arms other than the report's [rad/m]."""
 PLOT_FILES = ("states_inputs.png", "joint_plane.png", "ee_plane.png")
-
-
-def _cli():
-    from . import args as cli
-
-    return cli
-
-
-# -- argument types ---------------------------------------------------------------------------
-def number(text: str) -> float:
-    """argparse type: a finite number or expression such as ``pi/2`` or ``1e-3``."""
-    try:
-        return _cli().parse_number(text)
-    except ValueError as exc:
-        raise argparse.ArgumentTypeError(str(exc)) from None
-
-
-def integer(text: str) -> int:
-    """argparse type: an integer (its range is checked by the command, with a message)."""
-    try:
-        return int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-
-
-# -- shared options ---------------------------------------------------------------------------
-def add_model_option(parser: argparse.ArgumentParser) -> None:
-    """``--model compiled|pinocchio|closed-form``."""
-    parser.add_argument(
-        "--model",
-        choices=("compiled", "pinocchio", "closed-form"),
-        default="compiled",
-        help="dynamics: the URDF's model as generated C (default; needs a C compiler, else "
-        "Pinocchio with a warning), Pinocchio called from Python, or the report's eq. 8 in "
-        "closed form with unrounded parameters (LagrangianArm.exact(), two-link arm only)",
-    )
-
-
-def dynamics_of(args: argparse.Namespace) -> str:
-    """``OCP.dynamics`` for the ``--model`` option: ``compiled`` or ``interpreted``."""
-    return "compiled" if args.model == "compiled" else "interpreted"
-
-
-def add_solver_options(parser: argparse.ArgumentParser) -> None:
-    """``--qp-solver``, ``--max-iter``, ``--tol``."""
-    from ..sqp.options import HESSIANS, SQPOptions
-
-    defaults = SQPOptions()
-    group = parser.add_argument_group("SQP solver")
-    group.add_argument("--qp-solver", **_cli().qp_solver_option())
-    group.add_argument(
-        "--max-iter", type=integer, metavar="K",
-        help=f"SQP iterations at most (default {defaults.max_iter})",
-    )  # fmt: skip
-    group.add_argument(
-        "--time-limit",
-        type=number,
-        metavar="S",
-        help="stop a solve after S seconds of wall time with status time_limit (exit 1); "
-        "default none",
-    )
-    group.add_argument(
-        "--tol",
-        type=number,
-        metavar="T",
-        help="tolerance on the relative stationarity and complementarity residuals "
-        f"(default {defaults.tol_stationarity:g}; the constraint residual tolerance stays "
-        f"{defaults.tol_primal:g})",
-    )
-    group.add_argument(
-        "--hessian",
-        choices=HESSIANS,
-        default=defaults.hessian,
-        help="SQP Hessian: auto = Gauss-Newton for fixed time, regularised Lagrangian for "
-        f"free time (default {defaults.hessian})",
-    )
-    group.add_argument(
-        "--continuation",
-        type=number,
-        metavar="P",
-        help="approach a terminal weight above P from P first (e.g. 1e4; robust for long "
-        "horizons from the straight-line guess; default off)",
-    )
-
-
-def solver_options(args: argparse.Namespace):
-    """:class:`~arm_sqp.sqp.SQPOptions` from the ``add_solver_options`` arguments."""
-    from ..qp.backends import make_backend
-    from ..sqp.solver import SQPOptions
-
-    make_backend(args.qp_solver)  # unknown or missing solver: one clear error, before solving
-    kw = {"qp_solver": args.qp_solver}
-    if args.max_iter is not None:
-        if args.max_iter < 1:
-            raise InputError(f"--max-iter must be a positive integer, got {args.max_iter}")
-        kw["max_iter"] = args.max_iter
-    if args.time_limit is not None:
-        if not args.time_limit > 0:
-            raise InputError(f"--time-limit must be positive [s], got {args.time_limit:g}")
-        kw["time_limit"] = args.time_limit
-    if args.tol is not None:
-        if not args.tol > 0:
-            raise InputError(f"--tol must be positive, got {args.tol}")
-        kw["tol_stationarity"] = kw["tol_complementarity"] = args.tol
-    kw["hessian"] = getattr(args, "hessian", "auto")
-    continuation = getattr(args, "continuation", None)
-    if continuation is not None:
-        if not continuation > 0:
-            raise InputError(f"--continuation must be positive, got {continuation}")
-        kw["terminal_continuation"] = continuation
-    return SQPOptions(**kw)
-
-
-def load_model(args: argparse.Namespace):
-    """``(model, is_report_arm)``: the arm the options name, and whether it is the report's."""
-    from ..model.lagrangian import LagrangianArm
-
-    custom = args.urdf is not None or args.robot is not None or bool(args.lock)
-    if args.model == "closed-form":
-        if custom or args.ee:
-            raise InputError(
-                "--model closed-form is the report's two-link arm: it cannot be combined "
-                "with --urdf, --robot, --lock or --ee"
-            )
-        return LagrangianArm.exact(), True
-    return _cli()._load_arm(args), not custom
-
-
-def model_description(model) -> str:
-    kind = "closed form" if type(model).__name__ == "LagrangianArm" else "pinocchio"
-    return f"{model.name} ({kind}, {model.nq} joints)"
-
-
-# -- output helpers ---------------------------------------------------------------------------
-def jsonable(value):
-    """numpy scalars and arrays -> Python; non-finite floats -> None."""
-    if isinstance(value, np.generic):
-        value = value.item()
-    if isinstance(value, dict):
-        return {str(k): jsonable(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [jsonable(v) for v in value]
-    return _cli()._jsonable(value)
-
-
-def json_line(obj: dict) -> str:
-    """One line of strict JSON (no NaN or infinity)."""
-    return json.dumps(jsonable(obj), allow_nan=False)
-
-
-def format_table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
-    """A plain text table: the first column left-aligned, the others right-aligned."""
-    widths = [max(len(str(r[i])) for r in [header, *rows]) for i in range(len(header))]
-
-    def line(row) -> str:
-        cells = [
-            str(c).ljust(w) if i == 0 else str(c).rjust(w)
-            for i, (c, w) in enumerate(zip(row, widths, strict=True))
-        ]
-        return "  ".join(cells).rstrip()
-
-    rule = "  ".join("-" * w for w in widths)
-    return "\n".join([line(header), rule, *(line(r) for r in rows)])
-
-
-def result_row(label: str, res, x_goal: np.ndarray) -> list[str]:
-    """Table row: label, status, iterations, objective, t_f [s], terminal error, solve [ms]."""
-    err = float(np.linalg.norm(res.X[-1] - x_goal))
-    return [
-        label,
-        res.status,
-        str(res.iterations),
-        f"{res.objective:.8g}",
-        f"{res.t_final:.4f}",
-        f"{err:.2e}",
-        f"{1e3 * res.timings['total']:.1f}",
-    ]
-
-
-RESULT_HEADER = ("run", "status", "iter", "objective", "t_f [s]", "|x_N - x_g|", "solve [ms]")
-
-
-def _fail_line(what: str, res) -> None:
-    print(f"arm-sqp: {what} did not converge: {res.status}: {res.message}", file=sys.stderr)
 
 
 # -- the command ------------------------------------------------------------------------------
 def add_parser(subparsers) -> None:
     """Add ``solve`` to the ``arm-sqp`` sub-parsers."""
-    cli = _cli()
+    cli = cli_args
     p = subparsers.add_parser(
         "solve",
         help="solve one of the report's open-loop OCPs by SQP",
@@ -240,16 +61,22 @@ def add_parser(subparsers) -> None:
             f"N = round({REPORT_TF:g} / H); with only --N, h = {REPORT_TF:g} s / N (t_f stays "
             f"{REPORT_TF:g} s).\n"
             "The free-time problems (20)/(22) use --N (default 100) and --tf-min/max/guess.\n\n"
+            f"{ee_help()}\n\n"
             "Exit code: 0 when the SQP converged, 1 when it ran but did not, 2 for bad input."
         ),
         epilog=(
             "examples:\n"
             "  arm-sqp solve --ocp terminal-penalty --integrator heun --dt 0.1 --json\n"
             "  arm-sqp solve --ocp min-time --qp-solver piqp --plot figures/\n"
-            "  arm-sqp solve --ocp terminal-penalty --q0 -pi/2,0 --qgoal pi/2,0 --umax 800"
+            "  arm-sqp solve --ocp terminal-penalty --q0 -pi/2,0 --qgoal pi/2,0 --umax 800\n"
+            "  arm-sqp solve --ee-goal 1.2,0,1.2 --obstacle 1.4,0,0.4,0.3 --floor -1.5 --json"
         ),
     )
-    p.add_argument("--ocp", required=True, choices=OCP_NAMES, help="which problem (required)")
+    p.add_argument(
+        "--ocp",
+        choices=OCP_NAMES,
+        help="which problem (required unless --ee-goal poses the end-effector OCP)",
+    )
     grid = p.add_argument_group("discretisation")
     grid.add_argument(
         "--integrator",
@@ -299,6 +126,7 @@ def add_parser(subparsers) -> None:
         metavar="W",
         help="weight of t_f [1/s] (1 for (20), 1e6 for (22), else 0)",
     )
+    add_task_options(p, "then they constrain the --ocp problem")
     add_solver_options(p)
     arm = p.add_argument_group("arm")
     cli._add_arm_options(arm)
@@ -312,142 +140,15 @@ def add_parser(subparsers) -> None:
         metavar="DIR",
         help=f"write {', '.join(PLOT_FILES)} into DIR (created if needed)",
     )
+    out.add_argument(
+        "--html",
+        metavar="FILE",
+        help="write an offline Meshcat page of the solution's motion (its nodes) with the "
+        "end-effector path, and the --ee-goal target, obstacles and floor",
+    )
     add_save_option(out, "the nodes X, inputs U and the input rollout")
     out.add_argument("--verbose", action="store_true", help="print the per-iteration SQP log")
     p.set_defaults(func=run)
-
-
-def _vector_bound(value: np.ndarray, n: int, option: str, what: str) -> np.ndarray:
-    if value.size == 1:
-        value = np.full(n, float(value[0]))
-    if value.shape != (n,):
-        raise InputError(f"{option} needs one value or {n} (one per joint), got {value.size}")
-    if np.any(value <= 0):
-        raise InputError(f"{option} must be positive ({what}), got {value.tolist()}")
-    return value
-
-
-def _weight(value: np.ndarray | None):
-    """One value -> scalar weight (times identity), several -> diagonal."""
-    if value is None:
-        return None
-    return float(value[0]) if value.size == 1 else value
-
-
-def default_start_goal(model, report_arm: bool) -> tuple[np.ndarray, np.ndarray]:
-    """The report's x0 and goal for its arm; otherwise neutral q0 and a nearby goal at rest."""
-    if report_arm:
-        return REPORT_X0.copy(), REPORT_GOAL.copy()
-    lo, hi = np.asarray(model.position_lower), np.asarray(model.position_upper)
-    pin_model = getattr(model, "model", None)
-    if pin_model is not None and hasattr(pin_model, "njoints"):
-        import pinocchio as pin
-
-        q0 = np.array(pin.neutral(pin_model), dtype=float)
-    else:
-        q0 = np.zeros(model.nq)
-    q0 = np.clip(q0, lo, hi)
-    bounded = np.isfinite(lo) & np.isfinite(hi)
-    span = np.where(bounded, hi - lo, np.inf)
-    step = np.minimum(GOAL_STEP, 0.25 * span)
-    mid = np.where(bounded, 0.5 * (np.where(bounded, lo, 0.0) + np.where(bounded, hi, 0.0)), np.inf)
-    direction = np.where(mid >= q0, 1.0, -1.0)
-    qg = np.clip(q0 + direction * step, lo, hi)
-    zeros = np.zeros(model.nq)
-    return np.concatenate([q0, zeros]), np.concatenate([qg, zeros])
-
-
-def _state(args, model, report_arm: bool) -> tuple[np.ndarray, np.ndarray]:
-    cli = _cli()
-    x0, xg = default_start_goal(model, report_arm)
-    nq, nx = model.nq, model.nx
-    names = list(model.joint_names)
-    if args.q0 is not None:
-        x0 = np.concatenate([cli._check_length(args.q0, names, "--q0"), np.zeros(nq)])
-    if args.qgoal is not None:
-        xg = np.concatenate([cli._check_length(args.qgoal, names, "--qgoal"), np.zeros(nq)])
-    for value, option in ((args.x0, "--x0"), (args.goal, "--goal")):
-        if value is not None and value.shape != (nx,):
-            raise InputError(
-                f"{option} has {value.size} values but the state of {model.name} has {nx} "
-                f"(q then dq for joints {', '.join(names)})"
-            )
-    if args.x0 is not None:
-        x0 = args.x0
-    if args.goal is not None:
-        xg = args.goal
-    return x0, xg
-
-
-def build_ocp(args: argparse.Namespace, model, report_arm: bool):
-    """The :class:`~arm_sqp.ocp.OCP` that ``solve``'s options describe."""
-    from ..ocp.presets import make_ocp
-
-    name = args.ocp
-    free = name in FREE_TIME
-    kw: dict = {}
-    if args.integrator is not None:
-        kw["integrator"] = args.integrator
-    if args.substeps is not None:
-        if args.substeps < 1:
-            raise InputError(f"--substeps must be a positive integer, got {args.substeps}")
-        kw["substeps"] = args.substeps
-    if args.N is not None and args.N < 1:
-        raise InputError(f"--N (number of intervals) must be a positive integer, got {args.N}")
-    if args.dt is not None and not args.dt > 0:
-        raise InputError(f"--dt (interval length) must be positive [s], got {args.dt:g}")
-    tf_args = {"--tf-min": args.tf_min, "--tf-max": args.tf_max, "--tf-guess": args.tf_guess}
-    if free:
-        if args.dt is not None:
-            raise InputError(
-                f"OCP {name} has a free final time, so h = t_f / N is not fixed: drop --dt "
-                "and use --N and --tf-min/--tf-max/--tf-guess"
-            )
-        if args.N is not None:
-            kw["N"] = args.N
-        lo = 0.1 if args.tf_min is None else args.tf_min
-        hi = 10.0 if args.tf_max is None else args.tf_max
-        if not 0 < lo <= hi:
-            raise InputError(f"need 0 < --tf-min <= --tf-max [s], got {lo:g} and {hi:g}")
-        guess = min(max(REPORT_TF, lo), hi) if args.tf_guess is None else args.tf_guess
-        if not lo <= guess <= hi:
-            raise InputError(f"--tf-guess {guess:g} s lies outside [{lo:g}, {hi:g}] s")
-        kw.update(tf_bounds=(lo, hi), tf_guess=guess)
-    else:
-        given = [k for k, v in tf_args.items() if v is not None]
-        if given:
-            raise InputError(
-                f"{', '.join(given)}: only for the free-time OCPs {' and '.join(FREE_TIME)}; "
-                f"{name} has t_f = N * dt (use --dt and --N)"
-            )
-        if args.dt is not None:
-            n = args.N if args.N is not None else round(REPORT_TF / args.dt)
-            if n < 1:
-                raise InputError(
-                    f"--dt {args.dt:g} s is longer than the {REPORT_TF:g} s horizon; give --N too"
-                )
-            kw.update(h=args.dt, N=n)
-        elif args.N is not None:
-            kw.update(N=args.N, h=REPORT_TF / args.N)
-    x0, xg = _state(args, model, report_arm)
-    kw.update(x0=x0, x_goal=xg)
-    nq = model.nq
-    if args.umax is not None:
-        umax = _vector_bound(args.umax, nq, "--umax", "a torque bound [Nm]")
-        kw.update(u_lower=-umax, u_upper=umax)
-    if args.vmax is not None:
-        vmax = _vector_bound(args.vmax, nq, "--vmax", "a velocity bound [rad/s]")
-        kw.update(
-            x_lower=np.concatenate([model.position_lower, -vmax]),
-            x_upper=np.concatenate([model.position_upper, vmax]),
-        )
-    for key in ("Q", "R", "P"):
-        value = _weight(getattr(args, key))
-        if value is not None:
-            kw[key] = value
-    if args.wT is not None:
-        kw["w_T"] = args.wT
-    return make_ocp(name, model, dynamics=dynamics_of(args), **kw)
 
 
 def describe_ocp(ocp) -> str:
@@ -466,7 +167,9 @@ def describe_ocp(ocp) -> str:
 def plot_title(ocp, res) -> str:
     """Figure title of one solve: the OCP, its grid, the optimal ``t_f`` of a free-time
     problem, and the status when it did not converge."""
-    title = f"OCP {REPORT_EQUATION.get(ocp.name, '')} {ocp.name}: {describe_ocp(ocp)}"
+    eq = REPORT_EQUATION.get(ocp.name)
+    title = f"OCP {eq} {ocp.name}" if eq else f"OCP {ocp.name}"
+    title += f": {describe_ocp(ocp)}"
     if ocp.free_time:
         title += f"; optimal t_f = {res.t_final:.4g} s"
     if not res.converged:
@@ -498,26 +201,6 @@ def ocp_summary(ocp, res, qp_solver: str) -> dict:
     return out
 
 
-def add_save_option(group, what: str) -> None:
-    """``--save FILE``: trajectories as .npz, .csv or .json (by extension)."""
-    group.add_argument(
-        "--save",
-        metavar="FILE",
-        help=f"write {what} with units to FILE: .npz, .csv or .json by its extension",
-    )
-
-
-def check_save(path: str | None) -> Path | None:
-    """``--save`` after checking its format and that it can be written."""
-    from ..trajectories import check_save_path
-    from .outputs import check_file
-
-    if path is None:
-        return None
-    check_save_path(path, "--save")
-    return check_file(path, "--save")
-
-
 def write_plots(
     ocp, res, directory: str | Path, title: str, artifacts=None, option: str = "--plot"
 ) -> list[Path]:
@@ -528,8 +211,10 @@ def write_plots(
     """
     from ..dynamics.integrators import INTEGRATOR_LABELS
     from ..viz import plots
+    from ..viz.task_geometry import TaskGeometry
 
     directory = Path(directory)
+    geometry = TaskGeometry.from_ocp(ocp)
     title = title.replace("t_f", "$t_f$")
     nq = ocp.model.nq
     runs = {f"{ocp.name}, {INTEGRATOR_LABELS[ocp.integrator]}": res}
@@ -543,7 +228,9 @@ def write_plots(
             goal=ocp.x_goal,
         ),
         plots.plot_joint_plane(runs, ocp.model, goal=ocp.x_goal, title=title),
-        plots.plot_ee_plane(runs, ocp.model, "auto", goal=ocp.x_goal, title=title),
+        plots.plot_ee_plane(
+            runs, ocp.model, "auto", goal=ocp.x_goal, title=title, geometry=geometry
+        ),
     )
     pairs = zip(figures, PLOT_FILES, strict=True)
     if artifacts is None:
@@ -551,17 +238,47 @@ def write_plots(
     return [p for fig, name in pairs for p in artifacts.figure(option, fig, directory / name)]
 
 
+def solve_html(ocp, res, path: str | Path, title: str) -> Path:
+    """Offline Meshcat page of a solution's nodes, end-effector path drawn, with the OCP's
+    target, obstacles and floor (:class:`~arm_sqp.viz.task_geometry.TaskGeometry`)."""
+    from ..viz import viewer
+    from ..viz.task_geometry import TaskGeometry
+    from .closed_loop_outputs import display_arm
+
+    arm = display_arm(ocp.model)
+    geometry = TaskGeometry.from_ocp(ocp)
+    parts = ["Green: end-effector path"]
+    if geometry.target is not None:
+        parts.append("magenta: end-effector target")
+    if geometry.spheres:
+        parts.append("red: obstacles")
+    if geometry.planes:
+        parts.append("brown: floor")
+    caption = f"{res.status} in {res.iterations} SQP iterations. {'; '.join(parts)}."
+    return viewer.write_html(
+        arm,
+        np.asarray(res.times),
+        np.asarray(res.X)[:, : arm.nq],
+        path,
+        ee_path=arm.ee_frame,
+        title=f"{ocp.model.name}: {title}",
+        caption=caption,
+        geometry=geometry,
+    )
+
+
 def run(args: argparse.Namespace) -> int:
     """Run ``arm-sqp solve``; 0 if the SQP converged, 1 if not (reason on stderr)."""
     from .. import trajectories
     from ..sqp.solver import SQPSolver
-    from .outputs import Artifacts, check_dir, same_targets
+    from .outputs import Artifacts, check_dir, check_file, same_targets
     from .progress import Progress
 
-    cli = _cli()
+    cli = cli_args
     plot_dir = check_dir(args.plot, "--plot")
+    html_path = check_file(args.html, "--html")
     save_path = check_save(args.save)
-    same_targets(**{"--save": save_path})
+    same_targets(**{"--html": html_path, "--save": save_path})
     options = solver_options(args)
     model, report_arm = load_model(args)
     ocp = build_ocp(args, model, report_arm)
@@ -584,10 +301,13 @@ def run(args: argparse.Namespace) -> int:
     title = plot_title(ocp, res)
     artifacts = Artifacts()
     written = write_plots(ocp, res, plot_dir, title, artifacts) if plot_dir else []
+    if html_path is not None:
+        artifacts.write("--html", html_path.name, solve_html, ocp, res, html_path, title)
     if save_path is not None:
         traj = trajectories.from_solve(ocp, res, {"qp_solver": options.qp_solver})
         artifacts.write("--save", save_path.name, trajectories.save, traj, save_path)
     summary = ocp_summary(ocp, res, options.qp_solver)
+    summary.update(task_summary(ocp, res.X[:, : model.nq]))
     summary["plots"] = [str(p) for p in written]
     summary["files"] = [str(p) for p in artifacts.written]
     summary["write_errors"] = artifacts.failed
@@ -595,6 +315,7 @@ def run(args: argparse.Namespace) -> int:
         print(json_line(summary))
     else:
         err, err_rollout = summary["terminal_error"], summary["rollout_terminal_error"]
+        ik = "; goal: the inverse-kinematics rest pose" if summary["ee_target"] is not None else ""
         with np.printoptions(precision=6, suppress=True, linewidth=100):
             rows = [
                 ("OCP", f"{ocp.name} {eq}"),
@@ -610,9 +331,10 @@ def run(args: argparse.Namespace) -> int:
                 ("x0", str(ocp.x0)),
                 ("x_final", str(res.X[-1])),
                 ("goal", str(ocp.x_goal)),
-                ("|x_N - goal|", f"{err:.3e} (last node of the solution)"),
+                ("|x_N - goal|", f"{err:.3e} (last node of the solution{ik})"),
                 ("|rollout - goal|", f"{err_rollout:.3e} (inputs U simulated from x0)"),
                 ("max constraint violation", f"{res.max_constraint_violation:.3e}"),
+                *task_rows(summary),
             ]
             width = max(len(k) for k, _ in rows)
             for key, value in rows:

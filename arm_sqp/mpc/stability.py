@@ -194,9 +194,7 @@ def run_terminal_loop(
         "region_check": {
             "samples_inside": int(inside.sum()),
             "min_margin": float(check["margin"].min()) if inside.any() else None,
-            "max_successor_level": float(check["successor_level"].max())
-            if inside.any()
-            else None,
+            "max_successor_level": float(check["successor_level"].max()) if inside.any() else None,
             "law_in_bounds": bool(np.all(check["law_in_bounds"])) if inside.any() else None,
         },
     }

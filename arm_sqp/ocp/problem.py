@@ -260,10 +260,11 @@ class OCP:
                         "x_upper, u_lower, u_upper, terminal_constraint), not as a term"
                     )
                 if not isinstance(term, base):
-                    kinds = " or ".join(b.__name__ for b in (base if isinstance(base, tuple) else (base,)))
+                    kinds = " or ".join(
+                        b.__name__ for b in (base if isinstance(base, tuple) else (base,))
+                    )
                     raise InputError(
-                        f"{key} must hold {kinds} objects (arm_sqp.ocp.terms), got "
-                        f"{term!r:.80}"
+                        f"{key} must hold {kinds} objects (arm_sqp.ocp.terms), got {term!r:.80}"
                     )
             object.__setattr__(self, key, value)
         costs = tuple(t.bind(ctx) for t in self.costs)

@@ -10,7 +10,7 @@ import importlib
 
 _LAZY = {
     **dict.fromkeys(
-        ("DPI", "Trajectory", "TrajectoryLike", "link_points", "plot_comparison",
+        ("DPI", "Trajectory", "TrajectoryLike", "plot_comparison",
          "plot_ee_plane", "plot_joint_plane", "plot_states_inputs", "save"),
         "plots",
     ),
@@ -19,7 +19,8 @@ _LAZY = {
          "plot_closed_loop", "plot_convergence", "plot_scenarios"),
         "plots_closed_loop",
     ),
-    **dict.fromkeys(("ArmViewer", "frame_positions", "visual_models", "write_html"), "viewer"),
+    **dict.fromkeys(("ArmViewer", "visual_models", "write_html"), "viewer"),
+    **dict.fromkeys(("TaskGeometry", "plane_section"), "task_geometry"),
 }  # fmt: skip
 
 __all__ = sorted(_LAZY)

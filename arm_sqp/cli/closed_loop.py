@@ -55,6 +55,7 @@ from .solve_options import (
     load_model,
     number,
 )
+from .terminal_options import add_terminal_options, terminal_controller
 
 if TYPE_CHECKING:
     from ..model.base import ArmModel
@@ -139,6 +140,7 @@ def add_parser(subparsers) -> None:
     )
     loop.add_argument("--seed", type=integer, metavar="S", help=f"noise seed (default {d.seed})")
     ctrl = p.add_argument_group("controller")
+    add_terminal_options(ctrl)
     ctrl.add_argument(
         "--N", type=integer, metavar="N", help=f"horizon in intervals (default {d.N})"
     )
@@ -276,15 +278,19 @@ def run(args: argparse.Namespace) -> int:
     if task.target is not None:
         refuse_with_ee_goal(args, EE_REFUSED)
     config = build_config(args, model, report_arm)
-    controller, geometry = None, None
+    controller, geometry, terminal_info = None, None, None
     if task.target is not None or task.constrained:
         from ..viz.task_geometry import TaskGeometry
 
         controller, config = task_controller(config, model, task)
         geometry = TaskGeometry.from_ocp(controller.ocp)
+    if args.terminal == "lqr":
+        controller, terminal_info = terminal_controller(args, config, model, controller)
     log = sys.stderr if args.json else sys.stdout
     res = _run_with_progress(config, model, args.verbose, log, controller)
     summary = closed_loop_summary(res, model)
+    if terminal_info is not None:
+        summary["terminal_ingredients"] = terminal_info
     if controller is not None:
         summary.update(_task_summary(res, controller.ocp, model.nq))
     drawable = res.samples_run > 0

@@ -29,6 +29,7 @@ from .solve_options import (
     number,
     solver_options,
 )
+from .terminal_options import add_terminal_options, with_terminal
 
 REPORT_EQUATION = {
     "terminal-constraint": "(12)",
@@ -105,6 +106,7 @@ def add_parser(subparsers) -> None:
     cli.add_vector_argument(goal, "--qgoal", help="goal joint positions at rest [rad or m]")
     cli.add_vector_argument(goal, "--goal", help="goal state [q, dq]")
     bw = p.add_argument_group("bounds and weights")
+    add_terminal_options(bw)
     cli.add_vector_argument(
         bw, "--umax", help="|tau| bound [Nm]: one value or one per joint (default: URDF effort)"
     )
@@ -281,7 +283,7 @@ def run(args: argparse.Namespace) -> int:
     same_targets(**{"--html": html_path, "--save": save_path})
     options = solver_options(args)
     model, report_arm = load_model(args)
-    ocp = build_ocp(args, model, report_arm)
+    ocp, terminal_info = with_terminal(args, build_ocp(args, model, report_arm))
     progress = Progress()
 
     def show(entry, elapsed: float) -> None:
@@ -308,6 +310,8 @@ def run(args: argparse.Namespace) -> int:
         artifacts.write("--save", save_path.name, trajectories.save, traj, save_path)
     summary = ocp_summary(ocp, res, options.qp_solver)
     summary.update(task_summary(ocp, res.X[:, : model.nq]))
+    if terminal_info is not None:
+        summary["terminal_ingredients"] = terminal_info
     summary["plots"] = [str(p) for p in written]
     summary["files"] = [str(p) for p in artifacts.written]
     summary["write_errors"] = artifacts.failed

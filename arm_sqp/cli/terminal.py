@@ -15,7 +15,8 @@ import numpy as np
 from ..dynamics.integrators import INTEGRATORS
 from ..errors import InputError
 from ..ocp.terminal import DEFAULT_KAPPA, METHODS
-from .solve import add_model_option, dynamics_of, integer, json_line, load_model, number
+from .report import json_line
+from .solve_options import add_model_option, dynamics_of, integer, load_model, number
 
 DEFAULTS = {"h": 0.05, "Q": 10.0, "R": 0.1, "integrator": "rk4", "samples": 10_000}
 """The report's closed-loop settings (OCP (16): Q = 10 I, R = 0.1 I, RK4, h = 0.05 s)."""
@@ -74,7 +75,7 @@ def _weight(value, default: float):
 def goal_ocp(args: argparse.Namespace, model, report_arm: bool):
     """The fixed-time OCP whose goal, weights and discretisation the ingredients are for."""
     from ..ocp.presets import REPORT_GOAL, make_ocp
-    from .solve import default_start_goal
+    from .ocp_options import default_start_goal
 
     xg = REPORT_GOAL.copy() if report_arm else default_start_goal(model, False)[1]
     if args.qgoal is not None:

@@ -17,7 +17,8 @@ from collections.abc import Mapping
 import numpy as np
 
 from ..errors import InputError
-from .plots import _COLORS, _GOAL_STYLE, _new_figure, _style
+from .plot_base import _COLORS, _new_figure, _style
+from .plot_planes import _GOAL_STYLE
 
 
 def _slice_ellipse(P: np.ndarray, alpha: float, joints: tuple[int, int], n: int = 400):

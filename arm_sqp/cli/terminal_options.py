@@ -1,0 +1,83 @@
+"""``--terminal penalty|lqr`` of ``solve`` and ``closed-loop``: the report's ``P = 1e8`` (the
+default) or certified terminal ingredients (:mod:`arm_sqp.ocp.terminal`: the Lyapunov ``P``
+with margin ``--kappa`` as terminal cost and the terminal region ``x_N in X_f`` as constraint).
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+
+from ..errors import InputError
+from ..mpc.stability import TERMINAL_CHOICES
+from ..ocp.terminal import DEFAULT_KAPPA
+
+
+def add_terminal_options(parser) -> None:
+    from .solve_options import number
+
+    parser.add_argument(
+        "--terminal",
+        choices=TERMINAL_CHOICES,
+        default="penalty",
+        help="terminal ingredients of OCP (16): the report's P (default penalty), or lqr: the "
+        "Lyapunov P and the certified terminal region (see `arm-sqp terminal`)",
+    )
+    parser.add_argument(
+        "--kappa",
+        type=number,
+        default=DEFAULT_KAPPA,
+        help=f"Lyapunov margin of --terminal lqr (default {DEFAULT_KAPPA:g})",
+    )
+
+
+def with_terminal(args: argparse.Namespace, ocp):
+    """``(ocp, info)``: ``ocp`` with the certified ingredients for ``--terminal lqr`` (info for
+    the JSON output), unchanged with ``info = None`` for ``--terminal penalty``."""
+    if getattr(args, "terminal", "penalty") != "lqr":
+        return ocp, None
+    from ..ocp.constraints import TerminalRegion
+    from ..ocp.terminal import terminal_ingredients
+
+    if getattr(args, "ee_goal", None) is not None:
+        raise InputError("--terminal lqr needs a state goal: it cannot be combined with --ee-goal")
+    if ocp.free_time or ocp.terminal_constraint:
+        raise InputError(
+            f"--terminal lqr replaces the terminal penalty of OCP (16); {ocp.name!r} has "
+            + ("a free final time" if ocp.free_time else "a terminal equality constraint")
+        )
+    ing = terminal_ingredients(ocp, "lyapunov", args.kappa)
+    if ing.alpha <= 0:
+        raise InputError(
+            f"--terminal lqr: no terminal region found at this goal (kappa {args.kappa:g})"
+        )
+    region = TerminalRegion(ing.P, ing.alpha, ing.x_goal)
+    ocp = ocp.with_options(P=ing.P, constraints=(*ocp.constraints, region))
+    info = {
+        "terminal": "lqr",
+        "kappa": ing.kappa,
+        "alpha": ing.alpha,
+        "P_eigenvalues": np.linalg.eigvalsh(ing.P).tolist(),
+        "certificate_samples": ing.certificate.samples,
+        "certificate_worst_margin": ing.certificate.worst_margin,
+    }
+    return ocp, info
+
+
+def terminal_controller(args: argparse.Namespace, config, model, controller=None):
+    """``(controller, info)`` of ``closed-loop --terminal lqr``: the RTI controller of OCP (16)
+    (with the task's obstacles when ``controller`` was built for them) on the scenario's
+    controller model, its terminal weight and region computed for that model."""
+    from ..mpc.closed_loop import controller_ocp, scenario_models
+    from ..mpc.rti import RTIController
+
+    if controller is not None:
+        ocp = controller.ocp
+    else:
+        ocp = controller_ocp(config, scenario_models(config, model))
+    ocp, info = with_terminal(args, ocp)
+    return RTIController(ocp, config.rti, sample_time=config.sample_time), info
+
+
+__all__ = ["add_terminal_options", "terminal_controller", "with_terminal"]

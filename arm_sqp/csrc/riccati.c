@@ -15,6 +15,13 @@
  * recursion (one vector pass per constraint in the factorisation, two per solve).
  * Multipliers follow arm_sqp's convention P w + q + A'y + y_box = 0.
  *
+ * Path rows (ng per node k = 1..N): g_r' x_k + s_r = b_r with the slacks s after x_N,
+ * w = [..., x_N, s_1, ..., s_N] (ws->nzs variables in all), no curvature on s.  A slack off
+ * its bound just defines s_r = b_r - g_r' x_k (its row's multiplier is -q_s, its row leaves
+ * the recursion); a slack fixed at a bound makes its row the equality g_r' x_k = b_r - s_r
+ * on node k, a stage-crossing constraint of the Schur complement with the row vector g_r
+ * where a fixed state has a unit row.  With ng = 0 nothing of this runs.
+ *
  * factor(): matrix recursion for the current fixed set (and S);  solve(): vector passes for the
  * current data, one step of iterative refinement, then the KKT check of the active set with a
  * one-bound correction, exactly as arm_sqp.active_set.ActiveSetRefiner._step does it;
@@ -66,6 +73,9 @@ typedef struct {
      * recursion hold the last successful factorisation */
     double *W;
     int changed, schur_ok;
+    /* path rows: ng per node, nzs = nz + N ng variables, G (N ng, nx) the rows' g_r' */
+    int ng, nzs;
+    double *G;
 } ws_t;
 
 #define NB (WS_NX + WS_NU)
@@ -77,8 +87,36 @@ static void gather(ws_t *ws) {
         ws->H[ws->pmap1[i]] = ws->Pd[i];
         if (ws->pmap2[i] >= 0) ws->H[ws->pmap2[i]] = ws->Pd[i];
     }
-    for (int i = 0; i < ws->nA; i++)
-        if (ws->amap[i] >= 0) ws->AB[ws->amap[i]] = -ws->Ad[i];
+    int nAB = N * nx * nb;
+    for (int i = 0; i < ws->nA; i++) {
+        int a = ws->amap[i];
+        if (a >= nAB)
+            ws->G[a - nAB] = ws->Ad[i];
+        else if (a >= 0)
+            ws->AB[a] = -ws->Ad[i];
+    }
+}
+
+/* path row r (slack z index nz + r): its node, its row g_r' (nx), its right-hand side index */
+static int path_node(const ws_t *ws, int r) { return r / ws->ng + 1; }
+static const double *path_g(const ws_t *ws, int r) { return ws->G + (size_t)r * WS_NX; }
+static int path_b(const ws_t *ws, int r) { return ws->n0 + ws->N * WS_NX + ws->nterm + r; }
+
+/* g_r' x_{k(r)} of the node vectors in v (stride `stride` per node k, offset `off` of node 1:
+ * the z layout (stride nb, node k at k nb) or a Schur column (stride nx, node k at k - 1)) */
+static double path_dot(const ws_t *ws, int r, const double *v, int stride, int first) {
+    const double *g = path_g(ws, r);
+    const double *vk = v + (size_t)(path_node(ws, r) - first) * stride;
+    double s = 0.0;
+    for (int i = 0; i < WS_NX; i++) s += g[i] * vk[i];
+    return s;
+}
+
+/* v_k += a g_r on node k(r) of a z-layout vector */
+static void path_add(const ws_t *ws, int r, double a, double *v) {
+    const double *g = path_g(ws, r);
+    double *vk = v + (size_t)path_node(ws, r) * NB;
+    for (int i = 0; i < WS_NX; i++) vk[i] += a * g[i];
 }
 
 /* lower Cholesky of the n x n matrix in a (row-major, leading dim n) in place; 0 if PD */
@@ -376,22 +414,40 @@ static int schur_list(ws_t *ws) {
         ws->sidx[ns] = N * nb + i;
         ws->sterm[ns++] = i;
     }
+    for (int j = ws->nz; j < ws->nzs; j++)
+        if (ws->fix[j]) { /* a path row with its slack at a bound */
+            if (ns >= ws->nsmax) return -2;
+            ws->sidx[ns] = j;
+            ws->sterm[ns++] = -1;
+        }
     return ws->ns = ns;
 }
 
 static int state_row(const ws_t *ws, int j) { return (j / NB - 1) * WS_NX + j % NB; }
 
-static int schur_key(const ws_t *ws, int l) {
-    return ws->sterm[l] >= 0 ? ws->N * WS_NX + ws->sterm[l] : state_row(ws, ws->sidx[l]);
+/* where the Schur column of the constraint on z index j (terminal row `term` >= 0) is kept */
+static int key_of(const ws_t *ws, int j, int term) {
+    if (term >= 0) return ws->N * WS_NX + term;
+    if (j >= ws->nz) return ws->N * WS_NX + ws->nterm + (j - ws->nz);
+    return state_row(ws, j);
 }
+
+static int schur_key(const ws_t *ws, int l) { return key_of(ws, ws->sidx[l], ws->sterm[l]); }
 
 /* the vector pass with a unit multiplier on the constraint at z index j (key `key`), kept
  * in W; the pass's other data (vq, vc, vx0, vfix) must be zero */
 static void schur_column(ws_t *ws, int key, int j) {
     int N = ws->N, nx = WS_NX, nb = NB;
-    ws->vq[j] = 1.0;
-    vpass(ws);
-    ws->vq[j] = 0.0;
+    if (j >= ws->nz) { /* a path row: the multiplier enters node k as g_r */
+        int r = j - ws->nz;
+        path_add(ws, r, 1.0, ws->vq);
+        vpass(ws);
+        memset(ws->vq + (size_t)path_node(ws, r) * nb, 0, sizeof(double) * nx);
+    } else {
+        ws->vq[j] = 1.0;
+        vpass(ws);
+        ws->vq[j] = 0.0;
+    }
     double *col = ws->W + (size_t)key * N * nx;
     for (int k = 1; k <= N; k++)
         memcpy(col + (size_t)(k - 1) * nx, ws->w + (size_t)k * nb, sizeof(double) * nx);
@@ -409,7 +465,11 @@ static int schur_assemble(ws_t *ws) {
     int ns = ws->ns, nr = ws->N * WS_NX;
     for (int l = 0; l < ns; l++) {
         const double *col = ws->W + (size_t)schur_key(ws, l) * nr;
-        for (int j = 0; j < ns; j++) ws->S[j * ns + l] = col[state_row(ws, ws->sidx[j])];
+        for (int j = 0; j < ns; j++) {
+            int v = ws->sidx[j];
+            ws->S[j * ns + l] = v >= ws->nz ? path_dot(ws, v - ws->nz, col, WS_NX, 1)
+                                            : col[state_row(ws, v)];
+        }
     }
     int rc = lu(ws->S, ns, ws->spiv) ? -1 : 0;
     ws->schur_ok = rc == 0;
@@ -451,7 +511,7 @@ int rc_refactor(ws_t *ws) {
     int j = ws->changed, nb = NB, N = ws->N;
     ws->changed = -1;
     if (j < 0 || !ws->schur_ok) return rc_factor(ws);
-    if (j % nb >= WS_NX) return factor_loaded(ws, j / nb);
+    if (j < ws->nz && j % nb >= WS_NX) return factor_loaded(ws, j / nb);
     if (j < nb) return factor_loaded(ws, -1);
     ws->schur_ok = 0;
     int ns = schur_list(ws);
@@ -459,7 +519,7 @@ int rc_refactor(ws_t *ws) {
     if (ns == 0) return ws->schur_ok = 1, 0;
     if (ws->fix[j]) {
         zero_pass_data(ws);
-        schur_column(ws, state_row(ws, j), j);
+        schur_column(ws, key_of(ws, j, -1), j);
     }
     return schur_assemble(ws);
 }
@@ -469,9 +529,19 @@ static void solve_data(ws_t *ws) {
     int ns = ws->ns;
     vpass(ws);
     if (ns == 0) return;
-    for (int j = 0; j < ns; j++) ws->mu[j] = ws->sval[j] - ws->w[ws->sidx[j]];
+    int nz = ws->nz;
+    for (int j = 0; j < ns; j++) {
+        int v = ws->sidx[j];
+        ws->mu[j] = ws->sval[j] - (v >= nz ? path_dot(ws, v - nz, ws->w, NB, 0) : ws->w[v]);
+    }
     lu_solve(ws->S, ns, ws->spiv, ws->mu);
-    for (int j = 0; j < ns; j++) ws->vq[ws->sidx[j]] += ws->mu[j];
+    for (int j = 0; j < ns; j++) {
+        int v = ws->sidx[j];
+        if (v >= nz)
+            path_add(ws, v - nz, ws->mu[j], ws->vq);
+        else
+            ws->vq[v] += ws->mu[j];
+    }
     vpass(ws);
 }
 
@@ -498,6 +568,7 @@ static void gradient(ws_t *ws, const double *x, const double *y, double *g) {
         if (i < ws->nterm) v += y[ws->n0 + N * nx + i];
         g[N * nb + i] = v;
     }
+    for (int r = 0; r < ws->nzs - ws->nz; r++) path_add(ws, r, y[path_b(ws, r)], g);
 }
 
 /* multipliers in the sparse layout from lam and mu */
@@ -507,8 +578,13 @@ static void multipliers(ws_t *ws, double *y) {
     for (int i = 0; i < n0; i++) y[i] = -ws->lam[i];
     for (int k = 0; k < N; k++)
         for (int i = 0; i < nx; i++) y[n0 + k * nx + i] = -ws->lam[(k + 1) * nx + i];
-    for (int j = 0; j < ws->ns; j++)
-        if (ws->sterm[j] >= 0) y[n0 + N * nx + ws->sterm[j]] = ws->mu[j];
+    for (int r = 0; r < ws->nzs - ws->nz; r++) y[path_b(ws, r)] = 0.0;
+    for (int j = 0; j < ws->ns; j++) {
+        if (ws->sterm[j] >= 0)
+            y[n0 + N * nx + ws->sterm[j]] = ws->mu[j];
+        else if (ws->sidx[j] >= ws->nz)
+            y[path_b(ws, ws->sidx[j] - ws->nz)] = ws->mu[j];
+    }
 }
 
 static void load_data(ws_t *ws) {
@@ -517,15 +593,34 @@ static void load_data(ws_t *ws) {
     int n0 = ws->n0;
     memcpy(ws->vx0, ws->b, sizeof(double) * n0);
     memcpy(ws->vc, ws->b + n0, sizeof(double) * N * nx);
-    for (int j = 0; j < nz; j++)
+    for (int j = 0; j < ws->nzs; j++)
         ws->vfix[j] = ws->fix[j] > 0 ? ws->ub[j] : (ws->fix[j] < 0 ? ws->lb[j] : 0.0);
-    for (int j = 0; j < ws->ns; j++)
-        ws->sval[j] = ws->sterm[j] >= 0 ? ws->b[n0 + N * nx + ws->sterm[j]] : ws->vfix[ws->sidx[j]];
+    for (int j = 0; j < ws->ns; j++) {
+        int v = ws->sidx[j];
+        ws->sval[j] = ws->sterm[j] >= 0 ? ws->b[n0 + N * nx + ws->sterm[j]]
+                      : v >= nz         ? ws->b[path_b(ws, v - nz)] - ws->vfix[v]
+                                        : ws->vfix[v];
+    }
+    /* a free slack's row has the multiplier -q_s: its g_r enters node k's gradient */
+    for (int j = nz; j < ws->nzs; j++)
+        if (!ws->fix[j] && ws->q[j] != 0.0) path_add(ws, j - nz, -ws->q[j], ws->vq);
     (void)nb;
 }
 
 /* one entry of P x + q + A'y */
+static double grad_stage(const ws_t *ws, const double *x, const double *y, int j);
+
 static double grad_at(const ws_t *ws, const double *x, const double *y, int j) {
+    int nz = ws->nz, nb = NB, ng = ws->ng;
+    if (j >= nz) return ws->q[j] + y[path_b(ws, j - nz)]; /* a slack */
+    double v = grad_stage(ws, x, y, j);
+    int k = j / nb, i = j % nb;
+    if (ng && k >= 1 && i < WS_NX) /* the path rows of node k */
+        for (int r = (k - 1) * ng; r < k * ng; r++) v += path_g(ws, r)[i] * y[path_b(ws, r)];
+    return v;
+}
+
+static double grad_stage(const ws_t *ws, const double *x, const double *y, int j) {
     int N = ws->N, nx = WS_NX, nb = NB, k = j / nb, i = j % nb;
     if (k >= N) {
         const double *HN = ws->H + (size_t)N * nb * nb, *xN = x + (size_t)N * nb;
@@ -551,8 +646,8 @@ static int residuals(ws_t *ws, double rel) {
     const double *x = ws->x;
     double *g = ws->grad;
     gradient(ws, x, ws->y, g);
-    for (int j = 0; j < ns; j++)
-        if (ws->sterm[j] < 0) g[ws->sidx[j]] += ws->mu[j];
+    for (int j = 0; j < ns; j++) /* (a path row's multiplier is in y: gradient() has it) */
+        if (ws->sterm[j] < 0 && ws->sidx[j] < nz) g[ws->sidx[j]] += ws->mu[j];
     double rmax = 0.0, qmax = 0.0, bmax = 0.0, cmax = 0.0;
     for (int k = 0; k <= N; k++)
         for (int i = 0; i < (k < N ? nb : nx); i++) {
@@ -584,7 +679,10 @@ static int residuals(ws_t *ws, double rel) {
         int v = ws->sidx[j];
         double target = ws->sterm[j] >= 0 ? ws->b[n0 + N * nx + ws->sterm[j]]
                                           : (ws->fix[v] > 0 ? ws->ub[v] : ws->lb[v]);
-        ws->sval[j] = target - x[v];
+        if (v >= nz) /* g_r' x_k = b_r - s_r */
+            ws->sval[j] = ws->b[path_b(ws, v - nz)] - target - path_dot(ws, v - nz, x, nb, 0);
+        else
+            ws->sval[j] = target - x[v];
         cmax = fmax(cmax, fabs(ws->sval[j]));
     }
     return rmax > rel * (1.0 + qmax) || cmax > rel * (1.0 + bmax);
@@ -600,6 +698,8 @@ int rc_solve(ws_t *ws) {
     double *x = ws->x, *y = ws->y;
     memcpy(x, ws->w, sizeof(double) * nz);
     multipliers(ws, y);
+    for (int j = nz; j < ws->nzs; j++) /* a free slack's row: stationarity in s */
+        if (!ws->fix[j]) y[path_b(ws, j - nz)] = -ws->q[j];
     if (ws->refine && residuals(ws, 1e-13)) {
         /* one step of iterative refinement: the correction (d, dy, dmu) solves the same
          * reduced system with the residuals as data */
@@ -614,6 +714,13 @@ int rc_solve(ws_t *ws) {
          * (else the caller's band LU takes over) */
         if (ws->indefinite && residuals(ws, 1e-8)) return -1;
     }
+    for (int j = nz; j < ws->nzs; j++) { /* the slacks: at their bound, or from their row */
+        int r = j - nz;
+        x[j] = ws->fix[j] > 0   ? ws->ub[j]
+               : ws->fix[j] < 0 ? ws->lb[j]
+                                : ws->b[path_b(ws, r)] - path_dot(ws, r, x, NB, 0);
+    }
+    nz = ws->nzs; /* (from here on every variable, slacks too) */
     for (int j = 0; j < nz; j++)
         if (!isfinite(x[j])) return -1;
     for (int i = 0; i < m; i++)
@@ -654,7 +761,7 @@ int rc_solve(ws_t *ws) {
 void rc_guess(ws_t *ws, const double *x, const double *yb) {
     double tol = ws->tol;
     int nx = WS_NX, nb = NB;
-    for (int j = 0; j < ws->nz; j++) {
+    for (int j = 0; j < ws->nzs; j++) {
         double v = x[j] + yb[j];
         int up = v > ws->ub[j] - tol && isfinite(ws->ub[j]);
         int lo = !up && v < ws->lb[j] + tol && isfinite(ws->lb[j]);
@@ -696,8 +803,14 @@ int rc_prepare_dynamics(ws_t *ws, const double *z, const double *F, const double
             ws->b[nx + k * nx + i] = c;
         }
     }
-    for (int i = 0; i < ws->nA; i++)
-        if (ws->amap[i] >= 0) ws->Ad[i] = -ws->AB[ws->amap[i]];
+    int nAB = N * nx * nb;
+    for (int i = 0; i < ws->nA; i++) {
+        int a = ws->amap[i];
+        if (a >= nAB) /* a path row's g_r (its values loaded by the caller) */
+            ws->G[a - nAB] = ws->Ad[i];
+        else if (a >= 0)
+            ws->Ad[i] = -ws->AB[a];
+    }
     /* the stage Hessians (constant Gauss-Newton blocks, already loaded) */
     memset(ws->H, 0, sizeof(double) * ((size_t)N * nb * nb + (size_t)nx * nx));
     for (int i = 0; i < ws->nP; i++) {
@@ -705,7 +818,7 @@ int rc_prepare_dynamics(ws_t *ws, const double *z, const double *F, const double
         if (ws->pmap2[i] >= 0) ws->H[ws->pmap2[i]] = ws->Pd[i];
     }
     double tol = ws->tol;
-    for (int j = 0; j < nz; j++) {
+    for (int j = 0; j < ws->nzs; j++) {
         double v = z[j] / D[j] + yb[j] * D[j];
         int up = v > ws->ub[j] - tol && isfinite(ws->ub[j]);
         int lo = !up && v < ws->lb[j] + tol && isfinite(ws->lb[j]);

@@ -71,7 +71,8 @@ class QPBackend(ABC):
             self.stage_reason = stages or "a general QP (no stage layout given)"
         self._ipm = None
         free_time = isinstance(stages, StageLayout) and stages.n0 < stages.nx
-        if self._stage is not None and (self.stage_ipm is True or (self.stage_ipm and free_time)):
+        ipm_ok = self._stage is not None and self._stage.has_interior_point
+        if ipm_ok and (self.stage_ipm is True or (self.stage_ipm and free_time)):
             self._ipm = StageIPM(self._stage)
         self._setup_pattern()
 

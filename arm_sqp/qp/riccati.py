@@ -69,25 +69,26 @@ class RiccatiSolver:
     def __init__(self, lib, maps, layout: StageLayout, max_steps: int = 8, tol: float = 1e-9):
         self.lib, self.layout, self.max_steps, self.tol = lib, layout, max_steps, tol
         N, nx, nu, nt, n0 = layout.N, layout.nx, layout.nu, layout.n_terminal, layout.n0
-        nb = nx + nu
-        nz, m = N * nb + nx, n0 + N * nx + nt
+        nb, ng = nx + nu, layout.ng
+        nz, m = N * nb + nx, layout.m  # (nz: the stage variables; nzs with the slacks)
+        nzs = layout.nz
         pmap1, pmap2, amap, self._const = maps
-        nsmax = N * nx + nt
+        nsmax = N * nx + nt + N * ng
         f64 = lambda n: np.zeros(max(n, 1))  # noqa: E731
         self._arrays = a = {
-            "Pd": f64(len(pmap1)), "Ad": f64(len(amap)), "q": f64(nz), "b": f64(m),
-            "lb": f64(nz), "ub": f64(nz), "pmap1": pmap1, "pmap2": pmap2, "amap": amap,
+            "Pd": f64(len(pmap1)), "Ad": f64(len(amap)), "q": f64(nzs), "b": f64(m),
+            "lb": f64(nzs), "ub": f64(nzs), "pmap1": pmap1, "pmap2": pmap2, "amap": amap,
             "H": f64(N * nb * nb + nx * nx), "AB": f64(N * nx * nb), "Pk": f64((N + 1) * nx * nx),
-            "K": f64(N * nu * nx), "L": f64(N * nu * nu), "fix": np.zeros(nz, _I32),
+            "K": f64(N * nu * nx), "L": f64(N * nu * nu), "fix": np.zeros(nzs, _I32),
             "free_idx": np.zeros(N * nu, _I32), "nfree": np.zeros(N, _I32),
             "sidx": np.zeros(nsmax, _I32), "sterm": np.zeros(nsmax, _I32),
             "S": f64(nsmax * nsmax), "spiv": np.zeros(nsmax, _I32), "vq": f64(nz),
-            "vc": f64(N * nx), "vx0": f64(nx), "vfix": f64(nz), "sval": f64(nsmax),
+            "vc": f64(N * nx), "vx0": f64(nx), "vfix": f64(nzs), "sval": f64(nsmax),
             "p": f64((N + 1) * nx), "kff": f64(N * nu), "w": f64(nz), "lam": f64((N + 1) * nx),
-            "mu": f64(nsmax), "tmp": f64(2 * nb * nb + 4 * nb), "x": f64(nz), "y": f64(m),
-            "ybox": f64(nz), "grad": f64(nz), "dy": f64(m), "mu0": f64(nsmax),
+            "mu": f64(nsmax), "tmp": f64(2 * nb * nb + 4 * nb), "x": f64(nzs), "y": f64(m),
+            "ybox": f64(nzs), "grad": f64(nz), "dy": f64(m), "mu0": f64(nsmax),
             "L0": f64(nx * nx), "lpiv": np.zeros(N * nu + nx, _I32),
-            "lkind": np.zeros(N + 1, _I32), "W": f64(nsmax * N * nx),
+            "lkind": np.zeros(N + 1, _I32), "W": f64(nsmax * N * nx), "G": f64(N * ng * nx),
         }  # fmt: skip
         self._addresses = {name: arr.ctypes.data for name, arr in a.items()}
         # (not S, W: up to (N nx)^2 entries, of which the kernel writes what it reads (the
@@ -97,7 +98,7 @@ class RiccatiSolver:
         ws = Workspace()
         ws.N, ws.nx, ws.nu, ws.nz, ws.m, ws.nterm = N, nx, nu, nz, m, nt
         ws.nP, ws.nA, ws.nsmax, ws.tol, ws.refine = len(pmap1), len(amap), nsmax, tol, 1
-        ws.n0, ws.tie = n0, 1
+        ws.n0, ws.tie, ws.ng, ws.nzs = n0, 1, ng, nzs
         self._ws, self._ref = ws, ctypes.byref(ws)
         self._pointers: dict[int, tuple[np.ndarray, int]] = {}
         self.reset()
@@ -290,6 +291,11 @@ class RiccatiSolver:
         n, m = lay.N * nb + lay.nx, lay.n0 + lay.N * lay.nx + lay.n_terminal
         return lay.N * nb * nb + lay.nx * lay.nx + 13 * n + 2 * m
 
+    @property
+    def has_interior_point(self) -> bool:
+        """Whether :meth:`interior_point` can run on this layout (not with path rows)."""
+        return self.layout.ng == 0
+
     def interior_point(
         self, P_data, q, A_data, b, lb, ub, x, y, y_box, work, max_iter: int, tol: float
     ) -> tuple[int, str]:
@@ -302,6 +308,8 @@ class RiccatiSolver:
         ``-1000000`` failed before a first iterate (also when the values could not be
         loaded).  ``why`` says what failed (``""`` when nothing did).  Any prepared
         factorisation is gone afterwards (the workspace holds the barrier system)."""
+        if not self.has_interior_point:
+            return -1000000, "the interior point does not take path rows"
         if not self._load(P_data, A_data, q, b, lb, ub):
             return -1000000, self.last_failure
         ptr = lambda a: a.ctypes.data  # noqa: E731

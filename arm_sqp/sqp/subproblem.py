@@ -65,6 +65,11 @@ class Subproblem:
         self._b_eq: np.ndarray | None = None
         self._nx = ms.nx
         self._hot: dict | None = None
+        if ms.ng:  # where the path rows' g_r (source order (k, r, i)) sit in A's CSC data
+            where = np.empty(len(ms._A_perm), dtype=np.int64)
+            where[ms._A_perm] = np.arange(len(ms._A_perm))
+            self._path_pos = where[ms._path_entries]
+            self._path_rows = slice(ms.path_row0, ms.neq)
 
     def restart(self) -> None:
         """Forget what is loaded: the next :meth:`push` sets the backend up afresh (its ADMM
@@ -140,10 +145,9 @@ class Subproblem:
     @property
     def gauss_newton_hot_path(self) -> bool:
         """Whether :meth:`prepare_gauss_newton` can run: a Gauss-Newton subproblem was loaded
-        last and the backend has the compiled stage-wise path (fixed final time, no path
-        constraints: the one-call preparation writes dense ``A_k, B_k`` blocks)."""
-        ms = self.ms
-        return self._gn_pushed and self.backend.has_stage_path and not ms.free_time and ms.ng == 0
+        last and the backend has the compiled stage-wise path (fixed final time: the one-call
+        preparation writes dense ``A_k, B_k`` blocks)."""
+        return self._gn_pushed and self.backend.has_stage_path and not self.ms.free_time
 
     def prepare_gauss_newton(
         self, z: np.ndarray, y_box: np.ndarray, lin: Linearization | None = None
@@ -154,7 +158,7 @@ class Subproblem:
         already made at ``z`` (the SQP's), its sensitivities are used instead of a new call.
 
         What it relies on (:attr:`gauss_newton_hot_path` checks that this subproblem was last
-        loaded with the Gauss-Newton Hessian and that there are no path constraints):
+        loaded with the Gauss-Newton Hessian, at fixed final time):
 
         * when the Gauss-Newton Hessian is **constant** (every cost residual linear: the
           least-squares OCPs (12) and (16)), ``P`` stays as loaded, and the objective is
@@ -164,23 +168,37 @@ class Subproblem:
           exactly as :meth:`values` computes them;
         * otherwise (a frame target) ``P`` and ``q`` are computed from the linearisation at
           ``z`` (its Gauss-Newton blocks and gradient, as :meth:`values` does) and written
-          into the backend's arrays first; the compiled call then reads them.
+          into the backend's arrays first; the compiled call then reads them;
+        * path constraints: their rows (``dg/dx`` and the right-hand sides at ``z``) are
+          written into the backend's ``A`` and ``b_eq`` first (:meth:`_load_path_rows`); the
+          compiled call reads their ``g_r`` and guesses the slacks' active bounds with the rest.
 
         Returns whether the factorisation succeeded (else :meth:`solve` takes the general
         path on the updated data).
         """
         ms = self.ms
-        if not ms.constant_hessian:
-            lin = ms.linearize(z) if lin is None else lin
-            Hs, Hf = lin.hessian
-            self.backend.update(
-                Px=ms.hessian_values(Hs, Hf) * self._P_scale,
-                q=(lin.gradient - ms.hessian_matvec(Hs, Hf, z)) * self.D,
-            )
         if lin is not None:
             F, Fx, Fu = (np.ascontiguousarray(a, dtype=float) for a in (lin.F, lin.Fx, lin.Fu))
             z, y_box = (np.ascontiguousarray(a, dtype=float) for a in (z, y_box))
-            return self.backend.prepare_dynamics(z, F, Fx, Fu, self.D, y_box)
+        else:
+            z, y_box, (F, Fx, Fu) = self._hot_sensitivities(z, y_box)
+        if not ms.constant_hessian:
+            if lin is not None:
+                grad, (Hs, Hf) = lin.gradient, lin.hessian
+            else:
+                _, grad, (Hs, Hf) = ms.costs.value_gradient(z)
+            self.backend.update(
+                Px=ms.hessian_values(Hs, Hf) * self._P_scale,
+                q=(grad - ms.hessian_matvec(Hs, Hf, z)) * self.D,
+            )
+        if ms.ng:
+            self._load_path_rows(z, lin)
+        return self.backend.prepare_dynamics(z, F, Fx, Fu, self.D, y_box)
+
+    def _hot_sensitivities(self, z, y_box):
+        """``(z, y_box, (F, Fx, Fu))``: copies of ``z``, ``y_box`` in preallocated buffers and
+        the sensitivities of all intervals at ``z`` (one batched kernel call)."""
+        ms = self.ms
         if self._hot is None:
             N, nx, nu, nb = ms.N, ms.nx, ms.nu, ms.nb
             zb, yb = np.empty(ms.nz), np.empty(ms.nz)
@@ -198,7 +216,22 @@ class Subproblem:
         np.copyto(X, hot["X"])
         np.copyto(U, hot["U"])
         F, Fx, Fu, _ = _sensitivities(ms, X, U, hot["h"], hot["out"])
-        return self.backend.prepare_dynamics(hot["z"], F, Fx, Fu, self.D, hot["y_box"])
+        return hot["z"], hot["y_box"], (F, Fx, Fu)
+
+    def _load_path_rows(self, z, lin: Linearization | None) -> None:
+        """Write the path rows ``g_r' x_k + s_r = b_r`` of the subproblem at ``z`` into the
+        backend's ``A`` values and ``b_eq``: ``g_r = dg/dx`` at ``x_k``, ``b_r = g_r' x_k -
+        g(x_k)`` (``= A z - c`` on those rows: the slack cancels).  From ``lin`` when given
+        (its constraint Jacobian holds them), else one evaluation of the path terms."""
+        ms, be = self.ms, self.backend
+        X = z[ms.ix[1:]]
+        if lin is not None:
+            dG = lin.jac_values[self._path_pos].reshape(ms.N, ms.ng, ms.nx)
+            g = lin.constraints[self._path_rows].reshape(ms.N, ms.ng) - z[ms.i_s]
+        else:
+            g, dG = ms.path.jacobian(X)
+        be.A_eq.data[self._path_pos] = dG.reshape(-1) * self._A_scale[self._path_pos]
+        be.b_eq[self._path_rows] = (np.matmul(dG, X[:, :, None])[:, :, 0] - g).reshape(-1)
 
     # -- solving ----------------------------------------------------------------------------
     def prepare(self, z: np.ndarray, y_box: np.ndarray) -> bool:

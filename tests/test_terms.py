@@ -237,7 +237,7 @@ def test_sphere_obstacle_in_the_straight_path_is_kept_out_of(two_link):
     assert dist.min() >= -1e-6
     assert dist[1:].min() < 1e-6  # it is active: the path touches the sphere
     ms = solver.ms
-    assert ms.ng == 1 and solver.subproblem.layout is None  # the general QP path
+    assert ms.ng == 1 and solver.subproblem.layout.ng == 1  # the stage-wise path takes it
     slack = res.z[ms.i_s][:, 0]
     np.testing.assert_allclose(slack, dist[1:, 0], atol=1e-8)  # g + s = 0 with s >= 0
     assert np.linalg.norm(two_link.frame_position(res.X[-1, :2]) - TARGET) < 1e-2

@@ -24,7 +24,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import InputError
-from .terms import InputCost, PathConstraint, StateCost, TerminalStateCost
+from .terms import FramePositionCost, InputCost, PathConstraint, StateCost, TerminalStateCost
 
 
 class TermObjective:
@@ -47,6 +47,10 @@ class TermObjective:
         self.terminal = tuple(t for t in terms if t.stage == "terminal")
         self.w_time = float(sum(t.weight for t in terms if t.stage == "final_time"))
         self.constant = all(t.linear for t in terms)
+        # the frame-position targets (running and terminal): one kinematics call on every
+        # node for all of them, at every linearisation (value_gradient)
+        self._frame_terms = tuple(t for t in terms if type(t) is FramePositionCost)
+        self._frames = list(dict.fromkeys(t.frame for t in self._frame_terms))
         self._blocks = None
         if self.constant:  # (linear residuals: the blocks at any point, here zero)
             self._blocks = self.value_gradient(np.zeros(ms.nz))[2]
@@ -83,7 +87,13 @@ class TermObjective:
             blocks = (np.zeros((N, nb, nb)), np.zeros((na, na)))
         Hs, Hf = blocks
         f = 0.0
+        kin = None
+        if self._frames:  # p (N+1, F, 3), J (N+1, F, 3, nq) of every node and target frame
+            kin = ctx.model.frame_jacobian(X[:, : ctx.nq], self._frames)
         for t in self.running:
+            if kin is not None and type(t) is FramePositionCost:
+                f += _frame_target(t, kin, self._frames, slice(None, -1), gs, Hs, fresh, ctx.nq)
+                continue
             if isinstance(t, (StateCost, InputCost)):
                 r = t.residual(ctx, X[:-1], U)
                 Wr = r @ t.weight
@@ -102,6 +112,10 @@ class TermObjective:
             if fresh:
                 _add_running(Hs, Jx, Ju, 2.0 * t.weight, nx, na)
         for t in self.terminal:
+            if kin is not None and type(t) is FramePositionCost:
+                gN, HN = gf[None, :], Hf[None]
+                f += _frame_target(t, kin, self._frames, slice(-1, None), gN, HN, fresh, ctx.nq)
+                continue
             if isinstance(t, TerminalStateCost):
                 r = t.residual(ctx, X[-1:], None)
                 Wr = r @ t.weight
@@ -130,6 +144,21 @@ class TermObjective:
         return self.value_gradient(z)[2]
 
 
+def _frame_target(t, kin, frames, nodes: slice, gs, Hs, fresh: bool, nq: int) -> float:
+    """A :class:`FramePositionCost` at the ``nodes`` from the kinematics ``kin = (p, J)`` of
+    every node: adds ``2 J' W r`` to the stage gradients ``gs`` and, if ``fresh``, ``2 J' W
+    J`` to the blocks ``Hs`` (on the positions: ``r`` does not depend on anything else);
+    returns ``sum r' W r``."""
+    i = frames.index(t.frame)
+    r = kin[0][nodes, i] - t.target  # (K, 3)
+    J = kin[1][nodes, i]  # (K, 3, nq)
+    Wr = r @ t.weight
+    gs[:, :nq] += 2.0 * np.matmul(Wr[:, None, :], J)[:, 0]
+    if fresh:
+        Hs[:, :nq, :nq] += np.matmul(J.transpose(0, 2, 1), np.matmul(2.0 * t.weight, J))
+    return float(np.sum(r * Wr))
+
+
 def _add_running(Hs, Jx, Ju, W2, nx: int, na: int) -> None:
     """``Hs += 2 J' W J`` over the stage variables ``(x, [T], u)`` (``W2 = 2 W``)."""
     J = Jx if Ju is None else np.concatenate([Jx, Ju], axis=2)
@@ -149,6 +178,7 @@ class PathRows:
         self.ctx = ocp.term_context()
         self.terms: tuple[PathConstraint, ...] = ocp.path_constraints()
         self.ng = int(sum(t.size() for t in self.terms))
+        self._frames: list | None = None  # (the union of the terms' frames, made at first use)
 
     def value(self, X: np.ndarray) -> np.ndarray:
         """``g`` at the rows ``X (K, nx)``: ``(K, ng)`` [m]."""
@@ -157,11 +187,24 @@ class PathRows:
         return np.concatenate([t.value(self.ctx, X) for t in self.terms], axis=1)
 
     def jacobian(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """``(g (K, ng), dg/dx (K, ng, nx))`` at the rows ``X``."""
-        g = self.value(X)
+        """``(g (K, ng), dg/dx (K, ng, nx))`` at the rows ``X``: one kinematics call for the
+        frames of all terms (``g`` and ``dg/dp`` of each term from its frames' positions,
+        ``dg/dq = dg/dp J``)."""
+        K, nx, nq = X.shape[0], X.shape[1], self.ctx.nq
+        dG = np.zeros((K, self.ng, nx))
         if not self.terms:
-            return g, np.zeros((X.shape[0], 0, X.shape[1]))
-        return g, np.concatenate([t.jacobian(self.ctx, X) for t in self.terms], axis=1)
+            return np.zeros((K, 0)), dG
+        if self._frames is None:
+            self._frames = list(dict.fromkeys(f for t in self.terms for f in t.frames))
+            self._cols = [[self._frames.index(f) for f in t.frames] for t in self.terms]
+        P, J = self.ctx.model.frame_jacobian(X[:, :nq], self._frames)  # (K,F,3), (K,F,3,nq)
+        g, row = np.empty((K, self.ng)), 0
+        for t, cols in zip(self.terms, self._cols, strict=True):
+            Pt, n = P[:, cols], len(cols)
+            g[:, row : row + n] = t._g(Pt)
+            dG[:, row : row + n, :nq] = np.matmul(t._dg_dp(Pt)[:, :, None, :], J[:, cols])[:, :, 0]
+            row += n
+        return g, dG
 
     def names(self) -> list[str]:
         """One label per row: ``term:frame``."""

@@ -19,8 +19,9 @@ Equality constraints ``c(z) = 0``, in row order::
 Path inequalities ``g(x_k) <= 0`` (:mod:`arm_sqp.ocp.terms`) enter with slacks ``s_k >= 0``
 at the end of ``z``: the QP keeps its form (equality rows, box bounds) for every backend; the
 slacks have no cost, no curvature, the box ``[0, inf)``, and ``max(0, -g)`` in a guess
-(:meth:`MultipleShooting.pack`).  Their block breaks the stage-wise layout (such a QP takes
-the general path).  The objective, gradient and Gauss-Newton blocks come from the cost terms
+(:meth:`MultipleShooting.pack`).  The stage-wise QP path takes their rows at fixed final
+time (:mod:`arm_sqp.qp.riccati`: an active slack's row is a Schur row on its node).  The
+objective, gradient and Gauss-Newton blocks come from the cost terms
 (:class:`~arm_sqp.ocp.evaluation.TermObjective`).
 
 The sparsity patterns of the constraint Jacobian and of the (upper-triangular) Hessian are

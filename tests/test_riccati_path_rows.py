@@ -201,3 +201,21 @@ def test_rti_qps_with_path_rows_equal_osqp_and_band_lu(ur5_loop) -> None:
         ctrl.shift()
         ctrl.prepare()
     assert n_active > 0, "no path row was active: the Schur rows of the slacks untested"
+
+
+@needs_cc
+def test_rti_hot_preparation_loads_the_general_subproblem(ur5_loop) -> None:
+    """The one-call preparation with path rows (their ``g_r``, ``b_r`` written first, one
+    kinematics call shared with the costs) loads the subproblem that the general assembly
+    (:meth:`Subproblem.values` of a fresh linearisation) gives, to 1e-10."""
+    ctrl = ur5_loop
+    sub, ms = ctrl.subproblem, ctrl.ms
+    assert sub.gauss_newton_hot_path
+    ctrl.feedback(ctrl.plan[0][0])
+    ctrl.shift()
+    ctrl.prepare()
+    be = sub.backend
+    Px, q, Ax, b = sub.values(ctrl.z, ms.linearize(ctrl.z))
+    for got, want in ((be.P.data, Px), (be.q, q), (be.A_eq.data, Ax), (be.b_eq, b)):
+        assert close(got, want), float(np.max(np.abs(got - want)))
+    assert np.all(np.abs(be.b_eq[ms.path_row0 :]) > 0)  # (the path rows are loaded)

@@ -51,6 +51,9 @@ class TermObjective:
         # node for all of them, at every linearisation (value_gradient)
         self._frame_terms = tuple(t for t in terms if type(t) is FramePositionCost)
         self._frames = list(dict.fromkeys(t.frame for t in self._frame_terms))
+        path = getattr(ms, "path", None)
+        self.frames = list(dict.fromkeys(self._frames + (path.frames() if path else [])))
+        """The frames of the frame targets and of the path terms (:meth:`node_kinematics`)."""
         self._blocks = None
         if self.constant:  # (linear residuals: the blocks at any point, here zero)
             self._blocks = self.value_gradient(np.zeros(ms.nz))[2]
@@ -71,10 +74,18 @@ class TermObjective:
             f += self.w_time * float(z[ms.iT[0]])
         return f
 
-    def value_gradient(self, z: np.ndarray, hessian: bool = True):
+    def node_kinematics(self, z: np.ndarray):
+        """``(p (N+1, F, 3), J (N+1, F, 3, nq))`` of :attr:`frames` at every node of ``z``
+        (one kinematics call), or ``None`` when there are none."""
+        if not self.frames:
+            return None
+        return self.ctx.model.frame_jacobian(z[self.ms.ix][:, : self.ctx.nq], self.frames)
+
+    def value_gradient(self, z: np.ndarray, hessian: bool = True, kin=None):
         """``(objective, gradient (nz,), (H_stage (N, nb, nb), H_final (na, na)))`` at ``z``;
         the blocks are the Gauss-Newton Hessian (``None`` when ``hessian`` is False and they
-        are not constant).  Each term's residual and Jacobian are evaluated once."""
+        are not constant).  Each term's residual and Jacobian are evaluated once; ``kin``:
+        :meth:`node_kinematics` at ``z`` when the caller has it."""
         ms, ctx = self.ms, self.ctx
         N, nx, na, nb = ms.N, ms.nx, ms.na, ms.nb
         X, U = z[ms.ix], z[ms.iu]
@@ -87,12 +98,12 @@ class TermObjective:
             blocks = (np.zeros((N, nb, nb)), np.zeros((na, na)))
         Hs, Hf = blocks
         f = 0.0
-        kin = None
-        if self._frames:  # p (N+1, F, 3), J (N+1, F, 3, nq) of every node and target frame
-            kin = ctx.model.frame_jacobian(X[:, : ctx.nq], self._frames)
+        frames = self.frames
+        if self._frames and kin is None:  # p, J of every node and frame (one call)
+            kin = ctx.model.frame_jacobian(X[:, : ctx.nq], frames)
         for t in self.running:
             if kin is not None and type(t) is FramePositionCost:
-                f += _frame_target(t, kin, self._frames, slice(None, -1), gs, Hs, fresh, ctx.nq)
+                f += _frame_target(t, kin, frames, slice(None, -1), gs, Hs, fresh, ctx.nq)
                 continue
             if isinstance(t, (StateCost, InputCost)):
                 r = t.residual(ctx, X[:-1], U)
@@ -114,7 +125,7 @@ class TermObjective:
         for t in self.terminal:
             if kin is not None and type(t) is FramePositionCost:
                 gN, HN = gf[None, :], Hf[None]
-                f += _frame_target(t, kin, self._frames, slice(-1, None), gN, HN, fresh, ctx.nq)
+                f += _frame_target(t, kin, frames, slice(-1, None), gN, HN, fresh, ctx.nq)
                 continue
             if isinstance(t, TerminalStateCost):
                 r = t.residual(ctx, X[-1:], None)
@@ -178,7 +189,7 @@ class PathRows:
         self.ctx = ocp.term_context()
         self.terms: tuple[PathConstraint, ...] = ocp.path_constraints()
         self.ng = int(sum(t.size() for t in self.terms))
-        self._frames: list | None = None  # (the union of the terms' frames, made at first use)
+        self._cols = None  # (frames, each term's columns in them), made at first use
 
     def value(self, X: np.ndarray) -> np.ndarray:
         """``g`` at the rows ``X (K, nx)``: ``(K, ng)`` [m]."""
@@ -186,20 +197,28 @@ class PathRows:
             return np.zeros((X.shape[0], 0))
         return np.concatenate([t.value(self.ctx, X) for t in self.terms], axis=1)
 
-    def jacobian(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def frames(self) -> list[str]:
+        """The frames of all terms, each once."""
+        return list(dict.fromkeys(f for t in self.terms for f in t.frames))
+
+    def jacobian(self, X: np.ndarray, kin=None) -> tuple[np.ndarray, np.ndarray]:
         """``(g (K, ng), dg/dx (K, ng, nx))`` at the rows ``X``: one kinematics call for the
         frames of all terms (``g`` and ``dg/dp`` of each term from its frames' positions,
-        ``dg/dq = dg/dp J``)."""
+        ``dg/dq = dg/dp J``), none with ``kin = (p (K, F, 3), J (K, F, 3, nq), frames)``
+        already computed at ``X`` (``frames`` a list that holds :meth:`frames`)."""
         K, nx, nq = X.shape[0], X.shape[1], self.ctx.nq
         dG = np.zeros((K, self.ng, nx))
         if not self.terms:
             return np.zeros((K, 0)), dG
-        if self._frames is None:
-            self._frames = list(dict.fromkeys(f for t in self.terms for f in t.frames))
-            self._cols = [[self._frames.index(f) for f in t.frames] for t in self.terms]
-        P, J = self.ctx.model.frame_jacobian(X[:, :nq], self._frames)  # (K,F,3), (K,F,3,nq)
+        if kin is None:
+            frames = self.frames()
+            P, J = self.ctx.model.frame_jacobian(X[:, :nq], frames)  # (K,F,3), (K,F,3,nq)
+        else:
+            P, J, frames = kin
+        if self._cols is None or self._cols[0] != frames:
+            self._cols = (frames, [[frames.index(f) for f in t.frames] for t in self.terms])
         g, row = np.empty((K, self.ng)), 0
-        for t, cols in zip(self.terms, self._cols, strict=True):
+        for t, cols in zip(self.terms, self._cols[1], strict=True):
             Pt, n = P[:, cols], len(cols)
             g[:, row : row + n] = t._g(Pt)
             dG[:, row : row + n, :nq] = np.matmul(t._dg_dp(Pt)[:, :, None, :], J[:, cols])[:, :, 0]

@@ -182,17 +182,20 @@ class Subproblem:
             z, y_box = (np.ascontiguousarray(a, dtype=float) for a in (z, y_box))
         else:
             z, y_box, (F, Fx, Fu) = self._hot_sensitivities(z, y_box)
+        kin = None  # (the frames of the costs and the path rows at every node: one call)
+        if lin is None and (ms.ng or not ms.constant_hessian):
+            kin = ms.costs.node_kinematics(z)
         if not ms.constant_hessian:
             if lin is not None:
                 grad, (Hs, Hf) = lin.gradient, lin.hessian
             else:
-                _, grad, (Hs, Hf) = ms.costs.value_gradient(z)
+                _, grad, (Hs, Hf) = ms.costs.value_gradient(z, kin=kin)
             self.backend.update(
                 Px=ms.hessian_values(Hs, Hf) * self._P_scale,
                 q=(grad - ms.hessian_matvec(Hs, Hf, z)) * self.D,
             )
         if ms.ng:
-            self._load_path_rows(z, lin)
+            self._load_path_rows(z, lin, kin)
         return self.backend.prepare_dynamics(z, F, Fx, Fu, self.D, y_box)
 
     def _hot_sensitivities(self, z, y_box):
@@ -218,16 +221,20 @@ class Subproblem:
         F, Fx, Fu, _ = _sensitivities(ms, X, U, hot["h"], hot["out"])
         return hot["z"], hot["y_box"], (F, Fx, Fu)
 
-    def _load_path_rows(self, z, lin: Linearization | None) -> None:
+    def _load_path_rows(self, z, lin: Linearization | None, kin=None) -> None:
         """Write the path rows ``g_r' x_k + s_r = b_r`` of the subproblem at ``z`` into the
         backend's ``A`` values and ``b_eq``: ``g_r = dg/dx`` at ``x_k``, ``b_r = g_r' x_k -
         g(x_k)`` (``= A z - c`` on those rows: the slack cancels).  From ``lin`` when given
-        (its constraint Jacobian holds them), else one evaluation of the path terms."""
+        (its constraint Jacobian holds them), else from ``kin`` (the costs'
+        :meth:`~arm_sqp.ocp.evaluation.TermObjective.node_kinematics` at ``z``) or one
+        evaluation of the path terms."""
         ms, be = self.ms, self.backend
         X = z[ms.ix[1:]]
         if lin is not None:
             dG = lin.jac_values[self._path_pos].reshape(ms.N, ms.ng, ms.nx)
             g = lin.constraints[self._path_rows].reshape(ms.N, ms.ng) - z[ms.i_s]
+        elif kin is not None:
+            g, dG = ms.path.jacobian(X, (kin[0][1:], kin[1][1:], ms.costs.frames))
         else:
             g, dG = ms.path.jacobian(X)
         be.A_eq.data[self._path_pos] = dG.reshape(-1) * self._A_scale[self._path_pos]

@@ -40,7 +40,21 @@ def random_stage_qp(model, name: str, N: int, seed: int, indefinite: bool = Fals
     grid = dict(integrator="heun", N=N) if free else dict(integrator="rk4", N=N, h=0.1)
     ocp = make_ocp(name, model, **grid, **ends)
     ms = MultipleShooting(ocp)
-    nx, nu, nb, na = ms.nx, ms.nu, ms.nb, ms.na
+    nx, na = ms.nx, ms.na
+    Px = random_values(ms, rng, indefinite, free)
+    P, A = ms.P.copy(), ms.A.copy()
+    P.data, A.data = Px, ms._A_vals[ms._A_perm].copy()
+    q, b = rng.standard_normal(ms.nz), rng.standard_normal(ms.neq)
+    if free:  # T_{k+1} = T_k holds exactly in every SQP subproblem (the rows are linear)
+        b[nx + np.arange(N) * na + nx] = 0.0
+    lb, ub = np.full(ms.nz, -np.inf), np.full(ms.nz, np.inf)
+    return ms, P, q, A, b, lb, ub
+
+
+def random_values(ms, rng, indefinite: bool = False, free: bool = False) -> np.ndarray:
+    """Random SPD stage blocks (one indefinite input block if asked) and dynamics near the
+    identity written into ``ms``'s Jacobian values; returns the Hessian's values."""
+    N, nx, nu, nb, na = ms.N, ms.nx, ms.nu, ms.nb, ms.na
     Hs = np.empty((N, nb, nb))
     for k in range(N):
         M = rng.standard_normal((nb, nb))
@@ -54,13 +68,7 @@ def random_stage_qp(model, name: str, N: int, seed: int, indefinite: bool = Fals
         0.3 * rng.standard_normal((N, nx, nu)),
         0.3 * rng.standard_normal((N, nx)) if free else None,
     )
-    P, A = ms.P.copy(), ms.A.copy()
-    P.data, A.data = Px, ms._A_vals[ms._A_perm].copy()
-    q, b = rng.standard_normal(ms.nz), rng.standard_normal(ms.neq)
-    if free:  # T_{k+1} = T_k holds exactly in every SQP subproblem (the rows are linear)
-        b[nx + np.arange(N) * na + nx] = 0.0
-    lb, ub = np.full(ms.nz, -np.inf), np.full(ms.nz, np.inf)
-    return ms, P, q, A, b, lb, ub
+    return Px
 
 
 def box_from(ms, x, frac: float):
@@ -85,6 +93,19 @@ def kkt_solve(P, q, A, b, fixed: np.ndarray, value: np.ndarray):
     y_box[fixed] = mu
     assert np.all(free | fixed)
     return x, y_eq, y_box
+
+
+def clarabel_solution(P, q, A, b, lb, ub):
+    """The QP (``P`` upper triangle) solved by Clarabel to 1e-12 (an interior point,
+    independent of the active-set polishes)."""
+    Pf = (P + sp.triu(P, 1).T).tocsc()
+    return qpsolvers.solve_problem(
+        qpsolvers.Problem(Pf, q, A=A, b=b, lb=lb, ub=ub),
+        solver="clarabel",
+        tol_gap_abs=1e-12,
+        tol_gap_rel=1e-12,
+        tol_feas=1e-12,
+    )
 
 
 def solver_for(ms, P, A, **kw) -> RiccatiSolver:
@@ -133,14 +154,7 @@ def test_riccati_with_active_bounds_equals_kkt_band_lu_and_clarabel(name, seed) 
     xb, yb, ybb, steps_b = band.refine(P.data, q, A.data, b, lb, ub, np.zeros(ms.nz), 0 * q)
     assert steps == steps_b and close(x, xb) and close(y_box, ybb)
     # an independent QP solver (interior point) finds the same minimiser
-    Pf = (P + sp.triu(P, 1).T).tocsc()
-    ref = qpsolvers.solve_problem(
-        qpsolvers.Problem(Pf, q, A=A, b=b, lb=lb, ub=ub),
-        solver="clarabel",
-        tol_gap_abs=1e-12,
-        tol_gap_rel=1e-12,
-        tol_feas=1e-12,
-    )
+    ref = clarabel_solution(P, q, A, b, lb, ub)
     assert ref.found and close(x, ref.x, 1e-7)
 
 

@@ -10,8 +10,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import qpsolvers
-import scipy.sparse as sp
 
 from arm_sqp import Arm
 from arm_sqp.mpc import RTIController, RTIOptions
@@ -21,7 +19,15 @@ from arm_sqp.ocp.transcription import MultipleShooting
 from arm_sqp.qp import make_backend
 from arm_sqp.qp.active_set import ActiveSetRefiner
 from arm_sqp.qp.riccati import stage_layout
-from test_riccati import _Kernel, close, kkt_solve, needs_cc, solver_for
+from test_riccati import (
+    _Kernel,
+    clarabel_solution,
+    close,
+    kkt_solve,
+    needs_cc,
+    random_values,
+    solver_for,
+)
 
 sys.path.insert(0, str(Path(__file__).parent))
 
@@ -48,18 +54,8 @@ def random_path_qp(model, seed: int, N: int = 20, slack_cost: bool = False, box:
     rng = np.random.default_rng(seed)
     ocp = ee_goal_ocp(model, TARGET, x0=X0, N=N, obstacles=(SPHERE,), floor=-1.9)
     ms = MultipleShooting(ocp)
-    nx, nu, nb, ng = ms.nx, ms.nu, ms.nb, ms.ng
-    Hs = np.empty((N, nb, nb))
-    for k in range(N):
-        M = rng.standard_normal((nb, nb))
-        Hs[k] = M @ M.T + 0.1 * np.eye(nb)
-    M = rng.standard_normal((nx, nx))
-    Px = ms.hessian_values(Hs, M @ M.T + 0.1 * np.eye(nx))
-    ms._write_jac(
-        np.eye(nx) + 0.1 * rng.standard_normal((N, nx, nx)),
-        0.3 * rng.standard_normal((N, nx, nu)),
-        None,
-    )
+    nx, ng = ms.nx, ms.ng
+    Px = random_values(ms, rng)
     G = np.zeros((N, ng, nx))  # (on the positions, as a frame's rows are)
     G[:, :, : model.nq] = rng.standard_normal((N, ng, model.nq))
     ms._A_vals[ms._path_entries] = G.reshape(-1)
@@ -112,14 +108,7 @@ def test_path_rows_equal_kkt_band_lu_and_clarabel(two_link, seed, slack_cost) ->
     assert steps == steps_b
     assert close(x, xb) and close(y_eq, yb) and close(y_box, ybb)
     # an interior point finds the same minimiser
-    Pf = (P + sp.triu(P, 1).T).tocsc()
-    ref = qpsolvers.solve_problem(
-        qpsolvers.Problem(Pf, q, A=A, b=b, lb=lb, ub=ub),
-        solver="clarabel",
-        tol_gap_abs=1e-12,
-        tol_gap_rel=1e-12,
-        tol_feas=1e-12,
-    )
+    ref = clarabel_solution(P, q, A, b, lb, ub)
     assert ref.found and close(x, ref.x, 1e-7)
 
 

@@ -26,7 +26,8 @@ Two paths (``QPResult.path`` says which one solved each QP, ``fallback_reason`` 
 stage-wise path did not):
 
 * **stage-wise** (``"riccati"``): when :meth:`QPBackend.setup` gets a
-  :class:`~arm_sqp.qp.riccati.StageLayout` (multiple shooting, fixed or free final time) and a C
+  :class:`~arm_sqp.qp.riccati.StageLayout` (multiple shooting, fixed or free final time; path
+  rows with slacks at fixed final time) and a C
   compiler is there, the polish is the compiled Riccati recursion of :mod:`arm_sqp.qp.riccati`; a
   prepared factorisation or the warm start's active set then solves the QP without the
   backend at all.  For free time, when the warm start's active set does not solve it, the

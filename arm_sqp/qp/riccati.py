@@ -24,6 +24,12 @@ released one), and an input bound of stage ``k`` redoes the recursion of stages 
 every Schur column; the stage data are not gathered again.  The corrections stay one bound at
 a time, so the SQP's iterates do not change (`benchmarks/README.md` has the timing).
 
+Path rows (``StageLayout.ng`` per node ``k = 1..N``, fixed time): ``g_r' x_k + s_r = b_r``
+with slacks ``s >= 0`` after ``x_N``.  A free slack defines ``s_r`` and its row leaves the
+recursion; a slack at its bound makes ``g_r' x_k = b_r - s_r`` a Schur row like a fixed
+state's (a row vector on node ``k`` instead of a unit row); a slack correction refactorises
+as a state bound does.  The interior point does not take them.
+
 Free final time: every node carries its copy ``T_k`` of ``t_f`` (``T_{k+1} = T_k``), so the
 "state" of the recursion is the node ``(x_k, T_k)``; ``A_k`` is then sparse (its T row is
 ``[0, 1, 0]``, entries outside the pattern stay zero) and only the first ``n0 = nx`` components

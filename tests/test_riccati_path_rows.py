@@ -208,3 +208,23 @@ def test_rti_hot_preparation_loads_the_general_subproblem(ur5_loop) -> None:
     for got, want in ((be.P.data, Px), (be.q, q), (be.A_eq.data, Ax), (be.b_eq, b)):
         assert close(got, want), float(np.max(np.abs(got - want)))
     assert np.all(np.abs(be.b_eq[ms.path_row0 :]) > 0)  # (the path rows are loaded)
+
+
+def test_hot_costs_equal_the_general_assembly(ur5_loop) -> None:
+    """:class:`HotCosts` (the linear terms' values made once, the frame targets' position
+    blocks per iterate) gives the ``P`` and ``q`` of the general assembly (every term's
+    Gauss-Newton block and gradient, ``D (grad - H z)``) to 1e-12, at a plan and away from
+    it."""
+    from arm_sqp.sqp.hot_costs import HotCosts
+
+    ctrl = ur5_loop
+    sub, ms = ctrl.subproblem, ctrl.ms
+    assert HotCosts.applies(ms)
+    hot = HotCosts(sub)
+    rng = np.random.default_rng(0)
+    for z in (ctrl.z, ctrl.z + 0.05 * rng.standard_normal(ms.nz)):
+        Px, q = hot.values(z, ms.costs.node_kinematics(z))
+        _, grad, (Hs, Hf) = ms.costs.value_gradient(z)
+        Px_ref = ms.hessian_values(Hs, Hf) * sub._P_scale
+        q_ref = (grad - ms.hessian_matvec(Hs, Hf, z)) * sub.D
+        assert close(Px, Px_ref, 1e-12) and close(q, q_ref, 1e-12)

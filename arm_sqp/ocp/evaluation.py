@@ -81,11 +81,14 @@ class TermObjective:
             return None
         return self.ctx.model.frame_jacobian(z[self.ms.ix][:, : self.ctx.nq], self.frames)
 
-    def value_gradient(self, z: np.ndarray, hessian: bool = True, kin=None):
+    def value_gradient(
+        self, z: np.ndarray, hessian: bool = True, kin=None, linear_only: bool = False
+    ):
         """``(objective, gradient (nz,), (H_stage (N, nb, nb), H_final (na, na)))`` at ``z``;
         the blocks are the Gauss-Newton Hessian (``None`` when ``hessian`` is False and they
         are not constant).  Each term's residual and Jacobian are evaluated once; ``kin``:
-        :meth:`node_kinematics` at ``z`` when the caller has it."""
+        :meth:`node_kinematics` at ``z`` when the caller has it; ``linear_only``: the sum of
+        the linear terms alone (:mod:`arm_sqp.sqp.hot_costs`)."""
         ms, ctx = self.ms, self.ctx
         N, nx, na, nb = ms.N, ms.nx, ms.na, ms.nb
         X, U = z[ms.ix], z[ms.iu]
@@ -99,9 +102,13 @@ class TermObjective:
         Hs, Hf = blocks
         f = 0.0
         frames = self.frames
-        if self._frames and kin is None:  # p, J of every node and frame (one call)
+        running, terminal = self.running, self.terminal
+        if linear_only:
+            running = tuple(t for t in running if t.linear)
+            terminal = tuple(t for t in terminal if t.linear)
+        elif self._frames and kin is None:  # p, J of every node and frame (one call)
             kin = ctx.model.frame_jacobian(X[:, : ctx.nq], frames)
-        for t in self.running:
+        for t in running:
             if kin is not None and type(t) is FramePositionCost:
                 f += _frame_target(t, kin, frames, slice(None, -1), gs, Hs, fresh, ctx.nq)
                 continue
@@ -122,7 +129,7 @@ class TermObjective:
                 gs[:, na:] += 2.0 * np.matmul(Wr[:, None, :], Ju)[:, 0]
             if fresh:
                 _add_running(Hs, Jx, Ju, 2.0 * t.weight, nx, na)
-        for t in self.terminal:
+        for t in terminal:
             if kin is not None and type(t) is FramePositionCost:
                 gN, HN = gf[None, :], Hf[None]
                 f += _frame_target(t, kin, frames, slice(-1, None), gN, HN, fresh, ctx.nq)

@@ -25,6 +25,7 @@ import numpy as np
 from ..ocp.transcription import Linearization, MultipleShooting
 from ..qp.backends import QPBackend, QPResult
 from ..qp.riccati import stage_layout
+from .hot_costs import HotCosts
 
 
 class Subproblem:
@@ -65,6 +66,7 @@ class Subproblem:
         self._b_eq: np.ndarray | None = None
         self._nx = ms.nx
         self._hot: dict | None = None
+        self._hot_costs: HotCosts | None = None
         if ms.ng:  # where the path rows' g_r (source order (k, r, i)) sit in A's CSC data
             where = np.empty(len(ms._A_perm), dtype=np.int64)
             where[ms._A_perm] = np.arange(len(ms._A_perm))
@@ -185,7 +187,12 @@ class Subproblem:
         kin = None  # (the frames of the costs and the path rows at every node: one call)
         if lin is None and (ms.ng or not ms.constant_hessian):
             kin = ms.costs.node_kinematics(z)
-        if not ms.constant_hessian:
+        if not ms.constant_hessian and lin is None and HotCosts.applies(ms):
+            if self._hot_costs is None:
+                self._hot_costs = HotCosts(self)
+            Px, q = self._hot_costs.values(z, kin)
+            self.backend.update(Px=Px, q=q)
+        elif not ms.constant_hessian:
             if lin is not None:
                 grad, (Hs, Hf) = lin.gradient, lin.hessian
             else:

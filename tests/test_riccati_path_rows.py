@@ -42,7 +42,9 @@ def two_link() -> Arm:
     return Arm.from_urdf()
 
 
-def random_path_qp(model, seed: int, N: int = 20, slack_cost: bool = False, box: bool = True):
+def random_path_qp(
+    model, seed: int, N: int = 20, slack_cost: bool = False, box: bool = True, terminal=False
+):
     """A random QP in the pattern of an end-effector problem with a sphere and a floor (two
     path rows per node): SPD stage blocks, dynamics near the identity, random rows ``g_r``
     on the positions and right-hand sides; slacks in ``[0, inf)``, a box on velocities and
@@ -53,6 +55,8 @@ def random_path_qp(model, seed: int, N: int = 20, slack_cost: bool = False, box:
     fixes every slack, an ill-conditioned system of two rows per node on two inputs)."""
     rng = np.random.default_rng(seed)
     ocp = ee_goal_ocp(model, TARGET, x0=X0, N=N, obstacles=(SPHERE,), floor=-1.9)
+    if terminal:  # x_N = x_goal rows between the continuity and the path rows
+        ocp = ocp.with_options(terminal_constraint=True)
     ms = MultipleShooting(ocp)
     nx, ng = ms.nx, ms.ng
     Px = random_values(ms, rng)
@@ -83,13 +87,18 @@ def random_path_qp(model, seed: int, N: int = 20, slack_cost: bool = False, box:
 # (seed, slack cost): QPs whose solution has active slacks, velocity and input bounds; on
 # others of these random QPs the band LU and the Riccati alike meet a singular active set
 # (each stage has two inputs to meet the active rows and bounds of the next node)
-CASES = [(1, False), (6, False), (8, False), (5, True), (8, True)]
+# (seed, slack cost, terminal rows x_N = x_goal)
+CASES = [(1, False, False), (6, False, False), (8, False, False), (5, True, False),
+         (8, True, False), (4, False, True), (6, False, True)]  # fmt: skip
 
 
 @needs_cc
-@pytest.mark.parametrize(("seed", "slack_cost"), CASES)
-def test_path_rows_equal_kkt_band_lu_and_clarabel(two_link, seed, slack_cost) -> None:
-    ms, P, q, A, b, lb, ub, guess = random_path_qp(two_link, seed, slack_cost=slack_cost)
+@pytest.mark.parametrize(("seed", "slack_cost", "terminal"), CASES)
+def test_path_rows_equal_kkt_band_lu_and_clarabel(two_link, seed, slack_cost, terminal) -> None:
+    ms, P, q, A, b, lb, ub, guess = random_path_qp(
+        two_link, seed, slack_cost=slack_cost, terminal=terminal
+    )
+    assert stage_layout(ms)[0].n_terminal == (ms.nx if terminal else 0)
     assert stage_layout(ms)[0].ng == ms.ng == 2
     solver = solver_for(ms, P, A, max_steps=80)
     out = solver.refine(P.data, q, A.data, b, lb, ub, guess, 0 * q)

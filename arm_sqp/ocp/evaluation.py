@@ -223,10 +223,11 @@ class PathRows:
         else:
             P, J, frames = kin
         if self._cols is None or self._cols[0] != frames:
-            self._cols = (frames, [[frames.index(f) for f in t.frames] for t in self.terms])
+            cols = [_columns([frames.index(f) for f in t.frames]) for t in self.terms]
+            self._cols = (frames, cols)
         g, row = np.empty((K, self.ng)), 0
         for t, cols in zip(self.terms, self._cols[1], strict=True):
-            Pt, n = P[:, cols], len(cols)
+            Pt, n = P[:, cols], len(t.frames)
             g[:, row : row + n] = t._g(Pt)
             dG[:, row : row + n, :nq] = np.matmul(t._dg_dp(Pt)[:, :, None, :], J[:, cols])[:, :, 0]
             row += n
@@ -235,3 +236,10 @@ class PathRows:
     def names(self) -> list[str]:
         """One label per row: ``term:frame``."""
         return [f"{t.name}:{f}" for t in self.terms for f in t.frames]
+
+
+def _columns(cols: list[int]):
+    """A slice for consecutive frame columns (a view, no copy), else the list."""
+    if cols == list(range(cols[0], cols[0] + len(cols))):
+        return slice(cols[0], cols[0] + len(cols))
+    return cols

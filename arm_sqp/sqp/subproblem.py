@@ -71,6 +71,7 @@ class Subproblem:
             where = np.empty(len(ms._A_perm), dtype=np.int64)
             where[ms._A_perm] = np.arange(len(ms._A_perm))
             self._path_pos = where[ms._path_entries]
+            self._path_scale = self._A_scale[self._path_pos]
             self._path_rows = slice(ms.path_row0, ms.neq)
 
     def restart(self) -> None:
@@ -244,7 +245,7 @@ class Subproblem:
             g, dG = ms.path.jacobian(X, (kin[0][1:], kin[1][1:], ms.costs.frames))
         else:
             g, dG = ms.path.jacobian(X)
-        be.A_eq.data[self._path_pos] = dG.reshape(-1) * self._A_scale[self._path_pos]
+        be.A_eq.data[self._path_pos] = dG.reshape(-1) * self._path_scale
         be.b_eq[self._path_rows] = (np.matmul(dG, X[:, :, None])[:, :, 0] - g).reshape(-1)
 
     # -- solving ----------------------------------------------------------------------------

@@ -274,8 +274,9 @@ class RTIController:
         # one back-substitution (the QP only changes in the initial-state rows).  Gauss-Newton
         # Hessian: when constant (the objective's own 2Q, 2R, 2P) pushed once, after which
         # one sensitivity call and one compiled call refresh and factorise the QP; with frame
-        # terms the linearisation's P and q are written first (Subproblem.prepare_gauss_newton).
-        # Path constraints (no stage layout) take the general load and band-LU preparation
+        # terms the linearisation's P and q are written first (Subproblem.prepare_gauss_newton),
+        # and with path constraints their rows.  Without the stage-wise path (no compiler,
+        # free time: no RTI) the general load and the band-LU preparation
         if sub.gauss_newton_hot_path:
             sub.prepare_gauss_newton(self.z, self.y_box)
         else:

@@ -24,7 +24,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import InputError
-from .terms import InputCost, PathConstraint, StateCost, TerminalStateCost
+from .terms import FramePositionCost, InputCost, PathConstraint, StateCost, TerminalStateCost
 
 
 class TermObjective:
@@ -47,6 +47,13 @@ class TermObjective:
         self.terminal = tuple(t for t in terms if t.stage == "terminal")
         self.w_time = float(sum(t.weight for t in terms if t.stage == "final_time"))
         self.constant = all(t.linear for t in terms)
+        # the frame-position targets (running and terminal): one kinematics call on every
+        # node for all of them, at every linearisation (value_gradient)
+        self._frame_terms = tuple(t for t in terms if type(t) is FramePositionCost)
+        self._frames = list(dict.fromkeys(t.frame for t in self._frame_terms))
+        path = getattr(ms, "path", None)
+        self.frames = list(dict.fromkeys(self._frames + (path.frames() if path else [])))
+        """The frames of the frame targets and of the path terms (:meth:`node_kinematics`)."""
         self._blocks = None
         if self.constant:  # (linear residuals: the blocks at any point, here zero)
             self._blocks = self.value_gradient(np.zeros(ms.nz))[2]
@@ -67,10 +74,21 @@ class TermObjective:
             f += self.w_time * float(z[ms.iT[0]])
         return f
 
-    def value_gradient(self, z: np.ndarray, hessian: bool = True):
+    def node_kinematics(self, z: np.ndarray):
+        """``(p (N+1, F, 3), J (N+1, F, 3, nq))`` of :attr:`frames` at every node of ``z``
+        (one kinematics call), or ``None`` when there are none."""
+        if not self.frames:
+            return None
+        return self.ctx.model.frame_jacobian(z[self.ms.ix][:, : self.ctx.nq], self.frames)
+
+    def value_gradient(
+        self, z: np.ndarray, hessian: bool = True, kin=None, linear_only: bool = False
+    ):
         """``(objective, gradient (nz,), (H_stage (N, nb, nb), H_final (na, na)))`` at ``z``;
         the blocks are the Gauss-Newton Hessian (``None`` when ``hessian`` is False and they
-        are not constant).  Each term's residual and Jacobian are evaluated once."""
+        are not constant).  Each term's residual and Jacobian are evaluated once; ``kin``:
+        :meth:`node_kinematics` at ``z`` when the caller has it; ``linear_only``: the sum of
+        the linear terms alone (:mod:`arm_sqp.sqp.hot_costs`)."""
         ms, ctx = self.ms, self.ctx
         N, nx, na, nb = ms.N, ms.nx, ms.na, ms.nb
         X, U = z[ms.ix], z[ms.iu]
@@ -83,7 +101,17 @@ class TermObjective:
             blocks = (np.zeros((N, nb, nb)), np.zeros((na, na)))
         Hs, Hf = blocks
         f = 0.0
-        for t in self.running:
+        frames = self.frames
+        running, terminal = self.running, self.terminal
+        if linear_only:
+            running = tuple(t for t in running if t.linear)
+            terminal = tuple(t for t in terminal if t.linear)
+        elif self._frames and kin is None:  # p, J of every node and frame (one call)
+            kin = ctx.model.frame_jacobian(X[:, : ctx.nq], frames)
+        for t in running:
+            if kin is not None and type(t) is FramePositionCost:
+                f += _frame_target(t, kin, frames, slice(None, -1), gs, Hs, fresh, ctx.nq)
+                continue
             if isinstance(t, (StateCost, InputCost)):
                 r = t.residual(ctx, X[:-1], U)
                 Wr = r @ t.weight
@@ -101,7 +129,11 @@ class TermObjective:
                 gs[:, na:] += 2.0 * np.matmul(Wr[:, None, :], Ju)[:, 0]
             if fresh:
                 _add_running(Hs, Jx, Ju, 2.0 * t.weight, nx, na)
-        for t in self.terminal:
+        for t in terminal:
+            if kin is not None and type(t) is FramePositionCost:
+                gN, HN = gf[None, :], Hf[None]
+                f += _frame_target(t, kin, frames, slice(-1, None), gN, HN, fresh, ctx.nq)
+                continue
             if isinstance(t, TerminalStateCost):
                 r = t.residual(ctx, X[-1:], None)
                 Wr = r @ t.weight
@@ -130,6 +162,21 @@ class TermObjective:
         return self.value_gradient(z)[2]
 
 
+def _frame_target(t, kin, frames, nodes: slice, gs, Hs, fresh: bool, nq: int) -> float:
+    """A :class:`FramePositionCost` at the ``nodes`` from the kinematics ``kin = (p, J)`` of
+    every node: adds ``2 J' W r`` to the stage gradients ``gs`` and, if ``fresh``, ``2 J' W
+    J`` to the blocks ``Hs`` (on the positions: ``r`` does not depend on anything else);
+    returns ``sum r' W r``."""
+    i = frames.index(t.frame)
+    r = kin[0][nodes, i] - t.target  # (K, 3)
+    J = kin[1][nodes, i]  # (K, 3, nq)
+    Wr = r @ t.weight
+    gs[:, :nq] += 2.0 * np.matmul(Wr[:, None, :], J)[:, 0]
+    if fresh:
+        Hs[:, :nq, :nq] += np.matmul(J.transpose(0, 2, 1), np.matmul(2.0 * t.weight, J))
+    return float(np.sum(r * Wr))
+
+
 def _add_running(Hs, Jx, Ju, W2, nx: int, na: int) -> None:
     """``Hs += 2 J' W J`` over the stage variables ``(x, [T], u)`` (``W2 = 2 W``)."""
     J = Jx if Ju is None else np.concatenate([Jx, Ju], axis=2)
@@ -149,6 +196,7 @@ class PathRows:
         self.ctx = ocp.term_context()
         self.terms: tuple[PathConstraint, ...] = ocp.path_constraints()
         self.ng = int(sum(t.size() for t in self.terms))
+        self._cols = None  # (frames, each term's columns in them), made at first use
 
     def value(self, X: np.ndarray) -> np.ndarray:
         """``g`` at the rows ``X (K, nx)``: ``(K, ng)`` [m]."""
@@ -156,16 +204,45 @@ class PathRows:
             return np.zeros((X.shape[0], 0))
         return np.concatenate([t.value(self.ctx, X) for t in self.terms], axis=1)
 
-    def jacobian(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """``(g (K, ng), dg/dx (K, ng, nx))`` at the rows ``X``."""
-        g = self.value(X)
+    def frames(self) -> list[str]:
+        """The frames of all terms, each once."""
+        return list(dict.fromkeys(f for t in self.terms for f in t.frames))
+
+    def jacobian(self, X: np.ndarray, kin=None) -> tuple[np.ndarray, np.ndarray]:
+        """``(g (K, ng), dg/dx (K, ng, nx))`` at the rows ``X``: one kinematics call for the
+        frames of all terms (``g`` and ``dg/dp`` of each term from its frames' positions,
+        ``dg/dq = dg/dp J``), none with ``kin = (p (K, F, 3), J (K, F, 3, nq), frames)``
+        already computed at ``X`` (``frames`` a list that holds :meth:`frames`)."""
+        K, nx, nq = X.shape[0], X.shape[1], self.ctx.nq
+        dG = np.zeros((K, self.ng, nx))
         if not self.terms:
-            return g, np.zeros((X.shape[0], 0, X.shape[1]))
-        return g, np.concatenate([t.jacobian(self.ctx, X) for t in self.terms], axis=1)
+            return np.zeros((K, 0)), dG
+        if kin is None:
+            frames = self.frames()
+            P, J = self.ctx.model.frame_jacobian(X[:, :nq], frames)  # (K,F,3), (K,F,3,nq)
+        else:
+            P, J, frames = kin
+        if self._cols is None or self._cols[0] != frames:
+            cols = [_columns([frames.index(f) for f in t.frames]) for t in self.terms]
+            self._cols = (frames, cols)
+        g, row = np.empty((K, self.ng)), 0
+        for t, cols in zip(self.terms, self._cols[1], strict=True):
+            Pt, n = P[:, cols], len(t.frames)
+            g[:, row : row + n] = t._g(Pt)
+            dG[:, row : row + n, :nq] = np.matmul(t._dg_dp(Pt)[:, :, None, :], J[:, cols])[:, :, 0]
+            row += n
+        return g, dG
 
     def names(self) -> list[str]:
         """One label per row: ``term:frame``."""
         return [f"{t.name}:{f}" for t in self.terms for f in t.frames]
+
+
+def _columns(cols: list[int]):
+    """A slice for consecutive frame columns (a view, no copy), else the list."""
+    if cols == list(range(cols[0], cols[0] + len(cols))):
+        return slice(cols[0], cols[0] + len(cols))
+    return cols
 
 
 class TerminalRows:

@@ -35,6 +35,7 @@ from arm_sqp.ocp.terminal import terminal_ingredients
 from arm_sqp.sqp import SQPSolver
 
 KAPPAS = (0.01, 0.03, 0.1, 0.3, 1.0)
+UR5_OFFSET = np.array([0.2, 0.1, -0.1, 0.1, 0.2, -0.2])
 UR5_REST = np.concatenate([[0.0, -np.pi / 2, 0.0, -np.pi / 2, 0.0, 0.0], np.zeros(6)])
 
 
@@ -112,6 +113,22 @@ def main() -> None:
         print("== UR5 at rest (0, -pi/2, 0, -pi/2, 0, 0)")
         ur5 = load_robot("ur5")
         ingredients_table(make_ocp("terminal-penalty", ur5, x0=UR5_REST, x_goal=UR5_REST))
+        u_ing = terminal_ingredients(make_ocp("terminal-penalty", ur5, x0=UR5_REST,
+                                              x_goal=UR5_REST))  # fmt: skip
+        x0 = UR5_REST.copy()
+        x0[:6] += UR5_OFFSET
+        hs = shortest_horizon(ur5, u_ing, x0, N_max=40)
+        print(f"UR5 from q_goal + {UR5_OFFSET}: N_min = {hs.N_min}")
+        cfg = ClosedLoopConfig(scenario="nominal", N=hs.N_min + 5, x0=tuple(x0),
+                               x_goal=tuple(UR5_REST), max_samples=100)  # fmt: skip
+        for term in ("penalty", "lqr"):
+            out = run_terminal_loop(cfg, ur5, u_ing, term)
+            r, rc = out["result"], out["region_check"]
+            print(f"{term:8s}: {r.status} at {r.convergence_time_s} s, closed-loop cost "
+                  f"{out['closed_loop_cost']:.6g}, RTI step median "
+                  f"{1e3 * np.median(r.step_s):.3f} ms, QPs all solved {out['qp_feasible']}, "
+                  f"{rc['samples_inside']} samples in X_f, min margin {rc['min_margin']:.3g}, "
+                  f"max successor level {rc['max_successor_level']:.3g}")  # fmt: skip
 
 
 if __name__ == "__main__":

@@ -15,7 +15,7 @@ import os
 import numpy as np
 import pytest
 
-from arm_sqp import Arm, InputError, make_ocp
+from arm_sqp import Arm, InputError, load_robot, make_ocp
 from arm_sqp.mpc import ClosedLoopConfig
 from arm_sqp.mpc.stability import run_terminal_loop, shortest_horizon
 from arm_sqp.ocp.terminal import check_decrease, terminal_ingredients
@@ -67,3 +67,18 @@ def test_shortest_horizon(arm_ing):
     assert status == "converged" and level <= 1 + 1e-6
     below = hs.tried.get(hs.N_min - 1)
     assert below is not None and not (below[0] == "converged" and below[1] <= 1 + 1e-6)
+
+
+def test_ur5_closed_loop_with_terminal_region():
+    """The same on the UR5: rest goal (0, -pi/2, 0, -pi/2, 0, 0), start 0.1-0.2 rad away, N =
+    N_min + 5 = 7 (N_min = 2 measured by ``bench_terminal.py --ur5``)."""
+    ur5 = load_robot("ur5")
+    xg = np.concatenate([[0.0, -np.pi / 2, 0.0, -np.pi / 2, 0.0, 0.0], np.zeros(6)])
+    x0 = xg.copy()
+    x0[:6] += [0.2, 0.1, -0.1, 0.1, 0.2, -0.2]
+    ing = terminal_ingredients(make_ocp("terminal-penalty", ur5, x0=xg, x_goal=xg), samples=2000)
+    cfg = ClosedLoopConfig(scenario="nominal", N=7, x0=tuple(x0), x_goal=tuple(xg), max_samples=100)
+    out = run_terminal_loop(cfg, ur5, ing, "lqr")
+    assert out["result"].converged and out["qp_feasible"] and out["terminal_feasible"]
+    rc = out["region_check"]
+    assert rc["samples_inside"] > 0 and rc["min_margin"] >= 0 and rc["max_successor_level"] < 1

@@ -35,6 +35,7 @@ from .solve_options import (
     number,
     solver_options,
 )
+from .terminal_options import add_terminal_options, with_terminal
 
 PLOT_FILES = ("states_inputs.png", "joint_plane.png", "ee_plane.png")
 
@@ -117,6 +118,7 @@ def add_parser(subparsers) -> None:
     cli.add_vector_argument(goal, "--qgoal", help="goal joint positions at rest [rad or m]")
     cli.add_vector_argument(goal, "--goal", help="goal state [q, dq]")
     bw = p.add_argument_group("bounds and weights")
+    add_terminal_options(bw)
     cli.add_vector_argument(
         bw, "--umax", help="|tau| bound [Nm]: one value or one per joint (default: URDF effort)"
     )
@@ -287,7 +289,7 @@ def run(args: argparse.Namespace) -> int:
     same_targets(**{"--html": html_path, "--save": save_path})
     options = solver_options(args)
     model, report_arm = load_model(args)
-    ocp = build_ocp(args, model, report_arm)
+    ocp, terminal_info = with_terminal(args, build_ocp(args, model, report_arm))
     progress = Progress()
 
     def show(entry, elapsed: float) -> None:
@@ -314,6 +316,8 @@ def run(args: argparse.Namespace) -> int:
         artifacts.write("--save", save_path.name, trajectories.save, traj, save_path)
     summary = ocp_summary(ocp, res, options.qp_solver)
     summary.update(task_summary(ocp, res.X[:, : model.nq]))
+    if terminal_info is not None:
+        summary["terminal_ingredients"] = terminal_info
     summary["plots"] = [str(p) for p in written]
     summary["files"] = [str(p) for p in artifacts.written]
     summary["write_errors"] = artifacts.failed

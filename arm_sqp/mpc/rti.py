@@ -274,13 +274,18 @@ class RTIController:
         # one back-substitution (the QP only changes in the initial-state rows).  Gauss-Newton
         # Hessian: when constant (the objective's own 2Q, 2R, 2P) pushed once, after which
         # one sensitivity call and one compiled call refresh and factorise the QP; with frame
-        # terms the linearisation's P and q are written first (Subproblem.prepare_gauss_newton).
-        # Path constraints (no stage layout) take the general load and band-LU preparation
+        # terms the linearisation's P and q are written first (Subproblem.prepare_gauss_newton),
+        # and with path constraints their rows.  Without the stage-wise path (no compiler,
+        # free time: no RTI) the general load and the band-LU preparation
         if sub.gauss_newton_hot_path:
             sub.prepare_gauss_newton(self.z, self.y_box)
         else:
             lin = self.ms.linearize(self.z)
-            sub.load(self.z, lin)
+            H = None
+            if self.ms.nt:  # terminal inequalities: their curvature with the last multipliers
+                Hs, Hf = lin.hessian
+                H = (Hs, Hf + self.ms.terminal_curvature(self.z, self.y_eq))
+            sub.load(self.z, lin, H)
             sub.prepare(self.z, self.y_box)
             self._lin = lin
         self.prepare_s = time.perf_counter() - t0
@@ -376,6 +381,6 @@ class RTIController:
                 block[: N - m] = block[m:].copy()
                 block[N - m :] = block[-1]
                 arr[rows] = block
-            path = self.y_eq[ms.path_row0 :].reshape(N, ms.ng)
+            path = self.y_eq[ms.path_row0 : ms.term_row0].reshape(N, ms.ng)
             path[: N - m] = path[m:].copy()
             path[N - m :] = path[-1]

@@ -43,6 +43,8 @@ from .constraints import (  # (their own module; importable from here too)
     KeepOutSphere,
     PathConstraint,
     TerminalConstraint,
+    TerminalInequality,
+    TerminalRegion,
 )
 from .term_base import STAGES, TermContext, _frame, weight_matrix
 
@@ -264,6 +266,8 @@ __all__ = [
     "StateCost",
     "TermContext",
     "TerminalConstraint",
+    "TerminalInequality",
+    "TerminalRegion",
     "TerminalStateCost",
     "weight_matrix",
 ]

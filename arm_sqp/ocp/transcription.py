@@ -41,23 +41,12 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.sparse as sp
 
 from ..dynamics.kernels import StepKernel, gravity_rows, make_step_kernel
 from .curvature import dynamics_curvature
 from .evaluation import PathRows, TerminalRows, TermObjective
 from .problem import OCP
-
-
-def _csc_with_order(rows, cols, shape) -> tuple[sp.csc_matrix, np.ndarray]:
-    """CSC matrix of the pattern and ``perm`` such that ``csc.data = values[perm]``."""
-    ids = np.arange(1, len(rows) + 1, dtype=float)
-    mat = sp.csc_matrix((ids, (rows, cols)), shape=shape)
-    mat.sort_indices()
-    perm = mat.data.astype(np.int64) - 1
-    if len(perm) != len(rows):
-        raise AssertionError("duplicate entries in a sparsity pattern")
-    return mat, perm
+from .sparsity import build_bounds, build_patterns
 
 
 @dataclass
@@ -131,98 +120,10 @@ class MultipleShooting:
 
     # -- patterns ---------------------------------------------------------------------------
     def _build_patterns(self) -> None:
-        N, nx, nu, na, nb = self.N, self.nx, self.nu, self.na, self.nb
-        rows, cols, const = [], [], []
-        # variable entries first, stage by stage: -Fx, -Fu, -Ft (values change every iterate)
-        rr = nx + np.arange(N)[:, None] * na  # first continuity row of interval k
-        for k in range(N):
-            r = rr[k, 0] + np.arange(nx)
-            rows.append(np.repeat(r, nx))
-            cols.append(np.tile(self.ix[k], nx))
-            rows.append(np.repeat(r, nu))
-            cols.append(np.tile(self.iu[k], nx))
-            if self.free_time:
-                rows.append(r)
-                cols.append(np.full(nx, self.iT[k]))
-        self.n_var_entries = int(sum(len(r) for r in rows))
-
-        # constant entries: identity on x_0, +I on x_{k+1}, T rows, terminal identity
-        def add_const(r, c, v):
-            rows.append(np.asarray(r))
-            cols.append(np.asarray(c))
-            const.append(np.broadcast_to(np.asarray(v, dtype=float), np.shape(r)))
-
-        add_const(np.arange(nx), self.ix[0], 1.0)
-        for k in range(N):
-            r = rr[k, 0] + np.arange(nx)
-            add_const(r, self.ix[k + 1], 1.0)
-            if self.free_time:
-                rt = rr[k, 0] + nx
-                add_const([rt, rt], [self.iT[k], self.iT[k + 1]], [-1.0, 1.0])
-        if self.ocp.terminal_constraint:
-            r0 = nx + self.n_cont
-            add_const(r0 + np.arange(nx), self.ix[N], 1.0)
-        ng, nt = self.ng, self.nt
-        if nt:  # g_T(x_N) + s_T: +I on its slacks (constant entries come before variable ones)
-            add_const(self.term_row0 + np.arange(nt), self.i_t, 1.0)
-        if ng:  # g(x_k) + s_k: +I on the slacks, then the dense dg/dx_k blocks (variable)
-            add_const(self.path_row0 + np.arange(N * ng), self.i_s.reshape(-1), 1.0)
-            r = self.path_row0 + np.arange(N * ng).reshape(N, ng)
-            rows.append(np.repeat(r, nx, axis=1).reshape(-1))
-            cols.append(np.tile(self.ix[1:], (1, ng)).reshape(-1))
-        if nt:  # the dense dg_T/dx_N block (variable), after the path blocks
-            rows.append(np.repeat(self.term_row0 + np.arange(nt), nx))
-            cols.append(np.tile(self.ix[N], nt))
-        n_const = int(sum(len(c) for c in const))
-        start = self.n_var_entries + n_const
-        self._path_entries = slice(start, start + N * ng * nx)
-        self._term_entries = slice(start + N * ng * nx, None)
-        rows_a, cols_a = np.concatenate(rows), np.concatenate(cols)
-        self.A, self._A_perm = _csc_with_order(rows_a, cols_a, (self.neq, self.nz))
-        self._A_const = np.concatenate(const)
-        self.A_cols = cols_a[self._A_perm]  # column of each CSC entry (for scaling)
-        self.A_rows = rows_a[self._A_perm]
-        self._A_vals = np.zeros(len(rows_a))
-        self._A_vals[self.n_var_entries : self.n_var_entries + n_const] = self._A_const
-
-        # Hessian: dense upper triangle of every stage block (x, T, u) and of the final node
-        prow, pcol = [], []
-        iu_, ju_ = np.triu_indices(nb)
-        for k in range(N):
-            prow.append(k * nb + iu_)
-            pcol.append(k * nb + ju_)
-        ia, ja = np.triu_indices(na)
-        prow.append(N * nb + ia)
-        pcol.append(N * nb + ja)
-        prow_a, pcol_a = np.concatenate(prow), np.concatenate(pcol)
-        self.P, self._P_perm = _csc_with_order(prow_a, pcol_a, (self.nz, self.nz))
-        self.P_rows = prow_a[self._P_perm]
-        self.P_cols = pcol_a[self._P_perm]
-        self._triu_stage = (iu_, ju_)
-        self._triu_final = (ia, ja)
+        build_patterns(self)
 
     def _build_bounds(self) -> None:
-        ocp = self.ocp
-        lb, ub = np.empty(self.nz), np.empty(self.nz)
-        lb[self.ix], ub[self.ix] = ocp.x_lower, ocp.x_upper
-        lb[self.iu], ub[self.iu] = ocp.u_lower, ocp.u_upper
-        if self.free_time:
-            # t_max sits on the copy T_0 alone (the others get 2 t_max, a safeguard no feasible
-            # point reaches): with it on every copy, a solution at t_f = t_max fixes every copy
-            # in the active-set polish, the rows T_{k+1} = T_k lose all their free columns,
-            # the KKT system is singular and the SQP stalls on unpolished QP steps.  t_min
-            # stays on every copy: min-time QP steps push t_f down to it, and a bound on each
-            # copy lets ADMM settle them locally instead of along the chain (see the README).
-            lo, hi = ocp.tf_bounds
-            lb[self.iT], ub[self.iT] = lo, 2.0 * hi
-            ub[self.iT[0]] = hi
-        # x_0 is fixed by its equality constraint; a box on it as well would make the KKT
-        # system singular when x0 sits on a bound, and a noisy measurement just outside a
-        # bound infeasible (acados leaves x_0 unbounded for the same reason)
-        lb[self.ix[0]], ub[self.ix[0]] = -np.inf, np.inf
-        lb[self.i_s], ub[self.i_s] = 0.0, np.inf
-        lb[self.i_t], ub[self.i_t] = 0.0, np.inf
-        self.lb, self.ub = lb, ub
+        build_bounds(self)
 
     # -- packing ----------------------------------------------------------------------------
     def pack(self, X: np.ndarray, U: np.ndarray, T: float | None = None) -> np.ndarray:

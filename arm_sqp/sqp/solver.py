@@ -13,7 +13,9 @@ Mathematical choices (the report leaves them open):
   residuals' own curvature ``2 sum_i (W r)_i d^2 r_i`` (it vanishes as a target is reached,
   and leaving it out keeps every cost block PSD) and the path constraints' ``y' d^2 g`` (the
   rows ``g(x_k) + s_k = 0`` enter the QP by their linearisation only, as in a Gauss-Newton
-  SQP; their curvature would need second derivatives of the frame kinematics)
+  SQP; their curvature would need second derivatives of the frame kinematics).  The terminal
+  inequalities' (the convex terminal region) is added in both modes, see
+  :mod:`arm_sqp.sqp.steps`
   and convexifies each stage block by clipping its eigenvalues at ``regularization``; the
   Newton step of the unconvexified Hessian is then taken on the active set the convex QP
   found, when the l1 merit function accepts it whole (see the next item).  Blocks stay small
@@ -67,7 +69,6 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import replace
 
 import numpy as np
 import scipy.sparse as sp
@@ -75,12 +76,13 @@ import scipy.sparse as sp
 from ..errors import InputError
 from ..ocp.guess import initial_guess
 from ..ocp.problem import OCP
-from ..ocp.transcription import Linearization, MultipleShooting
+from ..ocp.transcription import MultipleShooting
 from ..qp.backends import QPBackend, make_backend
 from .elastic import ElasticStep
 from .globalisation import Globalisation
 from .options import SQPOptions
 from .result import SQP_STATUSES, IterationLog, SQPResult
+from .steps import SQPSteps
 from .subproblem import Subproblem
 
 __all__ = ["SQP_STATUSES", "IterationLog", "SQPOptions", "SQPResult", "SQPSolver", "solve_ocp"]
@@ -91,7 +93,7 @@ def dynamics_label(kernel) -> str:
     return f"{kernel.path} ({kernel.note})" if kernel.note else kernel.path
 
 
-class SQPSolver(Globalisation):
+class SQPSolver(SQPSteps, Globalisation):
     """Solve an :class:`~arm_sqp.ocp.OCP` by SQP; owns the transcription and the QP backend.
 
     Parameters
@@ -128,108 +130,6 @@ class SQPSolver(Globalisation):
         self._lb_s, self._ub_s = self.subproblem.lb, self.subproblem.ub
         self._reset()
 
-    # -- QP assembly ------------------------------------------------------------------------
-    def _hessian(self, z, lin: Linearization, y_eq):
-        """``(H_stage, H_final)`` for the QP and, with the exact Hessian, the unconvexified
-        Lagrangian Hessian as a second pair (``None`` otherwise)."""
-        Hs, Hf = lin.hessian  # Gauss-Newton blocks of the cost terms at z
-        ms = self.ms
-        if ms.nt:  # the convex terminal inequalities' curvature, in either Hessian
-            Hf = Hf + ms.terminal_curvature(z, y_eq)
-        if not self.exact:
-            return (Hs, Hf), None
-        Hs = Hs + ms.constraint_hessian_blocks(z, ms.continuity_multipliers(y_eq), lin)
-        d_stage = self.D[: ms.N * ms.nb].reshape(ms.N, ms.nb)
-        d_final = self.D[ms.N * ms.nb : ms.N * ms.nb + ms.na][None]
-        convex = (self._convexify(Hs, d_stage), self._convexify(Hf[None], d_final)[0])
-        return convex, (Hs, Hf)
-
-    def _convexify(self, H: np.ndarray, d: np.ndarray) -> np.ndarray:
-        """Clip the eigenvalues of each block ``H[k]`` in the scaled variables (``d[k]`` the
-        scale of its variables) at ``regularization``."""
-        dd = d[:, :, None] * d[:, None, :]
-        w, V = np.linalg.eigh(H * dd)
-        w = np.maximum(w, self.options.regularization)
-        return ((V * w[:, None, :]) @ V.transpose(0, 2, 1)) / dd
-
-    def _qp_values(self, z, lin: Linearization, Hs, Hf):
-        return self.subproblem.values(z, lin, (Hs, Hf))
-
-    def _load_qp(self, Px, q, Ax, b_eq) -> None:
-        # the Gauss-Newton Hessian is constant and pushed once (see Subproblem.push)
-        self.subproblem.push(Px, q, Ax, b_eq, gauss_newton=not self.exact)
-
-    def _continuation_stage(self, p_max: float) -> SQPResult:
-        """Solve with the terminal weight scaled to ``terminal_continuation`` (a warm start).
-
-        With ``P = 1e8`` the first QP steps from the straight-line guess chase the terminal
-        state with extreme torques and land in poor local minima (objective 483934 instead of
-        IPOPT's 28403.9 on the mismatched closed-loop problem); a softer terminal weight first
-        keeps the iterates in the basin that IPOPT's interior-point path finds.
-        """
-        opts = self.options
-        scale = opts.terminal_continuation / p_max
-        soft = self.ocp.with_options(P=self.ocp.P * scale)
-        stage = replace(
-            opts,
-            terminal_continuation=None,
-            hessian="exact",
-            max_iter=opts.continuation_iterations,
-            verbose=False,
-        )
-        softened = SQPSolver(soft, stage)
-        softened.ms.set_initial_state(self.ms.x0)  # the start this solve has, not ocp.x0
-        return softened.solve()
-
-    def _newton_on_active_set(self, z, lin: Linearization, H_exact, qp):
-        """``(d, y_eq, y_box)`` of the exact-Hessian KKT system on ``qp``'s active set."""
-        Hs, Hf = H_exact
-        Px, q, _, _ = self._qp_values(z, lin, Hs, Hf)
-        out = self.backend.polish_with(Px, q, qp.x, qp.y_box)
-        if out is None:
-            return None
-        x, y_eq, y_box, _ = out
-        return x * self.D - z, y_eq, y_box / self.D
-
-    def _search(self, *args, **kwargs):
-        """:meth:`_line_search`, its first trial point (the full step) linearised at once and
-        kept for the next iterate (:meth:`MultipleShooting.merit_terms`)."""
-        self.ms.linearize_next_merit()
-        try:
-            return self._line_search(*args, **kwargs)
-        finally:
-            self.ms.linearize_next_merit(False)
-
-    def _off_the_bounds(self, w: np.ndarray) -> np.ndarray:
-        """``w`` (scaled) with every entry on or within ``1e-6`` of its box's width of a bound
-        moved that far inside: the warm start of the first QP, whose active set is then
-        guessed empty (see the module docstring)."""
-        lb, ub = self._lb_s, self._ub_s
-        eps = 1e-6 * np.where(np.isfinite(ub - lb), ub - lb, 1.0)
-        return np.minimum(np.maximum(w, lb + eps), ub - eps)
-
-    # -- residuals --------------------------------------------------------------------------
-    def _residuals(self, z, lin: Linearization, y_eq, y_box) -> tuple[float, float, float]:
-        """KKT residuals at ``z``; bound multipliers are first projected (see module doc)."""
-        ms, D = self.ms, self.D
-        c = lin.constraints
-        primal = float(np.abs(c).max()) if c.size else 0.0
-        # distance (scaled) to the bound each multiplier pushes on; keep a multiplier only where
-        # that bound is active, so a wrong-signed or stray dual shows up in stationarity
-        dist = np.where(y_box > 0, ms.ub - z, z - ms.lb) / D
-        active = dist <= self.options.active_tol
-        kept = np.where(active, y_box, 0.0)
-        At = self._At
-        At.data = lin.jac_values
-        At_y = At @ y_eq
-        r = lin.gradient + At_y + kept
-        scale = max(1.0, float(np.abs(lin.gradient).max()))
-        stat = float(np.abs(r).max()) / scale
-        # (where a multiplier is kept its distance is finite; elsewhere the product is 0)
-        comp = float((np.abs(kept) * np.where(active, dist * D, 0.0)).max(initial=0.0)) / scale
-        return primal, stat, comp
-
-    # -- main loop --------------------------------------------------------------------------
     def _reset(self) -> None:
         """Per-solve state: nothing of a previous solve may change this one's path."""
         self.exact = self._exact0 or self.options.hessian == "exact"

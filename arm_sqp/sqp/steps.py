@@ -1,0 +1,122 @@
+"""The pieces of an SQP iteration that :class:`~arm_sqp.sqp.solver.SQPSolver` composes: the
+QP's Hessian (Gauss-Newton or the convexified Lagrangian, plus the terminal inequalities'
+curvature), the softened first stage of a stiff terminal weight, the Newton polish on the
+active set, the first warm start off the bounds and the KKT residuals.  The mathematical choices
+are described in :mod:`arm_sqp.sqp.solver`."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+
+from ..ocp.transcription import Linearization
+from .result import SQPResult
+
+
+class SQPSteps:
+    """Mixin of :class:`~arm_sqp.sqp.solver.SQPSolver` (uses its ``ms``, ``D``, ``options``,
+    ``subproblem``, ``backend``)."""
+
+    # -- QP assembly ------------------------------------------------------------------------
+    def _hessian(self, z, lin: Linearization, y_eq):
+        """``(H_stage, H_final)`` for the QP and, with the exact Hessian, the unconvexified
+        Lagrangian Hessian as a second pair (``None`` otherwise)."""
+        Hs, Hf = lin.hessian  # Gauss-Newton blocks of the cost terms at z
+        ms = self.ms
+        if ms.nt:  # the convex terminal inequalities' curvature, in either Hessian
+            Hf = Hf + ms.terminal_curvature(z, y_eq)
+        if not self.exact:
+            return (Hs, Hf), None
+        Hs = Hs + ms.constraint_hessian_blocks(z, ms.continuity_multipliers(y_eq), lin)
+        d_stage = self.D[: ms.N * ms.nb].reshape(ms.N, ms.nb)
+        d_final = self.D[ms.N * ms.nb : ms.N * ms.nb + ms.na][None]
+        convex = (self._convexify(Hs, d_stage), self._convexify(Hf[None], d_final)[0])
+        return convex, (Hs, Hf)
+
+    def _convexify(self, H: np.ndarray, d: np.ndarray) -> np.ndarray:
+        """Clip the eigenvalues of each block ``H[k]`` in the scaled variables (``d[k]`` the
+        scale of its variables) at ``regularization``."""
+        dd = d[:, :, None] * d[:, None, :]
+        w, V = np.linalg.eigh(H * dd)
+        w = np.maximum(w, self.options.regularization)
+        return ((V * w[:, None, :]) @ V.transpose(0, 2, 1)) / dd
+
+    def _qp_values(self, z, lin: Linearization, Hs, Hf):
+        return self.subproblem.values(z, lin, (Hs, Hf))
+
+    def _load_qp(self, Px, q, Ax, b_eq) -> None:
+        # the Gauss-Newton Hessian is constant and pushed once (see Subproblem.push)
+        self.subproblem.push(Px, q, Ax, b_eq, gauss_newton=not self.exact)
+
+    def _continuation_stage(self, p_max: float) -> SQPResult:
+        """Solve with the terminal weight scaled to ``terminal_continuation`` (a warm start).
+
+        With ``P = 1e8`` the first QP steps from the straight-line guess chase the terminal
+        state with extreme torques and land in poor local minima (objective 483934 instead of
+        IPOPT's 28403.9 on the mismatched closed-loop problem); a softer terminal weight first
+        keeps the iterates in the basin that IPOPT's interior-point path finds.
+        """
+        opts = self.options
+        scale = opts.terminal_continuation / p_max
+        soft = self.ocp.with_options(P=self.ocp.P * scale)
+        stage = replace(
+            opts,
+            terminal_continuation=None,
+            hessian="exact",
+            max_iter=opts.continuation_iterations,
+            verbose=False,
+        )
+        softened = type(self)(soft, stage)
+        softened.ms.set_initial_state(self.ms.x0)  # the start this solve has, not ocp.x0
+        return softened.solve()
+
+    def _newton_on_active_set(self, z, lin: Linearization, H_exact, qp):
+        """``(d, y_eq, y_box)`` of the exact-Hessian KKT system on ``qp``'s active set."""
+        Hs, Hf = H_exact
+        Px, q, _, _ = self._qp_values(z, lin, Hs, Hf)
+        out = self.backend.polish_with(Px, q, qp.x, qp.y_box)
+        if out is None:
+            return None
+        x, y_eq, y_box, _ = out
+        return x * self.D - z, y_eq, y_box / self.D
+
+    def _search(self, *args, **kwargs):
+        """:meth:`_line_search`, its first trial point (the full step) linearised at once and
+        kept for the next iterate (:meth:`MultipleShooting.merit_terms`)."""
+        self.ms.linearize_next_merit()
+        try:
+            return self._line_search(*args, **kwargs)
+        finally:
+            self.ms.linearize_next_merit(False)
+
+    def _off_the_bounds(self, w: np.ndarray) -> np.ndarray:
+        """``w`` (scaled) with every entry on or within ``1e-6`` of its box's width of a bound
+        moved that far inside: the warm start of the first QP, whose active set is then
+        guessed empty (see the module docstring)."""
+        lb, ub = self._lb_s, self._ub_s
+        eps = 1e-6 * np.where(np.isfinite(ub - lb), ub - lb, 1.0)
+        return np.minimum(np.maximum(w, lb + eps), ub - eps)
+
+    # -- residuals --------------------------------------------------------------------------
+    def _residuals(self, z, lin: Linearization, y_eq, y_box) -> tuple[float, float, float]:
+        """KKT residuals at ``z``; bound multipliers are first projected (see module doc)."""
+        ms, D = self.ms, self.D
+        c = lin.constraints
+        primal = float(np.abs(c).max()) if c.size else 0.0
+        # distance (scaled) to the bound each multiplier pushes on; keep a multiplier only where
+        # that bound is active, so a wrong-signed or stray dual shows up in stationarity
+        dist = np.where(y_box > 0, ms.ub - z, z - ms.lb) / D
+        active = dist <= self.options.active_tol
+        kept = np.where(active, y_box, 0.0)
+        At = self._At
+        At.data = lin.jac_values
+        At_y = At @ y_eq
+        r = lin.gradient + At_y + kept
+        scale = max(1.0, float(np.abs(lin.gradient).max()))
+        stat = float(np.abs(r).max()) / scale
+        # (where a multiplier is kept its distance is finite; elsewhere the product is 0)
+        comp = float((np.abs(kept) * np.where(active, dist * D, 0.0)).max(initial=0.0)) / scale
+        return primal, stat, comp
+
+    # -- main loop --------------------------------------------------------------------------

@@ -17,11 +17,8 @@ import arm_sqp
 
 PACKAGE = Path(arm_sqp.__file__).parent
 MAX_LINES = 400
-OVER_LIMIT_ALLOWED = {
-    # split by the lead after issue 11's stage-wise rows land; remove each entry as it is split
-    "ocp/transcription.py",
-    "sqp/solver.py",
-}
+OVER_LIMIT_ALLOWED: set[str] = set()
+"""Modules allowed over the limit while a split is under way (none left after issue 11)."""
 
 
 def modules(root: Path, name: str) -> dict[str, tuple[Path, bool]]:

@@ -10,7 +10,7 @@ import argparse
 import numpy as np
 
 from ..errors import InputError
-from ..mpc.stability import TERMINAL_CHOICES
+from ..mpc.stability import DEFAULT_TERMINAL, TERMINAL_CHOICES
 from ..ocp.terminal import DEFAULT_KAPPA
 
 
@@ -20,9 +20,10 @@ def add_terminal_options(parser) -> None:
     parser.add_argument(
         "--terminal",
         choices=TERMINAL_CHOICES,
-        default="penalty",
-        help="terminal ingredients of OCP (16): the report's P (default penalty), or lqr: the "
-        "Lyapunov P and the certified terminal region (see `arm-sqp terminal`)",
+        default=DEFAULT_TERMINAL,
+        help="terminal ingredients of OCP (16): penalty, the report's P = 1e8, or lqr: the "
+        "Lyapunov P and the certified terminal region (see `arm-sqp terminal`; default "
+        f"{DEFAULT_TERMINAL})",
     )
     parser.add_argument(
         "--kappa",
@@ -35,7 +36,7 @@ def add_terminal_options(parser) -> None:
 def with_terminal(args: argparse.Namespace, ocp):
     """``(ocp, info)``: ``ocp`` with the certified ingredients for ``--terminal lqr`` (info for
     the JSON output), unchanged with ``info = None`` for ``--terminal penalty``."""
-    if getattr(args, "terminal", "penalty") != "lqr":
+    if getattr(args, "terminal", DEFAULT_TERMINAL) != "lqr":
         return ocp, None
     from ..ocp.constraints import TerminalRegion
     from ..ocp.terminal import terminal_ingredients

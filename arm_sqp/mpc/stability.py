@@ -30,6 +30,8 @@ from .closed_loop import ClosedLoopConfig, build_controller, run_closed_loop
 
 TERMINAL_CHOICES = ("penalty", "lqr")
 """``--terminal`` of the command line: the report's ``P = 1e8`` or the certified ingredients."""
+DEFAULT_TERMINAL = "penalty"
+"""The report's choice stays the default."""
 
 LEVEL_TOL = 1e-6
 """Relative tolerance on ``V_f(x_N) <= alpha`` when a plan's terminal constraint is judged."""
@@ -219,6 +221,7 @@ def closed_loop_cost(res, ingredients: TerminalIngredients) -> float:
 
 
 __all__ = [
+    "DEFAULT_TERMINAL",
     "LEVEL_TOL",
     "TERMINAL_CHOICES",
     "HorizonSearch",

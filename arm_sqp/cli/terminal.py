@@ -15,6 +15,7 @@ import numpy as np
 from ..dynamics.integrators import INTEGRATORS
 from ..errors import InputError
 from ..ocp.terminal import DEFAULT_KAPPA, METHODS
+from .ocp_options import _weight, default_start_goal
 from .report import json_line
 from .solve_options import add_model_option, dynamics_of, integer, load_model, number
 
@@ -66,16 +67,15 @@ def add_parser(subparsers) -> None:
     p.set_defaults(func=run)
 
 
-def _weight(value, default: float):
-    if value is None:
-        return default
-    return float(value[0]) if value.size == 1 else value
+def _weight_or(value, default: float):
+    """``--Q`` / ``--R`` as ``solve`` reads them, or the report's weight when not given."""
+    weight = _weight(value)
+    return default if weight is None else weight
 
 
 def goal_ocp(args: argparse.Namespace, model, report_arm: bool):
     """The fixed-time OCP whose goal, weights and discretisation the ingredients are for."""
     from ..ocp.presets import REPORT_GOAL, make_ocp
-    from .ocp_options import default_start_goal
 
     xg = REPORT_GOAL.copy() if report_arm else default_start_goal(model, False)[1]
     if args.qgoal is not None:
@@ -89,8 +89,8 @@ def goal_ocp(args: argparse.Namespace, model, report_arm: bool):
         raise InputError(f"--seed must be a non-negative integer, got {args.seed}")
     return make_ocp(
         "terminal-penalty", model, x0=xg, x_goal=xg, N=10, h=args.dt,
-        integrator=args.integrator, substeps=args.substeps, Q=_weight(args.Q, DEFAULTS["Q"]),
-        R=_weight(args.R, DEFAULTS["R"]), dynamics=dynamics_of(args), name="terminal",
+        integrator=args.integrator, substeps=args.substeps, Q=_weight_or(args.Q, DEFAULTS["Q"]),
+        R=_weight_or(args.R, DEFAULTS["R"]), dynamics=dynamics_of(args), name="terminal",
     )  # fmt: skip
 
 

@@ -38,7 +38,7 @@ def with_terminal(args: argparse.Namespace, ocp):
     the JSON output), unchanged with ``info = None`` for ``--terminal penalty``."""
     if getattr(args, "terminal", DEFAULT_TERMINAL) != "lqr":
         return ocp, None
-    from ..ocp.constraints import TerminalRegion
+    from ..mpc.stability import terminal_fields
     from ..ocp.terminal import terminal_ingredients
 
     if getattr(args, "ee_goal", None) is not None:
@@ -53,8 +53,7 @@ def with_terminal(args: argparse.Namespace, ocp):
         raise InputError(
             f"--terminal lqr: no terminal region found at this goal (kappa {args.kappa:g})"
         )
-    region = TerminalRegion(ing.P, ing.alpha, ing.x_goal)
-    ocp = ocp.with_options(P=ing.P, constraints=(*ocp.constraints, region))
+    ocp = ocp.with_options(**terminal_fields(ing, ocp.constraints))
     info = {
         "terminal": "lqr",
         "kappa": ing.kappa,

@@ -37,6 +37,16 @@ LEVEL_TOL = 1e-6
 """Relative tolerance on ``V_f(x_N) <= alpha`` when a plan's terminal constraint is judged."""
 
 
+def terminal_fields(ingredients: TerminalIngredients, constraints=()) -> dict:
+    """The :class:`~arm_sqp.ocp.OCP` fields that put the certified ingredients into OCP (16):
+    ``P`` and the terminal region appended to ``constraints``."""
+    ing = ingredients
+    if ing.alpha <= 0:
+        raise InputError("the ingredients have no terminal region (alpha = 0)")
+    region = TerminalRegion(ing.P, ing.alpha, ing.x_goal)
+    return {"P": ing.P, "constraints": (*tuple(constraints), region)}
+
+
 def terminal_region_ocp(model, ingredients: TerminalIngredients, **kw):
     """OCP (16)'s stage cost with ``P`` of the ingredients and ``x_N in X_f``.
 
@@ -51,13 +61,10 @@ def terminal_region_ocp(model, ingredients: TerminalIngredients, **kw):
                 f"{key} comes from the terminal ingredients (they were computed for it); "
                 "compute new ingredients instead"
             )
-    if ing.alpha <= 0:
-        raise InputError("the ingredients have no terminal region (alpha = 0)")
-    region = TerminalRegion(ing.P, ing.alpha, ing.x_goal)
-    extra = tuple(kw.pop("constraints", ()))
+    fields = terminal_fields(ing, kw.pop("constraints", ()))
     return make_ocp(
-        "terminal-penalty", model, x_goal=ing.x_goal, Q=ing.Q, R=ing.R, P=ing.P, h=ing.h,
-        integrator=ing.integrator, substeps=ing.substeps, constraints=(*extra, region),
+        "terminal-penalty", model, x_goal=ing.x_goal, Q=ing.Q, R=ing.R, h=ing.h,
+        integrator=ing.integrator, substeps=ing.substeps, **fields,
         **{"name": "terminal-lqr", **kw},
     )  # fmt: skip
 
@@ -163,11 +170,7 @@ def run_terminal_loop(
     if terminal not in TERMINAL_CHOICES:
         raise InputError(f"terminal must be one of {TERMINAL_CHOICES}, got {terminal!r}")
     ing = ingredients
-    overrides: dict = {}
-    if terminal == "lqr":
-        if ing.alpha <= 0:
-            raise InputError("the ingredients have no terminal region (alpha = 0)")
-        overrides = {"P": ing.P, "constraints": (TerminalRegion(ing.P, ing.alpha, ing.x_goal),)}
+    overrides = terminal_fields(ing) if terminal == "lqr" else {}
     cfg = replace(config, x_goal=tuple(ing.x_goal), h=ing.h, substeps=ing.substeps)
     ctrl = build_controller(cfg, plant_model, controller_model, overrides)
     ms = ctrl.ms
@@ -229,6 +232,7 @@ __all__ = [
     "qp_condition",
     "run_terminal_loop",
     "shortest_horizon",
+    "terminal_fields",
     "terminal_level",
     "terminal_region_ocp",
 ]

@@ -51,7 +51,7 @@ import scipy.linalg as sla
 
 from ..dynamics.kernels import make_step_kernel
 from ..errors import InputError, ProblemError
-from .terminal_check import _check_level, _Decrease, bound_level, check_decrease, sample_region
+from .terminal_check import _check_level, _Decrease, bound_level, check_decrease
 
 METHODS = ("lyapunov", "lqr")
 """Ways to compute the terminal weight ``P`` (see the module docstring)."""
@@ -363,6 +363,5 @@ __all__ = [
     "linearize_at_goal",
     "lyapunov_weight",
     "riccati_residual",
-    "sample_region",
     "terminal_ingredients",
 ]

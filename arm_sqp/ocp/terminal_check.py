@@ -122,12 +122,4 @@ def check_decrease(ingredients, model, X, dynamics: str = "compiled") -> dict[st
             "law_in_bounds": ok_u & ok_x}  # fmt: skip
 
 
-def sample_region(ingredients, n: int, seed: int) -> np.ndarray:
-    """``n`` states drawn in ``X_f`` (half in its volume, half on its boundary)."""
-    ing = ingredients
-    L = np.linalg.cholesky(ing.P)
-    Y = _ball(np.random.default_rng(seed), n, len(ing.x_goal))
-    return ing.x_goal + np.sqrt(ing.alpha) * sla.solve_triangular(L.T, Y.T, lower=False).T
-
-
-__all__ = ["bound_level", "check_decrease", "sample_region"]
+__all__ = ["bound_level", "check_decrease"]

@@ -31,6 +31,32 @@ def _terms(coefs, name: str, idx: str) -> str:
     return " + ".join(f"{float(c)!r}*{name}[{j}][{idx}]" for j, c in coefs)
 
 
+def _solve_fn(name: str, m: str) -> str:
+    """C of ``B = (L L')^-1 B`` in place for ``B`` row-major ``NQ x m`` (``m`` a compile-time
+    constant): the column loop innermost, so it vectorises; ``di`` holds ``1 / L_ii``."""
+    return f"""
+static void {name}(const double* L, const double* di, double* B) {{
+  int i, k, c;
+  for (i = 0; i < NQ; i++) {{
+    double* bi = B + i*{m};
+    for (k = 0; k < i; k++) {{
+      double l = L[i*NQ + k]; const double* bk = B + k*{m};
+      for (c = 0; c < {m}; c++) bi[c] -= l*bk[c];
+    }}
+    for (c = 0; c < {m}; c++) bi[c] *= di[i];
+  }}
+  for (i = NQ - 1; i >= 0; i--) {{
+    double* bi = B + i*{m};
+    for (k = i + 1; k < NQ; k++) {{
+      double l = L[k*NQ + i]; const double* bk = B + k*{m};
+      for (c = 0; c < {m}; c++) bi[c] -= l*bk[c];
+    }}
+    for (c = 0; c < {m}; c++) bi[c] *= di[i];
+  }}
+}}
+"""
+
+
 def rk_source(nq: int, integrator: Integrator, sizes: dict[str, int]) -> str:
     """The C that runs the RK scheme with substeps over n intervals (see the module docs)."""
     a_rows, b, _ = _TABLEAUS[integrator.name]
@@ -43,19 +69,14 @@ def rk_source(nq: int, integrator: Integrator, sizes: dict[str, int]) -> str:
             f"  for (r = 0; r < NX; r++) xi[r] = x[r] + dt*({_terms(t, 'ks', 'r')});\n"
             f"  f_eval(xi, u, ks[{i}]);\n"
         )
-        ts = " + ".join(f"{float(a)!r}*(ks[{j}][r] + dt*kt[{j}][r])" for j, a in t)
+        ts = " + ".join(f"{float(a)!r}*(ks[{j}][r] + dt*K[{j}][r*NG + NXU])" for j, a in t)
         stages_sens.append(
             f"  for (r = 0; r < NX; r++) xi[r] = x[r] + dt*({_terms(t, 'ks', 'r')});\n"
-            f"  for (r = 0; r < NX*NX; r++) gx[r] = dt*({_terms(t, 'kx', 'r')});\n"
-            "  for (r = 0; r < NX; r++) gx[r*NX + r] += 1.0;\n"
-            f"  for (r = 0; r < NX*NU; r++) gu[r] = dt*({_terms(t, 'ku', 'r')});\n"
-            f"  for (r = 0; r < NX; r++) gt[r] = {ts};\n"
+            f"  for (r = 0; r < NX*NG; r++) G[r] = dt*({_terms(t, 'K', 'r')});\n"
+            "  for (r = 0; r < NX; r++) G[r*NG + r] += 1.0;\n"
+            f"  for (r = 0; r < NX; r++) G[r*NG + NXU] = {ts};\n"
             f"  jac_eval(xi, u, ks[{i}], J);\n"
-            f"  mul_A(J, gx, NX, kx[{i}]);\n"
-            f"  mul_A(J, gu, NU, ku[{i}]);\n"
-            f"  for (r = 0; r < NQ; r++) for (c = 0; c < NU; c++) ku[{i}][(NQ+r)*NU + c] += "
-            "J[r*NJ + NX + c];\n"
-            f"  mul_A(J, gt, 1, kt[{i}]);\n"
+            f"  mul_A(J, G, K[{i}]);\n"
         )
     incr = _terms(bs, "ks", "r")
     return f"""
@@ -63,6 +84,8 @@ def rk_source(nq: int, integrator: Integrator, sizes: dict[str, int]) -> str:
 #define NX (2*NQ)
 #define NU NQ
 #define NJ (NX + NU)
+#define NXU (NX + NU)
+#define NG (NXU + 1)  /* columns of a stage's sensitivity block: d/dx, d/du, d/d(dt) */
 #define NS {ns}
 #define SUB {integrator.substeps}
 #define SZ_ARG {max(1, sizes["arg"])}
@@ -70,80 +93,69 @@ def rk_source(nq: int, integrator: Integrator, sizes: dict[str, int]) -> str:
 #define SZ_IW {max(1, sizes["iw"])}
 #define SZ_W {max(1, sizes["w"])}
 
-/* M = L L' in place (row-major, lower triangle used and overwritten) */
-static void chol(double* M) {{
+/* M = L L' in place (row-major, lower triangle used and overwritten), di = 1 / diag(L) */
+static void chol(double* M, double* di) {{
   int i, j, k;
   for (j = 0; j < NQ; j++) {{
     double d = M[j*NQ + j];
     for (k = 0; k < j; k++) d -= M[j*NQ + k]*M[j*NQ + k];
     d = sqrt(d);
     M[j*NQ + j] = d;
+    di[j] = 1.0/d;
     for (i = j + 1; i < NQ; i++) {{
       double s = M[i*NQ + j];
       for (k = 0; k < j; k++) s -= M[i*NQ + k]*M[j*NQ + k];
-      M[i*NQ + j] = s/d;
+      M[i*NQ + j] = s*di[j];
     }}
   }}
 }}
-
-/* B = (L L')^-1 B in place, B row-major NQ x m */
-static void chol_solve(const double* L, double* B, int m) {{
-  int i, k, c;
-  for (i = 0; i < NQ; i++) for (c = 0; c < m; c++) {{
-    double s = B[i*m + c];
-    for (k = 0; k < i; k++) s -= L[i*NQ + k]*B[k*m + c];
-    B[i*m + c] = s/L[i*NQ + i];
-  }}
-  for (i = NQ - 1; i >= 0; i--) for (c = 0; c < m; c++) {{
-    double s = B[i*m + c];
-    for (k = i + 1; k < NQ; k++) s -= L[k*NQ + i]*B[k*m + c];
-    B[i*m + c] = s/L[i*NQ + i];
-  }}
-}}
-
-/* state derivative f = [v, M^-1 (tau - b)]; L receives the Cholesky factor of M */
-static void f_chol(const double* x, const double* u, double* f, double* L) {{
+{_solve_fn("chol_solve1", "1")}{_solve_fn("chol_solve_j", "NJ")}
+/* state derivative f = [v, M^-1 (tau - b)]; L, di receive the Cholesky factor of M */
+static void f_chol(const double* x, const double* u, double* f, double* L, double* di) {{
   const casadi_real* arg[SZ_ARG]; casadi_real* res[SZ_RES];
   casadi_int iw[SZ_IW]; casadi_real w[SZ_W]; double b[NQ]; int r;
   for (r = 0; r < NQ; r++) f[r] = x[NQ + r];
   arg[0] = x; arg[1] = x + NQ; res[0] = L; res[1] = b;
   arm_dyn(arg, res, iw, w, 0);
-  chol(L);
+  chol(L, di);
   for (r = 0; r < NQ; r++) f[NQ + r] = u[r] - b[r];
-  chol_solve(L, f + NQ, 1);
+  chol_solve1(L, di, f + NQ);
 }}
 
 static void f_eval(const double* x, const double* u, double* f) {{
-  double L[NQ*NQ];
-  f_chol(x, u, f, L);
+  double L[NQ*NQ], di[NQ];
+  f_chol(x, u, f, L, di);
 }}
 
 /* f and the acceleration Jacobian J (NQ x NJ, row-major: d ddq / d [x, u]) */
 static void jac_eval(const double* x, const double* u, double* f, double* J) {{
   const casadi_real* arg[SZ_ARG]; casadi_real* res[SZ_RES];
   casadi_int iw[SZ_IW]; casadi_real w[SZ_W];
-  double L[NQ*NQ], Jt[NQ*NX]; int r, c;
-  f_chol(x, u, f, L);
+  double L[NQ*NQ], di[NQ], Jt[NQ*NX]; int r, c;
+  f_chol(x, u, f, L, di);
   arg[0] = x; arg[1] = f + NQ; res[0] = Jt;
   arm_dyn_jac(arg, res, iw, w, 0);
   for (r = 0; r < NQ; r++) {{
     for (c = 0; c < NX; c++) J[r*NJ + c] = -Jt[r*NX + c];
     for (c = 0; c < NU; c++) J[r*NJ + NX + c] = r == c ? 1.0 : 0.0;
   }}
-  chol_solve(L, J, NJ);
+  chol_solve_j(L, di, J);
 }}
 
-/* out = A G with A = [[0, I], [J_x]] (NX x NX), G row-major NX x m */
-static void mul_A(const double* J, const double* G, int m, double* out) {{
+/* a stage's sensitivities K = A G + [0, B, 0] with A = [[0, I], [J_x]] (NX x NX),
+ * B = [0; J_u], G row-major NX x NG (d/dx, d/du, d/d(dt) of the stage's argument) */
+static void mul_A(const double* J, const double* G, double* out) {{
   int i, j, c;
-  for (i = 0; i < NQ; i++) for (c = 0; c < m; c++) out[i*m + c] = G[(NQ + i)*m + c];
+  for (i = 0; i < NQ; i++) for (c = 0; c < NG; c++) out[i*NG + c] = G[(NQ + i)*NG + c];
   for (i = 0; i < NQ; i++) {{
-    double* o = out + (NQ + i)*m;
-    for (c = 0; c < m; c++) o[c] = 0.0;
+    double* o = out + (NQ + i)*NG;
+    for (c = 0; c < NG; c++) o[c] = 0.0;
     for (j = 0; j < NX; j++) {{
       double a = J[i*NJ + j];
-      for (c = 0; c < m; c++) o[c] += a*G[j*m + c];
+      const double* g = G + j*NG;
+      for (c = 0; c < NG; c++) o[c] += a*g[c];
     }}
+    for (c = 0; c < NU; c++) o[NX + c] += J[i*NJ + NX + c];
   }}
 }}
 
@@ -169,22 +181,21 @@ static void substep(double* x, const double* u, double dt) {{
 
 static void substep_sens(double* x, const double* u, double dt, int first,
                          double* Sx, double* Su, double* Sh) {{
-  double ks[NS][NX], kx[NS][NX*NX], ku[NS][NX*NU], kt[NS][NX];
-  double xi[NX], gx[NX*NX], gu[NX*NU], gt[NX], J[NQ*NJ];
+  double ks[NS][NX], K[NS][NX*NG];
+  double xi[NX], G[NX*NG], J[NQ*NJ];
   double Px[NX*NX], Pu[NX*NU], Pt[NX], tmp[NX*NX];
   int r, c;
-  (void)xi; (void)gx; (void)gu; (void)gt;
+  (void)xi; (void)G;
   jac_eval(x, u, ks[0], J);
-  for (r = 0; r < NX*NX; r++) kx[0][r] = 0.0;
-  for (r = 0; r < NQ; r++) kx[0][r*NX + NQ + r] = 1.0;
-  for (r = 0; r < NQ; r++) for (c = 0; c < NX; c++) kx[0][(NQ+r)*NX + c] = J[r*NJ + c];
-  for (r = 0; r < NX*NU; r++) ku[0][r] = 0.0;
-  for (r = 0; r < NQ; r++) for (c = 0; c < NU; c++) ku[0][(NQ+r)*NU + c] = J[r*NJ + NX + c];
-  for (r = 0; r < NX; r++) kt[0][r] = 0.0;
-{"".join(stages_sens)}  for (r = 0; r < NX*NX; r++) Px[r] = dt*({_terms(bs, "kx", "r")});
-  for (r = 0; r < NX; r++) Px[r*NX + r] += 1.0;
-  for (r = 0; r < NX*NU; r++) Pu[r] = dt*({_terms(bs, "ku", "r")});
-  for (r = 0; r < NX; r++) Pt[r] = ({incr}) + dt*({_terms(bs, "kt", "r")});
+  for (r = 0; r < NX*NG; r++) K[0][r] = 0.0;
+  for (r = 0; r < NQ; r++) K[0][r*NG + NQ + r] = 1.0;
+  for (r = 0; r < NQ; r++) for (c = 0; c < NXU; c++) K[0][(NQ+r)*NG + c] = J[r*NJ + c];
+{"".join(stages_sens)}  for (r = 0; r < NX; r++) {{
+    for (c = 0; c < NX; c++) Px[r*NX + c] = dt*({_terms(bs, "K", "r*NG + c")});
+    Px[r*NX + r] += 1.0;
+    for (c = 0; c < NU; c++) Pu[r*NU + c] = dt*({_terms(bs, "K", "r*NG + NX + c")});
+    Pt[r] = ({incr}) + dt*({_terms(bs, "K", "r*NG + NXU")});
+  }}
   if (first) {{
     for (r = 0; r < NX*NX; r++) Sx[r] = Px[r];
     for (r = 0; r < NX*NU; r++) Su[r] = Pu[r];

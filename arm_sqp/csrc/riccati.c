@@ -80,21 +80,42 @@ typedef struct {
 
 #define NB (WS_NX + WS_NU)
 
-static void gather(ws_t *ws) {
-    int nb = NB, N = ws->N, nx = WS_NX;
-    memset(ws->H, 0, sizeof(double) * ((size_t)N * nb * nb + (size_t)nx * nx));
-    for (int i = 0; i < ws->nP; i++) {
-        ws->H[ws->pmap1[i]] = ws->Pd[i];
-        if (ws->pmap2[i] >= 0) ws->H[ws->pmap2[i]] = ws->Pd[i];
+/* the stage Hessians H from the values Pd of P (both triangles) */
+static void gather_hessian(ws_t *ws) {
+    int nb = NB, nx = WS_NX, nP = ws->nP;
+    double *H = ws->H;
+    const double *Pd = ws->Pd;
+    const int *m1 = ws->pmap1, *m2 = ws->pmap2;
+    memset(H, 0, sizeof(double) * ((size_t)ws->N * nb * nb + (size_t)nx * nx));
+    for (int i = 0; i < nP; i++) {
+        double v = Pd[i];
+        H[m1[i]] = v;
+        if (m2[i] >= 0) H[m2[i]] = v;
     }
-    int nAB = N * nx * nb;
-    for (int i = 0; i < ws->nA; i++) {
-        int a = ws->amap[i];
+}
+
+/* the values Ad of A into the stages' [A_k, B_k] (AB = -Ad) and the path rows G; with
+ * `to_ad` the other way for the dynamics (Ad = -AB, AB already written) */
+static void scatter_dynamics(ws_t *ws, int to_ad) {
+    int nAB = ws->N * WS_NX * NB, nA = ws->nA;
+    double *Ad = ws->Ad, *AB = ws->AB, *G = ws->G;
+    const int *amap = ws->amap;
+    for (int i = 0; i < nA; i++) {
+        int a = amap[i];
         if (a >= nAB)
-            ws->G[a - nAB] = ws->Ad[i];
-        else if (a >= 0)
-            ws->AB[a] = -ws->Ad[i];
+            G[a - nAB] = Ad[i];
+        else if (a >= 0) {
+            if (to_ad)
+                Ad[i] = -AB[a];
+            else
+                AB[a] = -Ad[i];
+        }
     }
+}
+
+static void gather(ws_t *ws) {
+    gather_hessian(ws);
+    scatter_dynamics(ws, 0);
 }
 
 /* path row r (slack z index nz + r): its node, its row g_r' (nx), its right-hand side index */
@@ -229,14 +250,55 @@ static int factor_initial(ws_t *ws) {
     return factor_small(ws, a0, ws->L0, nf, ws->lpiv + ws->N * WS_NU, ws->lkind + ws->N);
 }
 
+/* K = -Quu^-1 Qux for the nf x nx block Qux (row-major), with the factor of Quu in l: the
+ * Cholesky solve runs row by row over all nx columns at once (each entry sees the operations
+ * of a column-by-column solve in the same order); an LU factor goes column by column */
+static void gain(const double *l, int nf, const int *piv, int kind, const double *Qux, double *K) {
+    int nx = WS_NX;
+    if (kind) {
+        double col[WS_NU > 0 ? WS_NU : 1];
+        for (int j = 0; j < nx; j++) {
+            for (int a = 0; a < nf; a++) col[a] = -Qux[a * nx + j];
+            lu_solve(l, nf, piv, col);
+            for (int a = 0; a < nf; a++) K[a * nx + j] = col[a];
+        }
+        return;
+    }
+    for (int i = 0; i < nf; i++) {
+        double *ki = K + i * nx;
+        for (int j = 0; j < nx; j++) ki[j] = -Qux[i * nx + j];
+        for (int k = 0; k < i; k++) {
+            double lik = l[i * nf + k];
+            const double *kk = K + k * nx;
+            for (int j = 0; j < nx; j++) ki[j] -= lik * kk[j];
+        }
+        double d = l[i * nf + i];
+        for (int j = 0; j < nx; j++) ki[j] /= d;
+    }
+    for (int i = nf - 1; i >= 0; i--) {
+        double *ki = K + i * nx;
+        for (int k = i + 1; k < nf; k++) {
+            double lki = l[k * nf + i];
+            const double *kk = K + k * nx;
+            for (int j = 0; j < nx; j++) ki[j] -= lki * kk[j];
+        }
+        double d = l[i * nf + i];
+        for (int j = 0; j < nx; j++) ki[j] /= d;
+    }
+}
+
 /* matrix recursion for the current fix[] over stages `last` down to 0 (the later stages'
  * matrices already hold it: N - 1 for all); returns 0, or 1 + k when the reduced input
- * Hessian of stage k is not positive definite */
+ * Hessian of stage k is not positive definite.  The products run with the column index
+ * innermost over contiguous rows (they vectorise); every entry is still the sum of the
+ * same terms in the same order as the textbook loops (Qxx = Hxx + A'(Pn A), Qux = Hux +
+ * B_f'(Pn A), Quu = Huu + B_f'(Pn B_f), K = -Quu^-1 Qux, P = Qxx + Qux' K). */
 static int riccati_matrices(ws_t *ws, int last) {
     int N = ws->N, nx = WS_NX, nu = WS_NU, nb = NB;
     const double *HN = ws->H + (size_t)N * nb * nb;
     memcpy(ws->Pk + (size_t)N * nx * nx, HN, sizeof(double) * nx * nx);
-    double *PA = ws->tmp, *PB = PA + nx * nx, *Qux = PB + nx * nu, *Quu = Qux + nu * nx;
+    double *PAB = ws->tmp, *Qu = PAB + nx * nb, *Qux = Qu + nu * nb, *Quu = Qux + nu * nx;
+    double *QK = Quu + nu * nu;
     for (int k = last; k >= 0; k--) {
         const double *Hk = ws->H + (size_t)k * nb * nb, *AB = ws->AB + (size_t)k * nx * nb;
         const double *Pn = ws->Pk + (size_t)(k + 1) * nx * nx;
@@ -245,58 +307,57 @@ static int riccati_matrices(ws_t *ws, int last) {
         for (int i = 0; i < nu; i++)
             if (ws->fix[k * nb + nx + i] == 0) fi[nf++] = i;
         ws->nfree[k] = nf;
-        /* PA = Pn A, PB = Pn B_f */
+        /* PAB = Pn [A, B] */
         for (int i = 0; i < nx; i++) {
-            for (int j = 0; j < nx; j++) {
-                double s = 0.0;
-                for (int l = 0; l < nx; l++) s += Pn[i * nx + l] * AB[l * nb + j];
-                PA[i * nx + j] = s;
-            }
-            for (int j = 0; j < nf; j++) {
-                double s = 0.0;
-                for (int l = 0; l < nx; l++) s += Pn[i * nx + l] * AB[l * nb + nx + fi[j]];
-                PB[i * nu + j] = s;
+            double *o = PAB + i * nb;
+            for (int j = 0; j < nb; j++) o[j] = 0.0;
+            for (int l = 0; l < nx; l++) {
+                double a = Pn[i * nx + l];
+                const double *r = AB + l * nb;
+                for (int j = 0; j < nb; j++) o[j] += a * r[j];
             }
         }
         /* Qxx = Hxx + A'PA (into Pc; upper triangle, the lower one is mirrored below) */
-        for (int i = 0; i < nx; i++)
-            for (int j = i; j < nx; j++) {
-                double s = Hk[i * nb + j];
-                for (int l = 0; l < nx; l++) s += AB[l * nb + i] * PA[l * nx + j];
-                Pc[i * nx + j] = s;
+        for (int i = 0; i < nx; i++) {
+            double *o = Pc + i * nx;
+            for (int j = i; j < nx; j++) o[j] = Hk[i * nb + j];
+            for (int l = 0; l < nx; l++) {
+                double a = AB[l * nb + i];
+                const double *r = PAB + l * nb;
+                for (int j = i; j < nx; j++) o[j] += a * r[j];
             }
-        /* Qux = Hux + B_f'PA, Quu = Huu + B_f'PB */
+        }
+        /* [Qux, Quu] of every input row = H_u + B'[PA, PB], then the free rows and columns */
+        for (int i = 0; i < nu; i++) {
+            double *o = Qu + i * nb;
+            for (int j = 0; j < nb; j++) o[j] = Hk[(nx + i) * nb + j];
+            for (int l = 0; l < nx; l++) {
+                double a = AB[l * nb + nx + i];
+                const double *r = PAB + l * nb;
+                for (int j = 0; j < nb; j++) o[j] += a * r[j];
+            }
+        }
         for (int a = 0; a < nf; a++) {
-            int ia = nx + fi[a];
-            for (int j = 0; j < nx; j++) {
-                double s = Hk[ia * nb + j];
-                for (int l = 0; l < nx; l++) s += AB[l * nb + ia] * PA[l * nx + j];
-                Qux[a * nx + j] = s;
-            }
-            for (int c = 0; c < nf; c++) {
-                double s = Hk[ia * nb + nx + fi[c]];
-                for (int l = 0; l < nx; l++) s += AB[l * nb + ia] * PB[l * nu + c];
-                Quu[a * nf + c] = s;
-            }
+            const double *r = Qu + fi[a] * nb;
+            for (int j = 0; j < nx; j++) Qux[a * nx + j] = r[j];
+            for (int c = 0; c < nf; c++) Quu[a * nf + c] = r[nx + fi[c]];
         }
         double *Lk = ws->L + (size_t)k * nu * nu, *Kk = ws->K + (size_t)k * nu * nx;
         int *pk = ws->lpiv + k * nu, kind;
         if (factor_small(ws, Quu, Lk, nf, pk, &kind)) return 1 + k;
         ws->lkind[k] = kind;
-        /* K = -Quu^-1 Qux, column by column */
-        double *col = Quu; /* reuse */
-        for (int j = 0; j < nx; j++) {
-            for (int a = 0; a < nf; a++) col[a] = -Qux[a * nx + j];
-            solve_small(Lk, nf, pk, kind, col);
-            for (int a = 0; a < nf; a++) Kk[a * nx + j] = col[a];
-        }
+        gain(Lk, nf, pk, kind, Qux, Kk);
         /* P = Qxx + Qux' K (symmetric: the upper triangle, then mirrored) */
-        for (int i = 0; i < nx; i++)
-            for (int j = i; j < nx; j++) {
-                double s = 0.0;
-                for (int a = 0; a < nf; a++) s += Qux[a * nx + i] * Kk[a * nx + j];
-                Pc[i * nx + j] += s;
+        for (int i = 0; i < nx; i++) {
+            double *o = QK + i * nx;
+            for (int j = i; j < nx; j++) o[j] = 0.0;
+            for (int a = 0; a < nf; a++) {
+                double q = Qux[a * nx + i];
+                const double *r = Kk + a * nx;
+                for (int j = i; j < nx; j++) o[j] += q * r[j];
             }
+            for (int j = i; j < nx; j++) Pc[i * nx + j] += o[j];
+        }
         for (int i = 0; i < nx; i++)
             for (int j = 0; j < i; j++) Pc[i * nx + j] = Pc[j * nx + i];
     }
@@ -784,12 +845,13 @@ void rc_guess(ws_t *ws, const double *x, const double *yb) {
  * guess the active set from (z / D, yb * D) and factorise.  Same return codes as rc_factor. */
 int rc_prepare_dynamics(ws_t *ws, const double *z, const double *F, const double *Fx,
                         const double *Fu, const double *D, const double *yb) {
-    int N = ws->N, nx = WS_NX, nu = WS_NU, nb = NB, nz = ws->nz;
+    int N = ws->N, nx = WS_NX, nu = WS_NU, nb = NB;
     if (ws->n0 != nx) return -5; /* a fixed-time layout only (dense A_k, B_k, x_0 = xbar) */
     for (int k = 0; k < N; k++) {
         double *AB = ws->AB + (size_t)k * nx * nb;
         const double *zk = z + (size_t)k * nb, *fx = Fx + (size_t)k * nx * nx;
         const double *fu = Fu + (size_t)k * nx * nu, *Du = D + (size_t)k * nb + nx;
+        double *bk = ws->b + nx + (size_t)k * nx;
         for (int i = 0; i < nx; i++) {
             double c = F[k * nx + i];
             for (int j = 0; j < nx; j++) {
@@ -800,29 +862,19 @@ int rc_prepare_dynamics(ws_t *ws, const double *z, const double *F, const double
                 AB[i * nb + nx + j] = fu[i * nu + j] * Du[j];
                 c -= fu[i * nu + j] * zk[nx + j];
             }
-            ws->b[nx + k * nx + i] = c;
+            bk[i] = c;
         }
     }
-    int nAB = N * nx * nb;
-    for (int i = 0; i < ws->nA; i++) {
-        int a = ws->amap[i];
-        if (a >= nAB) /* a path row's g_r (its values loaded by the caller) */
-            ws->G[a - nAB] = ws->Ad[i];
-        else if (a >= 0)
-            ws->Ad[i] = -ws->AB[a];
-    }
-    /* the stage Hessians (constant Gauss-Newton blocks, already loaded) */
-    memset(ws->H, 0, sizeof(double) * ((size_t)N * nb * nb + (size_t)nx * nx));
-    for (int i = 0; i < ws->nP; i++) {
-        ws->H[ws->pmap1[i]] = ws->Pd[i];
-        if (ws->pmap2[i] >= 0) ws->H[ws->pmap2[i]] = ws->Pd[i];
-    }
+    scatter_dynamics(ws, 1); /* (a path row's g_r: its values loaded by the caller) */
+    gather_hessian(ws); /* the stage Hessians (already loaded in Pd) */
     double tol = ws->tol;
-    for (int j = 0; j < ws->nzs; j++) {
+    const double *lb = ws->lb, *ub = ws->ub;
+    int *fix = ws->fix, nzs = ws->nzs;
+    for (int j = 0; j < nzs; j++) {
         double v = z[j] / D[j] + yb[j] * D[j];
-        int up = v > ws->ub[j] - tol && isfinite(ws->ub[j]);
-        int lo = !up && v < ws->lb[j] + tol && isfinite(ws->lb[j]);
-        ws->fix[j] = up ? 1 : (lo ? -1 : 0);
+        int up = v > ub[j] - tol && isfinite(ub[j]);
+        int lo = !up && v < lb[j] + tol && isfinite(lb[j]);
+        fix[j] = up ? 1 : (lo ? -1 : 0);
     }
     return factor_loaded(ws, ws->N - 1);
 }

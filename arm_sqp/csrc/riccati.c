@@ -76,6 +76,9 @@ typedef struct {
     /* path rows: ng per node, nzs = nz + N ng variables, G (N ng, nx) the rows' g_r' */
     int ng, nzs;
     double *G;
+    /* where each entry of the stages' [A_k, B_k] (N nx nb) and of G (N ng nx) sits in Ad
+     * (-1: not in A's pattern), the inverse of amap */
+    const int *apos, *gpos;
 } ws_t;
 
 #define NB (WS_NX + WS_NU)
@@ -95,22 +98,21 @@ static void gather_hessian(ws_t *ws) {
 }
 
 /* the values Ad of A into the stages' [A_k, B_k] (AB = -Ad) and the path rows G; with
- * `to_ad` the other way for the dynamics (Ad = -AB, AB already written) */
+ * `to_ad` the other way for the dynamics (Ad = -AB, AB already written).  Through the
+ * inverse maps apos, gpos: sequential in AB and G, and the branch is nearly always taken */
 static void scatter_dynamics(ws_t *ws, int to_ad) {
-    int nAB = ws->N * WS_NX * NB, nA = ws->nA;
+    int nAB = ws->N * WS_NX * NB, nG = ws->N * ws->ng * WS_NX;
     double *Ad = ws->Ad, *AB = ws->AB, *G = ws->G;
-    const int *amap = ws->amap;
-    for (int i = 0; i < nA; i++) {
-        int a = amap[i];
-        if (a >= nAB)
-            G[a - nAB] = Ad[i];
-        else if (a >= 0) {
-            if (to_ad)
-                Ad[i] = -AB[a];
-            else
-                AB[a] = -Ad[i];
-        }
+    const int *apos = ws->apos, *gpos = ws->gpos;
+    if (to_ad) {
+        for (int a = 0; a < nAB; a++)
+            if (apos[a] >= 0) Ad[apos[a]] = -AB[a];
+    } else {
+        for (int a = 0; a < nAB; a++)
+            if (apos[a] >= 0) AB[a] = -Ad[apos[a]];
     }
+    for (int g = 0; g < nG; g++)
+        if (gpos[g] >= 0) G[g] = Ad[gpos[g]];
 }
 
 static void gather(ws_t *ws) {
@@ -367,7 +369,7 @@ static int riccati_matrices(ws_t *ws, int last) {
 /* one backward and forward vector pass on (vq, vc, vx0, vfix): w, lam */
 static void vpass(ws_t *ws) {
     int N = ws->N, nx = WS_NX, nu = WS_NU, nb = NB;
-    double *ct = ws->tmp, *s = ct + nx, *qx = s + nx, *qu = qx + nx;
+    double *ct = ws->tmp, *s = ct + nx, *qx = s + nx, *qu = qx + nb;
     memcpy(ws->p + (size_t)N * nx, ws->vq + (size_t)N * nb, sizeof(double) * nx);
     for (int k = N - 1; k >= 0; k--) {
         const double *Hk = ws->H + (size_t)k * nb * nb, *AB = ws->AB + (size_t)k * nx * nb;
@@ -381,32 +383,34 @@ static void vpass(ws_t *ws) {
                 if (fxk[nx + j]) v += AB[i * nb + nx + j] * vfk[nx + j];
             ct[i] = v;
         }
-        for (int i = 0; i < nx; i++) {
-            double v = pn[i];
-            for (int l = 0; l < nx; l++) v += Pn[i * nx + l] * ct[l];
-            s[i] = v;
+        /* s = pn + Pn ct, by rows of the symmetric Pn (Pn[l][i] = Pn[i][l], the same sums) */
+        for (int i = 0; i < nx; i++) s[i] = pn[i];
+        for (int l = 0; l < nx; l++) {
+            double cl = ct[l];
+            const double *r = Pn + l * nx;
+            for (int i = 0; i < nx; i++) s[i] += r[i] * cl;
         }
-        for (int i = 0; i < nx; i++) {
+        /* [qx, q_u] = vq_k + H_(., u fixed) u_fixed + [A, B]' s, every input row (the free
+         * ones are qu); A' s row by row over AB (each entry: the same sum in the same order) */
+        for (int i = 0; i < nb; i++) {
             double v = vqk[i];
             for (int j = 0; j < nu; j++)
                 if (fxk[nx + j]) v += Hk[i * nb + nx + j] * vfk[nx + j];
-            for (int l = 0; l < nx; l++) v += AB[l * nb + i] * s[l];
             qx[i] = v;
         }
-        for (int a = 0; a < nf; a++) {
-            int ia = nx + fi[a];
-            double v = vqk[ia];
-            for (int j = 0; j < nu; j++)
-                if (fxk[nx + j]) v += Hk[ia * nb + nx + j] * vfk[nx + j];
-            for (int l = 0; l < nx; l++) v += AB[l * nb + ia] * s[l];
-            qu[a] = v;
+        for (int l = 0; l < nx; l++) {
+            double sl = s[l];
+            const double *r = AB + l * nb;
+            for (int i = 0; i < nb; i++) qx[i] += r[i] * sl;
         }
+        for (int a = 0; a < nf; a++) qu[a] = qx[nx + fi[a]];
         const double *Kk = ws->K + (size_t)k * nu * nx;
         double *pk = ws->p + (size_t)k * nx, *kf = ws->kff + k * nu;
-        for (int i = 0; i < nx; i++) {
-            double v = qx[i];
-            for (int a = 0; a < nf; a++) v += Kk[a * nx + i] * qu[a];
-            pk[i] = v;
+        for (int i = 0; i < nx; i++) pk[i] = qx[i];
+        for (int a = 0; a < nf; a++) {
+            double qa = qu[a];
+            const double *r = Kk + a * nx;
+            for (int i = 0; i < nx; i++) pk[i] += r[i] * qa;
         }
         for (int a = 0; a < nf; a++) kf[a] = -qu[a];
         solve_small(ws->L + (size_t)k * nu * nu, nf, ws->lpiv + k * nu, ws->lkind[k], kf);
@@ -444,12 +448,14 @@ static void vpass(ws_t *ws) {
             wk[nb + i] = v;
         }
     }
-    for (int k = 0; k <= N; k++) {
+    for (int k = 0; k <= N; k++) { /* lam_k = p_k + P_k x_k (by rows, P_k symmetric) */
         const double *Pc = ws->Pk + (size_t)k * nx * nx, *xk = w + (size_t)k * nb;
-        for (int i = 0; i < nx; i++) {
-            double v = ws->p[k * nx + i];
-            for (int j = 0; j < nx; j++) v += Pc[i * nx + j] * xk[j];
-            ws->lam[k * nx + i] = v;
+        double *lk = ws->lam + (size_t)k * nx;
+        for (int i = 0; i < nx; i++) lk[i] = ws->p[k * nx + i];
+        for (int j = 0; j < nx; j++) {
+            double xj = xk[j];
+            const double *r = Pc + j * nx;
+            for (int i = 0; i < nx; i++) lk[i] += r[i] * xj;
         }
     }
 }

@@ -79,6 +79,11 @@ class RiccatiSolver:
         nz, m = N * nb + nx, layout.m  # (nz: the stage variables; nzs with the slacks)
         nzs = layout.nz
         pmap1, pmap2, amap, self._const = maps
+        # the inverse of amap: the position in A's values of each entry of [A_k, B_k] and G
+        n_ab, n_g = N * nx * nb, N * ng * nx
+        apos, gpos = np.full(max(n_ab, 1), -1, _I32), np.full(max(n_g, 1), -1, _I32)
+        on_ab, on_g = (amap >= 0) & (amap < n_ab), amap >= n_ab
+        apos[amap[on_ab]], gpos[amap[on_g] - n_ab] = np.flatnonzero(on_ab), np.flatnonzero(on_g)
         nsmax = N * nx + nt + N * ng
         f64 = lambda n: np.zeros(max(n, 1))  # noqa: E731
         self._arrays = a = {
@@ -95,11 +100,12 @@ class RiccatiSolver:
             "ybox": f64(nzs), "grad": f64(nz), "dy": f64(m), "mu0": f64(nsmax),
             "L0": f64(nx * nx), "lpiv": np.zeros(N * nu + nx, _I32),
             "lkind": np.zeros(N + 1, _I32), "W": f64(nsmax * N * nx), "G": f64(N * ng * nx),
+            "apos": apos, "gpos": gpos,
         }  # fmt: skip
         self._addresses = {name: arr.ctypes.data for name, arr in a.items()}
         # (not S, W: up to (N nx)^2 entries, of which the kernel writes what it reads (the
         # leading ns x ns block, the fixed set's columns) first; zeroing costs more than a solve)
-        kept = ("pmap1", "pmap2", "amap", "S", "W")
+        kept = ("pmap1", "pmap2", "amap", "apos", "gpos", "S", "W")
         self._values = [arr for name, arr in a.items() if name not in kept]
         ws = Workspace()
         ws.N, ws.nx, ws.nu, ws.nz, ws.m, ws.nterm = N, nx, nu, nz, m, nt

@@ -31,6 +31,7 @@ _FIELDS = (
     + [("refine", ctypes.c_int), ("n_bad", ctypes.c_int), ("n_refined", ctypes.c_int)]
     + [("W", ctypes.c_void_p), ("changed", ctypes.c_int), ("schur_ok", ctypes.c_int)]
     + [("ng", ctypes.c_int), ("nzs", ctypes.c_int), ("G", ctypes.c_void_p)]
+    + [("apos", ctypes.c_void_p), ("gpos", ctypes.c_void_p)]
 )
 
 

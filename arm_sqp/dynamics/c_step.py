@@ -85,7 +85,10 @@ def rk_source(nq: int, integrator: Integrator, sizes: dict[str, int]) -> str:
 #define NU NQ
 #define NJ (NX + NU)
 #define NXU (NX + NU)
-#define NG (NXU + 1)  /* columns of a stage's sensitivity block: d/dx, d/du, d/d(dt) */
+/* columns of a stage's sensitivity block: d/dx, d/du, d/d(dt), then zero columns up to a
+ * multiple of 4, so that its rows split evenly into 2- and 4-wide vectors (measured with
+ * -march=native, 40 UR5 intervals: 19 columns 170 us, 20 columns 156-164 us) */
+#define NG ((NXU + 4) / 4 * 4)
 #define NS {ns}
 #define SUB {integrator.substeps}
 #define SZ_ARG {max(1, sizes["arg"])}

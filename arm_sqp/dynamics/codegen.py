@@ -10,6 +10,12 @@ and a caller-supplied key (model content, integrator, N, ...). A cache hit costs
 - Compiler: ``$CC`` if set, else ``cc``. Without a working compiler
   :class:`CompilerUnavailableError`
   is raised with the reason; callers fall back to an interpreted path and say so once.
+- Flags: :data:`CFLAGS`, plus :data:`NATIVE_FLAGS` (code for this machine's processor)
+  unless ``$ARM_SQP_NATIVE`` is ``0``. A library built so runs only on a processor with the
+  same instruction sets, so then the key also holds this processor's identity (model and
+  feature flags from ``/proc/cpuinfo``, else :mod:`platform`'s): a cache directory shared by
+  two machines keeps one library per processor. A compiler that refuses the native flags
+  builds without them.
 - Each library is stored with the SHA-256 of its bytes beside it; a cache file whose bytes do not
   match (corrupted, truncated) or that ``dlopen`` refuses is deleted and rebuilt.
 - Builds are written to a temporary file and renamed into place, so two processes building the
@@ -21,6 +27,7 @@ from __future__ import annotations
 import ctypes
 import hashlib
 import os
+import platform
 import shlex
 import shutil
 import subprocess
@@ -28,6 +35,7 @@ import tempfile
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import lru_cache
 from pathlib import Path
 
 from ..errors import ArmSQPError
@@ -36,7 +44,14 @@ from ..errors import ArmSQPError
 #: path to rounding, so no reassociation.
 CFLAGS = ("-O3", "-fPIC", "-shared", "-fno-math-errno")
 
-_FORMAT = "1"  # bump when the cache layout or the flags' meaning changes
+#: Added to :data:`CFLAGS` unless ``$ARM_SQP_NATIVE=0``: the processor's own vector units
+#: (AVX2 and FMA here).  Measured on the UR5 (RK4, N = 40; same-run minima): sensitivities
+#: 200 -> 170 us, the RTI's Riccati preparation 86 -> 79 us.  With FMA the compiler fuses
+#: ``a*b + c`` (one rounding instead of two), so results move at rounding level (4e-13
+#: relative in the Riccati replay), far inside every check against the interpreted path.
+NATIVE_FLAGS = ("-march=native",)
+
+_FORMAT = "2"  # bump when the cache layout or the flags' meaning changes
 
 
 class CompilerUnavailableError(ArmSQPError):
@@ -81,14 +96,46 @@ def compiler() -> list[str]:
     return words
 
 
+def flags() -> tuple[str, ...]:
+    """The compiler flags of every kernel: :data:`CFLAGS`, with :data:`NATIVE_FLAGS` unless
+    ``$ARM_SQP_NATIVE`` is ``0``."""
+    native = os.environ.get("ARM_SQP_NATIVE", "1").strip() != "0"
+    return CFLAGS + NATIVE_FLAGS if native else CFLAGS
+
+
+@lru_cache(maxsize=1)
+def processor_identity() -> str:
+    """This processor's model and instruction-set flags (what ``-march=native`` resolves
+    from): the first processor's ``model name``, ``flags`` / ``Features`` and ``CPU part``
+    lines of ``/proc/cpuinfo``, else :func:`platform.machine` and :func:`platform.processor`."""
+    wanted = ("model name", "flags", "features", "cpu part", "cpu implementer")
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8", errors="replace") as f:
+            lines = []
+            for line in f:
+                if not line.strip() and lines:
+                    break  # the first processor's block only
+                name = line.split(":", 1)[0].strip().lower()
+                if name in wanted:
+                    lines.append(line.strip())
+        if lines:
+            return "\n".join(lines)
+    except OSError:
+        pass
+    return f"{platform.machine()} {platform.processor()}"
+
+
 def source_key(source: str | Callable[[], str], key: str = "") -> str:
-    """Hash of the source, the compiler command, the flags and the caller's key.
+    """Hash of the source, the compiler command, the flags (with the processor's identity
+    when they are native) and the caller's key.
 
     For a ``source`` given as a callable (generated on demand) only the key is hashed.
     """
     h = hashlib.sha256()
     text = "" if callable(source) else source
-    for part in (_FORMAT, " ".join(compiler()), " ".join(CFLAGS), key, text):
+    used = flags()
+    cpu = processor_identity() if used != CFLAGS else ""
+    for part in (_FORMAT, " ".join(compiler()), " ".join(used), cpu, key, text):
         h.update(part.encode())
         h.update(b"\0")
     return h.hexdigest()[:24]
@@ -140,21 +187,28 @@ def _compile(source: str, path: Path) -> None:
         src = Path(tmp) / "kernel.c"
         src.write_text(source)
         out = Path(tmp) / "kernel.so"
-        try:
-            proc = subprocess.run(
-                [*cc, *CFLAGS, "-o", str(out), str(src), "-lm"],
-                capture_output=True,
-                text=True,
-                timeout=600,
-            )
-        except (OSError, subprocess.TimeoutExpired) as exc:
-            raise CompilerUnavailableError(f"C compiler {cc[0]!r} could not run: {exc}") from None
+        used = flags()
+        proc = _run(cc, used, src, out)
+        if proc.returncode != 0 and used != CFLAGS and "march" in proc.stderr:
+            proc = _run(cc, CFLAGS, src, out)  # a compiler that refuses the native flags
         if proc.returncode != 0 or not out.exists():
             first = next((ln for ln in proc.stderr.splitlines() if "error" in ln), proc.stderr)
             raise CompilerUnavailableError(
                 f"C compiler {cc[0]!r} failed (exit {proc.returncode}): {first.strip()[:300]}"
             )
         _write_atomic(path, out.read_bytes())
+
+
+def _run(cc: list[str], used: tuple[str, ...], src: Path, out: Path):
+    try:
+        return subprocess.run(
+            [*cc, *used, "-o", str(out), str(src), "-lm"],
+            capture_output=True,
+            text=True,
+            timeout=600,
+        )
+    except (OSError, subprocess.TimeoutExpired) as exc:
+        raise CompilerUnavailableError(f"C compiler {cc[0]!r} could not run: {exc}") from None
 
 
 def _digest(path: Path) -> str:

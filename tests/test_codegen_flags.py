@@ -7,6 +7,7 @@ from __future__ import annotations
 import ctypes
 import shutil
 import stat
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -47,7 +48,7 @@ def test_processor_identity_names_the_instruction_sets():
     ident = codegen.processor_identity()
     assert ident and ident == codegen.processor_identity()
     try:
-        cpuinfo = open("/proc/cpuinfo").read().lower()
+        cpuinfo = Path("/proc/cpuinfo").read_text().lower()
     except OSError:
         return
     if "flags" in cpuinfo:  # x86 Linux: the feature list -march=native reads

@@ -142,35 +142,39 @@ static void path_add(const ws_t *ws, int r, double a, double *v) {
     for (int i = 0; i < WS_NX; i++) vk[i] += a * g[i];
 }
 
-/* lower Cholesky of the n x n matrix in a (row-major, leading dim n) in place; 0 if PD */
+/* lower Cholesky of the n x n matrix in a (row-major, leading dim n) in place; 0 if PD.
+ * The diagonal holds 1 / L_jj: the solves multiply by it instead of dividing (a division's
+ * latency is three multiplications', and the vector passes' small solves are a chain of
+ * them; measured on the UR5, N = 40: rc_solve 32 -> 30 us, the preparation with 7 Schur
+ * columns 182 -> 170 us) */
 static int chol(double *a, int n) {
     for (int j = 0; j < n; j++) {
         double d = a[j * n + j];
         for (int k = 0; k < j; k++) d -= a[j * n + k] * a[j * n + k];
         if (!(d > 0.0)) return 1;
         d = sqrt(d);
-        a[j * n + j] = d;
         for (int i = j + 1; i < n; i++) {
             double s = a[i * n + j];
             for (int k = 0; k < j; k++) s -= a[i * n + k] * a[j * n + k];
             a[i * n + j] = s / d;
         }
+        a[j * n + j] = 1.0 / d;
         for (int i = 0; i < j; i++) a[i * n + j] = 0.0;
     }
     return 0;
 }
 
-/* solve L L' x = r in place (L lower n x n, leading dim n) */
+/* solve L L' x = r in place (L lower n x n, leading dim n, 1 / L_ii on its diagonal) */
 static void chol_solve(const double *l, int n, double *r) {
     for (int i = 0; i < n; i++) {
         double s = r[i];
         for (int k = 0; k < i; k++) s -= l[i * n + k] * r[k];
-        r[i] = s / l[i * n + i];
+        r[i] = s * l[i * n + i];
     }
     for (int i = n - 1; i >= 0; i--) {
         double s = r[i];
         for (int k = i + 1; k < n; k++) s -= l[k * n + i] * r[k];
-        r[i] = s / l[i * n + i];
+        r[i] = s * l[i * n + i];
     }
 }
 
@@ -253,8 +257,9 @@ static int factor_initial(ws_t *ws) {
 }
 
 /* K = -Quu^-1 Qux for the nf x nx block Qux (row-major), with the factor of Quu in l: the
- * Cholesky solve runs row by row over all nx columns at once (each entry sees the operations
- * of a column-by-column solve in the same order); an LU factor goes column by column */
+ * Cholesky solve (see chol) runs row by row over all nx columns at once (each entry sees the
+ * operations of a column-by-column solve in the same order); an LU factor goes column by
+ * column */
 static void gain(const double *l, int nf, const int *piv, int kind, const double *Qux, double *K) {
     int nx = WS_NX;
     if (kind) {
@@ -274,8 +279,8 @@ static void gain(const double *l, int nf, const int *piv, int kind, const double
             const double *kk = K + k * nx;
             for (int j = 0; j < nx; j++) ki[j] -= lik * kk[j];
         }
-        double d = l[i * nf + i];
-        for (int j = 0; j < nx; j++) ki[j] /= d;
+        double dinv = l[i * nf + i];
+        for (int j = 0; j < nx; j++) ki[j] *= dinv;
     }
     for (int i = nf - 1; i >= 0; i--) {
         double *ki = K + i * nx;
@@ -284,8 +289,8 @@ static void gain(const double *l, int nf, const int *piv, int kind, const double
             const double *kk = K + k * nx;
             for (int j = 0; j < nx; j++) ki[j] -= lki * kk[j];
         }
-        double d = l[i * nf + i];
-        for (int j = 0; j < nx; j++) ki[j] /= d;
+        double dinv = l[i * nf + i];
+        for (int j = 0; j < nx; j++) ki[j] *= dinv;
     }
 }
 
@@ -620,13 +625,21 @@ static void gradient(ws_t *ws, const double *x, const double *y, double *g) {
         const double *xk = x + (size_t)k * nb, *yk = y + ws->n0 + (size_t)k * nx;
         const double *yp = k == 0 ? y : y + ws->n0 + (size_t)(k - 1) * nx;
         int np = k == 0 ? ws->n0 : nx;
-        for (int i = 0; i < nb; i++) {
-            double v = ws->q[k * nb + i];
-            for (int j = 0; j < nb; j++) v += Hk[i * nb + j] * xk[j];
-            for (int l = 0; l < nx; l++) v -= AB[l * nb + i] * yk[l];
-            if (i < np) v += yp[i];
-            g[k * nb + i] = v;
+        /* q_k + H_k x_k - [A, B]' y_k (+ y_(k-1)), by rows of the symmetric H_k and of AB:
+         * each entry the same sum in the same order as entry by entry */
+        double *gk = g + (size_t)k * nb;
+        for (int i = 0; i < nb; i++) gk[i] = ws->q[k * nb + i];
+        for (int j = 0; j < nb; j++) {
+            double xj = xk[j];
+            const double *r = Hk + j * nb;
+            for (int i = 0; i < nb; i++) gk[i] += r[i] * xj;
         }
+        for (int l = 0; l < nx; l++) {
+            double yl = yk[l];
+            const double *r = AB + l * nb;
+            for (int i = 0; i < nb; i++) gk[i] -= r[i] * yl;
+        }
+        for (int i = 0; i < np; i++) gk[i] += yp[i];
     }
     const double *HN = ws->H + (size_t)N * nb * nb, *xN = x + (size_t)N * nb;
     for (int i = 0; i < nx; i++) {

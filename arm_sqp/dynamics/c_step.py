@@ -1,24 +1,20 @@
-"""The C that turns the generated dynamics into the integrator step with its sensitivities.
+"""The C that turns the generated dynamics into the integrator step (one interval at a time).
 
 :func:`rk_source` writes, for ``nq`` joints and one :class:`~arm_sqp.Integrator`, the C that
-sits after CasADi's generated ``arm_dyn`` (``M``, ``b``) and ``arm_dyn_jac`` (``d tau / d[q,
-v]``) in one translation unit:
+sits after CasADi's generated ``arm_dyn`` (``M``, ``b``) in one translation unit:
 
-* ``f = [v, M^-1 (tau - b)]`` by a Cholesky factorisation of ``M``; the Jacobian rows
-  ``d ddq / d[q, v, tau] = M^-1 [-d tau/dq, -d tau/dv, I]`` by the same factor;
-* one substep of the Runge-Kutta tableau (its non-zero coefficients written out as literals)
-  and its forward-mode sensitivities, exactly the recursion of :mod:`arm_sqp.dynamics.integrators`,
-  using the structure ``A = [[0, I], [J_x]]`` of the state Jacobian;
-* the exported ``arm_step(n, X, U, H, F)`` and ``arm_step_sens(n, X, U, H, F, FX, FU, FH)``
-  looping over ``n`` intervals of row-major arrays (``FX[k]`` is ``dF_k/dx_k`` row by row),
+* ``f = [v, M^-1 (tau - b)]`` by a Cholesky factorisation of ``M`` (``1 / L_ii`` kept, the
+  solves multiply);
+* one substep of the Runge-Kutta tableau (its non-zero coefficients written out as literals);
+* the exported ``arm_step(n, X, U, H, F)`` looping over ``n`` intervals of row-major arrays,
   and ``arm_rollout(n, U, H, X)``, the steps in sequence from ``X[0]``;
-* ``arm_linearize``: for a fixed-time transcription, the sensitivities read from the decision
-  vector itself, with the constraint Jacobian's values and the equality residuals written in
-  the transcription's order (:meth:`arm_sqp.ocp.transcription.MultipleShooting.linearize`);
 * for the initial guess (:mod:`arm_sqp.ocp.guess`): the inverse dynamics
   ``tau = M(q) a + b(q, v)`` from the same ``M`` and ``b``, ``arm_gravity(n, Q, G)``
   (``G = b(q, 0)``) and ``arm_track``, the whole tracking rollout of
   :func:`arm_sqp.ocp.guess.tracking_rollout` in one call.
+
+The sensitivities (``arm_step_sens``, ``arm_linearize``) are :mod:`arm_sqp.dynamics.c_lanes`'
+(four intervals per vector), which also uses :func:`terms` and :func:`solve_fn`.
 """
 
 from __future__ import annotations
@@ -26,29 +22,30 @@ from __future__ import annotations
 from .integrators import _TABLEAUS, Integrator
 
 
-def _terms(coefs, name: str, idx: str) -> str:
+def terms(coefs, name: str, idx: str) -> str:
     """``c0*name[0][idx] + ...`` over the non-zero coefficients."""
     return " + ".join(f"{float(c)!r}*{name}[{j}][{idx}]" for j, c in coefs)
 
 
-def _solve_fn(name: str, m: str) -> str:
+def solve_fn(name: str, m: str, real: str = "double") -> str:
     """C of ``B = (L L')^-1 B`` in place for ``B`` row-major ``NQ x m`` (``m`` a compile-time
-    constant): the column loop innermost, so it vectorises; ``di`` holds ``1 / L_ii``."""
+    constant) of type ``real``: the column loop innermost, so it vectorises; ``di`` holds
+    ``1 / L_ii``."""
     return f"""
-static void {name}(const double* L, const double* di, double* B) {{
+static void {name}(const {real}* L, const {real}* di, {real}* B) {{
   int i, k, c;
   for (i = 0; i < NQ; i++) {{
-    double* bi = B + i*{m};
+    {real}* bi = B + i*{m};
     for (k = 0; k < i; k++) {{
-      double l = L[i*NQ + k]; const double* bk = B + k*{m};
+      {real} l = L[i*NQ + k]; const {real}* bk = B + k*{m};
       for (c = 0; c < {m}; c++) bi[c] -= l*bk[c];
     }}
     for (c = 0; c < {m}; c++) bi[c] *= di[i];
   }}
   for (i = NQ - 1; i >= 0; i--) {{
-    double* bi = B + i*{m};
+    {real}* bi = B + i*{m};
     for (k = i + 1; k < NQ; k++) {{
-      double l = L[k*NQ + i]; const double* bk = B + k*{m};
+      {real} l = L[k*NQ + i]; const {real}* bk = B + k*{m};
       for (c = 0; c < {m}; c++) bi[c] -= l*bk[c];
     }}
     for (c = 0; c < {m}; c++) bi[c] *= di[i];
@@ -62,23 +59,14 @@ def rk_source(nq: int, integrator: Integrator, sizes: dict[str, int]) -> str:
     a_rows, b, _ = _TABLEAUS[integrator.name]
     ns = len(b)
     bs = list(enumerate(b))
-    stages_val, stages_sens = [], []
+    stages_val = []
     for i, row in enumerate(a_rows, start=1):
         t = [(j, a) for j, a in enumerate(row) if a != 0.0]
         stages_val.append(
-            f"  for (r = 0; r < NX; r++) xi[r] = x[r] + dt*({_terms(t, 'ks', 'r')});\n"
+            f"  for (r = 0; r < NX; r++) xi[r] = x[r] + dt*({terms(t, 'ks', 'r')});\n"
             f"  f_eval(xi, u, ks[{i}]);\n"
         )
-        ts = " + ".join(f"{float(a)!r}*(ks[{j}][r] + dt*K[{j}][r*NG + NXU])" for j, a in t)
-        stages_sens.append(
-            f"  for (r = 0; r < NX; r++) xi[r] = x[r] + dt*({_terms(t, 'ks', 'r')});\n"
-            f"  for (r = 0; r < NX*NG; r++) G[r] = dt*({_terms(t, 'K', 'r')});\n"
-            "  for (r = 0; r < NX; r++) G[r*NG + r] += 1.0;\n"
-            f"  for (r = 0; r < NX; r++) G[r*NG + NXU] = {ts};\n"
-            f"  jac_eval(xi, u, ks[{i}], J);\n"
-            f"  mul_A(J, G, K[{i}]);\n"
-        )
-    incr = _terms(bs, "ks", "r")
+    incr = terms(bs, "ks", "r")
     return f"""
 #define NQ {nq}
 #define NX (2*NQ)
@@ -112,7 +100,7 @@ static void chol(double* M, double* di) {{
     }}
   }}
 }}
-{_solve_fn("chol_solve1", "1")}{_solve_fn("chol_solve_j", "NJ")}
+{solve_fn("chol_solve1", "1")}
 /* state derivative f = [v, M^-1 (tau - b)]; L, di receive the Cholesky factor of M */
 static void f_chol(const double* x, const double* u, double* f, double* L, double* di) {{
   const casadi_real* arg[SZ_ARG]; casadi_real* res[SZ_RES];
@@ -130,88 +118,11 @@ static void f_eval(const double* x, const double* u, double* f) {{
   f_chol(x, u, f, L, di);
 }}
 
-/* f and the acceleration Jacobian J (NQ x NJ, row-major: d ddq / d [x, u]) */
-static void jac_eval(const double* x, const double* u, double* f, double* J) {{
-  const casadi_real* arg[SZ_ARG]; casadi_real* res[SZ_RES];
-  casadi_int iw[SZ_IW]; casadi_real w[SZ_W];
-  double L[NQ*NQ], di[NQ], Jt[NQ*NX]; int r, c;
-  f_chol(x, u, f, L, di);
-  arg[0] = x; arg[1] = f + NQ; res[0] = Jt;
-  arm_dyn_jac(arg, res, iw, w, 0);
-  for (r = 0; r < NQ; r++) {{
-    for (c = 0; c < NX; c++) J[r*NJ + c] = -Jt[r*NX + c];
-    for (c = 0; c < NU; c++) J[r*NJ + NX + c] = r == c ? 1.0 : 0.0;
-  }}
-  chol_solve_j(L, di, J);
-}}
-
-/* a stage's sensitivities K = A G + [0, B, 0] with A = [[0, I], [J_x]] (NX x NX),
- * B = [0; J_u], G row-major NX x NG (d/dx, d/du, d/d(dt) of the stage's argument) */
-static void mul_A(const double* J, const double* G, double* out) {{
-  int i, j, c;
-  for (i = 0; i < NQ; i++) for (c = 0; c < NG; c++) out[i*NG + c] = G[(NQ + i)*NG + c];
-  for (i = 0; i < NQ; i++) {{
-    double* o = out + (NQ + i)*NG;
-    for (c = 0; c < NG; c++) o[c] = 0.0;
-    for (j = 0; j < NX; j++) {{
-      double a = J[i*NJ + j];
-      const double* g = G + j*NG;
-      for (c = 0; c < NG; c++) o[c] += a*g[c];
-    }}
-    for (c = 0; c < NU; c++) o[NX + c] += J[i*NJ + NX + c];
-  }}
-}}
-
-/* out = P S, P NX x NX, S NX x m, all row-major */
-static void mul(const double* P, const double* S, int m, double* out) {{
-  int i, j, c;
-  for (i = 0; i < NX; i++) {{
-    double* o = out + i*m;
-    for (c = 0; c < m; c++) o[c] = 0.0;
-    for (j = 0; j < NX; j++) {{
-      double a = P[i*NX + j];
-      for (c = 0; c < m; c++) o[c] += a*S[j*m + c];
-    }}
-  }}
-}}
-
 static void substep(double* x, const double* u, double dt) {{
   double ks[NS][NX], xi[NX]; int r;
   (void)xi;
   f_eval(x, u, ks[0]);
 {"".join(stages_val)}  for (r = 0; r < NX; r++) x[r] = x[r] + dt*({incr});
-}}
-
-static void substep_sens(double* x, const double* u, double dt, int first,
-                         double* Sx, double* Su, double* Sh) {{
-  double ks[NS][NX], K[NS][NX*NG];
-  double xi[NX], G[NX*NG], J[NQ*NJ];
-  double Px[NX*NX], Pu[NX*NU], Pt[NX], tmp[NX*NX];
-  int r, c;
-  (void)xi; (void)G;
-  jac_eval(x, u, ks[0], J);
-  for (r = 0; r < NX*NG; r++) K[0][r] = 0.0;
-  for (r = 0; r < NQ; r++) K[0][r*NG + NQ + r] = 1.0;
-  for (r = 0; r < NQ; r++) for (c = 0; c < NXU; c++) K[0][(NQ+r)*NG + c] = J[r*NJ + c];
-{"".join(stages_sens)}  for (r = 0; r < NX; r++) {{
-    for (c = 0; c < NX; c++) Px[r*NX + c] = dt*({_terms(bs, "K", "r*NG + c")});
-    Px[r*NX + r] += 1.0;
-    for (c = 0; c < NU; c++) Pu[r*NU + c] = dt*({_terms(bs, "K", "r*NG + NX + c")});
-    Pt[r] = ({incr}) + dt*({_terms(bs, "K", "r*NG + NXU")});
-  }}
-  if (first) {{
-    for (r = 0; r < NX*NX; r++) Sx[r] = Px[r];
-    for (r = 0; r < NX*NU; r++) Su[r] = Pu[r];
-    for (r = 0; r < NX; r++) Sh[r] = Pt[r]/SUB;
-  }} else {{
-    mul(Px, Sh, 1, tmp);
-    for (r = 0; r < NX; r++) Sh[r] = tmp[r] + Pt[r]/SUB;
-    mul(Px, Su, NU, tmp);
-    for (r = 0; r < NX*NU; r++) Su[r] = tmp[r] + Pu[r];
-    mul(Px, Sx, NX, tmp);
-    for (r = 0; r < NX*NX; r++) Sx[r] = tmp[r];
-  }}
-  for (r = 0; r < NX; r++) x[r] = x[r] + dt*({incr});
 }}
 
 int arm_step(int n, const double* X, const double* U, const double* H, double* F) {{
@@ -285,42 +196,4 @@ int arm_track(int n, const double* Qref, const double* H, double kp, double kd,
   return 0;
 }}
 
-/* interval k of arm_step_sens from its start state xk and input uk */
-static void sens_one(int k, const double* xk, const double* uk, double hk,
-                     double* F, double* FX, double* FU, double* FH) {{
-  double* x = F + k*NX; double dt = hk/SUB; int s, r;
-  for (r = 0; r < NX; r++) x[r] = xk[r];
-  for (s = 0; s < SUB; s++)
-    substep_sens(x, uk, dt, s == 0, FX + k*NX*NX, FU + k*NX*NU, FH + k*NX);
-}}
-
-int arm_step_sens(int n, const double* X, const double* U, const double* H,
-                  double* F, double* FX, double* FU, double* FH) {{
-  int k;
-  for (k = 0; k < n; k++) sens_one(k, X + k*NX, U + k*NU, H[k], F, FX, FU, FH);
-  return 0;
-}}
-
-/* The linearisation rows of a fixed-time multiple-shooting transcription (stage size nb =
- * NX + NU, z = [x_0, u_0, ..., x_n]): the sensitivities of every interval read from z, the
- * Jacobian values -Fx_k, -Fu_k scattered into jac at pos[k*(NX*NX + NX*NU) + ...] (row by
- * row, Fx before Fu: the transcription's order of its variable entries) and the equality
-  * residuals c = [x_0 - x0, x_(k+1) - F_k, (x_n - xg if terminal)]. */
-int arm_linearize(int n, const double* z, const double* H, const double* x0, const double* xg,
-                  int terminal, const int* pos, double* F, double* FX, double* FU, double* FH,
-                  double* jac, double* c) {{
-  const int nb = NX + NU, per = NX*NX + NX*NU;
-  int k, r;
-  for (k = 0; k < n; k++) {{
-    const double* zk = z + k*nb;
-    const int* pk = pos + k*per;
-    sens_one(k, zk, zk + NX, H[k], F, FX, FU, FH);
-    for (r = 0; r < NX*NX; r++) jac[pk[r]] = -FX[k*NX*NX + r];
-    for (r = 0; r < NX*NU; r++) jac[pk[NX*NX + r]] = -FU[k*NX*NU + r];
-    for (r = 0; r < NX; r++) c[NX + k*NX + r] = z[(k + 1)*nb + r] - F[k*NX + r];
-  }}
-  for (r = 0; r < NX; r++) c[r] = z[r] - x0[r];
-  if (terminal) for (r = 0; r < NX; r++) c[NX + n*NX + r] = z[n*nb + r] - xg[r];
-  return 0;
-}}
 """

@@ -4,10 +4,11 @@ What is generated
     CasADi writes C for ``M(q)``, ``b(q, v)`` and ``d tau / d[q, v]`` of
     :mod:`arm_sqp.dynamics.symbolic` (about 200 instructions for the two-link arm, 5k for the
     UR5, 10k for the Panda).  The C of :mod:`arm_sqp.dynamics.c_step` turns them into ``ddq``
-    and its Jacobians (Cholesky of ``M``) and applies the explicit Runge-Kutta scheme with
-    substeps, with the same forward-mode sensitivity recursion as
-    :mod:`arm_sqp.dynamics.integrators` (so the sensitivities are the exact
-    derivatives of the discrete map), looping over the ``n`` intervals given at run time.
+    (Cholesky of ``M``) and applies the explicit Runge-Kutta scheme with substeps; that of
+    :mod:`arm_sqp.dynamics.c_lanes` adds the Jacobians and the same forward-mode sensitivity
+    recursion as :mod:`arm_sqp.dynamics.integrators` (so the sensitivities are the exact
+    derivatives of the discrete map), four intervals per SIMD vector, looping over the ``n``
+    intervals given at run time.
     Generating one state derivative rather than ``N`` unrolled steps keeps gcc at 0.3-1 s for
     the two-link arm and a few seconds for 6-7 joints (more on a loaded machine).
 
@@ -16,7 +17,8 @@ Cache key
     axes, placements, inertias, armature and gravity, i.e. everything the URDF text, the
     armature, the locked joints and their reference configuration determine -- plus the
     integrator, its substeps, the CasADi version and the source of this module, of
-    :mod:`arm_sqp.dynamics.symbolic` and of :mod:`arm_sqp.dynamics.c_step`.  ``N`` is not part
+    :mod:`arm_sqp.dynamics.symbolic`, :mod:`arm_sqp.dynamics.c_step` and
+    :mod:`arm_sqp.dynamics.c_lanes`.  ``N`` is not part
     of it: the
     library takes the number of intervals at run time, so one build serves every horizon.
     A cache hit skips the symbolic construction and the code generation as well as the
@@ -40,7 +42,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import ArmSQPError, InputError, ModelError
-from . import c_step, codegen, symbolic
+from . import c_lanes, c_step, codegen, symbolic
 from .integrators import Integrator
 from .kernels import InterpretedKernel, check_batch, output_arrays, output_state
 
@@ -48,7 +50,10 @@ TOLERANCE = 1e-10
 """Largest relative difference to Pinocchio a compiled kernel may show on the check."""
 
 _GENERATOR = hashlib.sha256(
-    b"".join(Path(m).read_bytes() for m in (__file__, symbolic.__file__, c_step.__file__))
+    b"".join(
+        Path(m).read_bytes()
+        for m in (__file__, symbolic.__file__, c_step.__file__, c_lanes.__file__)
+    )
 ).hexdigest()
 _LOADED: dict[str, CompiledKernel] = {}
 _DP = ctypes.c_void_p
@@ -88,16 +93,24 @@ def generate_source(model, integrator: Integrator) -> str:
     import casadi as ca
 
     funs = symbolic.dynamics_functions(model.model)
-    gen = ca.CodeGenerator("arm_kernel.c", {"with_header": False})
+    # the scalar code needs M and b (the step, the rollout, the inverse dynamics); the
+    # sensitivities run on lanes (c_lanes) with both functions rewritten for vectors
+    scalar, both = (ca.CodeGenerator(f"arm_kernel{i}.c", {"with_header": False}) for i in (0, 1))
+    scalar.add(funs[0])
     for fun in funs:
-        gen.add(fun)
+        both.add(fun)
     sizes = {
         "arg": max(f.sz_arg() for f in funs),
         "res": max(f.sz_res() for f in funs),
         "iw": max(f.sz_iw() for f in funs),
         "w": max(f.sz_w() for f in funs),
     }
-    return gen.dump() + c_step.rk_source(model.nq, integrator, sizes)
+    return (
+        scalar.dump()
+        + c_step.rk_source(model.nq, integrator, sizes)
+        + c_lanes.lane_functions(both.dump())
+        + c_lanes.lane_source(integrator)
+    )
 
 
 class CompiledKernel:

@@ -324,14 +324,15 @@ static int riccati_matrices(ws_t *ws, int last) {
                 for (int j = 0; j < nb; j++) o[j] += a * r[j];
             }
         }
-        /* Qxx = Hxx + A'PA (into Pc; upper triangle, the lower one is mirrored below) */
+        /* Qxx = Hxx + A'PA (into Pc; whole rows: loops of fixed length vectorise better than
+         * the triangle's, and the upper triangle is mirrored into the lower one below) */
         for (int i = 0; i < nx; i++) {
             double *o = Pc + i * nx;
-            for (int j = i; j < nx; j++) o[j] = Hk[i * nb + j];
+            for (int j = 0; j < nx; j++) o[j] = Hk[i * nb + j];
             for (int l = 0; l < nx; l++) {
                 double a = AB[l * nb + i];
                 const double *r = PAB + l * nb;
-                for (int j = i; j < nx; j++) o[j] += a * r[j];
+                for (int j = 0; j < nx; j++) o[j] += a * r[j];
             }
         }
         /* [Qux, Quu] of every input row = H_u + B'[PA, PB], then the free rows and columns */
@@ -354,16 +355,16 @@ static int riccati_matrices(ws_t *ws, int last) {
         if (factor_small(ws, Quu, Lk, nf, pk, &kind)) return 1 + k;
         ws->lkind[k] = kind;
         gain(Lk, nf, pk, kind, Qux, Kk);
-        /* P = Qxx + Qux' K (symmetric: the upper triangle, then mirrored) */
+        /* P = Qxx + Qux' K (symmetric: whole rows, then the upper triangle mirrored) */
         for (int i = 0; i < nx; i++) {
             double *o = QK + i * nx;
-            for (int j = i; j < nx; j++) o[j] = 0.0;
+            for (int j = 0; j < nx; j++) o[j] = 0.0;
             for (int a = 0; a < nf; a++) {
                 double q = Qux[a * nx + i];
                 const double *r = Kk + a * nx;
-                for (int j = i; j < nx; j++) o[j] += q * r[j];
+                for (int j = 0; j < nx; j++) o[j] += q * r[j];
             }
-            for (int j = i; j < nx; j++) Pc[i * nx + j] += o[j];
+            for (int j = 0; j < nx; j++) Pc[i * nx + j] += o[j];
         }
         for (int i = 0; i < nx; i++)
             for (int j = 0; j < i; j++) Pc[i * nx + j] = Pc[j * nx + i];

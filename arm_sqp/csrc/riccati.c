@@ -256,6 +256,19 @@ static int factor_initial(ws_t *ws) {
     return factor_small(ws, a0, ws->L0, nf, ws->lpiv + ws->N * WS_NU, ws->lkind + ws->N);
 }
 
+/* o[0..len) += c[l cs] R[l rs + 0..len) for l = 0..n-1 in this order: rows of R weighted by
+ * the entries c[0], c[cs], ... (a matrix product with the column index innermost over
+ * contiguous rows, so it vectorises; each o[j] is the same sum, in the same order, as the
+ * dot product of the textbook loop) */
+static inline void add_rows(double *o, int len, const double *c, int cs, const double *R,
+                            int rs, int n) {
+    for (int l = 0; l < n; l++) {
+        double a = c[l * cs];
+        const double *r = R + l * rs;
+        for (int j = 0; j < len; j++) o[j] += a * r[j];
+    }
+}
+
 /* K = -Quu^-1 Qux for the nf x nx block Qux (row-major), with the factor of Quu in l: the
  * Cholesky solve (see chol) runs row by row over all nx columns at once (each entry sees the
  * operations of a column-by-column solve in the same order); an LU factor goes column by
@@ -318,32 +331,20 @@ static int riccati_matrices(ws_t *ws, int last) {
         for (int i = 0; i < nx; i++) {
             double *o = PAB + i * nb;
             for (int j = 0; j < nb; j++) o[j] = 0.0;
-            for (int l = 0; l < nx; l++) {
-                double a = Pn[i * nx + l];
-                const double *r = AB + l * nb;
-                for (int j = 0; j < nb; j++) o[j] += a * r[j];
-            }
+            add_rows(o, nb, Pn + i * nx, 1, AB, nb, nx);
         }
         /* Qxx = Hxx + A'PA (into Pc; whole rows: loops of fixed length vectorise better than
          * the triangle's, and the upper triangle is mirrored into the lower one below) */
         for (int i = 0; i < nx; i++) {
             double *o = Pc + i * nx;
             for (int j = 0; j < nx; j++) o[j] = Hk[i * nb + j];
-            for (int l = 0; l < nx; l++) {
-                double a = AB[l * nb + i];
-                const double *r = PAB + l * nb;
-                for (int j = 0; j < nx; j++) o[j] += a * r[j];
-            }
+            add_rows(o, nx, AB + i, nb, PAB, nb, nx);
         }
         /* [Qux, Quu] of every input row = H_u + B'[PA, PB], then the free rows and columns */
         for (int i = 0; i < nu; i++) {
             double *o = Qu + i * nb;
             for (int j = 0; j < nb; j++) o[j] = Hk[(nx + i) * nb + j];
-            for (int l = 0; l < nx; l++) {
-                double a = AB[l * nb + nx + i];
-                const double *r = PAB + l * nb;
-                for (int j = 0; j < nb; j++) o[j] += a * r[j];
-            }
+            add_rows(o, nb, AB + nx + i, nb, PAB, nb, nx);
         }
         for (int a = 0; a < nf; a++) {
             const double *r = Qu + fi[a] * nb;
@@ -359,11 +360,7 @@ static int riccati_matrices(ws_t *ws, int last) {
         for (int i = 0; i < nx; i++) {
             double *o = QK + i * nx;
             for (int j = 0; j < nx; j++) o[j] = 0.0;
-            for (int a = 0; a < nf; a++) {
-                double q = Qux[a * nx + i];
-                const double *r = Kk + a * nx;
-                for (int j = 0; j < nx; j++) o[j] += q * r[j];
-            }
+            add_rows(o, nx, Qux + i, nx, Kk, nx, nf);
             for (int j = 0; j < nx; j++) Pc[i * nx + j] += o[j];
         }
         for (int i = 0; i < nx; i++)
@@ -391,11 +388,7 @@ static void vpass(ws_t *ws) {
         }
         /* s = pn + Pn ct, by rows of the symmetric Pn (Pn[l][i] = Pn[i][l], the same sums) */
         for (int i = 0; i < nx; i++) s[i] = pn[i];
-        for (int l = 0; l < nx; l++) {
-            double cl = ct[l];
-            const double *r = Pn + l * nx;
-            for (int i = 0; i < nx; i++) s[i] += r[i] * cl;
-        }
+        add_rows(s, nx, ct, 1, Pn, nx, nx);
         /* [qx, q_u] = vq_k + H_(., u fixed) u_fixed + [A, B]' s, every input row (the free
          * ones are qu); A' s row by row over AB (each entry: the same sum in the same order) */
         for (int i = 0; i < nb; i++) {
@@ -404,20 +397,12 @@ static void vpass(ws_t *ws) {
                 if (fxk[nx + j]) v += Hk[i * nb + nx + j] * vfk[nx + j];
             qx[i] = v;
         }
-        for (int l = 0; l < nx; l++) {
-            double sl = s[l];
-            const double *r = AB + l * nb;
-            for (int i = 0; i < nb; i++) qx[i] += r[i] * sl;
-        }
+        add_rows(qx, nb, s, 1, AB, nb, nx);
         for (int a = 0; a < nf; a++) qu[a] = qx[nx + fi[a]];
         const double *Kk = ws->K + (size_t)k * nu * nx;
         double *pk = ws->p + (size_t)k * nx, *kf = ws->kff + k * nu;
         for (int i = 0; i < nx; i++) pk[i] = qx[i];
-        for (int a = 0; a < nf; a++) {
-            double qa = qu[a];
-            const double *r = Kk + a * nx;
-            for (int i = 0; i < nx; i++) pk[i] += r[i] * qa;
-        }
+        add_rows(pk, nx, qu, 1, Kk, nx, nf);
         for (int a = 0; a < nf; a++) kf[a] = -qu[a];
         solve_small(ws->L + (size_t)k * nu * nu, nf, ws->lpiv + k * nu, ws->lkind[k], kf);
     }
@@ -458,11 +443,7 @@ static void vpass(ws_t *ws) {
         const double *Pc = ws->Pk + (size_t)k * nx * nx, *xk = w + (size_t)k * nb;
         double *lk = ws->lam + (size_t)k * nx;
         for (int i = 0; i < nx; i++) lk[i] = ws->p[k * nx + i];
-        for (int j = 0; j < nx; j++) {
-            double xj = xk[j];
-            const double *r = Pc + j * nx;
-            for (int i = 0; i < nx; i++) lk[i] += r[i] * xj;
-        }
+        add_rows(lk, nx, xk, 1, Pc, nx, nx);
     }
 }
 
@@ -630,11 +611,7 @@ static void gradient(ws_t *ws, const double *x, const double *y, double *g) {
          * each entry the same sum in the same order as entry by entry */
         double *gk = g + (size_t)k * nb;
         for (int i = 0; i < nb; i++) gk[i] = ws->q[k * nb + i];
-        for (int j = 0; j < nb; j++) {
-            double xj = xk[j];
-            const double *r = Hk + j * nb;
-            for (int i = 0; i < nb; i++) gk[i] += r[i] * xj;
-        }
+        add_rows(gk, nb, xk, 1, Hk, nb, nb);
         for (int l = 0; l < nx; l++) {
             double yl = yk[l];
             const double *r = AB + l * nb;

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import re
 
-from .c_step import solve_fn, terms
+from .c_step import chol_fn, f_chol_fn, solve_fn, terms
 from .integrators import _TABLEAUS, Integrator
 
 LANES = 4
@@ -80,34 +80,17 @@ def lane_source(integrator: Integrator) -> str:
     incr = terms(bs, "ks", "r")
     return f"""
 
-/* as chol, solve of c_step, lane by lane */
-static void lchol(vd* M, vd* di) {{
-  int i, j, k;
-  for (j = 0; j < NQ; j++) {{
-    vd d = M[j*NQ + j];
-    for (k = 0; k < j; k++) d -= M[j*NQ + k]*M[j*NQ + k];
-    d = vsqrt(d);
-    M[j*NQ + j] = d;
-    di[j] = 1.0/d;
-    for (i = j + 1; i < NQ; i++) {{
-      vd s = M[i*NQ + j];
-      for (k = 0; k < j; k++) s -= M[i*NQ + k]*M[j*NQ + k];
-      M[i*NQ + j] = s*di[j];
-    }}
-  }}
-}}
-{solve_fn("lsolve1", "1", "vd")}{solve_fn("lsolve_j", "NJ", "vd")}
+/* chol and the solves of c_step, lane by lane */
+{chol_fn("lchol", "vd", "vsqrt")}
+{solve_fn("lsolve1", "1", "vd")}
+{solve_fn("lsolve_j", "NJ", "vd")}
+{f_chol_fn("lf_chol", "vd", "lane_dyn", "lchol", "lsolve1")}
 /* f and the acceleration Jacobian J (NQ x NJ: d ddq / d [x, u]) of every lane */
 static void ljac_eval(const vd* x, const vd* u, vd* f, vd* J) {{
   const vd* arg[SZ_ARG]; vd* res[SZ_RES];
   casadi_int iw[SZ_IW]; vd w[SZ_W];
-  vd L[NQ*NQ], di[NQ], b[NQ], Jt[NQ*NX]; int r, c;
-  for (r = 0; r < NQ; r++) f[r] = x[NQ + r];
-  arg[0] = x; arg[1] = x + NQ; res[0] = L; res[1] = b;
-  lane_dyn(arg, res, iw, w, 0);
-  lchol(L, di);
-  for (r = 0; r < NQ; r++) f[NQ + r] = u[r] - b[r];
-  lsolve1(L, di, f + NQ);
+  vd L[NQ*NQ], di[NQ], Jt[NQ*NX]; int r, c;
+  lf_chol(x, u, f, L, di);
   arg[0] = x; arg[1] = f + NQ; res[0] = Jt;
   lane_dyn_jac(arg, res, iw, w, 0);
   for (r = 0; r < NQ; r++) {{

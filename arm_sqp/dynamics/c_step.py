@@ -14,7 +14,8 @@ sits after CasADi's generated ``arm_dyn`` (``M``, ``b``) in one translation unit
   :func:`arm_sqp.ocp.guess.tracking_rollout` in one call.
 
 The sensitivities (``arm_step_sens``, ``arm_linearize``) are :mod:`arm_sqp.dynamics.c_lanes`'
-(four intervals per vector), which also uses :func:`terms` and :func:`solve_fn`.
+(four intervals per vector), which also uses :func:`terms`, :func:`chol_fn`,
+:func:`solve_fn` and :func:`f_chol_fn`.
 """
 
 from __future__ import annotations
@@ -54,6 +55,45 @@ static void {name}(const {real}* L, const {real}* di, {real}* B) {{
 """
 
 
+def chol_fn(name: str, real: str = "double", root: str = "sqrt") -> str:
+    """C of ``M = L L'`` in place (``NQ x NQ`` row-major of type ``real``, lower triangle used
+    and overwritten, ``root`` its square root), ``di = 1 / diag(L)``."""
+    return f"""
+static void {name}({real}* M, {real}* di) {{
+  int i, j, k;
+  for (j = 0; j < NQ; j++) {{
+    {real} d = M[j*NQ + j];
+    for (k = 0; k < j; k++) d -= M[j*NQ + k]*M[j*NQ + k];
+    d = {root}(d);
+    M[j*NQ + j] = d;
+    di[j] = 1.0/d;
+    for (i = j + 1; i < NQ; i++) {{
+      {real} s = M[i*NQ + j];
+      for (k = 0; k < j; k++) s -= M[i*NQ + k]*M[j*NQ + k];
+      M[i*NQ + j] = s*di[j];
+    }}
+  }}
+}}
+"""
+
+
+def f_chol_fn(name: str, real: str, dyn: str, chol: str, solve: str) -> str:
+    """C of the state derivative ``f = [v, M^-1 (tau - b)]`` of type ``real`` from the
+    generated ``dyn`` (``M``, ``b``); ``L``, ``di`` receive the Cholesky factor of ``M``."""
+    return f"""
+static void {name}(const {real}* x, const {real}* u, {real}* f, {real}* L, {real}* di) {{
+  const {real}* arg[SZ_ARG]; {real}* res[SZ_RES];
+  casadi_int iw[SZ_IW]; {real} w[SZ_W]; {real} b[NQ]; int r;
+  for (r = 0; r < NQ; r++) f[r] = x[NQ + r];
+  arg[0] = x; arg[1] = x + NQ; res[0] = L; res[1] = b;
+  {dyn}(arg, res, iw, w, 0);
+  {chol}(L, di);
+  for (r = 0; r < NQ; r++) f[NQ + r] = u[r] - b[r];
+  {solve}(L, di, f + NQ);
+}}
+"""
+
+
 def rk_source(nq: int, integrator: Integrator, sizes: dict[str, int]) -> str:
     """The C that runs the RK scheme with substeps over n intervals (see the module docs)."""
     a_rows, b, _ = _TABLEAUS[integrator.name]
@@ -84,35 +124,8 @@ def rk_source(nq: int, integrator: Integrator, sizes: dict[str, int]) -> str:
 #define SZ_IW {max(1, sizes["iw"])}
 #define SZ_W {max(1, sizes["w"])}
 
-/* M = L L' in place (row-major, lower triangle used and overwritten), di = 1 / diag(L) */
-static void chol(double* M, double* di) {{
-  int i, j, k;
-  for (j = 0; j < NQ; j++) {{
-    double d = M[j*NQ + j];
-    for (k = 0; k < j; k++) d -= M[j*NQ + k]*M[j*NQ + k];
-    d = sqrt(d);
-    M[j*NQ + j] = d;
-    di[j] = 1.0/d;
-    for (i = j + 1; i < NQ; i++) {{
-      double s = M[i*NQ + j];
-      for (k = 0; k < j; k++) s -= M[i*NQ + k]*M[j*NQ + k];
-      M[i*NQ + j] = s*di[j];
-    }}
-  }}
-}}
-{solve_fn("chol_solve1", "1")}
-/* state derivative f = [v, M^-1 (tau - b)]; L, di receive the Cholesky factor of M */
-static void f_chol(const double* x, const double* u, double* f, double* L, double* di) {{
-  const casadi_real* arg[SZ_ARG]; casadi_real* res[SZ_RES];
-  casadi_int iw[SZ_IW]; casadi_real w[SZ_W]; double b[NQ]; int r;
-  for (r = 0; r < NQ; r++) f[r] = x[NQ + r];
-  arg[0] = x; arg[1] = x + NQ; res[0] = L; res[1] = b;
-  arm_dyn(arg, res, iw, w, 0);
-  chol(L, di);
-  for (r = 0; r < NQ; r++) f[NQ + r] = u[r] - b[r];
-  chol_solve1(L, di, f + NQ);
-}}
-
+{chol_fn("chol")}{solve_fn("chol_solve1", "1")}
+{f_chol_fn("f_chol", "double", "arm_dyn", "chol", "chol_solve1")}
 static void f_eval(const double* x, const double* u, double* f) {{
   double L[NQ*NQ], di[NQ];
   f_chol(x, u, f, L, di);

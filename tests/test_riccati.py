@@ -329,3 +329,33 @@ def test_rti_hot_path_loads_the_same_qp_as_the_general_assembly() -> None:
     assert close(b_hot[nx:], backend.b_eq[nx:], 1e-12)
     assert close(q_hot, backend.q, 1e-12)  # the Gauss-Newton gradient is constant
     assert close(x_hot, backend.solve_prepared().x, 1e-10)
+
+
+@needs_cc
+def test_rti_hot_path_repeated_at_new_iterates_matches_the_general_assembly() -> None:
+    """The cached call of prepare_dynamics (the same arrays again, refreshed in place) gives,
+    iterate after iterate, the QP and solution of the general assembly."""
+    cfg = ClosedLoopConfig()
+    from arm_sqp.mpc.closed_loop import controller_ocp
+    from arm_sqp.mpc.rti import RTIController
+
+    ctrl = RTIController(
+        controller_ocp(cfg, Arm.from_urdf()), RTIOptions(), sample_time=cfg.sample_time
+    )
+    ctrl.initialize(np.asarray(cfg.x0))
+    ctrl.feedback(np.asarray(cfg.x0))
+    ctrl.shift()
+    sub, backend = ctrl.subproblem, ctrl.subproblem.backend
+    rng = np.random.default_rng(5)
+    z0, y_box = ctrl.z.copy(), ctrl.y_box.copy()
+    for trial in range(3):
+        z = z0 + 1e-3 * trial * rng.standard_normal(z0.shape)
+        cached = backend._stage._hot_prepare
+        assert sub.prepare_gauss_newton(z, y_box)
+        if trial:  # the second call on: the same arrays, the cached call (not rebuilt)
+            assert cached is not None and backend._stage._hot_prepare is cached
+        A_hot, x_hot = backend.A_eq.data.copy(), backend.solve_prepared().x
+        sub.load(z, ctrl.ms.linearize(z))
+        assert sub.prepare(z, y_box)
+        assert close(A_hot, backend.A_eq.data, 1e-14)
+        assert close(x_hot, backend.solve_prepared().x, 1e-10)

@@ -129,6 +129,7 @@ class RiccatiSolver:
         self._factored = False
         self._bound: dict[str, np.ndarray] = {}
         self._pointers.clear()
+        self._hot_prepare: tuple | None = None
         self.last_failure = ""
         self._unsettled = False
 
@@ -151,6 +152,7 @@ class RiccatiSolver:
         (the backend's own arrays, refreshed in place: no copy per call), else a copy."""
         if val is self._bound.get(name):
             return
+        self._hot_prepare = None  # a binding changes: the cached call of prepare_dynamics too
         own = self._arrays[name]
         if (
             isinstance(val, np.ndarray)
@@ -283,6 +285,12 @@ class RiccatiSolver:
         ``q`` must already hold the subproblem's (constant Gauss-Newton) values.  All arrays
         are float64 and C-contiguous.  Returns whether the factorisation succeeded.
         """
+        args = (P_data, q, A_data, b, lb, ub, z, F, Fx, Fu, D, y_box)
+        hot = self._hot_prepare
+        if hot is not None and all(a is h for a, h in zip(args, hot[0])):
+            # the same arrays as the last call (the RTI's own, refreshed in place): their
+            # bindings and addresses stand (checking and reading them again costs ~7 us)
+            return self._factored_as(self.lib.rc_prepare_dynamics(*hot[1]))
         for name, val in (("Pd", P_data), ("q", q), ("Ad", A_data), ("b", b)):
             self._bind(name, val)
             if self._bound.get(name) is not val:
@@ -290,9 +298,10 @@ class RiccatiSolver:
         self._bind("lb", lb)
         self._bind("ub", ub)
         ptr = self._pointer
-        rc = self.lib.rc_prepare_dynamics(
-            self._ref, ptr(z), ptr(F), ptr(Fx), ptr(Fu), ptr(D), ptr(y_box)
-        )
+        c_args = (self._ref, ptr(z), ptr(F), ptr(Fx), ptr(Fu), ptr(D), ptr(y_box))
+        rc = self.lib.rc_prepare_dynamics(*c_args)
+        if self._bound.get("lb") is lb and self._bound.get("ub") is ub:
+            self._hot_prepare = (args, c_args)
         return self._factored_as(rc)
 
     def ipm_work_size(self) -> int:

@@ -79,8 +79,9 @@ def test_a_compiler_refusing_native_flags_builds_without_them(monkeypatch, tmp_p
 
 @needs_cc
 def test_native_and_plain_kernels_agree(monkeypatch, tmp_path):
-    """The generated step of the two-link arm built both ways: two libraries, both at
-    Pinocchio's sensitivities to 1e-12, and at each other's to rounding."""
+    """The generated step of the two-link arm built both ways: two libraries (four lanes
+    with AVX, two without), both at Pinocchio's sensitivities to 1e-12, and bit for bit the
+    same (no FMA contraction: native code does plain code's roundings)."""
     monkeypatch.setenv("ARM_SQP_CACHE", str(tmp_path))
     arm, integ = Arm.from_urdf(), Integrator("rk4", 2)
     key = model_key(arm, integ)
@@ -98,4 +99,4 @@ def test_native_and_plain_kernels_agree(monkeypatch, tmp_path):
         results.append(got)
     assert len(files) == 2
     for a, b in zip(*results, strict=True):
-        assert np.max(np.abs(a - b)) / max(1.0, np.max(np.abs(b))) < 1e-13
+        np.testing.assert_array_equal(a, b)

@@ -25,14 +25,18 @@ from .c_step import chol_fn, f_chol_fn, solve_fn, terms
 from .integrators import _TABLEAUS, Integrator
 
 LANES = 4
-"""Intervals per vector (four doubles: one AVX2 register)."""
+"""Intervals per vector with AVX (four doubles: one 256-bit register); two without."""
 
 _LITERAL = re.compile(r"^(\s*a\d+)=([-+]?[0-9][0-9.]*(?:e[-+]?[0-9]+)?);$", re.M)
 _ARGUMENT = re.compile(r"arg\[(\d+)\]\? (arg\[\d+\]\[\d+\]) : 0")
 _FUNCTIONS = (("casadi_f0", "lane_dyn"), ("casadi_f1", "lane_dyn_jac"))
 _HEADER = f"""
 #include <stddef.h>
-#define LANES {LANES}
+#if defined(__AVX__)
+#define LANES {LANES}  /* one 256-bit register */
+#else
+#define LANES 2  /* SSE2, NEON: 128-bit registers (four lanes in two halves measured slower) */
+#endif
 typedef double vd __attribute__((vector_size(8*LANES)));
 #define VB(v) ((vd){{0}} + (v))  /* a scalar in every lane */
 static vd vsin(vd x) {{ vd r; int l; for (l = 0; l < LANES; l++) r[l] = sin(x[l]); return r; }}

@@ -45,11 +45,15 @@ from ..errors import ArmSQPError
 CFLAGS = ("-O3", "-fPIC", "-shared", "-fno-math-errno")
 
 #: Added to :data:`CFLAGS` unless ``$ARM_SQP_NATIVE=0``: the processor's own vector units
-#: (AVX2 and FMA here).  Measured on the UR5 (RK4, N = 40; same-run minima): sensitivities
-#: 200 -> 170 us, the RTI's Riccati preparation 86 -> 79 us.  With FMA the compiler fuses
-#: ``a*b + c`` (one rounding instead of two), so results move at rounding level (4e-13
-#: relative in the Riccati replay), far inside every check against the interpreted path.
-NATIVE_FLAGS = ("-march=native",)
+#: (AVX2 here), without fusing ``a*b + c`` into one FMA: vectorised loops do each entry's
+#: operations in the same order with the same roundings, so native code gives the bits of
+#: plain code (held in ``tests/test_codegen_flags.py``), only faster.  Measured on the UR5
+#: (RK4, N = 40; same-run minima): sensitivities 166-173 us (plain, two lanes) -> 100-107 us
+#: (four lanes), the Riccati recursion 64 -> 44 us.  FMA would give 89-96 and 38 us more,
+#: but moves results at rounding level, and bit-for-bit properties (a frame kernel's
+#: position and its Jacobian's, a refactorisation and the full one) would then hold only
+#: within one function.
+NATIVE_FLAGS = ("-march=native", "-ffp-contract=off")
 
 _FORMAT = "2"  # bump when the cache layout or the flags' meaning changes
 

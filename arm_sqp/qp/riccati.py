@@ -287,7 +287,7 @@ class RiccatiSolver:
         """
         args = (P_data, q, A_data, b, lb, ub, z, F, Fx, Fu, D, y_box)
         hot = self._hot_prepare
-        if hot is not None and all(a is h for a, h in zip(args, hot[0])):
+        if hot is not None and all(a is h for a, h in zip(args, hot[0], strict=True)):
             # the same arrays as the last call (the RTI's own, refreshed in place): their
             # bindings and addresses stand (checking and reading them again costs ~7 us)
             return self._factored_as(self.lib.rc_prepare_dynamics(*hot[1]))

@@ -78,12 +78,7 @@ class RiccatiSolver:
         nb, ng = nx + nu, layout.ng
         nz, m = N * nb + nx, layout.m  # (nz: the stage variables; nzs with the slacks)
         nzs = layout.nz
-        pmap1, pmap2, amap, self._const = maps
-        # the inverse of amap: the position in A's values of each entry of [A_k, B_k] and G
-        n_ab, n_g = N * nx * nb, N * ng * nx
-        apos, gpos = np.full(max(n_ab, 1), -1, _I32), np.full(max(n_g, 1), -1, _I32)
-        on_ab, on_g = (amap >= 0) & (amap < n_ab), amap >= n_ab
-        apos[amap[on_ab]], gpos[amap[on_g] - n_ab] = np.flatnonzero(on_ab), np.flatnonzero(on_g)
+        pmap1, pmap2, amap, self._const, apos, gpos = maps
         nsmax = N * nx + nt + N * ng
         f64 = lambda n: np.zeros(max(n, 1))  # noqa: E731
         self._arrays = a = {
@@ -286,10 +281,8 @@ class RiccatiSolver:
         are float64 and C-contiguous.  Returns whether the factorisation succeeded.
         """
         args = (P_data, q, A_data, b, lb, ub, z, F, Fx, Fu, D, y_box)
-        hot = self._hot_prepare
+        hot = self._hot_prepare  # the same arrays as last time: bindings, addresses stand
         if hot is not None and all(a is h for a, h in zip(args, hot[0], strict=True)):
-            # the same arrays as the last call (the RTI's own, refreshed in place): their
-            # bindings and addresses stand (checking and reading them again costs ~7 us)
             return self._factored_as(self.lib.rc_prepare_dynamics(*hot[1]))
         for name, val in (("Pd", P_data), ("q", q), ("Ad", A_data), ("b", b)):
             self._bind(name, val)

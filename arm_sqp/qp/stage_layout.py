@@ -74,7 +74,8 @@ def stage_layout(ms) -> tuple[StageLayout | None, str]:
 
 
 def _maps(P_upper: sp.csc_matrix, A: sp.csc_matrix, lay: StageLayout):
-    """Index maps from the CSC data of P and A to the stage blocks, or a reason string."""
+    """Index maps from the CSC data of P and A to the stage blocks (``pmap1, pmap2, amap``,
+    the constant entries of A, and amap's inverses ``apos, gpos``), or a reason string."""
     N, nx, nu, nt, n0, ng = lay.N, lay.nx, lay.nu, lay.n_terminal, lay.n0, lay.ng
     nb = nx + nu
     nz, m = lay.nz, lay.m
@@ -124,4 +125,11 @@ def _maps(P_upper: sp.csc_matrix, A: sp.csc_matrix, lay: StageLayout):
         return "a path row without its slack (or a slack in two rows)"
     if n0 == nx and np.count_nonzero(mapped < N * nx * nb) != N * nx * nb:
         return "A does not carry dense A_k, B_k blocks"  # (the RTI preparation writes them)
-    return p1.astype(_I32), p2.astype(_I32), amap.astype(_I32), np.flatnonzero(const)
+    # the inverse of amap: the position in A's values of each entry of [A_k, B_k] and of G
+    # (-1: not in the pattern), so that the kernel scatters sequentially
+    n_ab, n_g = N * nx * nb, N * ng * nx
+    apos, gpos = np.full(max(n_ab, 1), -1, _I32), np.full(max(n_g, 1), -1, _I32)
+    on_ab, on_g = (amap >= 0) & (amap < n_ab), amap >= n_ab
+    apos[amap[on_ab]], gpos[amap[on_g] - n_ab] = np.flatnonzero(on_ab), np.flatnonzero(on_g)
+    maps = p1.astype(_I32), p2.astype(_I32), amap.astype(_I32), np.flatnonzero(const)
+    return (*maps, apos, gpos)

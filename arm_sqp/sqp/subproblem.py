@@ -26,6 +26,7 @@ from ..ocp.transcription import Linearization, MultipleShooting
 from ..qp.backends import QPBackend, QPResult
 from ..qp.riccati import stage_layout
 from .hot_costs import HotCosts
+from .term_kernel import TermKernel
 
 
 class Subproblem:
@@ -67,6 +68,7 @@ class Subproblem:
         self._nx = ms.nx
         self._hot: dict | None = None
         self._hot_costs: HotCosts | None = None
+        self._terms: TermKernel | None | bool = False  # (False: not made yet)
         if ms.ng:  # where the path rows' g_r (source order (k, r, i)) sit in A's CSC data
             where = np.empty(len(ms._A_perm), dtype=np.int64)
             where[ms._A_perm] = np.arange(len(ms._A_perm))
@@ -186,6 +188,11 @@ class Subproblem:
             z, y_box = (np.ascontiguousarray(a, dtype=float) for a in (z, y_box))
         else:
             z, y_box, (F, Fx, Fu) = self._hot_sensitivities(z, y_box)
+        kernel = self._term_kernel() if lin is None else None
+        if kernel is not None and kernel.evaluate(z):  # targets and path rows in one C call
+            if kernel.has_targets:
+                self.backend.update(Px=kernel.Px, q=kernel.q)
+            return self.backend.prepare_dynamics(z, F, Fx, Fu, self.D, y_box)
         kin = None  # (the frames of the costs and the path rows at every node: one call)
         if lin is None and (ms.ng or not ms.constant_hessian):
             kin = ms.costs.node_kinematics(z)
@@ -206,6 +213,13 @@ class Subproblem:
         if ms.ng:
             self._load_path_rows(z, lin, kin)
         return self.backend.prepare_dynamics(z, F, Fx, Fu, self.D, y_box)
+
+    def _term_kernel(self) -> TermKernel | None:
+        """The compiled term values of this subproblem (:mod:`arm_sqp.sqp.term_kernel`),
+        made at the first preparation; None where it does not apply or cannot be built."""
+        if self._terms is False:
+            self._terms = TermKernel.make(self)
+        return self._terms
 
     def _hot_sensitivities(self, z, y_box):
         """``(z, y_box, (F, Fx, Fu))``: copies of ``z``, ``y_box`` in preallocated buffers and

@@ -86,6 +86,37 @@ def test_shift_moves_the_plan_by_m_intervals(arm):
         assert fb.u_plan.shape == (m, 2) and np.array_equal(fb.u, fb.u_plan[0])
 
 
+def test_shift_moves_slacks_and_path_multipliers(arm):
+    """With path rows the slacks (nodes 1..N) and their rows' multipliers move by ``m`` nodes
+    too, the last ``m`` taking the old last node's; the other rows' multipliers (``x_0 = x``)
+    stay.  On random vectors, against the moves written out block by block."""
+    from arm_sqp.ocp.terms import HalfSpace, KeepOutSphere
+
+    rng = np.random.default_rng(0)
+    for m in (1, 3):
+        ocp = controller_ocp(ClosedLoopConfig(), arm).with_options(
+            N=12, constraints=(KeepOutSphere((1.5, 0.0, -0.4), 0.2), HalfSpace((0, 0, 1), -1.9))
+        )
+        ctrl = RTIController(ocp, RTIOptions(), sample_time=m * ocp.h)
+        ms, N = ctrl.ms, ocp.N
+        assert ms.ng == 2
+        ctrl.z, ctrl.y_box = rng.standard_normal(ms.nz), rng.standard_normal(ms.nz)
+        ctrl.y_eq = rng.standard_normal(ms.neq)
+        z0, yb0, ye0 = ctrl.z.copy(), ctrl.y_box.copy(), ctrl.y_eq.copy()
+        ctrl.shift()
+        for new, old in ((ctrl.z, z0), (ctrl.y_box, yb0)):
+            s0, s1 = old[ms.i_s], new[ms.i_s]
+            np.testing.assert_array_equal(s1[: N - m], s0[m:])
+            np.testing.assert_array_equal(s1[N - m :], np.repeat(s0[-1:], m, axis=0))
+        rows = slice(ms.path_row0, ms.term_row0)
+        p0, p1 = ye0[rows].reshape(N, 2), ctrl.y_eq[rows].reshape(N, 2)
+        np.testing.assert_array_equal(p1[: N - m], p0[m:])
+        np.testing.assert_array_equal(p1[N - m :], np.repeat(p0[-1:], m, axis=0))
+        np.testing.assert_array_equal(ctrl.y_eq[: ms.nx], ye0[: ms.nx])
+        yb_final = slice(N * ms.nb, N * ms.nb + ms.na)
+        np.testing.assert_array_equal(ctrl.y_box[yb_final], yb0[yb_final])
+
+
 @pytest.mark.parametrize(
     "h, sample_time",
     [(0.05, 0.0), (0.05, -0.1), (0.05, 0.075), (0.05, 0.12), (0.1, 0.05), (0.0, 0.1),

@@ -7,9 +7,11 @@
  *      when that pointer is NULL, taken as the caller has written them into ws->P, ws->J;
  *   2. the frame-position targets r = p_f(q_k) - t (weights W, nodes k0 <= k < k1) give the
  *      QP's Hessian and gradient on the positions of their nodes:
- *        Px = P0, then Px[pos(k, c)] = P0[pos] + (sum_t 2 J'W J)[iq(c), jq(c)] * pscale(k, c);
- *        q  = q0, then q[qoff_k + i] += (sum_t 2 J'W (r - J q_k))_i * qscale(k, i);
- *      exactly the arithmetic of arm_sqp.sqp.hot_costs.HotCosts.values;
+ *        Px[pos(k, c)] = P0[pos] + (sum_t 2 J'W J)[iq(c), jq(c)] * pscale(k, c),
+ *        q[qoff_k + i] = q0[qoff_k + i] + (sum_t 2 J'W (r - J q_k))_i * qscale(k, i),
+ *      exactly the arithmetic of arm_sqp.sqp.hot_costs.HotCosts.values; only the entries of
+ *      nodes with a target are written (Px and q are the caller's, made as copies of P0 and
+ *      q0: the other entries keep those values);
  *   3. the path rows g_r' x_k + s_r = b_r of nodes k = 1..N (ng rows per node; a keep-out
  *      sphere g = radius - |p - c| or a half-space g = offset - n'p on one frame each):
  *        Ad[apos(k, r, i)] = (dg/dp J)_i * ascale(k, r, i) (zero on the velocities),
@@ -48,8 +50,6 @@ typedef struct {
 static void targets(const ht_ws *w, const double *z) {
     int K = w->K, nq = w->nq, F = w->F;
     double H[nq * nq], g[nq], JW[nq * 3], e[3];
-    if (w->nP) memcpy(w->Px, w->P0, sizeof(double) * (size_t)w->nP);
-    memcpy(w->q, w->q0, sizeof(double) * (size_t)w->nz);
     for (int k = 0; k < K; k++) {
         int any = 0;
         for (int t = 0; t < w->nt; t++) {
@@ -92,7 +92,10 @@ static void targets(const ht_ws *w, const double *z) {
         for (int c = 0; c < w->ntri; c++)
             w->Px[pos[c]] = w->P0[pos[c]] + H[w->iq[c] * nq + w->jq[c]] * ps[c];
         const double *qs = w->qscale + (size_t)k * nq;
-        for (int i = 0; i < nq; i++) w->q[w->qoff[k] + i] += g[i] * qs[i];
+        for (int i = 0; i < nq; i++) {
+            int j = w->qoff[k] + i;
+            w->q[j] = w->q0[j] + g[i] * qs[i];
+        }
     }
 }
 

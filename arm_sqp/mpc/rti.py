@@ -228,6 +228,8 @@ class RTIController:
         self.y_eq = np.zeros(ms.neq)
         self.y_box = np.zeros(ms.nz)
         self._lin = None
+        self._shift_maps = None
+        self._iu_first = ms.iu[: self.m]
         self.prepare_s = 0.0
         self.initial_result: SQPResult | None = None
 
@@ -252,6 +254,7 @@ class RTIController:
         self.solver = SQPSolver(problem, self._init_options)
         self.ms = self.solver.ms
         self.subproblem = self.solver.subproblem
+        self._shift_maps, self._iu_first = None, self.ms.iu[: self.m]
         self.ms.set_initial_state(x0)
         res = self.solver.solve()  # no z0: the default guess, with the continuation
         self.z, self.y_eq, self.y_box = res.z.copy(), res.y_eq.copy(), res.y_box.copy()
@@ -319,11 +322,6 @@ class RTIController:
         dt = time.perf_counter() - t0
         return FeedbackResult(u_plan[0], u_plan, qp.status, iters, dt, qp_path=qp.path)
 
-    def _first_inputs(self) -> np.ndarray:
-        """The plan's first ``m`` inputs, clipped into the bounds: shape ``(m, nu)``."""
-        u = self.z[self.ms.iu[: self.m]]  # a fresh array (fancy index): clip it in place
-        return np.minimum(np.maximum(u, self.ocp.u_lower, out=u), self.ocp.u_upper, out=u)
-
     def _more_iterations(self) -> int:
         """Further SQP iterations on the current measurement (converged-NMPC mode)."""
         s = self.solver
@@ -357,30 +355,47 @@ class RTIController:
         node ``x_N`` and the old last input ``u_{N-1}`` (their multipliers the old last
         stage's); ``x_N`` stays: a resting goal is a fixed point, and the next linearisation
         corrects the rest.  The slacks of path constraints (nodes 1..N) and their rows'
-        multipliers move the same way.
+        multipliers move the same way.  Every entry comes from one old entry, so the move is
+        one gather per vector (:func:`shift_maps`, made once: 3 us where the block copies
+        took 10-15 us on the UR5 loop).
         """
         if self.options.shift == "none":
             return
-        ms, m = self.ms, self.m
-        N, nb, na, nx = ms.N, ms.nb, ms.na, ms.nx
-        z = self.z
-        stages = z[: N * nb].reshape(N, nb)
-        last_u = stages[-1, na:].copy()
-        stages[: N - m] = stages[m:].copy()
-        stages[N - m :, :na] = z[N * nb : N * nb + na]
-        stages[N - m :, na:] = last_u
-        yb = self.y_box[: N * nb].reshape(N, nb)
-        yb[: N - m] = yb[m:].copy()
-        yb[N - m :] = yb[-1]
-        cont = self.y_eq[nx : nx + ms.n_cont].reshape(N, na)
-        cont[: N - m] = cont[m:].copy()
-        cont[N - m :] = cont[-1]
-        if ms.ng:
-            for arr, rows in ((z, ms.i_s), (self.y_box, ms.i_s)):
-                block = arr[rows]
-                block[: N - m] = block[m:].copy()
-                block[N - m :] = block[-1]
-                arr[rows] = block
-            path = self.y_eq[ms.path_row0 : ms.term_row0].reshape(N, ms.ng)
-            path[: N - m] = path[m:].copy()
-            path[N - m :] = path[-1]
+        if self._shift_maps is None:
+            self._shift_maps = shift_maps(self.ms, self.m)
+        iz, iy_box, iy_eq = self._shift_maps
+        self.z, self.y_box, self.y_eq = self.z[iz], self.y_box[iy_box], self.y_eq[iy_eq]
+
+    def _first_inputs(self) -> np.ndarray:
+        """The plan's first ``m`` inputs, clipped into the bounds: shape ``(m, nu)``."""
+        u = self.z[self._iu_first]  # a fresh array (fancy index): clip it in place
+        return np.minimum(np.maximum(u, self.ocp.u_lower, out=u), self.ocp.u_upper, out=u)
+
+
+def shift_maps(ms, m: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Index maps ``(iz, iy_box, iy_eq)`` of :meth:`RTIController.shift` on the layout of
+    ``ms`` (a fixed-time :class:`~arm_sqp.ocp.transcription.MultipleShooting`) by ``m``
+    intervals: the shifted ``z`` is ``z[iz]``, and so on.  Made by moving index vectors."""
+    N, nb, na, nx = ms.N, ms.nb, ms.na, ms.nx
+    z, y_box, y_eq = np.arange(ms.nz), np.arange(ms.nz), np.arange(ms.neq)
+    stages = z[: N * nb].reshape(N, nb)
+    last_u = stages[-1, na:].copy()
+    stages[: N - m] = stages[m:].copy()
+    stages[N - m :, :na] = z[N * nb : N * nb + na]
+    stages[N - m :, na:] = last_u
+    yb = y_box[: N * nb].reshape(N, nb)
+    yb[: N - m] = yb[m:].copy()
+    yb[N - m :] = yb[-1]
+    cont = y_eq[nx : nx + ms.n_cont].reshape(N, na)
+    cont[: N - m] = cont[m:].copy()
+    cont[N - m :] = cont[-1]
+    if ms.ng:
+        for arr in (z, y_box):
+            block = arr[ms.i_s]
+            block[: N - m] = block[m:].copy()
+            block[N - m :] = block[-1]
+            arr[ms.i_s] = block
+        path = y_eq[ms.path_row0 : ms.term_row0].reshape(N, ms.ng)
+        path[: N - m] = path[m:].copy()
+        path[N - m :] = path[-1]
+    return z, y_box, y_eq

@@ -378,24 +378,18 @@ def shift_maps(ms, m: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     intervals: the shifted ``z`` is ``z[iz]``, and so on.  Made by moving index vectors."""
     N, nb, na, nx = ms.N, ms.nb, ms.na, ms.nx
     z, y_box, y_eq = np.arange(ms.nz), np.arange(ms.nz), np.arange(ms.neq)
+
+    def move(block):  # (N, ...) rows m.. forward, the last m rows the old last row
+        block[: N - m] = block[m:].copy()
+        block[N - m :] = block[-1]
+        return block
+
     stages = z[: N * nb].reshape(N, nb)
-    last_u = stages[-1, na:].copy()
-    stages[: N - m] = stages[m:].copy()
-    stages[N - m :, :na] = z[N * nb : N * nb + na]
-    stages[N - m :, na:] = last_u
-    yb = y_box[: N * nb].reshape(N, nb)
-    yb[: N - m] = yb[m:].copy()
-    yb[N - m :] = yb[-1]
-    cont = y_eq[nx : nx + ms.n_cont].reshape(N, na)
-    cont[: N - m] = cont[m:].copy()
-    cont[N - m :] = cont[-1]
+    move(stages)
+    stages[N - m :, :na] = z[N * nb : N * nb + na]  # (x_N; the inputs: the old last ones)
+    move(y_box[: N * nb].reshape(N, nb))
+    move(y_eq[nx : nx + ms.n_cont].reshape(N, na))
     if ms.ng:
-        for arr in (z, y_box):
-            block = arr[ms.i_s]
-            block[: N - m] = block[m:].copy()
-            block[N - m :] = block[-1]
-            arr[ms.i_s] = block
-        path = y_eq[ms.path_row0 : ms.term_row0].reshape(N, ms.ng)
-        path[: N - m] = path[m:].copy()
-        path[N - m :] = path[-1]
+        z[ms.i_s], y_box[ms.i_s] = move(z[ms.i_s]), move(y_box[ms.i_s])
+        move(y_eq[ms.path_row0 : ms.term_row0].reshape(N, ms.ng))
     return z, y_box, y_eq

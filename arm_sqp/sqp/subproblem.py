@@ -177,7 +177,11 @@ class Subproblem:
           into the backend's arrays first; the compiled call then reads them;
         * path constraints: their rows (``dg/dx`` and the right-hand sides at ``z``) are
           written into the backend's ``A`` and ``b_eq`` first (:meth:`_load_path_rows`); the
-          compiled call reads their ``g_r`` and guesses the slacks' active bounds with the rest.
+          compiled call reads their ``g_r`` and guesses the slacks' active bounds with the rest;
+        * without ``lin``, where :class:`~arm_sqp.sqp.term_kernel.TermKernel` applies (frame
+          targets, spheres and half-spaces besides linear terms) and a C compiler is there,
+          the last two items are one compiled call (the same values to rounding; 240 -> 20 us
+          on the UR5 task); else the numpy path above.
 
         Returns whether the factorisation succeeded (else :meth:`solve` takes the general
         path on the updated data).

@@ -113,6 +113,13 @@ def test_ur5_task_targets_and_path_rows_equal_numpy(ur5) -> None:
     for _ in range(3):
         kernel = assert_kernel_matches(sub, random_z(sub.ms, rng))
     assert kernel.compiled_frames and kernel.has_targets
+    z = random_z(sub.ms, rng)
+    strided = np.empty(2 * z.size)[::2]  # (not contiguous: evaluated from a copy)
+    strided[:] = z
+    assert kernel.evaluate(z)
+    Px, q = kernel.Px.copy(), kernel.q.copy()
+    assert kernel.evaluate(strided)
+    assert np.array_equal(kernel.Px, Px) and np.array_equal(kernel.q, q)
 
 
 @pytest.mark.parametrize("dynamics", ["compiled", "interpreted"])

@@ -178,15 +178,17 @@ class TermKernel:
         return ctypes.cast(kernel._jac, ctypes.c_void_p).value
 
     def evaluate(self, z: np.ndarray) -> bool:
-        """Write the terms' values at ``z`` (contiguous, unscaled); False (nothing written)
-        when a joint position of ``z`` is not finite: the numpy path then says why."""
+        """Write the terms' values at ``z`` (unscaled); False (nothing written) when a joint
+        position of ``z`` is not finite: the numpy path then says why."""
+        if z.dtype != np.float64 or not z.flags.c_contiguous:  # (the C reads z's memory)
+            z = np.ascontiguousarray(z, dtype=float)
         ws, be = self._ws, self.sub.backend
         if self.ms.ng:  # the backend's arrays (the same ones unless it was set up again)
             Ad, b = be.A_eq.data, be.b_eq
             if Ad is not self._Ad or b is not self._b:
                 self._Ad, self._b = Ad, b
                 ws.Ad, ws.b = Ad.ctypes.data, b[self._rows0 :].ctypes.data
-        if not self._ws.jac:  # the model's kinematics (interpreted or closed form)
+        if not ws.jac:  # the model's kinematics (interpreted or closed form)
             Q = z[self.ms.ix][:, : self.ms.model.nq]
             if not np.isfinite(Q).all():
                 return False

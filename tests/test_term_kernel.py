@@ -196,3 +196,33 @@ def test_without_a_compiler_there_is_no_kernel(monkeypatch, tmp_path) -> None:
     without_compiler(monkeypatch, tmp_path, tk)
     assert TermKernel.make(sub) is None
     assert "no compiled term kernel" in tk.load_library()[1]
+
+
+def test_rti_loop_with_and_without_the_kernel_agree(ur5, monkeypatch) -> None:
+    """Ten RTI samples of the UR5 task with sphere and floor (N = 20): the kernel's loop
+    gives the numpy path's inputs to 1e-9, every QP on the prepared Riccati path."""
+    from arm_sqp.mpc import RTIController, RTIOptions
+
+    ocp = ee_goal_ocp(ur5, (0.45, 0.25, 0.08), x0=np.r_[0.0, -1.57, 0, -1.57, 0, 0, [0] * 6],
+                      N=20, obstacles=[(0.672, 0.319, 0.397, 0.08)], floor=0.0)  # fmt: skip
+
+    def loop():
+        ctrl = RTIController(ocp, RTIOptions(), sample_time=0.1)
+        ctrl.initialize(ocp.x0)
+        inputs, x = [], ocp.x0
+        for _ in range(10):
+            fb = ctrl.feedback(x)
+            assert fb.qp_path == "riccati" and not fb.fallback
+            inputs.append(fb.u_plan)
+            x = ctrl.plan[0][ctrl.m] + 1e-3  # (a measurement off the plan)
+            ctrl.shift()
+            ctrl.prepare()
+        return np.array(inputs), ctrl.subproblem._terms
+
+    U, kernel = loop()
+    assert isinstance(kernel, TermKernel)
+    monkeypatch.setattr(TermKernel, "make", classmethod(lambda cls, sub: None))
+    U_numpy, none = loop()
+    assert none is None
+    scale = max(1.0, float(np.abs(U_numpy).max()))
+    assert float(np.abs(U - U_numpy).max()) <= 1e-9 * scale, float(np.abs(U - U_numpy).max())

@@ -103,8 +103,10 @@ class TermKernel:
         self.Q, self.P, self.J = np.empty((K, nq)), np.empty((K, F, 3)), np.empty((K, F, 3, nq))
         ws.Q, ws.P, ws.J = addr(self.Q), addr(self.P), addr(self.J)
         self._frames = frames
-        ws.jac = self._frame_pointer(model, frames)
-        self.compiled_frames = bool(ws.jac)
+        self._frame_kernel = self._compiled_frames(model, frames)  # (kept: its library's code)
+        self.compiled_frames = self._frame_kernel is not None
+        if self.compiled_frames:
+            ws.jac = ctypes.cast(self._frame_kernel._jac, ctypes.c_void_p).value
         # frame targets: the linear terms' values and the position blocks' places (HotCosts)
         self.has_targets = not ms.constant_hessian
         if self.has_targets:
@@ -161,9 +163,10 @@ class TermKernel:
         return None if lib is None else cls(sub, lib)
 
     @staticmethod
-    def _frame_pointer(model, frames) -> int | None:
-        """The address of the compiled ``frames_jac_batch`` of ``frames`` on ``model``, or
-        None (frames not compiled: the model's path then gives ``P``, ``J``)."""
+    def _compiled_frames(model, frames):
+        """The compiled :class:`~arm_sqp.dynamics.frames.FrameKernel` of ``frames`` that
+        ``model`` uses, or None (frames not compiled: the model's path then gives ``P``,
+        ``J``)."""
         from ..dynamics.frames import FrameKernel
 
         kernels = getattr(model, "_frame_kernels", None)
@@ -173,9 +176,7 @@ class TermKernel:
         if ids not in kernels:  # (the model's first Jacobian call builds it, if it compiles)
             model.frame_jacobian(np.zeros((1, model.nq)), frames)
         kernel = kernels.get(ids)
-        if not isinstance(kernel, FrameKernel):
-            return None
-        return ctypes.cast(kernel._jac, ctypes.c_void_p).value
+        return kernel if isinstance(kernel, FrameKernel) else None
 
     def evaluate(self, z: np.ndarray) -> bool:
         """Write the terms' values at ``z`` (unscaled); False (nothing written) when a joint

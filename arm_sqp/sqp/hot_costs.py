@@ -10,7 +10,10 @@ made once.  A frame target ``r = p(q_k) - t`` adds, on the positions of its node
 call on every node, a few batched products of ``(K, 3, nq)`` arrays and two scatters into
 copies of the constant values -- instead of every term's residual, gradient and block and the
 assembly of all blocks.  Equal to the general assembly to rounding (``grad - H z`` is summed
-in another order); ``tests/test_riccati_path_rows.py`` holds them to 1e-12.
+in another order); ``tests/test_riccati_path_rows.py`` holds them to 1e-12.  Where a C
+compiler is there, :mod:`arm_sqp.sqp.term_kernel` does the same per iterate in one compiled
+call (this class gives it the constant values and the places, and is its numpy fallback and
+reference in ``tests/test_term_kernel.py``).
 """
 
 from __future__ import annotations

@@ -11,15 +11,7 @@ import pytest
 
 from arm_sqp import Arm
 from arm_sqp.model.robots import load_robot
-from arm_sqp.ocp import OCP, ee_goal_ocp
-from arm_sqp.ocp.terms import (
-    FramePositionCost,
-    FrameVelocityCost,
-    HalfSpace,
-    InputCost,
-    KeepOutSphere,
-    StateCost,
-)
+from arm_sqp.ocp import OCP, ee_goal_ocp, terms
 from arm_sqp.sqp import SQPSolver
 from arm_sqp.sqp import term_kernel as tk
 from arm_sqp.sqp.hot_costs import HotCosts
@@ -91,14 +83,14 @@ def many_frames_ocp(arm, dynamics="compiled") -> OCP:
     return OCP(
         arm, x0=x0, x_goal=x0, N=12, h=0.05, Q=0.0, R=1e-6, dynamics=dynamics,
         costs=(
-            FramePositionCost((0.3, 0.2, 0.4), 10.0 * W, frame="wrist_2_link", stage="running"),
-            FramePositionCost((0.4, 0.1, 0.3), 1e3 * W),
-            StateCost(np.diag([0.0] * 6 + [1e-2] * 6)),
-            InputCost(0.1 * np.eye(6)),
+            terms.FramePositionCost((0.3, 0.2, 0.4), 10 * W, frame="wrist_2_link", stage="running"),
+            terms.FramePositionCost((0.4, 0.1, 0.3), 1e3 * W),
+            terms.StateCost(np.diag([0.0] * 6 + [1e-2] * 6)),
+            terms.InputCost(0.1 * np.eye(6)),
         ),
         constraints=(
-            KeepOutSphere((0.6, 0.3, 0.4), 0.05, frames=("tool0", "wrist_1_link")),
-            HalfSpace((0.1, 0.0, 1.0), -0.3, frames=("wrist_3_link",)),
+            terms.KeepOutSphere((0.6, 0.3, 0.4), 0.05, frames=("tool0", "wrist_1_link")),
+            terms.HalfSpace((0.1, 0.0, 1.0), -0.3, frames=("wrist_3_link",)),
         ),
     )  # fmt: skip
 
@@ -139,7 +131,7 @@ def test_two_link_and_path_rows_alone() -> None:
     """Another size (nq = 2), and a constant Hessian with path rows only (no targets)."""
     arm = Arm.from_urdf()
     x0 = np.array([-1.0, 0.0, 0.0, 0.0])
-    path = (KeepOutSphere((1.55, 0.0, -0.45), 0.35), HalfSpace((0, 0, 1), -1.9))
+    path = (terms.KeepOutSphere((1.55, 0.0, -0.45), 0.35), terms.HalfSpace((0, 0, 1), -1.9))
     ocp = OCP(arm, x0=x0, x_goal=np.array([0.5, 0.3, 0, 0]), N=10, h=0.05, constraints=path)
     sub = loaded(ocp)
     assert sub.ms.constant_hessian
@@ -149,14 +141,14 @@ def test_two_link_and_path_rows_alone() -> None:
 
 def test_frame_at_a_sphere_centre_takes_the_z_axis(ur5) -> None:
     """A frame exactly at a sphere's centre: the row's gradient is the world z axis, as
-    :class:`KeepOutSphere` defines it."""
+    :class:`~arm_sqp.ocp.terms.KeepOutSphere` defines it."""
     base = many_frames_ocp(ur5)
     rng = np.random.default_rng(4)
     ms = loaded(base).ms
     z = random_z(ms, rng)
     q5 = z[ms.ix[5, :6]]
     centre = ur5.frame_position(q5, "tool0")
-    ocp = base.with_options(constraints=(KeepOutSphere(centre, 0.01, frames=("tool0",)),))
+    ocp = base.with_options(constraints=(terms.KeepOutSphere(centre, 0.01, frames=("tool0",)),))
     sub = loaded(ocp)
     assert_kernel_matches(sub, z)
     be = sub.backend
@@ -180,10 +172,10 @@ def test_non_finite_positions_write_nothing(ur5) -> None:
 def test_other_terms_keep_the_numpy_path(ur5) -> None:
     """A frame-velocity cost or a path term of another kind: no kernel (numpy path)."""
     base = many_frames_ocp(ur5)
-    velocity = base.with_options(costs=(*base.costs, FrameVelocityCost(1.0)))
+    velocity = base.with_options(costs=(*base.costs, terms.FrameVelocityCost(1.0)))
     assert not TermKernel.applies(loaded(velocity).ms)
 
-    class Plane(HalfSpace):  # (a user's own path term: its _g may differ)
+    class Plane(terms.HalfSpace):  # (a user's own path term: its _g may differ)
         pass
 
     other = base.with_options(constraints=(Plane((0, 0, 1), -0.3),))

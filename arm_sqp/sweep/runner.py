@@ -42,8 +42,9 @@ LOOP_FIELDS = (
     "max_fallbacks",
 )
 """Config fields that do not change the controller (a reused one is re-initialised)."""
-TIMING_COLUMNS = ("rti_median_ms", "rti_p99_ms", "wall_s")
-"""Measured times: the only columns that differ between repeated sweeps."""
+TIMING_COLUMNS = ("rti_median_ms", "rti_p99_ms", "wall_s", "deadline_misses")
+"""Measured times and the count made from them (steps longer than the sample): the only
+columns that differ between repeated sweeps (a stall of the machine adds a deadline miss)."""
 METRIC_COLUMNS = (
     "status",
     "converged",

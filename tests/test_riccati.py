@@ -302,10 +302,8 @@ def test_no_compiler_falls_back_and_says_why(monkeypatch, tmp_path) -> None:
     assert close(res.x, xr)
 
 
-@needs_cc
-def test_rti_hot_path_loads_the_same_qp_as_the_general_assembly() -> None:
-    """The one-call preparation writes the A values and right-hand sides that
-    Subproblem.values computes, and factorises for the same active set."""
+def _shifted_rti_controller():
+    """The report's RTI controller after its first sample and shift (the hot path ready)."""
     cfg = ClosedLoopConfig()
     from arm_sqp.mpc.closed_loop import controller_ocp
     from arm_sqp.mpc.rti import RTIController
@@ -316,6 +314,14 @@ def test_rti_hot_path_loads_the_same_qp_as_the_general_assembly() -> None:
     ctrl.initialize(np.asarray(cfg.x0))
     ctrl.feedback(np.asarray(cfg.x0))
     ctrl.shift()
+    return ctrl
+
+
+@needs_cc
+def test_rti_hot_path_loads_the_same_qp_as_the_general_assembly() -> None:
+    """The one-call preparation writes the A values and right-hand sides that
+    Subproblem.values computes, and factorises for the same active set."""
+    ctrl = _shifted_rti_controller()
     sub, backend = ctrl.subproblem, ctrl.subproblem.backend
     assert sub.gauss_newton_hot_path
     z, y_box = ctrl.z.copy(), ctrl.y_box.copy()
@@ -335,16 +341,7 @@ def test_rti_hot_path_loads_the_same_qp_as_the_general_assembly() -> None:
 def test_rti_hot_path_repeated_at_new_iterates_matches_the_general_assembly() -> None:
     """The cached call of prepare_dynamics (the same arrays again, refreshed in place) gives,
     iterate after iterate, the QP and solution of the general assembly."""
-    cfg = ClosedLoopConfig()
-    from arm_sqp.mpc.closed_loop import controller_ocp
-    from arm_sqp.mpc.rti import RTIController
-
-    ctrl = RTIController(
-        controller_ocp(cfg, Arm.from_urdf()), RTIOptions(), sample_time=cfg.sample_time
-    )
-    ctrl.initialize(np.asarray(cfg.x0))
-    ctrl.feedback(np.asarray(cfg.x0))
-    ctrl.shift()
+    ctrl = _shifted_rti_controller()
     sub, backend = ctrl.subproblem, ctrl.subproblem.backend
     rng = np.random.default_rng(5)
     z0, y_box = ctrl.z.copy(), ctrl.y_box.copy()

@@ -20,7 +20,8 @@ Per problem it prints: tasks; IPOPT successes; SQP ``converged``; SQP not conver
 IPOPT succeeded; the SQP value equal to IPOPT's within 1e-6 (relative), better by more than
 that, worse (listed with both values); SQP ``infeasible`` where IPOPT succeeded; median solve
 times (SQP ``timings["total"]``, IPOPT the ``solver(...)`` call) and their ratio.  The value is
-``t_f`` for (20) and the objective otherwise.  ``--json FILE`` writes every task's numbers.
+``t_f`` for (20) and the objective otherwise.  ``--json FILE`` writes every task's numbers;
+``--only 32,65`` solves only those tasks of the seed's sequence (numbered as in a full run).
 """
 
 from __future__ import annotations
@@ -140,16 +141,24 @@ def _peer(robot: str, arm, kind: str, integrator: str, N: int, h: float | None):
 
 
 def run_problem(
-    robot: str, arm, label: str, tasks, options: SQPOptions | None = None, progress=None
+    robot: str,
+    arm,
+    label: str,
+    tasks,
+    options: SQPOptions | None = None,
+    progress=None,
+    indices: list[int] | None = None,
 ) -> list[TaskResult]:
-    """Solve every task of problem ``label`` with the SQP and with IPOPT."""
+    """Solve every task of problem ``label`` with the SQP and with IPOPT; ``indices`` are
+    the tasks' numbers in the seed's sequence (default ``0, 1, ...``)."""
     kind, integrator, N, h = PROBLEMS[label]
     if robot != "two-link":
         N, h = UR5_GRID
     ipopt = _peer(robot, arm, kind, integrator, N, h)
     nq = arm.nq
     out = []
-    for i, (x0, xg) in enumerate(tasks):
+    indices = range(len(tasks)) if indices is None else indices
+    for i, (x0, xg) in zip(indices, tasks, strict=True):
         kw = dict(integrator=integrator, N=N, x0=x0, x_goal=xg)
         if h is not None:
             kw["h"] = h
@@ -293,6 +302,11 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument(
         "--problems", default="12,16,20,22", help="comma-separated labels of 12, 16, 20, 22"
     )
+    parser.add_argument(
+        "--only",
+        metavar="I,J,...",
+        help="solve only these tasks (numbers in the seed's sequence, from 0; --tasks ignored)",
+    )
     parser.add_argument("--arm", choices=("two-link", "ur5"), default="two-link")
     parser.add_argument("--qp-solver", default="osqp", help="SQP's QP backend (default osqp)")
     parser.add_argument(
@@ -322,7 +336,18 @@ def main(argv: list[str] | None = None) -> None:
         print_table(args.arm, results)
         return
     arm = load_arm(args.arm)
-    tasks = random_tasks(arm, args.arm, args.tasks, args.seed)
+    if args.only:
+        try:
+            indices = sorted({int(i) for i in args.only.split(",") if i.strip()})
+        except ValueError:
+            indices = []
+        if not indices or indices[0] < 0:
+            parser.error(f"--only takes task numbers >= 0, got {args.only!r}")
+        drawn = random_tasks(arm, args.arm, indices[-1] + 1, args.seed)
+        tasks = [drawn[i] for i in indices]
+    else:
+        tasks = random_tasks(arm, args.arm, args.tasks, args.seed)
+        indices = list(range(len(tasks)))
     extra = {}
     for item in args.sqp_option:
         key, _, text = item.partition("=")
@@ -345,7 +370,7 @@ def main(argv: list[str] | None = None) -> None:
     t0 = time.perf_counter()
     results = {}
     for label in labels:
-        results[label] = run_problem(args.arm, arm, label, tasks, options, progress)
+        results[label] = run_problem(args.arm, arm, label, tasks, options, progress, indices)
     print_table(args.arm, results)
     print(f"wall time {time.perf_counter() - t0:.0f} s")
     if args.json:

@@ -75,3 +75,32 @@ def test_tasks_are_reproducible_and_holdable(bench) -> None:
         assert (abs(x0[:2]) <= 3).all() and (abs(xg[:2]) <= 3).all()
         assert (x0[2:] == 0).all() and (xg[2:] == 0).all()
         assert (abs(arm.gravity(xg[:2])) <= 1000).all()  # the goal can be held
+
+
+def test_newton_polish_reaches_ipopt_on_a_min_time_task(bench) -> None:
+    """(20) task 86 of seed 1: with the Newton polish's old budget of 8 active-set
+    corrections its Newton step never settled for 25 iterations, the convexified steps
+    converged linearly and the solve stopped at the stationarity tolerance after 40
+    iterations with t_f 1.4e-6 (relative) above IPOPT's.  With 40 corrections the Newton
+    step is taken from iteration 5 and reaches IPOPT's t_f."""
+    arm = bench.load_arm("two-link")
+    tasks = bench.random_tasks(arm, "two-link", 87, 1)
+    (row,) = bench.run_problem("two-link", arm, "20", tasks[86:], indices=[86])
+    assert row.task == 86 and row.ipopt_success
+    assert row.sqp_status == "converged"
+    assert abs(row.rel_diff) <= 2e-7, (row.sqp_value, row.ipopt_value)
+    assert row.sqp_iterations <= 15, row.sqp_iterations
+
+
+def test_newton_correction_keeps_energy_time_superlinear(bench) -> None:
+    """(22) task 2 of seed 1: its full Newton steps are rejected by their second-order
+    constraint violation (times a merit penalty ~1e7).  Corrected with the convexified QP,
+    the correction was the convexified step itself and the solve crawled (67 iterations);
+    corrected with the Newton system it converges in a fraction of them, at IPOPT's
+    objective."""
+    arm = bench.load_arm("two-link")
+    tasks = bench.random_tasks(arm, "two-link", 3, 1)
+    (row,) = bench.run_problem("two-link", arm, "22", tasks[2:], indices=[2])
+    assert row.ipopt_success and row.sqp_status == "converged"
+    assert abs(row.rel_diff) <= bench.MATCH_TOL, (row.sqp_value, row.ipopt_value)
+    assert row.sqp_iterations <= 45, row.sqp_iterations

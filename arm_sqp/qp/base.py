@@ -294,9 +294,10 @@ class QPBackend(ABC):
         out = self._band_lu().solve_prepared(*args)
         return polished(out, t0, "prepared", "band-lu", self._why)
 
-    def polish_with(self, P_data, q, x, y_box):
+    def polish_with(self, P_data, q, x, y_box, max_steps: int | None = None):
         """Exact KKT point of the QP with Hessian ``P_data`` and gradient ``q`` instead of the
-        loaded ones (same constraints), on the active set suggested by ``(x, y_box)``.
+        loaded ones (same constraints), on the active set suggested by ``(x, y_box)``;
+        ``max_steps`` active-set corrections on the Riccati path (default: its own budget).
 
         The SQP uses it to take the Newton step of an indefinite Lagrangian Hessian on the
         active set that the convexified QP found.  Returns ``(x, y_eq, y_box, steps)`` or None.
@@ -311,7 +312,7 @@ class QPBackend(ABC):
         args = (P_data, q, self.A_eq.data, self.b_eq, self.lb, self.ub, x, y_box)
         return self._either(
             lambda r: (
-                r.refine(*args, indefinite=True, tie_copies=False)
+                r.refine(*args, max_steps, indefinite=True, tie_copies=False)
                 if r is self._stage
                 else r.refine(*args)
             )

@@ -13,6 +13,10 @@ import numpy as np
 from ..ocp.transcription import Linearization
 from .result import SQPResult
 
+NEWTON_POLISH_STEPS = 40
+"""Active-set corrections the Newton polish of the Lagrangian Hessian may take (a Riccati
+correction costs tens of microseconds; see :meth:`SQPSteps._newton_on_active_set`)."""
+
 
 class SQPSteps:
     """Mixin of :class:`~arm_sqp.sqp.solver.SQPSolver` (uses its ``ms``, ``D``, ``options``,
@@ -72,14 +76,34 @@ class SQPSteps:
         return softened.solve()
 
     def _newton_on_active_set(self, z, lin: Linearization, H_exact, qp):
-        """``(d, y_eq, y_box)`` of the exact-Hessian KKT system on ``qp``'s active set."""
+        """``(d, y_eq, y_box)`` of the exact-Hessian KKT system on ``qp``'s active set.
+
+        The Newton QP's ``(Px, q)`` stay in ``self._newton_qp`` for the step's second-order
+        correction (:meth:`_newton_correction`).  Up to :data:`NEWTON_POLISH_STEPS`
+        active-set corrections: with the polish's default 8, the Newton step of a min-time
+        (20) task of ``bench_random_tasks.py --seed 1`` (task 86) failed to settle for 25
+        iterations and the solve crawled linearly on the convexified steps (40 iterations,
+        t_f 1.4e-6 above IPOPT's); with 40 it settled from iteration 5 and converged in 8 at
+        IPOPT's t_f.
+        """
         Hs, Hf = H_exact
         Px, q, _, _ = self._qp_values(z, lin, Hs, Hf)
-        out = self.backend.polish_with(Px, q, qp.x, qp.y_box)
+        self._newton_qp = (Px, q)
+        out = self.backend.polish_with(Px, q, qp.x, qp.y_box, NEWTON_POLISH_STEPS)
         if out is None:
             return None
         x, y_eq, y_box, _ = out
         return x * self.D - z, y_eq, y_box / self.D
+
+    def _newton_correction(self, z, y_box):
+        """The second-order correction of a Newton step: the Newton QP of
+        :meth:`_newton_on_active_set` (exact Hessian, same active-set polish) with the
+        constraint right-hand side already moved by the caller, from the step's point
+        ``z`` and multipliers ``y_box`` (unscaled).  Returns the corrected point (unscaled)
+        or ``None``."""
+        Px, q = self._newton_qp
+        out = self.backend.polish_with(Px, q, z / self.D, y_box * self.D, NEWTON_POLISH_STEPS)
+        return None if out is None else out[0] * self.D
 
     def _search(self, *args, **kwargs):
         """:meth:`_line_search`, its first trial point (the full step) linearised at once and

@@ -104,3 +104,17 @@ def test_newton_correction_keeps_energy_time_superlinear(bench) -> None:
     assert row.ipopt_success and row.sqp_status == "converged"
     assert abs(row.rel_diff) <= bench.MATCH_TOL, (row.sqp_value, row.ipopt_value)
     assert row.sqp_iterations <= 45, row.sqp_iterations
+
+
+@pytest.mark.parametrize("task", [130, 165])
+def test_energy_time_penalty_comes_down(bench, task) -> None:
+    """(22) tasks of seed 1 whose merit penalty, monotone, stayed at what one degenerate QP's
+    multipliers had asked for (task 165: 6.8e20 against a need of 3e7): every step was cut
+    to alpha ~ 1e-5, and they ended ``max_iter`` (130) and ``line_search_failed`` (165)
+    above IPOPT's objective.  With Powell's rule for the penalty both reach IPOPT's."""
+    arm = bench.load_arm("two-link")
+    tasks = bench.random_tasks(arm, "two-link", task + 1, 1)
+    (row,) = bench.run_problem("two-link", arm, "22", tasks[task:], indices=[task])
+    assert row.ipopt_success
+    assert row.sqp_status == "converged", (row.sqp_status, row.sqp_iterations)
+    assert abs(row.rel_diff) <= bench.MATCH_TOL, (row.sqp_value, row.ipopt_value)

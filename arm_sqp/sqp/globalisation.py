@@ -87,6 +87,7 @@ class Globalisation:
         nu_min: float = 0.0,
         y_box_qp=None,
         newton: bool = False,
+        full_only: bool = False,
     ) -> tuple[float, np.ndarray]:
         """Step length along ``d`` (and possibly a corrected ``d``) by l1-merit backtracking.
 
@@ -116,11 +117,29 @@ class Globalisation:
         (the full Newton step of those solves is rejected by its second-order constraint
         violation times a penalty ``nu ~ 1e7``, the Maratos effect); the same objectives on
         all 40 and the same tasks worse than IPOPT; (20) unchanged.
+
+        Penalty: ``nu >= 1.1 ||y_qp||_inf`` (and an elastic step's own).  For fixed time it
+        never decreases during a solve.  For free time it follows Powell's rule,
+        ``nu_k = max(need_k, (nu_{k-1} + need_k) / 2)``: the excess over what this iteration
+        needs halves per iteration.  A monotone penalty stayed at what one degenerate QP's
+        multipliers had asked for: three energy-time (22) tasks of ``bench_random_tasks.py
+        --seed 1`` (130, 165, 197) ended ``max_iter`` or ``line_search_failed`` with ``nu``
+        at 70x, 2e13x and 4x the need (6.8e20 on task 165), where every step with some
+        constraint curvature is cut to ``alpha ~ 1e-5``; with Powell's rule all three converge
+        to IPOPT's objective, and the first 40 tasks of (20) and (22) end at the same
+        objectives as before in fewer iterations ((22): 1700 in all instead of 1962).
+
+        ``full_only=True`` tries the full step and its correction only, and keeps what the
+        backtracking needs (``phi0``, slope, ``nu``) for :meth:`_backtrack_newton`: a Newton
+        step cut short wins only when it is longer than the convexified QP's accepted step,
+        so its backtracking runs after that step's search and only down to its length (the
+        same decisions as backtracking it in full first, fewer merit evaluations).
         """
         opts, ms = self.options, self.ms
         if not opts.line_search:
             return 1.0, d
-        self._nu = max(self._nu, nu_min, 1.1 * float(np.max(np.abs(y_eq_qp), initial=0.0)))
+        need = max(nu_min, 1.1 * float(np.max(np.abs(y_eq_qp), initial=0.0)))
+        self._nu = max(self._nu, need, 0.5 * (self._nu_prev + need))
         nu = self._nu
         c_norm = float(np.sum(np.abs(lin.constraints)))
         phi0 = lin.objective + nu * c_norm
@@ -140,8 +159,7 @@ class Globalisation:
             return 1.0, d
 
         def merit(step):
-            f, c = ms.merit_terms(np.clip(z + step, ms.lb, ms.ub))
-            return f + nu * float(np.sum(np.abs(c))), c
+            return self._merit(z, step, nu)
 
         phi, c_full = merit(d)
         if np.isfinite(phi) and phi <= phi0 + opts.armijo * slope:
@@ -150,6 +168,7 @@ class Globalisation:
         if (
             opts.second_order_correction
             and nu_min == 0
+            and not (__import__("os").environ.get("NOCSOC") and self._pending is not None)
             and np.all(np.isfinite(c_full))
             and float(np.max(np.abs(c_full), initial=0.0)) < 1e6 * c_scale
         ):
@@ -169,10 +188,34 @@ class Globalisation:
                 phi_soc, _ = merit(d_soc)
                 if np.isfinite(phi_soc) and phi_soc <= phi0 + opts.armijo * slope:
                     return 1.0, d_soc
+        if full_only:
+            self._pending = (z, d, phi0, slope, nu)
+            return 0.0, d
+        return self._backtrack(z, d, phi0, slope, nu, 0.0), d
+
+    def _merit(self, z, step, nu: float):
+        """``(phi, c)`` at ``z + step`` (clipped into the bounds), penalty ``nu``."""
+        ms = self.ms
+        f, c = ms.merit_terms(np.clip(z + step, ms.lb, ms.ub))
+        return f + nu * float(np.sum(np.abs(c))), c
+
+    def _backtrack(self, z, d, phi0: float, slope: float, nu: float, floor: float) -> float:
+        """The first ``alpha = backtrack^i`` (i >= 1) above ``floor`` with Armijo decrease of
+        the merit function along ``d``, or 0."""
+        opts = self.options
         alpha = opts.backtrack
-        while alpha >= opts.min_step:
-            phi, _ = merit(alpha * d)
+        while alpha >= opts.min_step and alpha > floor:
+            phi, _ = self._merit(z, alpha * d, nu)
             if np.isfinite(phi) and phi <= phi0 + opts.armijo * alpha * slope:
-                return alpha, d
+                return alpha
             alpha *= opts.backtrack
-        return 0.0, d
+        return 0.0
+
+    def _backtrack_newton(self, floor: float) -> float:
+        """Backtracking of the Newton step whose full step :meth:`_line_search` rejected
+        (``full_only=True``), with that search's merit function, down to ``floor``
+        (exclusive); 0 when none, or when there is no such step."""
+        pending, self._pending = getattr(self, "_pending", None), None
+        if pending is None:
+            return 0.0
+        return self._backtrack(*pending, floor)

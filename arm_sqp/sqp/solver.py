@@ -134,6 +134,8 @@ class SQPSolver(SQPSteps, Globalisation):
         """Per-solve state: nothing of a previous solve may change this one's path."""
         self.exact = self._exact0 or self.options.hessian == "exact"
         self._nu = 0.0
+        self._nu_prev = 0.0  # last iteration's penalty (free time: it may decrease)
+        self._pending = None  # a Newton step's rejected full step, to backtrack (_line_search)
         self.subproblem.restart()  # the backend set up afresh: no stale P, no ADMM state
         self._elastic = None
         self._elastic_time = 0.0  # [s] in elastic and restoration QPs
@@ -287,27 +289,35 @@ class SQPSolver(SQPSteps, Globalisation):
             t0 = time.perf_counter()
             ms.merit_linearize_s = 0.0
             alpha, cut_short = 0.0, None
+            if ms.free_time:
+                # the merit penalty may come down again (Powell's rule, see _line_search)
+                self._nu_prev, self._nu = self._nu, 0.0
             if H_exact is not None and elastic is None:
                 # Newton step of the true (indefinite) Lagrangian Hessian on the active set the
                 # convexified QP found; block convexification alone converges only linearly
                 newton = self._newton_on_active_set(z, lin, H_exact, qp)
                 if newton is not None:
                     free = ms.free_time  # (fixed time keeps the earlier rule: module doc)
+                    self._pending = None
                     alpha, d_n = self._search(
-                        z, newton[0], lin, newton[1], b_eq, y_box_qp=newton[2], newton=free
-                    )
+                        z, newton[0], lin, newton[1], b_eq, y_box_qp=newton[2], newton=free,
+                        full_only=free,
+                    )  # fmt: skip
                     if alpha == 1.0 or (alpha > 0 and not free):
                         d, (y_eq_qp, y_box_qp) = d_n, newton[1:]
                     else:
                         # a Newton step the merit function cuts short competes with the
-                        # convexified QP step: the longer accepted step wins (module doc)
-                        cut_short = (alpha, d_n, newton[1:]) if alpha > 0 else None
+                        # convexified QP step: the longer accepted step wins (module doc);
+                        # it is backtracked after that step's search, only down to its length
+                        cut_short = (d_n, newton[1:])
                         alpha = 0.0
             if alpha == 0.0:
                 nu_min = 0.0 if elastic is None else self._elastic_penalty(elastic, lin, d)
                 alpha, d = self._search(z, d, lin, y_eq_qp, b_eq, nu_min, y_box_qp)
-                if cut_short is not None and cut_short[0] > alpha:
-                    alpha, d, (y_eq_qp, y_box_qp) = cut_short
+                if cut_short is not None:
+                    alpha_n = self._backtrack_newton(alpha)
+                    if alpha_n > alpha:
+                        alpha, d, (y_eq_qp, y_box_qp) = alpha_n, *cut_short
             # (the linearisation at the full step, kept for the next iterate, is linearisation)
             timings["line_search"] += time.perf_counter() - t0 - ms.merit_linearize_s
             timings["linearize"] += ms.merit_linearize_s

@@ -33,10 +33,18 @@ class SQPSteps:
         if not self.exact:
             return (Hs, Hf), None
         Hs = Hs + ms.constraint_hessian_blocks(z, ms.continuity_multipliers(y_eq), lin)
-        d_stage = self.D[: ms.N * ms.nb].reshape(ms.N, ms.nb)
-        d_final = self.D[ms.N * ms.nb : ms.N * ms.nb + ms.na][None]
-        convex = (self._convexify(Hs, d_stage), self._convexify(Hf[None], d_final)[0])
-        return convex, (Hs, Hf)
+        # the final block (na <= nb) rides in the stage blocks' batch, padded with an
+        # identity (one eigh call per iteration; the padding's eigenvalues 1 are its own)
+        N, nb, na = ms.N, ms.nb, ms.na
+        H = np.zeros((N + 1, nb, nb))
+        H[:N] = Hs
+        H[N, :na, :na] = Hf
+        H[N, na:, na:] = np.eye(nb - na)
+        d = np.ones((N + 1, nb))
+        d[:N] = self.D[: N * nb].reshape(N, nb)
+        d[N, :na] = self.D[N * nb : N * nb + na]
+        H = self._convexify(H, d)
+        return (H[:N], H[N, :na, :na]), (Hs, Hf)
 
     def _convexify(self, H: np.ndarray, d: np.ndarray) -> np.ndarray:
         """Clip the eigenvalues of each block ``H[k]`` in the scaled variables (``d[k]`` the

@@ -168,7 +168,6 @@ class Globalisation:
         if (
             opts.second_order_correction
             and nu_min == 0
-            and not (__import__("os").environ.get("NOCSOC") and self._pending is not None)
             and np.all(np.isfinite(c_full))
             and float(np.max(np.abs(c_full), initial=0.0)) < 1e6 * c_scale
         ):
@@ -188,6 +187,7 @@ class Globalisation:
                 phi_soc, _ = merit(d_soc)
                 if np.isfinite(phi_soc) and phi_soc <= phi0 + opts.armijo * slope:
                     return 1.0, d_soc
+
         if full_only:
             self._pending = (z, d, phi0, slope, nu)
             return 0.0, d

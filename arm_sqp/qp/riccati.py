@@ -200,6 +200,7 @@ class RiccatiSolver:
         a = self._arrays
         self._unsettled = False
         lib = self.lib
+        seen: set[bytes] = set()  # the active sets tried (a repeated one would cycle)
         for step in range(1, steps + 1):
             if not factored:  # (after a correction: only what it changed, see the top)
                 rc = (lib.rc_refactor if step > 1 else lib.rc_factor)(self._ref)
@@ -219,6 +220,13 @@ class RiccatiSolver:
             self._factored = False  # the kernel corrected the active set: refactorise
             if n_bad > 2 * (steps - step) + 1:
                 break  # far more wrong bounds than corrections left (as ActiveSetRefiner)
+            if steps > 8:
+                # the corrections are deterministic: an active set met again would repeat the
+                # same cycle to the end of the budget (an indefinite Newton polish can)
+                key = a["fix"].tobytes()
+                if key in seen:
+                    break
+                seen.add(key)
         self.last_failure = f"the active set did not settle in {steps} corrections"
         self._unsettled = True
         return None

@@ -187,7 +187,6 @@ class Globalisation:
                 phi_soc, _ = merit(d_soc)
                 if np.isfinite(phi_soc) and phi_soc <= phi0 + opts.armijo * slope:
                     return 1.0, d_soc
-
         if full_only:
             self._pending = (z, d, phi0, slope, nu)
             return 0.0, d

@@ -25,11 +25,13 @@ Mathematical choices (the report leaves them open):
   ``auto_switch`` iterations (large terminal multipliers make the curvature it neglects
   matter, e.g. long moves with P = 1e8).
 * **Globalisation.**  Backtracking line search on the l1 merit function
-  ``phi = f + nu ||c||_1`` with the Armijo condition; ``nu`` grows to stay above
-  ``1.1 ||y||_inf`` so the QP step is a descent direction.  This keeps the default straight-line
+  ``phi = f + nu ||c||_1`` with the Armijo condition; ``nu`` stays above
+  ``1.1 ||y||_inf`` so the QP step is a descent direction (for free time it may come down
+  again by Powell's rule, see :meth:`Globalisation._line_search`).  This keeps the default straight-line
   guess from being thrown to a poor local minimum by a full first step.  The Newton step of
   the unconvexified Hessian is kept only when the line search accepts it with the full step
-  (``alpha = 1``, possibly after its second-order correction) and only when it is a descent
+  (``alpha = 1``, possibly after its second-order correction, which for a Newton step is
+  solved with the Newton step's own exact-Hessian system) and only when it is a descent
   direction of the merit function; otherwise the convexified QP's own step is line-searched.
   Far from a solution the indefinite Newton step is a poor direction that the line search cuts
   to ``alpha ~ 1e-3`` iteration after iteration (energy-time tasks crawled to ``max_iter``

@@ -27,9 +27,10 @@ Mathematical choices (the report leaves them open):
 * **Globalisation.**  Backtracking line search on the l1 merit function
   ``phi = f + nu ||c||_1`` with the Armijo condition; ``nu`` stays above
   ``1.1 ||y||_inf`` so the QP step is a descent direction (for free time it may come down
-  again by Powell's rule, see :meth:`Globalisation._line_search`).  This keeps the default straight-line
-  guess from being thrown to a poor local minimum by a full first step.  The Newton step of
-  the unconvexified Hessian is kept only when the line search accepts it with the full step
+  again by Powell's rule, see :meth:`Globalisation._line_search`).  This keeps the default
+  straight-line guess from being thrown to a poor local minimum by a full first step.  The
+  Newton step of the unconvexified Hessian is kept only when the line search accepts it with
+  the full step
   (``alpha = 1``, possibly after its second-order correction, which for a Newton step is
   solved with the Newton step's own exact-Hessian system) and only when it is a descent
   direction of the merit function; otherwise the convexified QP's own step is line-searched.

@@ -118,3 +118,39 @@ def test_energy_time_penalty_comes_down(bench, task) -> None:
     assert row.ipopt_success
     assert row.sqp_status == "converged", (row.sqp_status, row.sqp_iterations)
     assert abs(row.rel_diff) <= bench.MATCH_TOL, (row.sqp_value, row.ipopt_value)
+
+
+def test_newton_polish_stops_when_its_active_set_cycles(bench, monkeypatch) -> None:
+    """(20) task 32 of seed 1, iteration 10: on the convexified QP's active set the indefinite
+    Newton polish fixes a bound whose multiplier is then wrong-signed and frees it, where it
+    is violated again.  The corrections are deterministic, so the polish must stop at the
+    first active set it meets again (not after its whole budget) and say so; the solve then
+    takes the convexified step as before."""
+    from arm_sqp.ocp import make_ocp
+    from arm_sqp.sqp import SQPSolver
+    from arm_sqp.sqp.steps import SQPSteps
+
+    arm = bench.load_arm("two-link")
+    x0, xg = bench.random_tasks(arm, "two-link", 33, 1)[32]
+    ocp = make_ocp("min-time", arm, integrator="heun", N=100, x0=x0, x_goal=xg)
+    seen = {}
+    newton = SQPSteps._newton_on_active_set
+
+    def capture(self, z, lin, H, qp):
+        seen["n"] = seen.get("n", 0) + 1
+        if seen["n"] == 10:
+            Px, q, _, _ = self._qp_values(z, lin, *H)
+            seen.update(backend=self.backend, data=(Px, q, qp.x, qp.y_box))
+        return newton(self, z, lin, H, qp)
+
+    monkeypatch.setattr(SQPSteps, "_newton_on_active_set", capture)
+    SQPSolver(ocp).solve()
+    assert "backend" in seen
+    backend, (Px, q, x, y_box) = seen["backend"], seen["data"]
+    assert backend.polish_with(Px, q, x, y_box, 500) is None
+    message = backend._stage.last_failure
+    assert message.startswith("the active set cycled after"), message
+    assert int(message.split()[-2]) < 100
+    # deterministic: the same call stops at the same correction
+    assert backend.polish_with(Px, q, x, y_box, 500) is None
+    assert backend._stage.last_failure == message

@@ -225,7 +225,9 @@ class RiccatiSolver:
                 # same cycle to the end of the budget (an indefinite Newton polish can)
                 key = a["fix"].tobytes()
                 if key in seen:
-                    break
+                    self.last_failure = f"the active set cycled after {step} corrections"
+                    self._unsettled = True
+                    return None
                 seen.add(key)
         self.last_failure = f"the active set did not settle in {steps} corrections"
         self._unsettled = True

@@ -220,9 +220,7 @@ class RiccatiSolver:
             self._factored = False  # the kernel corrected the active set: refactorise
             if n_bad > 2 * (steps - step) + 1:
                 break  # far more wrong bounds than corrections left (as ActiveSetRefiner)
-            if steps > 8:
-                # the corrections are deterministic: an active set met again would repeat the
-                # same cycle to the end of the budget (an indefinite Newton polish can)
+            if steps > 8:  # (deterministic corrections: an active set met again would cycle)
                 key = a["fix"].tobytes()
                 if key in seen:
                     self.last_failure = f"the active set cycled after {step} corrections"

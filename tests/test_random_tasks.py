@@ -75,3 +75,82 @@ def test_tasks_are_reproducible_and_holdable(bench) -> None:
         assert (abs(x0[:2]) <= 3).all() and (abs(xg[:2]) <= 3).all()
         assert (x0[2:] == 0).all() and (xg[2:] == 0).all()
         assert (abs(arm.gravity(xg[:2])) <= 1000).all()  # the goal can be held
+
+
+def test_newton_polish_reaches_ipopt_on_a_min_time_task(bench) -> None:
+    """(20) task 86 of seed 1: with the Newton polish's old budget of 8 active-set
+    corrections its Newton step never settled for 25 iterations, the convexified steps
+    converged linearly and the solve stopped at the stationarity tolerance after 40
+    iterations with t_f 1.4e-6 (relative) above IPOPT's.  With 40 corrections the Newton
+    step is taken from iteration 5 and reaches IPOPT's t_f."""
+    arm = bench.load_arm("two-link")
+    tasks = bench.random_tasks(arm, "two-link", 87, 1)
+    (row,) = bench.run_problem("two-link", arm, "20", tasks[86:], indices=[86])
+    assert row.task == 86 and row.ipopt_success
+    assert row.sqp_status == "converged"
+    assert abs(row.rel_diff) <= 2e-7, (row.sqp_value, row.ipopt_value)
+    assert row.sqp_iterations <= 15, row.sqp_iterations
+
+
+def test_newton_correction_keeps_energy_time_superlinear(bench) -> None:
+    """(22) task 2 of seed 1: its full Newton steps are rejected by their second-order
+    constraint violation (times a merit penalty ~1e7).  Corrected with the convexified QP,
+    the correction was the convexified step itself and the solve crawled (67 iterations);
+    corrected with the Newton system it converges in a fraction of them, at IPOPT's
+    objective."""
+    arm = bench.load_arm("two-link")
+    tasks = bench.random_tasks(arm, "two-link", 3, 1)
+    (row,) = bench.run_problem("two-link", arm, "22", tasks[2:], indices=[2])
+    assert row.ipopt_success and row.sqp_status == "converged"
+    assert abs(row.rel_diff) <= bench.MATCH_TOL, (row.sqp_value, row.ipopt_value)
+    assert row.sqp_iterations <= 45, row.sqp_iterations
+
+
+@pytest.mark.parametrize("task", [130, 165])
+def test_energy_time_penalty_comes_down(bench, task) -> None:
+    """(22) tasks of seed 1 whose merit penalty, monotone, stayed at what one degenerate QP's
+    multipliers had asked for (task 165: 6.8e20 against a need of 3e7): every step was cut
+    to alpha ~ 1e-5, and they ended ``max_iter`` (130) and ``line_search_failed`` (165)
+    above IPOPT's objective.  With Powell's rule for the penalty both reach IPOPT's."""
+    arm = bench.load_arm("two-link")
+    tasks = bench.random_tasks(arm, "two-link", task + 1, 1)
+    (row,) = bench.run_problem("two-link", arm, "22", tasks[task:], indices=[task])
+    assert row.ipopt_success
+    assert row.sqp_status == "converged", (row.sqp_status, row.sqp_iterations)
+    assert abs(row.rel_diff) <= bench.MATCH_TOL, (row.sqp_value, row.ipopt_value)
+
+
+def test_newton_polish_stops_when_its_active_set_cycles(bench, monkeypatch) -> None:
+    """(20) task 32 of seed 1, iteration 10: on the convexified QP's active set the indefinite
+    Newton polish fixes a bound whose multiplier is then wrong-signed and frees it, where it
+    is violated again.  The corrections are deterministic, so the polish must stop at the
+    first active set it meets again (not after its whole budget) and say so; the solve then
+    takes the convexified step as before."""
+    from arm_sqp.ocp import make_ocp
+    from arm_sqp.sqp import SQPSolver
+    from arm_sqp.sqp.steps import SQPSteps
+
+    arm = bench.load_arm("two-link")
+    x0, xg = bench.random_tasks(arm, "two-link", 33, 1)[32]
+    ocp = make_ocp("min-time", arm, integrator="heun", N=100, x0=x0, x_goal=xg)
+    seen = {}
+    newton = SQPSteps._newton_on_active_set
+
+    def capture(self, z, lin, H, qp):
+        seen["n"] = seen.get("n", 0) + 1
+        if seen["n"] == 10:
+            Px, q, _, _ = self._qp_values(z, lin, *H)
+            seen.update(backend=self.backend, data=(Px, q, qp.x, qp.y_box))
+        return newton(self, z, lin, H, qp)
+
+    monkeypatch.setattr(SQPSteps, "_newton_on_active_set", capture)
+    SQPSolver(ocp).solve()
+    assert "backend" in seen
+    backend, (Px, q, x, y_box) = seen["backend"], seen["data"]
+    assert backend.polish_with(Px, q, x, y_box, 500) is None
+    message = backend._stage.last_failure
+    assert message.startswith("the active set cycled after"), message
+    assert int(message.split()[-2]) < 100
+    # deterministic: the same call stops at the same correction
+    assert backend.polish_with(Px, q, x, y_box, 500) is None
+    assert backend._stage.last_failure == message

@@ -203,6 +203,7 @@ class RiccatiSolver:
         a = self._arrays
         self._unsettled = False
         lib = self.lib
+        seen: set[bytes] = set()  # the active sets tried (a repeated one would cycle)
         for step in range(1, steps + 1):
             if not factored:  # (after a correction: only what it changed, see the top)
                 rc = (lib.rc_refactor if step > 1 else lib.rc_factor)(self._ref)
@@ -222,6 +223,13 @@ class RiccatiSolver:
             self._factored = False  # the kernel corrected the active set: refactorise
             if n_bad > 2 * (steps - step) + 1:
                 break  # far more wrong bounds than corrections left (as ActiveSetRefiner)
+            if steps > 8:  # (deterministic corrections: an active set met again would cycle)
+                key = a["fix"].tobytes()
+                if key in seen:
+                    self.last_failure = f"the active set cycled after {step} corrections"
+                    self._unsettled = True
+                    return None
+                seen.add(key)
         self.last_failure = f"the active set did not settle in {steps} corrections"
         self._unsettled = True
         return None

@@ -299,6 +299,9 @@ class MultipleShooting:
             blk[:, nx * nx + nx * nu :] = -Ft
 
     # -- Hessian ----------------------------------------------------------------------------
+    compiled_curvature = True
+    """Whether the dynamics curvature may use the compiled Hessian (False: finite differences)."""
+
     def objective_hessian_blocks(self, z: np.ndarray | None = None):
         """Gauss-Newton Hessian ``2 J' W J`` of the cost terms: ``(H_stage (N, nb, nb),
         H_final (na, na))`` in the stage order ``(x, T, u)``; constant (``z`` not needed)
@@ -310,8 +313,9 @@ class MultipleShooting:
         self, z: np.ndarray, y_cont: np.ndarray, lin: Linearization, rel_step: float = 1e-6
     ) -> np.ndarray:
         """Stage blocks of ``sum_k y_k' d^2 c_k`` (``c_k = x_{k+1} - F_k``), shape (N, nb, nb):
-        :func:`arm_sqp.ocp.curvature.dynamics_curvature`."""
-        return dynamics_curvature(self, z, y_cont, lin, rel_step)
+        :func:`arm_sqp.ocp.curvature.dynamics_curvature` (the compiled exact Hessian unless
+        :attr:`compiled_curvature` is set False on the instance: then finite differences)."""
+        return dynamics_curvature(self, z, y_cont, lin, rel_step, compiled=self.compiled_curvature)
 
     def hessian_values(self, H_stage: np.ndarray, H_final: np.ndarray) -> np.ndarray:
         """Upper-triangular values of the block Hessian in the CSC order of :attr:`P`."""

@@ -8,8 +8,9 @@ Mathematical choices (the report leaves them open):
   constant, so the QP's ``P`` never changes; with a nonlinear residual (a frame target) it is
   recomputed at every iterate and pushed with each QP.  The free-time problems (20) and (22)
   have no curvature in ``t_f`` or the states from the objective, so ``exact`` adds the
-  constraint curvature of the dynamics ``sum_k y_k' d^2 c_k`` (forward differences of the
-  exact sensitivities) to that Gauss-Newton part.  Omitted in both modes: the cost
+  constraint curvature of the dynamics ``sum_k y_k' d^2 c_k`` (generated C where small, else
+  forward differences of the exact sensitivities: :mod:`arm_sqp.ocp.curvature`) to that
+  Gauss-Newton part.  Omitted in both modes: the cost
   residuals' own curvature ``2 sum_i (W r)_i d^2 r_i`` (it vanishes as a target is reached,
   and leaving it out keeps every cost block PSD) and the path constraints' ``y' d^2 g`` (the
   rows ``g(x_k) + s_k = 0`` enter the QP by their linearisation only, as in a Gauss-Newton

@@ -52,7 +52,7 @@ import ctypes
 import numpy as np
 import scipy.sparse as sp
 
-from .riccati_kernel import Workspace, load_library, warn_once
+from .riccati_kernel import Workspace, load_library, warn_once, workspace_arrays
 from .stage_layout import StageLayout, _maps, stage_layout
 
 __all__ = ["RiccatiSolver", "StageLayout", "load_library", "stage_layout", "warn_once"]
@@ -78,25 +78,9 @@ class RiccatiSolver:
         nb, ng = nx + nu, layout.ng
         nz, m = N * nb + nx, layout.m  # (nz: the stage variables; nzs with the slacks)
         nzs = layout.nz
-        pmap1, pmap2, amap, self._const, apos, gpos = maps
+        pmap1, amap, self._const = maps[0], maps[2], maps[3]
         nsmax = N * nx + nt + N * ng
-        f64 = lambda n: np.zeros(max(n, 1))  # noqa: E731
-        self._arrays = a = {
-            "Pd": f64(len(pmap1)), "Ad": f64(len(amap)), "q": f64(nzs), "b": f64(m),
-            "lb": f64(nzs), "ub": f64(nzs), "pmap1": pmap1, "pmap2": pmap2, "amap": amap,
-            "H": f64(N * nb * nb + nx * nx), "AB": f64(N * nx * nb), "Pk": f64((N + 1) * nx * nx),
-            "K": f64(N * nu * nx), "L": f64(N * nu * nu), "fix": np.zeros(nzs, _I32),
-            "free_idx": np.zeros(N * nu, _I32), "nfree": np.zeros(N, _I32),
-            "sidx": np.zeros(nsmax, _I32), "sterm": np.zeros(nsmax, _I32),
-            "S": f64(nsmax * nsmax), "spiv": np.zeros(nsmax, _I32), "vq": f64(nz),
-            "vc": f64(N * nx), "vx0": f64(nx), "vfix": f64(nzs), "sval": f64(nsmax),
-            "p": f64((N + 1) * nx), "kff": f64(N * nu), "w": f64(nz), "lam": f64((N + 1) * nx),
-            "mu": f64(nsmax), "tmp": f64(2 * nb * nb + 4 * nb), "x": f64(nzs), "y": f64(m),
-            "ybox": f64(nzs), "grad": f64(nz), "dy": f64(m), "mu0": f64(nsmax),
-            "L0": f64(nx * nx), "lpiv": np.zeros(N * nu + nx, _I32),
-            "lkind": np.zeros(N + 1, _I32), "W": f64(nsmax * N * nx), "G": f64(N * ng * nx),
-            "apos": apos, "gpos": gpos,
-        }  # fmt: skip
+        self._arrays = a = workspace_arrays(layout, maps)
         self._addresses = {name: arr.ctypes.data for name, arr in a.items()}
         # (not S, W: up to (N nx)^2 entries, of which the kernel writes what it reads (the
         # leading ns x ns block, the fixed set's columns) first; zeroing costs more than a solve)

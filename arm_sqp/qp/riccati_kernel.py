@@ -13,9 +13,11 @@ import ctypes
 import warnings
 from importlib import resources
 
+import numpy as np
+
 from ..dynamics.codegen import CompilerUnavailableError, build_library
 
-__all__ = ["Workspace", "load_library", "warn_once"]
+__all__ = ["Workspace", "load_library", "warn_once", "workspace_arrays"]
 
 _FIELDS = (
     [(n, ctypes.c_int) for n in ("N", "nx", "nu", "nz", "m", "nterm", "nP", "nA", "nsmax", "n0")]
@@ -39,6 +41,34 @@ class Workspace(ctypes.Structure):
     """The C struct ``rc_ws`` of ``csrc/riccati.c``: sizes, flags and array addresses."""
 
     _fields_ = _FIELDS
+
+
+def workspace_arrays(layout, maps: tuple) -> dict[str, np.ndarray]:
+    """The arrays :class:`Workspace` points at, for ``layout`` (a
+    :class:`~arm_sqp.qp.stage_layout.StageLayout`) and its pattern ``maps`` (from
+    :func:`arm_sqp.qp.stage_layout._maps`, kept by reference): values and work arrays zero,
+    sized for at most ``nsmax = N nx + n_terminal + N ng`` stage-crossing (Schur) rows."""
+    N, nx, nu, nt, ng = layout.N, layout.nx, layout.nu, layout.n_terminal, layout.ng
+    nb, m, nzs = nx + nu, layout.m, layout.nz
+    nz = N * nb + nx  # the stage variables (nzs: with the slacks)
+    pmap1, pmap2, amap, _, apos, gpos = maps
+    nsmax = N * nx + nt + N * ng
+    f64 = lambda n: np.zeros(max(n, 1))  # noqa: E731
+    i32 = lambda n: np.zeros(n, np.int32)  # noqa: E731
+    return {
+        "Pd": f64(len(pmap1)), "Ad": f64(len(amap)), "q": f64(nzs), "b": f64(m),
+        "lb": f64(nzs), "ub": f64(nzs), "pmap1": pmap1, "pmap2": pmap2, "amap": amap,
+        "H": f64(N * nb * nb + nx * nx), "AB": f64(N * nx * nb), "Pk": f64((N + 1) * nx * nx),
+        "K": f64(N * nu * nx), "L": f64(N * nu * nu), "fix": i32(nzs),
+        "free_idx": i32(N * nu), "nfree": i32(N), "sidx": i32(nsmax), "sterm": i32(nsmax),
+        "S": f64(nsmax * nsmax), "spiv": i32(nsmax), "vq": f64(nz),
+        "vc": f64(N * nx), "vx0": f64(nx), "vfix": f64(nzs), "sval": f64(nsmax),
+        "p": f64((N + 1) * nx), "kff": f64(N * nu), "w": f64(nz), "lam": f64((N + 1) * nx),
+        "mu": f64(nsmax), "tmp": f64(2 * nb * nb + 4 * nb), "x": f64(nzs), "y": f64(m),
+        "ybox": f64(nzs), "grad": f64(nz), "dy": f64(m), "mu0": f64(nsmax),
+        "L0": f64(nx * nx), "lpiv": i32(N * nu + nx), "lkind": i32(N + 1),
+        "W": f64(nsmax * N * nx), "G": f64(N * ng * nx), "apos": apos, "gpos": gpos,
+    }  # fmt: skip
 
 
 _LIBS: dict[tuple[int, int], ctypes.CDLL] = {}

@@ -113,8 +113,8 @@ def generate_source(model, integrator: Integrator) -> str:
     return gen.dump() + (
         f"\nint arm_stage_hess(int n, const double* X, const double* U, const double* h,\n"
         f"                   const double* Y, double* H) {{\n"
-        f"  static casadi_real w[{max(fun.sz_w(), 1)}];\n"
-        f"  static casadi_int iw[{max(fun.sz_iw(), 1)}];\n"
+        f"  casadi_real w[{max(fun.sz_w(), 1)}];  /* per call: reentrant across threads */\n"
+        f"  casadi_int iw[{max(fun.sz_iw(), 1)}];\n"
         f"  const casadi_real* arg[{max(fun.sz_arg(), 4)}];\n"
         f"  casadi_real* res[{max(fun.sz_res(), 1)}];\n"
         f"  for (int k = 0; k < n; ++k) {{\n"

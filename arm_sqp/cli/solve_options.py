@@ -62,7 +62,9 @@ def dynamics_of(args: argparse.Namespace) -> str:
 
 
 def add_solver_options(parser: argparse.ArgumentParser) -> None:
-    """``--qp-solver``, ``--max-iter``, ``--tol``."""
+    """``--qp-solver``, ``--max-iter``, ``--tol``, ``--hessian``, ``--initial-guess``,
+    ``--continuation``."""
+    from ..ocp.guess import GUESSES
     from ..sqp.options import HESSIANS, SQPOptions
 
     defaults = SQPOptions()
@@ -95,6 +97,15 @@ def add_solver_options(parser: argparse.ArgumentParser) -> None:
         f"free time (default {defaults.hessian})",
     )
     group.add_argument(
+        "--initial-guess",
+        choices=GUESSES,
+        default=defaults.initial_guess,
+        help="the SQP's initial guess: the PD rollout along the straight line (rollout), the "
+        "line itself, swings through the poses of least potential energy (swing), or the "
+        "rollout and every swing, keeping the best converged solve (multistart: slower, finds "
+        f"lower minima of the free-time problems); default {defaults.initial_guess}",
+    )
+    group.add_argument(
         "--continuation",
         type=number,
         metavar="P",
@@ -123,6 +134,7 @@ def solver_options(args: argparse.Namespace):
             raise InputError(f"--tol must be positive, got {args.tol}")
         kw["tol_stationarity"] = kw["tol_complementarity"] = args.tol
     kw["hessian"] = getattr(args, "hessian", "auto")
+    kw["initial_guess"] = getattr(args, "initial_guess", "rollout")
     continuation = getattr(args, "continuation", None)
     if continuation is not None:
         if not continuation > 0:

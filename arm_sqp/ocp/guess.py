@@ -28,25 +28,178 @@ Why the rollout is the default: on random two-link tasks (``benchmarks/bench_ran
 the SQP from the straight line ends in another basin than IPOPT more often (its first full
 steps throw it there); from the rollout it reaches IPOPT's minimum on more tasks.  The numbers,
 and a counterexample (the 6 s horizon of (16)), are in the README under "Initial guess".
+
+* ``"swing"`` -- a swing through a pose of least potential energy, one guess per such pose
+  (:func:`swing_guesses`): the same tracking law follows the reference that goes from the
+  start down to the low pose (reached at the middle node) and up to the goal, in one period
+  of the slowest small oscillation about that pose (4.9 s for the report's arm; clipped into
+  ``tf_bounds``; free time only: a fixed horizon keeps its own).  The low poses are those
+  that the gravity flow ``dq/ds = -B(q)^-1 G(q)`` (steepest descent of the potential energy
+  in the inertia metric) reaches from the start and from the goal; for the two-link arm that
+  is ``q1 = -pi/2`` or ``3 pi/2``, ``q2 = 0`` (mod 2 pi).  An arm that gravity does not
+  move (no positive oscillation frequency at the pose) has none, and ``"swing"`` is then the
+  rollout.
+* ``"multistart"`` -- the rollout and every swing guess, each solved to the end by
+  :class:`~arm_sqp.sqp.SQPSolver`, which returns the converged solve of least objective
+  (:meth:`~arm_sqp.sqp.SQPSolver.solve`).
+
+Why swings: on the energy-time problem (22) the minima IPOPT finds from the straight line
+use gravity as a pendulum does (141 of 200 random tasks of ``bench_random_tasks.py --seed 1``
+pass below ``q1 = -pi/2``; energies 2-5x lower than moves that hold the arm up), and a
+dynamically consistent guess that does not swing -- the rollout -- keeps the SQP (and IPOPT
+itself, started there) in a basin that does not: the numbers are in the README under
+"Initial guess".
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from ..errors import InputError
 from .transcription import MultipleShooting
 
-GUESSES = ("line", "rollout")
+GUESSES = ("line", "rollout", "swing", "multistart")
 ROLLOUT_OMEGA = 3.0  # [rad/s] natural frequency of the tracking law
 ROLLOUT_ZETA = 1.0 / 3.0  # damping ratio of the tracking law
 
 
+LOW_POSE_STEPS = 500  # gravity-flow steps at most (each halves until V decreases)
+LOW_POSE_TOL = 1e-9  # [rad] the flow stops when its step is below this
+SAME_POSE = 1e-3  # [rad] low poses closer than this (every joint) are the same
+
+
 def initial_guess(ms: MultipleShooting, kind: str = "rollout") -> np.ndarray:
-    """The decision vector of guess ``kind`` (see the module docstring) for ``ms``."""
+    """The decision vector of guess ``kind`` (see the module docstring) for ``ms``; for
+    ``"swing"`` and ``"multistart"`` the first of :func:`initial_guesses`."""
+    return initial_guesses(ms, kind)[0][1]
+
+
+def initial_guesses(ms: MultipleShooting, kind: str = "rollout") -> list[tuple[str, np.ndarray]]:
+    """``(label, z)`` of every start of guess ``kind``: one for ``"line"`` and ``"rollout"``,
+    one per low pose for ``"swing"`` (the rollout where there is none), the rollout and then
+    the swings for ``"multistart"``.  Labels: ``line``, ``rollout``, ``swing@(q...)``."""
+    if kind not in GUESSES:
+        raise InputError(f"initial guess must be one of {', '.join(GUESSES)}, got {kind!r}")
     line = ms.initial_guess()
     if kind == "line":
-        return line
-    return tracking_rollout(ms, line)
+        return [("line", line)]
+    rollout = [("rollout", tracking_rollout(ms, line))]
+    if kind == "rollout":
+        return rollout
+    swings = swing_guesses(ms)
+    if kind == "swing":
+        return swings or rollout
+    return rollout + swings
+
+
+def low_poses(model, starts, lower, upper) -> list[np.ndarray]:
+    """The distinct poses of least potential energy that the gravity flow
+    ``dq/ds = -B(q)^-1 G(q)``, kept inside ``[lower, upper]``, reaches from each of
+    ``starts`` (explicit steps, halved until the potential energy decreases; a joint at a
+    bound that gravity pushes against is held there and the flow runs on the others, with
+    their block of ``B``)."""
+    nq = model.nq
+    zero = np.zeros(nq)
+
+    def potential(q):
+        return float(model.energy(np.concatenate([q, zero])))
+
+    poses: list[np.ndarray] = []
+    for q0 in starts:
+        q = np.clip(np.array(q0, dtype=float), lower, upper)
+        v, step = potential(q), 1.0
+        for _ in range(LOW_POSE_STEPS):
+            # the flow on the joints not held by a bound (a joint at a bound that gravity
+            # pushes against stays; the others follow the inertia metric restricted to them)
+            g = model.gravity(q)
+            free = ~(((q <= lower) & (g > 0)) | ((q >= upper) & (g < 0)))
+            d = np.zeros(nq)
+            if not free.any():
+                break
+            d[free] = -np.linalg.solve(model.mass_matrix(q)[np.ix_(free, free)], g[free])
+            while step > 1e-12:
+                q_new = np.clip(q + step * d, lower, upper)
+                v_new = potential(q_new)
+                if v_new < v:
+                    break
+                step *= 0.5
+            else:
+                break
+            moved = float(np.max(np.abs(q_new - q)))
+            q, v, step = q_new, v_new, min(1.0, 2.0 * step)
+            if moved < LOW_POSE_TOL:
+                break
+        if not any(np.max(np.abs(q - p)) < SAME_POSE for p in poses):
+            poses.append(q)
+    return poses
+
+
+def slowest_period(model, q: np.ndarray) -> float | None:
+    """Period [s] of the slowest small oscillation about the pose ``q`` (``2 pi / omega``,
+    ``omega^2`` the least positive eigenvalue of ``B^-1 dG/dq``, ``dG/dq`` by central
+    differences); ``None`` when no mode oscillates (gravity does not restore the pose)."""
+    eps = 1e-6
+    dG = [
+        (model.gravity(q + eps * e) - model.gravity(q - eps * e)) / (2 * eps)
+        for e in np.eye(len(q))
+    ]
+    K = np.column_stack(dG)
+    w2 = np.linalg.eigvals(np.linalg.solve(model.mass_matrix(q), K)).real
+    w2 = w2[w2 > 1e-9]
+    return None if w2.size == 0 else float(2 * np.pi / np.sqrt(w2.min()))
+
+
+def folded_pose(model, q_low: np.ndarray, q_start: np.ndarray, lower, upper):
+    """``q_low`` with one joint after the first turned by half a turn (towards ``q_start``'s
+    side) where that pose is still an equilibrium of gravity (``|G|`` at most 1e-6 of the
+    gravity torque half a radian away from ``q_low`` in every joint) and inside the bounds;
+    of those,
+    the one of least inertia ``trace B``.  ``None`` when there is none.  For the two-link
+    arm: the first link hanging, the second pointing up (``q2 = q2_low +- pi``)."""
+    best, best_inertia = None, np.inf
+    for j in range(1, model.nq):
+        q = np.array(q_low, dtype=float)
+        q[j] += np.pi if q_start[j] >= q_low[j] else -np.pi
+        if np.any(q < lower) or np.any(q > upper):
+            continue
+        scale = max(1.0, float(np.max(np.abs(model.gravity(q_low + 0.5)))))
+        if float(np.max(np.abs(model.gravity(q)))) > 1e-6 * scale:
+            continue
+        inertia = float(np.trace(model.mass_matrix(q)))
+        if inertia < best_inertia:
+            best, best_inertia = q, inertia
+    return best
+
+
+def swing_guesses(ms: MultipleShooting) -> list[tuple[str, np.ndarray]]:
+    """The ``"swing"`` guesses (see the module docstring): per low pose of the start and the
+    goal, the swing through it and, where there is one, the folded swing through
+    :func:`folded_pose`; an empty list when gravity restores none of the poses."""
+    ocp, model, nq = ms.ocp, ms.model, ms.model.nq
+    q0, qg = ms.x0[:nq], ocp.x_goal[:nq]
+    lower, upper = ocp.x_lower[:nq], ocp.x_upper[:nq]
+    s = np.linspace(0.0, 1.0, ms.N + 1)
+    out = []
+
+    def through(kind: str, q_via: np.ndarray, period: float) -> None:
+        X = np.zeros((ms.N + 1, ms.nx))
+        for j in range(nq):
+            X[:, j] = np.interp(s, (0.0, 0.5, 1.0), (q0[j], q_via[j], qg[j]))
+        tf = float(np.clip(period, *ocp.tf_bounds)) if ms.free_time else None
+        reference = ms.pack(np.clip(X, ocp.x_lower, ocp.x_upper), np.zeros((ms.N, ms.nu)), tf)
+        label = kind + "@(" + ", ".join(f"{v:.3f}" for v in q_via) + ")"
+        out.append((label, tracking_rollout(ms, reference)))
+
+    lows = low_poses(model, (q0, qg), lower, upper)
+    periods = [slowest_period(model, q) for q in lows]
+    for q_low, period in zip(lows, periods, strict=True):
+        if period is not None:
+            through("swing", q_low, period)
+    for q_low, period in zip(lows, periods, strict=True):
+        q_fold = None if period is None else folded_pose(model, q_low, q0, lower, upper)
+        if q_fold is not None:
+            through("fold", q_fold, period)  # (the low pose's period: see the module doc)
+    return out
 
 
 def tracking_rollout(

@@ -64,8 +64,15 @@ class SQPOptions:
         Passed to the backend.
     scale_inputs : bool
         Scale inputs by half their range in the QP.
-    initial_guess : {"rollout", "line"}
+    initial_guess : {"rollout", "line", "swing", "multistart"}
         Guess used when :meth:`SQPSolver.solve` is given none (see :mod:`arm_sqp.ocp.guess`).
+        ``"swing"`` (several swings) and ``"multistart"`` solve from every guess of the kind
+        and return the converged solve of least objective, ``result.starts`` listing them
+        all; each start is solved as if given as ``z0`` (no terminal continuation).
+    multistart_screen : int
+        With several starts (``initial_guess`` ``"swing"`` or ``"multistart"``), the SQP
+        iterations every start runs before the best-ranked one is solved to the end (see
+        :meth:`SQPSolver._solve_starts`); 0 solves every start to the end.
     elastic : bool
         When the QP of an iteration is infeasible (or its backend fails), take the step of the
         elastic QP (:mod:`arm_sqp.sqp.elastic`) instead of stopping; ``False`` stops with status
@@ -98,6 +105,7 @@ class SQPOptions:
     qp_settings: dict = field(default_factory=dict)
     scale_inputs: bool = True
     initial_guess: str = "rollout"
+    multistart_screen: int = 5
     elastic: bool = True
     infeasibility_tol: float = 1e-6
     verbose: bool = False
@@ -109,6 +117,9 @@ class SQPOptions:
             raise InputError(
                 f"initial_guess must be one of {', '.join(GUESSES)}, got {self.initial_guess!r}"
             )
+        ms = self.multistart_screen
+        if not isinstance(ms, (int, np.integer)) or isinstance(ms, bool) or ms < 0:
+            raise InputError(f"multistart_screen must be an integer >= 0, got {ms!r}")
         if int(self.max_iter) != self.max_iter or self.max_iter < 1:
             raise InputError(f"max_iter must be a positive integer, got {self.max_iter}")
         if self.time_limit is not None and not (

@@ -95,6 +95,11 @@ class SQPResult:
     dynamics : str
         What evaluated the integrator steps (``compiled``, ``pinocchio`` or ``closed-form``)
         and, after a fallback from the compiled path, why.
+    starts : list of dict or None
+        With several initial guesses (``SQPOptions.initial_guess`` ``"swing"`` or
+        ``"multistart"``): one entry per start, ``guess``, ``status``, ``objective``,
+        ``iterations``, ``time_s`` and ``chosen`` (this result is the chosen one's);
+        ``None`` for a single start.
     """
 
     status: str
@@ -114,6 +119,7 @@ class SQPResult:
     message: str = ""
     x_final_simulated: np.ndarray | None = None
     dynamics: str = ""
+    starts: list | None = None
 
     @property
     def converged(self) -> bool:
@@ -142,4 +148,5 @@ class SQPResult:
             "timings_s": dict(self.timings),
             "message": self.message,
             "dynamics": self.dynamics,
+            "starts": None if self.starts is None else [dict(s) for s in self.starts],
         }

@@ -11,6 +11,7 @@ from dataclasses import replace
 import numpy as np
 
 from ..ocp.transcription import Linearization
+from .convexify import clip_eigenvalues
 from .result import SQPResult
 
 NEWTON_POLISH_STEPS = 40
@@ -48,11 +49,9 @@ class SQPSteps:
 
     def _convexify(self, H: np.ndarray, d: np.ndarray) -> np.ndarray:
         """Clip the eigenvalues of each block ``H[k]`` in the scaled variables (``d[k]`` the
-        scale of its variables) at ``regularization``."""
-        dd = d[:, :, None] * d[:, None, :]
-        w, V = np.linalg.eigh(H * dd)
-        w = np.maximum(w, self.options.regularization)
-        return ((V * w[:, None, :]) @ V.transpose(0, 2, 1)) / dd
+        scale of its variables) at ``regularization`` (compiled, numpy's ``eigh`` without a
+        compiler: :func:`arm_sqp.sqp.convexify.clip_eigenvalues`)."""
+        return clip_eigenvalues(H, d, self.options.regularization)
 
     def _qp_values(self, z, lin: Linearization, Hs, Hf):
         return self.subproblem.values(z, lin, (Hs, Hf))

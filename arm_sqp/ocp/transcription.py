@@ -113,6 +113,7 @@ class MultipleShooting:
         self._prelinearize = False  # see merit_terms
         self.merit_linearize_s = 0.0
         self._kept: tuple | None = None
+        self._kept_sens: tuple | None = None
 
     def set_initial_state(self, x0: np.ndarray) -> None:
         """Change the right-hand side of ``x_0 = x0`` (the measured state in MPC)."""
@@ -203,20 +204,32 @@ class MultipleShooting:
     def merit_terms(self, z: np.ndarray) -> tuple[float, np.ndarray]:
         """``(objective, constraint residuals)`` at ``z`` (one batched rollout).
 
-        After :meth:`linearize_next_merit`, this call computes the whole linearisation at ``z``
-        instead (the sensitivities cost less than twice the step alone) and keeps it for a
-        :meth:`linearize` at the same ``z``: the SQP's full step, once accepted, is the next
-        iterate, which then needs no second evaluation.  The seconds it took are added to
+        After :meth:`linearize_next_merit` this call computes the dynamics' sensitivities at
+        ``z`` instead of the step alone (they cost about 1.4 times the step, and their end
+        states are the step's, bit for bit) and keeps them for a :meth:`linearize` at the same
+        ``z``: the SQP's full step, once accepted, is the next iterate, which then needs no
+        second evaluation of the dynamics.  Only the sensitivities are kept, not the whole
+        linearisation: the full step is rejected more often than not (on 30 energy-time (22)
+        tasks 717 of 2879 such trials became the iterate), and the rest of a linearisation
+        costs about twice a merit evaluation.  On the compiled fixed-time rows
+        (:meth:`_linearize_compiled`, one call for the sensitivities and the rows) the whole
+        linearisation is computed and kept.  The seconds the sensitivities took are added to
         :attr:`merit_linearize_s` (the SQP books them as linearisation time).
         """
-        if self._prelinearize:
-            self._prelinearize = False
-            t0 = time.perf_counter()
+        if not self._prelinearize:
+            return self.objective(z), self.constraints(z)
+        self._prelinearize = False
+        t0 = time.perf_counter()
+        if self._rows_in_c is not None:
             lin = self._linearize(z)
             self.merit_linearize_s += time.perf_counter() - t0
             self._kept = (z.copy(), self.x0.copy(), lin)
             return lin.objective, lin.constraints.copy()
-        return self.objective(z), self.constraints(z)
+        z = np.array(z, dtype=float)  # (kept: the caller's array may change)
+        sens = self.kernel.sensitivities(z[self.ix[:-1]], z[self.iu], self.interval_lengths(z))
+        self._kept_sens = (z, sens)
+        self.merit_linearize_s += time.perf_counter() - t0
+        return self.objective(z), self._fill_constraints(z, sens[0])
 
     def linearize_next_merit(self, on: bool = True) -> None:
         """Let the next :meth:`merit_terms` linearise (see there); ``on=False`` cancels it."""
@@ -235,8 +248,12 @@ class MultipleShooting:
     def _linearize(self, z: np.ndarray) -> Linearization:
         if self._rows_in_c is not None:
             return self._linearize_compiled(z)
-        h = self.interval_lengths(z)
-        F, Fx, Fu, Fh = self.kernel.sensitivities(z[self.ix[:-1]], z[self.iu], h)
+        kept, self._kept_sens = self._kept_sens, None
+        if kept is not None and np.array_equal(kept[0], z):  # (see merit_terms)
+            F, Fx, Fu, Fh = kept[1]
+        else:
+            h = self.interval_lengths(z)
+            F, Fx, Fu, Fh = self.kernel.sensitivities(z[self.ix[:-1]], z[self.iu], h)
         Ft = Fh / self.N if self.free_time else np.zeros_like(F)
         self._write_jac(Fx, Fu, Ft)
         G = None

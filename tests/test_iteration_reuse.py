@@ -74,3 +74,62 @@ def test_kept_linearisation_follows_the_initial_state(arm):
     ms.set_initial_state(ms.x0 + 0.01)
     lin = ms.linearize(z)
     np.testing.assert_array_equal(lin.constraints[: ms.nx], z[ms.ix[0]] - ms.x0)
+
+
+def at_a_newton_polish(arm, check):
+    """Run ``check(backend, Px, q, x, y_box)`` inside a (22) solve, right after its first
+    Newton polish that the Riccati path solved (the band LU takes the others): the backend
+    then holds that iteration's QP, ``(Px, q)`` is the Newton QP and ``(x, y_box)`` the
+    convexified QP's solution (the polish's warm start)."""
+    from arm_sqp.sqp import SQPOptions, SQPSolver
+
+    ocp = make_ocp("energy-time", arm, integrator="heun", N=100)
+    solver = SQPSolver(ocp, SQPOptions(max_iter=30))
+    newton, done = solver._newton_on_active_set, []
+
+    def spy(z, lin, H_exact, qp):
+        out = newton(z, lin, H_exact, qp)
+        if out is not None and solver.backend._stage._kept_factor is not None and not done:
+            Px, q = solver._newton_qp
+            check(solver.backend, Px, q, qp.x.copy(), qp.y_box.copy())
+            done.append(True)
+        return out
+
+    solver._newton_on_active_set = spy
+    solver.solve()
+    assert done
+
+
+def equal(a, b) -> None:
+    for u, v in zip(a[:3], b[:3], strict=True):
+        np.testing.assert_array_equal(u, v)
+
+
+def check_reuse(backend, Px, q, x, y_box) -> None:
+    stage = backend._stage
+    A = backend.A_eq.data
+    first = backend.polish_with(Px, q, x, y_box, 40)
+    assert first is not None and stage._holds_factor(Px, A)  # (kept, and it fits)
+    again = backend.polish_with(Px, q, first[0], first[2], 40)  # the same active set
+    assert again is not None and stage._kept_factor is not None
+    stage._workspace_changed()  # forget it: the next polish factorises afresh
+    fresh = backend.polish_with(Px, q, first[0], first[2], 40)
+    equal(again, fresh)
+    # other Hessian values (one entry moved by 1e-9): not the kept factorisation, and the
+    # polish equals a fresh one
+    Px2 = Px.copy()
+    Px2[len(Px2) // 2] *= 1 + 1e-9
+    backend.polish_with(Px, q, first[0], first[2], 40)
+    assert not stage._holds_factor(Px2, A)
+    moved = backend.polish_with(Px2, q, first[0], first[2], 40)
+    assert moved is not None and np.abs(moved[0] - again[0]).max() > 0
+    stage._workspace_changed()
+    equal(moved, backend.polish_with(Px2, q, first[0], first[2], 40))
+    # a convexified QP solve in between (another factorisation) is not mistaken for it
+    backend.polish_with(Px, q, first[0], first[2], 40)
+    backend.solve(x, None, y_box)
+    assert not stage._holds_factor(Px, A)
+
+
+def test_riccati_polish_reuses_its_factorisation_only_when_it_fits(arm):
+    at_a_newton_polish(arm, check_reuse)

@@ -53,6 +53,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from .riccati_kernel import Workspace, load_library, warn_once, workspace_arrays
+from .riccati_reuse import FactorReuse
 from .stage_layout import StageLayout, _maps, stage_layout
 
 __all__ = ["RiccatiSolver", "StageLayout", "load_library", "stage_layout", "warn_once"]
@@ -60,7 +61,7 @@ __all__ = ["RiccatiSolver", "StageLayout", "load_library", "stage_layout", "warn
 _I32 = np.int32
 
 
-class RiccatiSolver:
+class RiccatiSolver(FactorReuse):
     """Polish / solve QPs of one stage layout with the compiled Riccati recursion.
 
     Build with :meth:`create`; the methods mirror :class:`~arm_sqp.qp.active_set.ActiveSetRefiner`
@@ -100,6 +101,7 @@ class RiccatiSolver:
         bound, nothing factorised."""
         for arr in self._values:
             arr.fill(0)
+        self._workspace_changed()
         ws = self._ws
         for name, address in self._addresses.items():
             setattr(ws, name, address)
@@ -147,10 +149,8 @@ class RiccatiSolver:
             self._bound.pop(name, None)
 
     def _load(self, P_data, A_data, q=None, b=None, lb=None, ub=None) -> bool:
-        for name, val in (("Pd", P_data), ("Ad", A_data), ("q", q), ("b", b)):
-            if val is not None:
-                self._bind(name, val)
-        for name, val in (("lb", lb), ("ub", ub)):
+        pairs = ("Pd", P_data), ("Ad", A_data), ("q", q), ("b", b), ("lb", lb), ("ub", ub)
+        for name, val in pairs:
             if val is not None:
                 self._bind(name, val)
         if A_data is not None:
@@ -164,6 +164,7 @@ class RiccatiSolver:
         return self._factored_as(self.lib.rc_factor(self._ref))
 
     def _factored_as(self, rc: int) -> bool:
+        self._workspace_changed()
         self._factored = rc == 0
         self._unsettled = False
         if rc > 0:
@@ -321,6 +322,7 @@ class RiccatiSolver:
         ptr = lambda a: a.ctypes.data  # noqa: E731
         rc = self.lib.rc_ipm(self._ref, ptr(x), ptr(y), ptr(y_box), ptr(work), max_iter, tol)
         self._factored = False
+        self._workspace_changed()
         if rc >= 0 or rc == -1 - max_iter:
             return rc, ""
         code = self._ws.n_bad
@@ -385,8 +387,11 @@ class RiccatiSolver:
         if not indefinite:
             return self._iterate(max_steps or self.max_steps, factored=False)
         self._ws.indefinite = 1
-        try:
-            return self._iterate(max_steps or self.max_steps, factored=False)
+        try:  # (the last indefinite polish's factorisation, when it fits: riccati_reuse)
+            held = self._holds_factor(P_data, A_data)
+            out = self._iterate(max_steps or self.max_steps, factored=held)
+            self._keep_factor(out, P_data, A_data)
+            return out
         finally:
             self._ws.indefinite = 0
             self._factored = False  # (not a factorisation solve_prepared may reuse)

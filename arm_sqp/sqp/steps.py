@@ -94,7 +94,7 @@ class SQPSteps:
         IPOPT's t_f.
         """
         Hs, Hf = H_exact
-        Px, q, _, _ = self._qp_values(z, lin, Hs, Hf)
+        Px, q, _, _ = self.subproblem.values(z, lin, (Hs, Hf), rows=False)
         self._newton_qp = (Px, q)
         out = self.backend.polish_with(Px, q, qp.x, qp.y_box, NEWTON_POLISH_STEPS)
         if out is None:

@@ -87,17 +87,23 @@ class Subproblem:
         self._hot = None
 
     # -- assembly ---------------------------------------------------------------------------
-    def values(self, z: np.ndarray, lin: Linearization, H=None, hessian: bool = True):
+    def values(
+        self, z: np.ndarray, lin: Linearization, H=None, hessian: bool = True, rows: bool = True
+    ):
         """``(Px, q, Ax, b_eq)`` of the scaled subproblem at ``z``.
 
         ``H = (H_stage, H_final)`` defaults to the Gauss-Newton Hessian at the linearisation
         (``lin.hessian``, :attr:`gauss_newton` when constant); ``hessian=False`` skips
-        ``Px`` (returned as ``None``) when the caller knows it is already loaded.
+        ``Px`` (returned as ``None``) when the caller knows it is already loaded;
+        ``rows=False`` skips ``Ax`` and ``b_eq`` (``None``: the Newton QP of an iteration has
+        the constraint rows of its convexified QP).
         """
         ms, D = self.ms, self.D
         Hs, Hf = lin.hessian if H is None else H
         Px = ms.hessian_values(Hs, Hf) * self._P_scale if hessian else None
         q = (lin.gradient - ms.hessian_matvec(Hs, Hf, z)) * D
+        if not rows:
+            return Px, q, None, None
         Ax = lin.jac_values * self._A_scale
         A = ms.A
         A.data = lin.jac_values

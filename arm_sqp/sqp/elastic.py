@@ -21,23 +21,57 @@ When the restoration QP cannot reduce the violation at all, the iterate is stati
 constraint violation: the problem is (locally) infeasible, and only then does the SQP report
 ``infeasible``.
 
-The slack variables make a second QP pattern ``[A, -E, E]``; its backend is created at the
-first infeasible iteration of a solve and dropped with the solve.
+The slack variables make a second QP pattern ``[A, -E, E]``; its backend
+(:func:`elastic_backend`) is created at the first infeasible iteration of a solve and dropped
+with the solve.  With the default OSQP backend of the SQP, these QPs go to PIQP's interior
+point instead: the ``2 me`` slack columns carry no curvature and a price ``nu`` of 1 to 1e3, a
+nearly linear program on which ADMM converges slowly.  On a min-time (20) solve from a poor
+guess (``benchmarks/bench_elastic.py``) OSQP spent its 10000 iterations (0.4-0.7 s) on 25 of
+29 such QPs, and the steering rule then fell back on an unconverged restoration step; PIQP
+solves each in 20-30 iterations, 5-10 ms with the active-set polish (band LU) on top, to
+the same objective as Clarabel within 1e-8.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import numpy as np
 import scipy.sparse as sp
 
-from ..qp.backends import QPBackend, QPResult
+from ..errors import SolverError
+from ..qp.backends import QPBackend, QPResult, make_backend
+from ..qp.registry import DEFAULT_BACKEND
+from ..qp.settings import BackendSettings
 
 #: relative proximal weight of the restoration QP (scaled variables)
 RESTORATION_PROX = 1e-4
 #: penalty increases tried by the steering rule (factor 10 each)
 STEERING_STEPS = 3
+#: backend of the elastic and restoration QPs when the SQP's own is the default (OSQP)
+ELASTIC_SOLVER = "piqp"
+
+
+def elastic_backend(qp_solver: str, qp_settings: dict) -> QPBackend:
+    """A fresh backend for the elastic and restoration QPs of an SQP whose backend is
+    ``qp_solver`` with ``qp_settings`` (:class:`~arm_sqp.sqp.SQPOptions`).
+
+    The default OSQP is replaced by :data:`ELASTIC_SOLVER` (see the module docstring for
+    why), with the polish settings (:class:`~arm_sqp.qp.settings.BackendSettings` fields) of
+    ``qp_settings`` and without OSQP's own; OSQP stays when PIQP is not installed.  Any
+    other backend is the user's choice and is used as it is.
+    """
+    if qp_solver != DEFAULT_BACKEND:
+        return make_backend(qp_solver, **qp_settings)
+    names = {f.name for f in fields(BackendSettings)}
+    shared = {k: v for k, v in qp_settings.items() if k in names}
+    base = qp_settings.get("settings")
+    if isinstance(base, BackendSettings):
+        shared = {n: getattr(base, n) for n in names} | shared
+    try:
+        return make_backend(ELASTIC_SOLVER, **shared)
+    except SolverError:  # not installed: ADMM is slow on these QPs, but it solves them
+        return make_backend(qp_solver, **qp_settings)
 
 
 @dataclass
@@ -98,6 +132,7 @@ class ElasticSubproblem:
         self.A = sp.hstack([A, -E, E], format="csc")
         self.P = sp.block_diag([P, sp.csc_matrix((2 * me, 2 * me))], format="csc")
         self._diag = np.flatnonzero(P.indices == np.repeat(np.arange(n), np.diff(P.indptr)))
+        self._J = A.copy()  # the rows' Jacobian, its values set per call
         self.backend: QPBackend = backend
         self._ready = False
         self._lb_s = np.zeros(2 * me)
@@ -126,15 +161,13 @@ class ElasticSubproblem:
 
     def _residual_rows(self, Ax, x, b_eq) -> np.ndarray:
         """``(A x - b)`` on the elastic rows (what the slacks must absorb at ``x``)."""
-        A = self.A[:, : self.n].copy()
-        A.data = np.asarray(Ax, float)
-        return (A @ x - b_eq)[self.rows]
+        self._J.data[:] = Ax
+        return (self._J @ x - b_eq)[self.rows]
 
     def violation(self, Ax, x, b_eq) -> float:
         """``||A x - b||_1`` over all rows (the linearised violation at the QP point ``x``)."""
-        A = self.A[:, : self.n].copy()
-        A.data = np.asarray(Ax, float)
-        return float(np.sum(np.abs(A @ x - b_eq)))
+        self._J.data[:] = Ax
+        return float(np.sum(np.abs(self._J @ x - b_eq)))
 
     def restoration(self, Ax, b_eq, lb, ub, x_now) -> QPResult:
         """``min ||A x - b||_1 + (eps/2) ||x - x_now||^2`` over the box (scaled variables)."""

@@ -12,8 +12,7 @@ import time
 import numpy as np
 
 from ..ocp.transcription import Linearization
-from ..qp.backends import make_backend
-from .elastic import ElasticStep, ElasticSubproblem
+from .elastic import ElasticStep, ElasticSubproblem, elastic_backend
 
 
 class Globalisation:
@@ -24,7 +23,7 @@ class Globalisation:
         """The step of the elastic QP of this iteration (see :mod:`arm_sqp.sqp.elastic`)."""
         if self._elastic is None:
             rows = np.arange(self.ms.nx, self.ms.neq)  # x_0 = x0 can always be met
-            backend = make_backend(self.options.qp_solver, **self.options.qp_settings)
+            backend = elastic_backend(self.options.qp_solver, self.options.qp_settings)
             self._elastic = ElasticSubproblem(self.ms.P, self.ms.A, rows, backend)
         nu0 = max(
             self._nu,

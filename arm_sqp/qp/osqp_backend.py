@@ -44,6 +44,8 @@ class OSQPBackend(QPBackend):
         super().__init__(config)
         self.max_iter, self.first_chunk = config.max_iter, config.first_chunk
         self.ipm_fallback_iter = int(config.ipm_fallback_iter)
+        self.ipm_fallback_solver = config.ipm_fallback_solver
+        self._fallback = None  # its backend, made when first needed
         self.settings = dict(
             eps_abs=config.eps_abs,
             eps_rel=config.eps_rel,
@@ -130,6 +132,43 @@ class OSQPBackend(QPBackend):
             self.solver.update_settings(max_iter=k)
             self._chunk = k
 
+    def _after_interior_point(self, t0: float) -> QPResult | None:
+        """The QP after the stage-wise interior point failed on it (mostly an infeasible QP,
+        whose ADMM certificate takes thousands of iterations): ``ipm_fallback_solver``'s
+        ``infeasible``, or its solution polished on the Riccati (unpolished where the polish
+        fails, as the interior point's own), or ``None`` (ADMM runs)."""
+        if not self.ipm_fallback_solver:
+            return None
+        if self._fallback is None:
+            from .qpsolvers_backend import QpsolversBackend
+
+            try:
+                self._fallback = QpsolversBackend(self.ipm_fallback_solver, refine=False)
+            except SolverError:  # not installed: ADMM as before
+                self.ipm_fallback_solver = ""
+                return None
+        be, why = self._fallback, self._why
+        be.setup(self.P, self.q, self.A_eq, self.b_eq, self.lb, self.ub)
+        res = be.solve()
+        name = self.ipm_fallback_solver
+        if res.status == "infeasible":
+            message = f"{res.message} (after the stage-wise interior point failed)"
+            out = QPResult.failure("infeasible", message, t0)
+            out.path, out.fallback_reason = name, why
+            return out
+        if res.status != "solved":
+            self._why = f"{why}; {name}: {res.describe()}"
+            return None
+        x, y_eq, y_box = res.x, res.y_eq, res.y_box
+        polished, how = self._polish(x, y_box, self.stage_polish_steps)
+        info = {"refined": polished is not None, f"{name}_iterations": res.iterations}
+        if polished is not None:
+            x, y_eq, y_box, info["active_set_steps"] = polished
+        path = name + (f"+{how}" if how else "")
+        dt = time.perf_counter() - t0
+        return QPResult("solved", x, y_eq, y_box, res.iterations, dt, info, path=path,
+                        fallback_reason=why)  # fmt: skip
+
     def solve(self, x0=None, y_eq0=None, y_box0=None) -> QPResult:
         t0 = time.perf_counter()
         self._begin()
@@ -151,6 +190,8 @@ class OSQPBackend(QPBackend):
             res.path, res.fallback_reason = self.name, "non-finite QP data"
             return res
         prepared = self._warm_polish(x0, y_box0, t0) or self._interior_point(x0, t0)
+        if prepared is None and self._ipm is not None:
+            prepared = self._after_interior_point(t0)
         if prepared is not None:
             return prepared
         self._push()

@@ -68,6 +68,13 @@ class OSQPSettings(BackendSettings):
         It fails mostly on infeasible QPs, whose certificate ADMM needed up to 7000
         iterations for (about 0.2 s at N = 100); the SQP treats ``max_iter`` as it treats
         ``infeasible`` (the elastic step), so the budget only bounds that cost.
+    ipm_fallback_solver : str
+        The qpsolvers solver asked first when the stage-wise interior point failed: its
+        ``infeasible`` is the result, its solution is polished on the Riccati; ADMM runs
+        only when it fails too (``""``: ADMM directly).  On the 118 such QPs of 60 energy-time
+        (22) solves from poor guesses, ADMM (20-100 ms each) certified 44 infeasible and
+        stopped at its budget on 71, 68 of which PIQP (8 ms median) and Clarabel both call
+        infeasible and 3 of which both solve; PIQP failed on one (Clarabel: infeasible).
     """
 
     eps_abs: float = 1e-6
@@ -75,6 +82,7 @@ class OSQPSettings(BackendSettings):
     max_iter: int = 10000
     first_chunk: int = 100
     ipm_fallback_iter: int = 2000
+    ipm_fallback_solver: str = "piqp"
 
 
 S = TypeVar("S", bound=BackendSettings)

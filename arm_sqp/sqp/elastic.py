@@ -48,6 +48,8 @@ from ..qp.settings import BackendSettings
 RESTORATION_PROX = 1e-4
 #: penalty increases tried by the steering rule (factor 10 each)
 STEERING_STEPS = 3
+#: fraction of the restoration QP's reduction of the violation an elastic step must reach
+STEERING_FRACTION = 0.1
 #: backend of the elastic and restoration QPs when the SQP's own is the default (OSQP)
 ELASTIC_SOLVER = "piqp"
 
@@ -192,7 +194,7 @@ class ElasticSubproblem:
             qp = self._solve(Px, q, Ax, b_eq, lb, ub, nu, x_now, None)
             if qp.status == "solved":
                 v = self.violation(Ax, qp.x[:n], b_eq)
-                if v_now - v >= 0.1 * (v_now - v_best):
+                if v_now - v >= STEERING_FRACTION * (v_now - v_best):
                     return ElasticStep(qp.x[:n], qp.y_eq, qp.y_box[:n], nu, v, v_best, solved, qp)
             nu *= 10.0
         return ElasticStep(best.x[:n], None, None, penalty, v_best, v_best, solved, best)

@@ -1,4 +1,4 @@
-"""The OSQP backend after a failed stage-wise interior point: ``ipm_fallback_solver`` (PIQP)
+"""The OSQP backend after a failed stage-wise interior point: ``fallback_solver`` (PIQP)
 first, ADMM only when that fails too (:class:`arm_sqp.qp.settings.OSQPSettings`).
 
 Checked against independent solves: Clarabel's solution of the same feasible QP, and scipy's
@@ -13,9 +13,10 @@ import qpsolvers
 import scipy.sparse as sp
 from scipy.optimize import linprog
 
+from arm_sqp import LagrangianArm
 from arm_sqp.qp import make_backend
 from arm_sqp.qp.riccati import stage_layout
-from test_riccati import close, needs_cc
+from test_riccati import close, needs_cc, random_stage_qp
 from test_riccati_free_time import free_time_qp
 
 if "piqp" not in qpsolvers.available_solvers:
@@ -44,7 +45,7 @@ def test_failed_interior_point_then_piqp_gives_the_solution() -> None:
     )
     assert ref.found and close(res.x, ref.x, 1e-6)
     # without the fallback solver, ADMM finds the same point
-    admm = _solve(ms, P, q, A, b, lb, ub, fail=True, ipm_fallback_solver="")
+    admm = _solve(ms, P, q, A, b, lb, ub, fail=True, fallback_solver="")
     assert admm.path.startswith("osqp") and admm.info["admm_iterations"] > 0
     assert admm.status == "solved" and close(admm.x, res.x, 1e-6)
 
@@ -62,14 +63,44 @@ def test_infeasible_qp_is_certified_by_piqp_not_by_admm() -> None:
     assert res.status == "infeasible" and res.path == "piqp" and res.x is None
     assert "interior-point" in res.fallback_reason  # why the stage-wise path did not
     assert "interior point" in res.message
-    admm = _solve(ms, P, q, A, b, lb, ub, ipm_fallback_solver="")
+    admm = _solve(ms, P, q, A, b, lb, ub, fallback_solver="")
     assert admm.status in ("infeasible", "max_iter") and admm.path.startswith("osqp")
     assert admm.iterations > 0 and res.iterations == 0
 
 
-def test_ipm_fallback_solver_not_installed_means_admm() -> None:
-    backend = make_backend("osqp", ipm_fallback_solver="no-such-solver")
-    assert backend.ipm_fallback_solver == "no-such-solver"
+def test_fallback_solver_not_installed_means_admm() -> None:
+    backend = make_backend("osqp", fallback_solver="no-such-solver")
+    assert backend.fallback_solver == "no-such-solver"
     backend._ipm = object()  # only its presence matters to the fallback
-    assert backend._after_interior_point(0.0) is None
-    assert backend.ipm_fallback_solver == ""  # not asked again
+    assert backend._second_opinion(0.0, "a test") is None
+    assert backend.fallback_solver == ""  # not asked again
+
+
+def test_long_admm_on_the_general_path_asks_piqp() -> None:
+    """Fixed time, no stage layout given (the general path, no interior point): after
+    ``fallback_after`` ADMM iterations PIQP is asked.  The QP: a box ``|w| <= s`` at 0.95 of
+    the smallest ``s`` that ``linprog`` finds feasible (mildly infeasible: ADMM's
+    certificate takes well over a thousand iterations)."""
+    ms, P, q, A, b, *_ = random_stage_qp(LagrangianArm.exact(), "terminal-constraint", 20, 0)
+    n = len(q)
+
+    def feasible(s: float) -> bool:
+        bounds = [(-s, s)] * n
+        return linprog(np.zeros(n), A_eq=A, b_eq=b, bounds=bounds).status == 0
+
+    lo, hi = 1e-2, 1e2
+    assert not feasible(lo) and feasible(hi)
+    for _ in range(30):
+        mid = np.sqrt(lo * hi)
+        lo, hi = (lo, mid) if feasible(mid) else (mid, hi)
+    box = np.full(n, 0.95 * hi)
+    runs = {}
+    for after in (700, 10**9):
+        backend = make_backend("osqp", fallback_after=after)
+        backend.setup(P, q, A, b, -box, box)
+        runs[after] = backend.solve()
+    asked, admm = runs[700], runs[10**9]
+    assert admm.path == "osqp" and admm.status in ("infeasible", "max_iter")
+    assert admm.iterations > 1000
+    assert asked.status == "infeasible" and asked.path == "piqp"
+    assert "after 700 ADMM iterations" in asked.message

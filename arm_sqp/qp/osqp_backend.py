@@ -44,7 +44,7 @@ class OSQPBackend(QPBackend):
         super().__init__(config)
         self.max_iter, self.first_chunk = config.max_iter, config.first_chunk
         self.ipm_fallback_iter = int(config.ipm_fallback_iter)
-        self.ipm_fallback_solver = config.ipm_fallback_solver
+        self.fallback_solver, self.fallback_after = config.fallback_solver, config.fallback_after
         self._fallback = None  # its backend, made when first needed
         self.settings = dict(
             eps_abs=config.eps_abs,
@@ -132,32 +132,30 @@ class OSQPBackend(QPBackend):
             self.solver.update_settings(max_iter=k)
             self._chunk = k
 
-    def _after_interior_point(self, t0: float) -> QPResult | None:
-        """The QP after the stage-wise interior point failed on it (mostly an infeasible QP,
-        whose ADMM certificate takes thousands of iterations): ``ipm_fallback_solver``'s
-        ``infeasible``, or its solution polished on the Riccati (unpolished where the polish
-        fails, as the interior point's own), or ``None`` (ADMM runs)."""
-        if not self.ipm_fallback_solver:
+    def _second_opinion(self, t0: float, after: str) -> QPResult | None:
+        """``fallback_solver`` on the loaded QP, which ``after`` (the stage-wise interior point,
+        or ``fallback_after`` ADMM iterations) did not solve: its ``infeasible``, or its
+        solution polished on the active set (unpolished where the polish fails, as the
+        interior point's own), or ``None`` (then ADMM runs on, as without it)."""
+        if not self.fallback_solver:
             return None
         if self._fallback is None:
             from .qpsolvers_backend import QpsolversBackend
 
             try:
-                self._fallback = QpsolversBackend(self.ipm_fallback_solver, refine=False)
+                self._fallback = QpsolversBackend(self.fallback_solver, refine=False)
             except SolverError:  # not installed: ADMM as before
-                self.ipm_fallback_solver = ""
+                self.fallback_solver = ""
                 return None
-        be, why = self._fallback, self._why
+        be, why, name = self._fallback, self._why, self.fallback_solver
         be.setup(self.P, self.q, self.A_eq, self.b_eq, self.lb, self.ub)
         res = be.solve()
-        name = self.ipm_fallback_solver
         if res.status == "infeasible":
-            message = f"{res.message} (after the stage-wise interior point failed)"
-            out = QPResult.failure("infeasible", message, t0)
+            out = QPResult.failure("infeasible", f"{res.message} (after {after})", t0)
             out.path, out.fallback_reason = name, why
             return out
         if res.status != "solved":
-            self._why = f"{why}; {name}: {res.describe()}"
+            self._why = f"{why}; {name} after {after}: {res.describe()}"
             return None
         x, y_eq, y_box = res.x, res.y_eq, res.y_box
         polished, how = self._polish(x, y_box, self.stage_polish_steps)
@@ -190,8 +188,9 @@ class OSQPBackend(QPBackend):
             res.path, res.fallback_reason = self.name, "non-finite QP data"
             return res
         prepared = self._warm_polish(x0, y_box0, t0) or self._interior_point(x0, t0)
-        if prepared is None and self._ipm is not None:
-            prepared = self._after_interior_point(t0)
+        asked = prepared is None and self._ipm is not None
+        if asked:
+            prepared = self._second_opinion(t0, "the stage-wise interior point failed")
         if prepared is not None:
             return prepared
         self._push()
@@ -214,6 +213,13 @@ class OSQPBackend(QPBackend):
             polished, how = self._polish(res.x, res.y[self.m :])
             if polished is not None or iters >= max_iter or status == "solved":
                 break
+            if not asked and iters >= self.fallback_after:
+                asked = True
+                other = self._second_opinion(t0, f"{iters} ADMM iterations")
+                if other is not None:
+                    other.info["admm_iterations"] = iters
+                    other.iterations += iters
+                    return other
             chunk *= 2
         dt = time.perf_counter() - t0
         info = {

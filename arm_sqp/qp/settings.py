@@ -68,13 +68,22 @@ class OSQPSettings(BackendSettings):
         It fails mostly on infeasible QPs, whose certificate ADMM needed up to 7000
         iterations for (about 0.2 s at N = 100); the SQP treats ``max_iter`` as it treats
         ``infeasible`` (the elastic step), so the budget only bounds that cost.
-    ipm_fallback_solver : str
-        The qpsolvers solver asked first when the stage-wise interior point failed: its
-        ``infeasible`` is the result, its solution is polished on the Riccati; ADMM runs
-        only when it fails too (``""``: ADMM directly).  On the 118 such QPs of 60 energy-time
-        (22) solves from poor guesses, ADMM (20-100 ms each) certified 44 infeasible and
-        stopped at its budget on 71, 68 of which PIQP (8 ms median) and Clarabel both call
-        infeasible and 3 of which both solve; PIQP failed on one (Clarabel: infeasible).
+    fallback_solver : str
+        The qpsolvers solver asked (once per solve) about a QP that the stage-wise interior
+        point failed on, or that ``fallback_after`` ADMM iterations did not solve (mostly
+        an infeasible QP, whose ADMM certificate takes thousands of iterations): its
+        ``infeasible`` is the result, its solution is polished on the active set; ADMM runs
+        on only when it fails too (``""``: ADMM alone).  On the 118 QPs whose interior point
+        failed in 60 energy-time (22) solves from poor guesses, ADMM (55 ms median) had
+        certified 44 infeasible and stopped at its budget on 71, 68 of which PIQP (8 ms)
+        and Clarabel both call infeasible and 3 of which both solve; PIQP failed on one
+        (Clarabel: infeasible).  On the 35 QPs that took ADMM 1000 iterations or more in 50
+        (12) and 50 (16) tasks, PIQP (4 ms median, ADMM 100 ms) and Clarabel agreed on all:
+        17 infeasible, 3 solved, 15 failed by both (ADMM ``max_iter``).
+    fallback_after : int
+        ADMM iterations after which ``fallback_solver`` is asked, where there is no
+        interior point (fixed time, the general path); counted at the end of a chunk
+        (100 + 200 + 400 = 700 by default).
     """
 
     eps_abs: float = 1e-6
@@ -82,7 +91,8 @@ class OSQPSettings(BackendSettings):
     max_iter: int = 10000
     first_chunk: int = 100
     ipm_fallback_iter: int = 2000
-    ipm_fallback_solver: str = "piqp"
+    fallback_solver: str = "piqp"
+    fallback_after: int = 700
 
 
 S = TypeVar("S", bound=BackendSettings)

@@ -3,8 +3,9 @@
 A minimum-time (20) solve of the two-link arm from a poor guess (task 1 of
 ``bench_random_tasks.py --seed 1``, a guess through ``q1 = 3 pi / 2`` with ``t_f = 3 s``)
 meets infeasible QPs in many iterations.  The script solves it twice, with the elastic QPs on
-PIQP (the default, :func:`arm_sqp.sqp.elastic.elastic_backend`) and on OSQP (what the SQP
-used before), and prints the SQP's iterations, objective and time for each; then it re-solves
+PIQP (the default, :func:`arm_sqp.sqp.elastic.elastic_backend`) and on OSQP's ADMM alone
+(what the SQP used before; ``fallback_solver=""``, so that OSQP does not hand them to PIQP
+either), and prints the SQP's iterations, objective and time for each; then it re-solves
 every elastic and restoration QP of the PIQP run with both backends (fresh, no warm start)
 and prints the median time per QP, how many each solved and the largest difference of the
 optimal values where both solved.
@@ -52,9 +53,15 @@ def guess(ms, x0, xg):
     return tracking_rollout(ms, ms.pack(X, np.zeros((ms.N, 2)), 3.0))
 
 
+def backend(name: str):
+    """``piqp``, or OSQP without its fallback solver."""
+    return make_backend(name, **({"fallback_solver": ""} if name == "osqp" else {}))
+
+
 def run(ocp, x0, xg, solver: str, record: list | None = None):
     """One SQP solve with the elastic QPs on ``solver``; their data into ``record``."""
     orig, calls = elastic.ElasticSubproblem._solve, [0]
+    make = elastic.make_backend
 
     def spy(self, Px, q, Ax, b_eq, lb, ub, price, x_start, y0):
         calls[0] += 1
@@ -69,6 +76,7 @@ def run(ocp, x0, xg, solver: str, record: list | None = None):
         return orig(self, Px, q, Ax, b_eq, lb, ub, price, x_start, y0)
 
     elastic.ELASTIC_SOLVER, elastic.ElasticSubproblem._solve = solver, spy
+    elastic.make_backend = lambda name, **kw: backend(name) if name == solver else make(name, **kw)
     try:
         s = SQPSolver(ocp, SQPOptions())
         z0 = guess(s.ms, x0, xg)
@@ -77,6 +85,7 @@ def run(ocp, x0, xg, solver: str, record: list | None = None):
         dt = time.perf_counter() - t0
     finally:
         elastic.ELASTIC_SOLVER, elastic.ElasticSubproblem._solve = "piqp", orig
+        elastic.make_backend = make
     n_el = sum(e.elastic for e in r.log)
     print(f"elastic QPs on {solver:5s}: {r.status}, {r.iterations} SQP iterations "
           f"({n_el} elastic, {calls[0]} elastic/restoration QPs), objective {r.objective:.9g}, "
@@ -102,7 +111,7 @@ def main() -> None:
     for P, q, A, b, lb, ub in qps:
         vals = {}
         for name in times:
-            be = make_backend(name)
+            be = backend(name)
             be.setup(P, q, A, b, lb, ub)
             t0 = time.perf_counter()
             res = be.solve()

@@ -28,7 +28,7 @@ point instead: the ``2 me`` slack columns carry no curvature and a price ``nu`` 
 nearly linear program on which ADMM converges slowly.  On a min-time (20) solve from a poor
 guess (``benchmarks/bench_elastic.py``) OSQP spent its 10000 iterations (0.4-0.7 s) on 25 of
 29 such QPs, and the steering rule then fell back on an unconverged restoration step; PIQP
-solves each in 20-30 iterations, 5-10 ms with the active-set polish (band LU) on top, to
+solves each in about 16 iterations, 5-10 ms with the active-set polish (band LU) on top, to
 the same objective as Clarabel within 1e-8.
 """
 

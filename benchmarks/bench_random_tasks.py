@@ -12,8 +12,11 @@ with the exact parameters, ``tests/casadi_peer.py``): start and goal joint posit
 start uniform in [-pi/2, pi/2]^6 rad, goal the start moved by up to 0.5 rad per joint (the
 CLI's default goal step), clipped into the limits, holdable; the README's UR5 discretisation
 N = 20, h = 0.1 s.  Problems: (12) and (16) RK4 N = 60 h = 0.05 s, (20) and (22) Heun N = 100,
-every other setting the report's default; both solvers start from the straight line with
-gravity compensation (``t_f`` = 3 s).  IPOPT uses ``bound_relax_factor = 0`` so that both solve
+every other setting the report's default.  IPOPT starts from the straight line with gravity
+compensation (``t_f`` = 3 s); the SQP from its default guess (``SQPOptions.initial_guess``
+``"auto"``: the PD rollout along that line, and for (22) also the swings through the low
+poses, screened, :mod:`arm_sqp.sqp.multistart`; ``--sqp-option initial_guess='"rollout"'``
+for the rollout alone).  IPOPT uses ``bound_relax_factor = 0`` so that both solve
 the same problem.
 
 Per problem it prints: tasks; IPOPT successes; SQP ``converged``; SQP not converged where

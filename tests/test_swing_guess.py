@@ -114,8 +114,9 @@ def test_swing_guesses_follow_the_dynamics(arm) -> None:
     ms = MultipleShooting(ocp)
     swings = guess.swing_guesses(ms)
     labels = [label for label, _ in guess.initial_guesses(ms, "multistart")]
-    assert labels == ["rollout"] + [label for label, _ in swings]
-    assert len(swings) >= 1
+    assert labels == ["rollout"] + [label for label, _ in swings if label.startswith("fold")]
+    kinds = [label.split("@")[0] for label, _ in swings]
+    assert kinds.count("swing") >= 1 and kinds.count("fold") == kinds.count("swing")
     period = guess.slowest_period(arm, np.r_[1.5 * np.pi, 0.0])
     for label, z in swings:
         X, U, tf = ms.unpack(z)
@@ -156,8 +157,8 @@ def test_multistart_without_screening_keeps_the_best_converged_start(arm) -> Non
 @pytest.mark.parametrize("screen", [3, 5])
 def test_screened_multistart_is_the_solve_from_the_best_screened_start(arm, screen) -> None:
     """With screening, the starts ranked after ``screen`` iterations (recomputed here by
-    separate solves with ``max_iter=screen``) and the result identical to a plain solve from
-    the best-ranked start."""
+    separate solves with ``max_iter=screen``) and the result identical to the best-ranked
+    start's solve continued from there."""
     ocp = make_ocp("energy-time", arm, integrator="heun", N=100, x0=SWING_START, x_goal=SWING_GOAL)
     res = SQPSolver(ocp, SQPOptions(initial_guess="multistart", multistart_screen=screen)).solve()
     starts = guess.initial_guesses(MultipleShooting(ocp), "multistart")
@@ -168,9 +169,12 @@ def test_screened_multistart_is_the_solve_from_the_best_screened_start(arm, scre
     for entry, other in zip(res.starts, short, strict=True):
         assert entry["objective"] == pytest.approx(other.objective, rel=1e-12)
         assert entry["status"] == ("screened" if other.status == "max_iter" else other.status)
-    plain = SQPSolver(ocp).solve(starts[chosen][1])
-    assert res.status == plain.status and res.iterations == plain.iterations
-    assert np.array_equal(res.z, plain.z)
+    # the chosen start continued from its screened iterate and multipliers
+    cont = SQPSolver(ocp, SQPOptions(max_iter=SQPOptions().max_iter - screen))
+    rest = cont.solve(short[chosen].z, short[chosen].y_eq, short[chosen].y_box)
+    assert res.status == rest.status and res.iterations == screen + rest.iterations
+    assert np.array_equal(res.z, rest.z)
+    assert [e.iteration for e in res.log] == list(range(res.iterations + 1))
     assert res.converged and res.objective < 0.5 * res.starts[0]["objective"]
 
 

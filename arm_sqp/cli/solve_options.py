@@ -102,8 +102,10 @@ def add_solver_options(parser: argparse.ArgumentParser) -> None:
         default=defaults.initial_guess,
         help="the SQP's initial guess: the PD rollout along the straight line (rollout), the "
         "line itself, swings through the poses of least potential energy (swing), or the "
-        "rollout and every swing, keeping the best converged solve (multistart: slower, finds "
-        f"lower minima of the free-time problems); default {defaults.initial_guess}",
+        "rollout and every swing, each screened by a few iterations and the best solved to "
+        "the end (multistart: lower minima of energy-time problems, about 1.3x the time); "
+        "auto = multistart for free time with an input cost, else rollout; default "
+        f"{defaults.initial_guess}",
     )
     group.add_argument(
         "--continuation",
@@ -134,7 +136,7 @@ def solver_options(args: argparse.Namespace):
             raise InputError(f"--tol must be positive, got {args.tol}")
         kw["tol_stationarity"] = kw["tol_complementarity"] = args.tol
     kw["hessian"] = getattr(args, "hessian", "auto")
-    kw["initial_guess"] = getattr(args, "initial_guess", "rollout")
+    kw["initial_guess"] = getattr(args, "initial_guess", "auto")
     continuation = getattr(args, "continuation", None)
     if continuation is not None:
         if not continuation > 0:

@@ -29,26 +29,36 @@ the SQP from the straight line ends in another basin than IPOPT more often (its 
 steps throw it there); from the rollout it reaches IPOPT's minimum on more tasks.  The numbers,
 and a counterexample (the 6 s horizon of (16)), are in the README under "Initial guess".
 
-* ``"swing"`` -- a swing through a pose of least potential energy, one guess per such pose
-  (:func:`swing_guesses`): the same tracking law follows the reference that goes from the
-  start down to the low pose (reached at the middle node) and up to the goal, in one period
-  of the slowest small oscillation about that pose (4.9 s for the report's arm; clipped into
-  ``tf_bounds``; free time only: a fixed horizon keeps its own).  The low poses are those
-  that the gravity flow ``dq/ds = -B(q)^-1 G(q)`` (steepest descent of the potential energy
-  in the inertia metric) reaches from the start and from the goal; for the two-link arm that
-  is ``q1 = -pi/2`` or ``3 pi/2``, ``q2 = 0`` (mod 2 pi).  An arm that gravity does not
-  move (no positive oscillation frequency at the pose) has none, and ``"swing"`` is then the
-  rollout.
-* ``"multistart"`` -- the rollout and every swing guess, each solved to the end by
-  :class:`~arm_sqp.sqp.SQPSolver`, which returns the converged solve of least objective
-  (:meth:`~arm_sqp.sqp.SQPSolver.solve`).
+* ``"swing"`` -- swings through the poses of least potential energy (:func:`swing_guesses`):
+  the same tracking law follows the reference that goes from the start to a via pose
+  (reached at the middle node) and on to the goal, in one period of the slowest small
+  oscillation about the low pose (4.9 s for the report's arm; clipped into ``tf_bounds``;
+  free time only: a fixed horizon keeps its own).  The low poses are those a descent of the
+  potential energy reaches from the start and from the goal (:func:`low_poses`); for the
+  two-link arm ``q1 = -pi/2`` or ``3 pi/2``, ``q2 = 0`` (mod 2 pi).  Each low pose gives
+  a swing through it and a *folded* swing through :func:`folded_pose`, the low pose with
+  one later joint turned by half a turn where that is still an equilibrium (two-link: the
+  first link hanging, the second pointing up, ``q2 = +-pi``), which swings with less
+  inertia.  An arm that gravity does not move (no positive oscillation frequency at the
+  pose) has none, and ``"swing"`` is then the rollout.
+* ``"multistart"`` -- the rollout and the folded swings, screened and the best one solved
+  to the end (:func:`arm_sqp.sqp.multistart.solve_starts`).
+* ``"auto"`` (the default of :class:`~arm_sqp.sqp.SQPOptions`) -- ``"multistart"`` for a
+  free-time problem with an input cost (the energy-time problem (22)), the rollout
+  otherwise (:func:`guess_kind`).
 
-Why swings: on the energy-time problem (22) the minima IPOPT finds from the straight line
-use gravity as a pendulum does (141 of 200 random tasks of ``bench_random_tasks.py --seed 1``
-pass below ``q1 = -pi/2``; energies 2-5x lower than moves that hold the arm up), and a
-dynamically consistent guess that does not swing -- the rollout -- keeps the SQP (and IPOPT
-itself, started there) in a basin that does not: the numbers are in the README under
-"Initial guess".
+Why swings, and why folded: on the energy-time problem (22) the minima IPOPT finds from the
+straight line use gravity as a pendulum does (141 of 200 random tasks of
+``bench_random_tasks.py --seed 1`` pass below ``q1 = -pi/2``; energies 2-5x lower than
+moves that hold the arm up), often with the elbow folded (``q2`` near ``pi`` in the
+swing), and a dynamically consistent guess that does not swing -- the rollout -- keeps the
+SQP (and IPOPT itself, started there) in a basin that does not.  Which starts: replayed on
+those 200 tasks with every start's iterations recorded, the best of rollout, swings and
+folded swings solved to the end matches or beats IPOPT on 198 tasks; screened for 5
+iterations on 194, and the rollout with the folded swings alone also on 194 at 0.7x the
+screening time of all of them; for minimum time (20) swings do not pay (three starts
+solved to the end: 188 of 200 against the rollout's 185, at 3x the time), hence ``"auto"``.
+The numbers are in the README under "Initial guess".
 """
 
 from __future__ import annotations
@@ -58,14 +68,27 @@ import numpy as np
 from ..errors import InputError
 from .transcription import MultipleShooting
 
-GUESSES = ("line", "rollout", "swing", "multistart")
+GUESSES = ("auto", "rollout", "line", "swing", "multistart")
 ROLLOUT_OMEGA = 3.0  # [rad/s] natural frequency of the tracking law
 ROLLOUT_ZETA = 1.0 / 3.0  # damping ratio of the tracking law
 
 
-LOW_POSE_STEPS = 500  # gravity-flow steps at most (each halves until V decreases)
-LOW_POSE_TOL = 1e-9  # [rad] the flow stops when its step is below this
+LOW_POSE_STEPS = 100  # descent steps at most (each halved until V decreases)
+LOW_POSE_STEP = 0.5  # [rad] longest descent step in any joint
+LOW_POSE_TOL = 1e-9  # [rad] the descent stops when its step is below this
 SAME_POSE = 1e-3  # [rad] low poses closer than this (every joint) are the same
+
+
+def guess_kind(ocp, kind: str) -> str:
+    """``kind`` with ``"auto"`` resolved: ``"multistart"`` for a free-time OCP whose
+    objective has an input (energy) cost, where swings find lower minima (module docstring),
+    ``"rollout"`` otherwise (fixed time, and minimum time, where they do not pay)."""
+    if kind != "auto":
+        return kind
+    from .terms import InputCost
+
+    energy = any(isinstance(term, InputCost) for term in ocp.cost_terms())
+    return "multistart" if ocp.free_time and energy else "rollout"
 
 
 def initial_guess(ms: MultipleShooting, kind: str = "rollout") -> np.ndarray:
@@ -76,10 +99,12 @@ def initial_guess(ms: MultipleShooting, kind: str = "rollout") -> np.ndarray:
 
 def initial_guesses(ms: MultipleShooting, kind: str = "rollout") -> list[tuple[str, np.ndarray]]:
     """``(label, z)`` of every start of guess ``kind``: one for ``"line"`` and ``"rollout"``,
-    one per low pose for ``"swing"`` (the rollout where there is none), the rollout and then
-    the swings for ``"multistart"``.  Labels: ``line``, ``rollout``, ``swing@(q...)``."""
+    every swing for ``"swing"`` (the rollout where there is none), the rollout and then the
+    folded swings for ``"multistart"``.  Labels: ``line``, ``rollout``, ``swing@(q...)``,
+    ``fold@(q...)``."""
     if kind not in GUESSES:
         raise InputError(f"initial guess must be one of {', '.join(GUESSES)}, got {kind!r}")
+    kind = guess_kind(ms.ocp, kind)
     line = ms.initial_guess()
     if kind == "line":
         return [("line", line)]
@@ -89,15 +114,31 @@ def initial_guesses(ms: MultipleShooting, kind: str = "rollout") -> list[tuple[s
     swings = swing_guesses(ms)
     if kind == "swing":
         return swings or rollout
-    return rollout + swings
+    return rollout + [(label, z) for label, z in swings if label.startswith("fold")]
+
+
+def gravity_stiffness(model, q: np.ndarray) -> np.ndarray:
+    """``dG/dq`` at ``q`` by central differences (the Hessian of the potential energy)."""
+    eps = 1e-6
+    dG = [
+        (model.gravity(q + eps * e) - model.gravity(q - eps * e)) / (2 * eps)
+        for e in np.eye(len(q))
+    ]
+    return np.column_stack(dG)
 
 
 def low_poses(model, starts, lower, upper) -> list[np.ndarray]:
-    """The distinct poses of least potential energy that the gravity flow
-    ``dq/ds = -B(q)^-1 G(q)``, kept inside ``[lower, upper]``, reaches from each of
-    ``starts`` (explicit steps, halved until the potential energy decreases; a joint at a
-    bound that gravity pushes against is held there and the flow runs on the others, with
-    their block of ``B``)."""
+    """The distinct poses of least potential energy that a descent of the potential energy
+    ``V(q)``, kept inside ``[lower, upper]``, reaches from each of ``starts``.
+
+    Each step is Newton's on ``V`` (gradient ``G``, Hessian ``dG/dq`` by central
+    differences) where that Hessian is positive definite, else the gravity flow's
+    ``-B^-1 G`` (steepest descent in the inertia metric); its length is halved until ``V``
+    decreases.  A joint at a bound that gravity pushes against is held there and the step
+    runs on the others (their blocks of the Hessian or of ``B``).  Steps are at most
+    ``LOW_POSE_STEP`` long in every joint, so the descent ends at the low pose the flow
+    reaches, not one 2 pi further on; about 2 ms a start for the two-link arm (the flow alone
+    took hundreds of steps, 47 ms a task)."""
     nq = model.nq
     zero = np.zeros(nq)
 
@@ -107,26 +148,30 @@ def low_poses(model, starts, lower, upper) -> list[np.ndarray]:
     poses: list[np.ndarray] = []
     for q0 in starts:
         q = np.clip(np.array(q0, dtype=float), lower, upper)
-        v, step = potential(q), 1.0
+        v = potential(q)
         for _ in range(LOW_POSE_STEPS):
-            # the flow on the joints not held by a bound (a joint at a bound that gravity
-            # pushes against stays; the others follow the inertia metric restricted to them)
             g = model.gravity(q)
             free = ~(((q <= lower) & (g > 0)) | ((q >= upper) & (g < 0)))
-            d = np.zeros(nq)
             if not free.any():
                 break
-            d[free] = -np.linalg.solve(model.mass_matrix(q)[np.ix_(free, free)], g[free])
+            ix = np.ix_(free, free)
+            d = np.zeros(nq)
+            try:
+                L = np.linalg.cholesky(gravity_stiffness(model, q)[ix])
+                d[free] = -np.linalg.solve(L.T, np.linalg.solve(L, g[free]))
+            except np.linalg.LinAlgError:  # not convex here: the gravity flow's direction
+                d[free] = -np.linalg.solve(model.mass_matrix(q)[ix], g[free])
+            # (at most LOW_POSE_STEP rad per joint: a full Newton step from far away can jump
+            # over the nearest low pose to one 2 pi further on, which is as low)
+            step, moved = min(1.0, LOW_POSE_STEP / max(float(np.max(np.abs(d))), 1e-300)), 0.0
             while step > 1e-12:
                 q_new = np.clip(q + step * d, lower, upper)
                 v_new = potential(q_new)
                 if v_new < v:
+                    moved = float(np.max(np.abs(q_new - q)))
+                    q, v = q_new, v_new
                     break
                 step *= 0.5
-            else:
-                break
-            moved = float(np.max(np.abs(q_new - q)))
-            q, v, step = q_new, v_new, min(1.0, 2.0 * step)
             if moved < LOW_POSE_TOL:
                 break
         if not any(np.max(np.abs(q - p)) < SAME_POSE for p in poses):
@@ -138,12 +183,7 @@ def slowest_period(model, q: np.ndarray) -> float | None:
     """Period [s] of the slowest small oscillation about the pose ``q`` (``2 pi / omega``,
     ``omega^2`` the least positive eigenvalue of ``B^-1 dG/dq``, ``dG/dq`` by central
     differences); ``None`` when no mode oscillates (gravity does not restore the pose)."""
-    eps = 1e-6
-    dG = [
-        (model.gravity(q + eps * e) - model.gravity(q - eps * e)) / (2 * eps)
-        for e in np.eye(len(q))
-    ]
-    K = np.column_stack(dG)
+    K = gravity_stiffness(model, q)
     w2 = np.linalg.eigvals(np.linalg.solve(model.mass_matrix(q), K)).real
     w2 = w2[w2 > 1e-9]
     return None if w2.size == 0 else float(2 * np.pi / np.sqrt(w2.min()))

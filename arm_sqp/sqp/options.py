@@ -64,15 +64,18 @@ class SQPOptions:
         Passed to the backend.
     scale_inputs : bool
         Scale inputs by half their range in the QP.
-    initial_guess : {"rollout", "line", "swing", "multistart"}
+    initial_guess : {"auto", "rollout", "line", "swing", "multistart"}
         Guess used when :meth:`SQPSolver.solve` is given none (see :mod:`arm_sqp.ocp.guess`).
-        ``"swing"`` (several swings) and ``"multistart"`` solve from every guess of the kind
-        and return the converged solve of least objective, ``result.starts`` listing them
-        all; each start is solved as if given as ``z0`` (no terminal continuation).
+        ``"auto"`` (default): ``"multistart"`` for a free-time problem with an input cost
+        (the energy-time problem (22)), ``"rollout"`` otherwise
+        (:func:`arm_sqp.ocp.guess.guess_kind`).  ``"swing"`` (several swings) and
+        ``"multistart"`` screen every start and solve the best one to the end
+        (:func:`arm_sqp.sqp.multistart.solve_starts`), ``result.starts`` listing them all;
+        each start is solved as if given as ``z0`` (no terminal continuation).
     multistart_screen : int
         With several starts (``initial_guess`` ``"swing"`` or ``"multistart"``), the SQP
         iterations every start runs before the best-ranked one is solved to the end (see
-        :meth:`SQPSolver._solve_starts`); 0 solves every start to the end.
+        :func:`arm_sqp.sqp.multistart.solve_starts`); 0 solves every start to the end.
     elastic : bool
         When the QP of an iteration is infeasible (or its backend fails), take the step of the
         elastic QP (:mod:`arm_sqp.sqp.elastic`) instead of stopping; ``False`` stops with status
@@ -104,7 +107,7 @@ class SQPOptions:
     qp_solver: str = DEFAULT_BACKEND
     qp_settings: dict = field(default_factory=dict)
     scale_inputs: bool = True
-    initial_guess: str = "rollout"
+    initial_guess: str = "auto"
     multistart_screen: int = 5
     elastic: bool = True
     infeasibility_tol: float = 1e-6

@@ -73,18 +73,18 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import replace
 
 import numpy as np
 import scipy.sparse as sp
 
 from ..errors import InputError
-from ..ocp.guess import initial_guesses
+from ..ocp.guess import guess_kind, initial_guesses
 from ..ocp.problem import OCP
 from ..ocp.transcription import MultipleShooting
 from ..qp.backends import QPBackend, make_backend
 from .elastic import ElasticStep
 from .globalisation import Globalisation
+from .multistart import solve_starts
 from .options import SQPOptions
 from .result import SQP_STATUSES, IterationLog, SQPResult
 from .steps import SQPSteps
@@ -171,10 +171,10 @@ class SQPSolver(SQPSteps, Globalisation):
         opts, ms = self.options, self.ms
         t_start = time.perf_counter()
         starts = None
-        if z0 is None and opts.initial_guess in ("swing", "multistart"):
+        if z0 is None and guess_kind(self.ocp, opts.initial_guess) in ("swing", "multistart"):
             starts = initial_guesses(ms, opts.initial_guess)
             if len(starts) > 1:
-                return self._solve_starts(starts, y_eq0, y_box0, callback, t_start)
+                return solve_starts(self, starts, y_eq0, y_box0, callback, t_start)
         timings = dict(linearize=0.0, hessian=0.0, qp_update=0.0, qp_solve=0.0, line_search=0.0)
         self._reset()
         pre = None
@@ -388,64 +388,6 @@ class SQPSolver(SQPSteps, Globalisation):
             x_final_simulated=x_sim,
             dynamics=dynamics_label(ms.kernel),
         )
-
-    def _solve_starts(self, starts, y_eq0, y_box0, callback, t_start: float) -> SQPResult:
-        """Solve from the best of several ``(label, z)`` starts (``SQPOptions.initial_guess``
-        ``"swing"`` or ``"multistart"``).
-
-        Screening: every start first runs ``options.multistart_screen`` iterations; a start
-        that converged in them is ranked by its objective, one still running by the objective
-        of its last iterate, and one that stopped otherwise (infeasible, line search failed,
-        ...) is out.  The best-ranked start (the earliest on a tie to 1e-9 relative) is then
-        solved to the end, from its guess again, so the result is exactly that of
-        ``solve(z)`` from it.  When no start survives the screening, the first start's
-        screened result is returned.  ``multistart_screen = 0`` solves every start to the
-        end and keeps the converged one of least objective.  ``result.starts`` lists every
-        start with its status after the screening (``screened``: still running) and the
-        objective of its last iterate; ``timings`` are sums over
-        every solve, ``total`` the whole call.
-        """
-        opts = self.options
-        k = opts.multistart_screen if opts.multistart_screen < opts.max_iter else 0
-        screen = replace(opts, max_iter=k) if k else opts
-        results = []
-        try:
-            self.options = screen
-            for _, z in starts:
-                results.append(self.solve(z, y_eq0, y_box0, callback=callback))
-        finally:
-            self.options = opts
-        ranks = []
-        for res in results:
-            running = k and res.status == "max_iter"
-            ok = res.status == "converged" or running
-            ranks.append(res.objective if ok and np.isfinite(res.objective) else np.inf)
-        best = 0
-        for i, rank in enumerate(ranks):
-            if rank < ranks[best] - 1e-9 * max(1.0, abs(ranks[best])):
-                best = i
-        solves = list(results)
-        out = results[best]
-        if k and np.isfinite(ranks[best]) and out.status != "converged":
-            out = self.solve(starts[best][1], y_eq0, y_box0, callback=callback)
-            solves.append(out)
-        out.starts = [
-            dict(
-                guess=label,
-                status="screened" if k and res.status == "max_iter" else res.status,
-                objective=res.objective,
-                iterations=res.iterations,
-                time_s=res.timings["total"],
-                chosen=i == best,
-            )
-            for i, ((label, _), res) in enumerate(zip(starts, results, strict=True))
-        ]
-        out.timings = {
-            key: sum(res.timings[key] for res in solves) for key in out.timings if key != "total"
-        }
-        out.timings["total"] = time.perf_counter() - t_start
-        out.message += f" (start {starts[best][0]}, the best of {len(starts)})"
-        return out
 
 
 def solve_ocp(ocp: OCP, options: SQPOptions | None = None, **kw) -> SQPResult:

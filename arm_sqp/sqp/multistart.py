@@ -1,0 +1,107 @@
+"""Several initial guesses for one solve: every start screened by a few SQP iterations, the
+best-ranked one solved to the end (:func:`solve_starts`, used by
+:meth:`arm_sqp.sqp.SQPSolver.solve` for ``SQPOptions.initial_guess`` ``"swing"`` and
+``"multistart"``; the guesses are :func:`arm_sqp.ocp.guess.initial_guesses`).
+
+Why screening: solving each of the 3-5 starts of an energy-time (22) task to the end costs
+their sum; the objective after a few iterations already ranks them.  Measured on the 200
+random two-link tasks of ``benchmarks/bench_random_tasks.py --seed 1`` (every start solved
+to the end, its iterations recorded, the rankings replayed): the best converged start
+matches or beats IPOPT on 198; ranked after 3 iterations on 191 at 0.99x the time of the
+rollout alone, after 5 on 194 at 1.31x, after 8 on 196 at 1.61x, every start to the end
+on 198 at about 3x.  The default is 5 (:class:`~arm_sqp.sqp.SQPOptions`).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import replace
+
+import numpy as np
+
+from .result import SQPResult
+
+
+def solve_starts(solver, starts, y_eq0, y_box0, callback, t_start: float) -> SQPResult:
+    """``solver`` (an :class:`~arm_sqp.sqp.SQPSolver`) solved from the best of several
+    ``(label, z)`` starts (``SQPOptions.initial_guess``
+    ``"swing"`` or ``"multistart"``).
+
+    Screening: every start first runs ``options.multistart_screen`` iterations; a start
+    that converged in them is ranked by its objective, one still running by the objective
+    of its last iterate, and one that stopped otherwise (infeasible, line search failed,
+    ...) is out.  The best-ranked start (the earliest on a tie to 1e-9 relative) then
+    continues from its last iterate and multipliers (``solve(z, y_eq, y_box)``, a fresh
+    penalty and QP setup) for the rest of ``max_iter``; its log and iteration count run on
+    from the screening's.  When no start survives the screening, the first start's
+    screened result is returned.  ``multistart_screen = 0`` solves every start to the end
+    and keeps the converged one of least objective.  ``result.starts`` lists every start
+    with its status after the screening (``screened``: still running) and the objective of
+    its last iterate; ``timings`` are sums over every solve, ``total`` the whole call.
+    """
+    opts = solver.options
+    k = opts.multistart_screen if opts.multistart_screen < opts.max_iter else 0
+    screen = replace(opts, max_iter=k) if k else opts
+    results = []
+    try:
+        solver.options = screen
+        for _, z in starts:
+            results.append(solver.solve(z, y_eq0, y_box0, callback=callback))
+    finally:
+        solver.options = opts
+    ranks = []
+    for res in results:
+        running = k and res.status == "max_iter"
+        ok = res.status == "converged" or running
+        ranks.append(res.objective if ok and np.isfinite(res.objective) else np.inf)
+    best = 0
+    for i, rank in enumerate(ranks):
+        if rank < ranks[best] - 1e-9 * max(1.0, abs(ranks[best])):
+            best = i
+    solves = list(results)
+    out = results[best]
+    if k and np.isfinite(ranks[best]) and out.status != "converged":
+        out = _resume(solver, results[best], k, callback)
+        solves.append(out)
+    out.starts = [
+        dict(
+            guess=label,
+            status="screened" if k and res.status == "max_iter" else res.status,
+            objective=res.objective,
+            iterations=res.iterations,
+            time_s=res.timings["total"],
+            chosen=i == best,
+        )
+        for i, ((label, _), res) in enumerate(zip(starts, results, strict=True))
+    ]
+    out.timings = {
+        key: sum(res.timings[key] for res in solves) for key in out.timings if key != "total"
+    }
+    out.timings["total"] = time.perf_counter() - t_start
+    out.message += f" (start {starts[best][0]}, the best of {len(starts)})"
+    return out
+
+
+def _resume(solver, screened: SQPResult, k: int, callback) -> SQPResult:
+    """The screened start continued from its last iterate for ``max_iter - k`` iterations,
+    with one log and iteration count from the start's guess on."""
+    opts = solver.options
+    try:
+        solver.options = replace(opts, max_iter=opts.max_iter - k)
+        out = solver.solve(screened.z, screened.y_eq, screened.y_box, callback=callback)
+    finally:
+        solver.options = opts
+    for entry in out.log:
+        entry.iteration += k
+    out.log = screened.log[:-1] + out.log
+    out.iterations += k
+    out.qp_iterations += screened.qp_iterations
+    if out.status == "converged":
+        out.message = f"converged in {out.iterations} iterations"
+    elif out.status == "max_iter":
+        out.message = f"no convergence in {opts.max_iter} iterations"
+    else:
+        out.message = (
+            f"after {k} screening iterations and {out.iterations - k} more: " + out.message
+        )
+    return out

@@ -20,6 +20,15 @@ ROOT = Path(__file__).resolve().parents[1]
 SEED, TASKS = 2, 3
 
 
+def rollout_only():
+    """The rollout alone (``initial_guess="rollout"``): the tests of single (22) solves below
+    are about the path from that start; the default ``"auto"`` screens several starts for
+    (22) and may end lower (task 6: 31.5 % below IPOPT)."""
+    from arm_sqp.sqp import SQPOptions
+
+    return SQPOptions(initial_guess="rollout")
+
+
 @pytest.fixture(scope="module")
 def bench():
     spec = importlib.util.spec_from_file_location(
@@ -60,7 +69,7 @@ def test_energy_time_tasks_that_stalled(bench, task) -> None:
     All three must now converge to IPOPT's minimum."""
     arm = bench.load_arm("two-link")
     tasks = bench.random_tasks(arm, "two-link", task + 1, 1)
-    (row,) = bench.run_problem("two-link", arm, "22", tasks[task:])
+    (row,) = bench.run_problem("two-link", arm, "22", tasks[task:], rollout_only())
     assert row.ipopt_success
     assert row.sqp_status == "converged", (row.sqp_status, row.sqp_iterations)
     assert abs(row.rel_diff) <= bench.MATCH_TOL, (row.sqp_value, row.ipopt_value)
@@ -100,7 +109,7 @@ def test_newton_correction_keeps_energy_time_superlinear(bench) -> None:
     objective."""
     arm = bench.load_arm("two-link")
     tasks = bench.random_tasks(arm, "two-link", 3, 1)
-    (row,) = bench.run_problem("two-link", arm, "22", tasks[2:], indices=[2])
+    (row,) = bench.run_problem("two-link", arm, "22", tasks[2:], rollout_only(), indices=[2])
     assert row.ipopt_success and row.sqp_status == "converged"
     assert abs(row.rel_diff) <= bench.MATCH_TOL, (row.sqp_value, row.ipopt_value)
     assert row.sqp_iterations <= 45, row.sqp_iterations
@@ -114,7 +123,7 @@ def test_energy_time_penalty_comes_down(bench, task) -> None:
     above IPOPT's objective.  With Powell's rule for the penalty both reach IPOPT's."""
     arm = bench.load_arm("two-link")
     tasks = bench.random_tasks(arm, "two-link", task + 1, 1)
-    (row,) = bench.run_problem("two-link", arm, "22", tasks[task:], indices=[task])
+    (row,) = bench.run_problem("two-link", arm, "22", tasks[task:], rollout_only(), indices=[task])
     assert row.ipopt_success
     assert row.sqp_status == "converged", (row.sqp_status, row.sqp_iterations)
     assert abs(row.rel_diff) <= bench.MATCH_TOL, (row.sqp_value, row.ipopt_value)

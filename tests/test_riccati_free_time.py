@@ -193,8 +193,11 @@ def test_sqp_with_t_f_at_its_bound(name, bounds) -> None:
     and ADMM's solution is taken unpolished)."""
     kw = dict(w_T=1e3) if name == "energy-time" else {}
     ocp = make_ocp(name, Arm.from_urdf(), integrator="heun", N=40, tf_bounds=bounds, **kw)
-    res = SQPSolver(ocp, SQPOptions()).solve()
-    ref = SQPSolver(ocp, SQPOptions(qp_settings={"stage_path": False})).solve()
+    # (one start: the paths are compared on the same iterates' QPs)
+    res = SQPSolver(ocp, SQPOptions(initial_guess="rollout")).solve()
+    ref = SQPSolver(
+        ocp, SQPOptions(initial_guess="rollout", qp_settings={"stage_path": False})
+    ).solve()
     assert res.converged and ref.converged
     assert abs(res.t_final - bounds[0 if name == "min-time" else 1]) < 1e-9
     assert abs(res.objective - ref.objective) <= 1e-7 * abs(ref.objective)

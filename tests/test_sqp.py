@@ -358,8 +358,11 @@ def test_pattern_fixed_and_one_osqp_setup_per_solve(arm, monkeypatch, kind) -> N
     h = 0.10 if kind == "terminal-penalty" else None
     # the general path with ADMM on every QP (on the stage-wise path, or with the warm-start
     # polish, OSQP is not even needed for (16))
+    # (one start: a multi-start solve is several solves, each with its own setup)
     options = SQPOptions(
-        qp_solver="osqp", qp_settings={"stage_path": False, "warm_polish_steps": 0}
+        qp_solver="osqp",
+        qp_settings={"stage_path": False, "warm_polish_steps": 0},
+        initial_guess="rollout",
     )
     solver = SQPSolver(report_ocp(kind, arm, "heun", N, h), options)
     ms = solver.ms

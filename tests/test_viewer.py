@@ -81,23 +81,34 @@ def meshcat_servers() -> list[int]:
 
 
 def screenshot(html: Path, tmp_path: Path) -> np.ndarray:
-    """Render ``html`` in headless Chromium; RGB image as floats in [0, 1], shape (h, w, 3)."""
+    """Render ``html`` in headless Chromium; RGB image as floats in [0, 1], shape (h, w, 3).
+
+    A browser that hangs (once in CI, a 180 s timeout on a page that renders in 2 s in every
+    other run) is started once more with a fresh profile: the hang is the browser's, not the
+    page's, and a second hang still fails the test."""
     png = html.with_suffix(".png")
-    profile = tmp_path / f"profile-{html.stem}"
-    profile.mkdir()
-    result = subprocess.run(
-        [
-            CHROMIUM,
-            *CHROMIUM_FLAGS,
-            f"--user-data-dir={profile}",
-            f"--screenshot={png}",
-            html.resolve().as_uri(),
-        ],
-        capture_output=True,
-        text=True,
-        timeout=180,
-        check=False,
-    )
+    for attempt in range(2):
+        profile = tmp_path / f"profile-{html.stem}-{attempt}"
+        profile.mkdir()
+        png.unlink(missing_ok=True)
+        try:
+            result = subprocess.run(
+                [
+                    CHROMIUM,
+                    *CHROMIUM_FLAGS,
+                    f"--user-data-dir={profile}",
+                    f"--screenshot={png}",
+                    html.resolve().as_uri(),
+                ],
+                capture_output=True,
+                text=True,
+                timeout=120,
+                check=False,
+            )
+            break
+        except subprocess.TimeoutExpired:
+            if attempt == 1:
+                raise
     assert result.returncode == 0 and png.exists(), result.stderr[-2000:]
     with Image.open(png) as image:
         return np.asarray(image.convert("RGB"), dtype=float) / 255.0

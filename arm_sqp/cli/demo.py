@@ -288,7 +288,7 @@ def run(args: argparse.Namespace) -> int:
         )
     else:
         print()
-        print("open loop (SQP from the default rollout guess)")
+        print("open loop (SQP from its default guess: the rollout; for (22) the best start)")
         print(format_table(RESULT_HEADER, rows))
         print()
         print(

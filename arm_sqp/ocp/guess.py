@@ -193,16 +193,15 @@ def folded_pose(model, q_low: np.ndarray, q_start: np.ndarray, lower, upper):
     """``q_low`` with one joint after the first turned by half a turn (towards ``q_start``'s
     side) where that pose is still an equilibrium of gravity (``|G|`` at most 1e-6 of the
     gravity torque half a radian away from ``q_low`` in every joint) and inside the bounds;
-    of those,
-    the one of least inertia ``trace B``.  ``None`` when there is none.  For the two-link
+    of those, the one of least inertia ``trace B``.  ``None`` when there is none.  For the two-link
     arm: the first link hanging, the second pointing up (``q2 = q2_low +- pi``)."""
     best, best_inertia = None, np.inf
+    scale = max(1.0, float(np.max(np.abs(model.gravity(q_low + 0.5)))))
     for j in range(1, model.nq):
         q = np.array(q_low, dtype=float)
         q[j] += np.pi if q_start[j] >= q_low[j] else -np.pi
         if np.any(q < lower) or np.any(q > upper):
             continue
-        scale = max(1.0, float(np.max(np.abs(model.gravity(q_low + 0.5)))))
         if float(np.max(np.abs(model.gravity(q)))) > 1e-6 * scale:
             continue
         inertia = float(np.trace(model.mass_matrix(q)))

@@ -49,11 +49,14 @@ def solve_starts(solver, starts, y_eq0, y_box0, callback, t_start: float) -> SQP
             results.append(solver.solve(z, y_eq0, y_box0, callback=callback))
     finally:
         solver.options = opts
-    ranks = []
-    for res in results:
-        running = k and res.status == "max_iter"
-        ok = res.status == "converged" or running
-        ranks.append(res.objective if ok and np.isfinite(res.objective) else np.inf)
+    # still running when the screening stopped it
+    screened = [bool(k) and res.status == "max_iter" for res in results]
+    ranks = [
+        res.objective
+        if (res.status == "converged" or running) and np.isfinite(res.objective)
+        else np.inf
+        for res, running in zip(results, screened, strict=True)
+    ]
     best = 0
     for i, rank in enumerate(ranks):
         if rank < ranks[best] - 1e-9 * max(1.0, abs(ranks[best])):
@@ -66,13 +69,13 @@ def solve_starts(solver, starts, y_eq0, y_box0, callback, t_start: float) -> SQP
     out.starts = [
         dict(
             guess=label,
-            status="screened" if k and res.status == "max_iter" else res.status,
+            status="screened" if running else res.status,
             objective=res.objective,
             iterations=res.iterations,
             time_s=res.timings["total"],
             chosen=i == best,
         )
-        for i, ((label, _), res) in enumerate(zip(starts, results, strict=True))
+        for i, ((label, _), res, running) in enumerate(zip(starts, results, screened, strict=True))
     ]
     out.timings = {
         key: sum(res.timings[key] for res in solves) for key in out.timings if key != "total"

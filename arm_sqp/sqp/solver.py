@@ -170,17 +170,15 @@ class SQPSolver(SQPSteps, Globalisation):
         """
         opts, ms = self.options, self.ms
         t_start = time.perf_counter()
-        starts = None
         if z0 is None and guess_kind(self.ocp, opts.initial_guess) in ("swing", "multistart"):
             starts = initial_guesses(ms, opts.initial_guess)
             if len(starts) > 1:
                 return solve_starts(self, starts, y_eq0, y_box0, callback, t_start)
+            z0 = starts[0][1]  # (one start: solved as if given, like every start)
         timings = dict(linearize=0.0, hessian=0.0, qp_update=0.0, qp_solve=0.0, line_search=0.0)
         self._reset()
         pre = None
         p_max = float(np.max(np.abs(self.ocp.P)))
-        if z0 is None and starts is not None:
-            z0 = starts[0][1]
         if z0 is None and opts.terminal_continuation and p_max > opts.terminal_continuation:
             pre = self._continuation_stage(p_max)
             z0, y_box0 = pre.z, pre.y_box

@@ -8,15 +8,10 @@ benchmark; see the README.
 
 from __future__ import annotations
 
-import importlib.util
-import sys
-from pathlib import Path
-
 import pytest
 
 pytest.importorskip("casadi")
 
-ROOT = Path(__file__).resolve().parents[1]
 SEED, TASKS = 2, 3
 
 
@@ -27,17 +22,6 @@ def rollout_only():
     from arm_sqp.sqp import SQPOptions
 
     return SQPOptions(initial_guess="rollout")
-
-
-@pytest.fixture(scope="module")
-def bench():
-    spec = importlib.util.spec_from_file_location(
-        "bench_random_tasks", ROOT / "benchmarks" / "bench_random_tasks.py"
-    )
-    module = importlib.util.module_from_spec(spec)
-    sys.modules["bench_random_tasks"] = module
-    spec.loader.exec_module(module)
-    return module
 
 
 @pytest.mark.parametrize("label", ["12", "16", "20", "22"])

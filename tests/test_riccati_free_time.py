@@ -121,10 +121,13 @@ def test_stage_ipm_setting_is_checked() -> None:
 @pytest.mark.parametrize("name", ["min-time", "energy-time"])
 def test_free_time_sqp_on_the_stage_path_equals_the_general_path(name) -> None:
     """The SQP's iterates do not depend on the QP path: the Riccati with the interior-point
-    cold start against the band LU with ADMM, (20) and (22) with Heun, N = 40."""
+    cold start against the band LU with ADMM, (20) and (22) with Heun, N = 40; one solve from
+    the default guess (for (20) without the polish and the swings of arm_sqp.sqp.min_time,
+    whose swings' first QPs are infeasible and go to the elastic mode)."""
     ocp = make_ocp(name, Arm.from_urdf(), integrator="heun", N=40)
     paths = []
-    fast = SQPSolver(ocp, SQPOptions())
+    one = dict(min_time_smoothing=0.0, min_time_swings=0.0)
+    fast = SQPSolver(ocp, SQPOptions(**one))
     solve = fast.backend.solve
 
     def spy(*a, **k):
@@ -134,7 +137,7 @@ def test_free_time_sqp_on_the_stage_path_equals_the_general_path(name) -> None:
 
     fast.backend.solve = spy
     res = fast.solve()
-    ref = SQPSolver(ocp, SQPOptions(qp_settings={"stage_path": False})).solve()
+    ref = SQPSolver(ocp, SQPOptions(qp_settings={"stage_path": False}, **one)).solve()
     assert res.converged and ref.converged and res.iterations == ref.iterations
     assert abs(res.objective - ref.objective) <= 1e-8 * abs(ref.objective)
     assert close(res.z, ref.z, 1e-6)

@@ -210,6 +210,15 @@ def folded_pose(model, q_low: np.ndarray, q_start: np.ndarray, lower, upper):
     return best
 
 
+def swing_period(ms: MultipleShooting) -> float | None:
+    """The longest :func:`slowest_period` over the low poses of the start and the goal
+    (:func:`low_poses`); ``None`` when gravity restores none of them."""
+    nq, ocp = ms.model.nq, ms.ocp
+    lows = low_poses(ms.model, (ms.x0[:nq], ocp.x_goal[:nq]), ocp.x_lower[:nq], ocp.x_upper[:nq])
+    periods = [p for p in (slowest_period(ms.model, q) for q in lows) if p is not None]
+    return max(periods) if periods else None
+
+
 def swing_guesses(ms: MultipleShooting) -> list[tuple[str, np.ndarray]]:
     """The ``"swing"`` guesses (see the module docstring): per low pose of the start and the
     goal, the swing through it and, where there is one, the folded swing through

@@ -44,7 +44,12 @@ class SQPOptions:
     regularization : float
         Smallest eigenvalue kept in each (scaled) stage block of the exact Hessian.
     active_tol : float
-        Distance (scaled) within which a bound counts as active for the KKT residuals.
+        Distance (scaled) within which a bound counts as active for the KKT residuals; the
+        complementarity residual ``|y| * distance`` measures the rest.  1e-6: at 1e-7 two
+        (20) tasks of ``bench_random_tasks.py --seed 1`` (105, 116) never converged: their
+        QPs, solved by the interior point (a degenerate active set that the polish could not
+        settle), leave the inputs 1e-7 to 4e-7 inside their bounds, so the bounds'
+        multipliers were dropped and stationarity stayed at 3e-6 to 3e-3.
     line_search : bool
         Merit backtracking (``False``: full steps).
     second_order_correction : bool
@@ -76,6 +81,16 @@ class SQPOptions:
         With several starts (``initial_guess`` ``"swing"`` or ``"multistart"``), the SQP
         iterations every start runs before the best-ranked one is solved to the end (see
         :func:`arm_sqp.sqp.multistart.solve_starts`); 0 solves every start to the end.
+    min_time_smoothing : float
+        ``eps`` of the smoothing polish of a minimum-time solve from the default guess (the
+        OCP solved again with the input cost ``R_jj = eps w_T / (N u_half_j^2)``, then
+        without it; the lower ``t_f`` is kept: :mod:`arm_sqp.sqp.min_time`).  0.1 (default):
+        on 200 random two-link (20) tasks, IPOPT's ``t_f`` or a lower one on 193 against the
+        rollout's 189; 0 switches the polish off.
+    min_time_swings : float
+        A minimum-time solve whose ``t_f`` is at least this fraction of the arm's slowest
+        pendulum period is also solved from the swings (:mod:`arm_sqp.sqp.min_time`);
+        0.4 (default), 0 switches it off.
     elastic : bool
         When the QP of an iteration is infeasible (or its backend fails), take the step of the
         elastic QP (:mod:`arm_sqp.sqp.elastic`) instead of stopping; ``False`` stops with status
@@ -96,7 +111,7 @@ class SQPOptions:
     hessian: str = "auto"
     auto_switch: int = 20
     regularization: float = 1e-6
-    active_tol: float = 1e-7
+    active_tol: float = 1e-6
     line_search: bool = True
     second_order_correction: bool = True
     armijo: float = 1e-4
@@ -109,6 +124,8 @@ class SQPOptions:
     scale_inputs: bool = True
     initial_guess: str = "auto"
     multistart_screen: int = 5
+    min_time_smoothing: float = 0.1
+    min_time_swings: float = 0.4
     elastic: bool = True
     infeasibility_tol: float = 1e-6
     verbose: bool = False

@@ -3,28 +3,23 @@
 Mathematical choices (the report leaves them open):
 
 * **Hessian.**  ``gauss-newton`` uses the Gauss-Newton Hessian of the cost terms,
-  ``2 J' W J`` per stage (:mod:`arm_sqp.ocp.evaluation`): for the least-squares problems (12) and
-  (16) this is the objective's own Hessian ``2Q``, ``2R``, ``2P``, positive semi-definite and
-  constant, so the QP's ``P`` never changes; with a nonlinear residual (a frame target) it is
-  recomputed at every iterate and pushed with each QP.  The free-time problems (20) and (22)
-  have no curvature in ``t_f`` or the states from the objective, so ``exact`` adds the
-  constraint curvature of the dynamics ``sum_k y_k' d^2 c_k`` (generated C where small, else
-  forward differences of the exact sensitivities: :mod:`arm_sqp.ocp.curvature`) to that
-  Gauss-Newton part.  Omitted in both modes: the cost
-  residuals' own curvature ``2 sum_i (W r)_i d^2 r_i`` (it vanishes as a target is reached,
-  and leaving it out keeps every cost block PSD) and the path constraints' ``y' d^2 g`` (the
-  rows ``g(x_k) + s_k = 0`` enter the QP by their linearisation only, as in a Gauss-Newton
-  SQP; their curvature would need second derivatives of the frame kinematics).  The terminal
-  inequalities' (the convex terminal region) is added in both modes, see
-  :mod:`arm_sqp.sqp.steps`
-  and convexifies each stage block by clipping its eigenvalues at ``regularization``; the
-  Newton step of the unconvexified Hessian is then taken on the active set the convex QP
-  found, when the l1 merit function accepts it whole (see the next item).  Blocks stay small
-  (``nx + 1 + nu``) because every node carries its own copy of ``t_f``.  ``auto`` picks
-  Gauss-Newton for fixed time and the Lagrangian Hessian for free time, and switches a
-  fixed-time solve to the Lagrangian Hessian when Gauss-Newton has not converged after
-  ``auto_switch`` iterations (large terminal multipliers make the curvature it neglects
-  matter, e.g. long moves with P = 1e8).
+  ``2 J' W J`` per stage (:mod:`arm_sqp.ocp.evaluation`): for (12) and (16) the objective's
+  own ``2Q``, ``2R``, ``2P``, PSD and constant, so the QP's ``P`` never changes; with a
+  nonlinear residual (a frame target) it is recomputed at every iterate.  ``exact`` adds the
+  dynamics' curvature ``sum_k y_k' d^2 c_k`` (generated C where small, else differences of
+  the exact sensitivities: :mod:`arm_sqp.ocp.curvature`), which the free-time problems need
+  (no curvature in ``t_f`` or the states from the objective).  Omitted in both modes: the
+  cost residuals' own curvature (it vanishes as a target is reached and keeps every cost
+  block PSD) and the path constraints' ``y' d^2 g`` (rows entered by their linearisation, as
+  in a Gauss-Newton SQP); the convex terminal region's is added.  The QP's Hessian clips
+  each stage block's eigenvalues at ``regularization``, and drops the dynamics' curvature in
+  the inputs where the costs give them none (minimum time: see
+  :meth:`~arm_sqp.sqp.steps.SQPSteps._hessian`); the Newton step of the unconvexified
+  Hessian is then taken on the active set the convex QP found, when the l1 merit function
+  accepts it whole (next item).  Blocks stay small (``nx + 1 + nu``) because every node
+  carries its own copy of ``t_f``.  ``auto``: Gauss-Newton for fixed time, switched to the
+  Lagrangian Hessian after ``auto_switch`` iterations without convergence (large terminal
+  multipliers, e.g. long moves with P = 1e8), the Lagrangian Hessian for free time.
 * **Globalisation.**  Backtracking line search on the l1 merit function
   ``phi = f + nu ||c||_1`` with the Armijo condition; ``nu`` stays above
   ``1.1 ||y||_inf`` so the QP step is a descent direction (for free time it may come down
@@ -84,6 +79,7 @@ from ..ocp.transcription import MultipleShooting
 from ..qp.backends import QPBackend, make_backend
 from .elastic import ElasticStep
 from .globalisation import Globalisation
+from .min_time import is_min_time, solve_min_time
 from .multistart import solve_starts
 from .options import SQPOptions
 from .result import SQP_STATUSES, IterationLog, SQPResult
@@ -163,18 +159,29 @@ class SQPSolver(SQPSteps, Globalisation):
         From the default guess, a problem whose terminal weight exceeds
         ``options.terminal_continuation`` is first solved (at most ``continuation_iterations``
         iterations, exact Hessian) with the terminal weight scaled down to that value; the full
-        problem then starts from there.  Iterations and timings include both stages.
+        problem then starts from there.  Iterations and timings include both stages.  A
+        minimum-time problem is polished and, for a long move, solved from the swings too
+        (:func:`arm_sqp.sqp.min_time.solve_min_time`).
 
         Every solve starts from the same state (penalty, Hessian choice, QP backend set up
         afresh), so repeated calls with the same arguments return the same result.
         """
-        opts, ms = self.options, self.ms
         t_start = time.perf_counter()
-        if z0 is None and guess_kind(self.ocp, opts.initial_guess) in ("swing", "multistart"):
-            starts = initial_guesses(ms, opts.initial_guess)
-            if len(starts) > 1:
-                return solve_starts(self, starts, y_eq0, y_box0, callback, t_start)
-            z0 = starts[0][1]  # (one start: solved as if given, like every start)
+        if z0 is None:
+            kind = guess_kind(self.ocp, self.options.initial_guess)
+            if kind in ("swing", "multistart"):
+                starts = initial_guesses(self.ms, self.options.initial_guess)
+                if len(starts) > 1:
+                    return solve_starts(self, starts, y_eq0, y_box0, callback, t_start)
+                z0 = starts[0][1]  # (one start: solved as if given, like every start)
+            elif is_min_time(self.ocp) and y_eq0 is None and y_box0 is None:
+                return solve_min_time(self, callback, t_start)
+        return self._solve(z0, y_eq0, y_box0, callback, t_start)
+
+    def _solve(self, z0, y_eq0, y_box0, callback, t_start: float) -> SQPResult:
+        """One SQP run from ``z0`` (``None``: the default guess, with the softened first
+        stage where :meth:`solve` says)."""
+        opts, ms = self.options, self.ms
         timings = dict(linearize=0.0, hessian=0.0, qp_update=0.0, qp_solve=0.0, line_search=0.0)
         self._reset()
         pre = None

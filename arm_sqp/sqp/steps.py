@@ -26,19 +26,43 @@ class SQPSteps:
     # -- QP assembly ------------------------------------------------------------------------
     def _hessian(self, z, lin: Linearization, y_eq):
         """``(H_stage, H_final)`` for the QP and, with the exact Hessian, the unconvexified
-        Lagrangian Hessian as a second pair (``None`` otherwise)."""
+        Lagrangian Hessian as a second pair (``None`` otherwise).
+
+        Where the costs give the inputs no curvature (minimum time), the QP's blocks leave out
+        the input rows and columns of the dynamics' curvature before they are convexified.
+        The arm is affine in its torques (``qdd = B^-1 (u - C - G)``), so that curvature in
+        the inputs is only the integrator's ``O(h^2)`` (1e-9 to 1e-7 on the scaled diagonal
+        for the two-link arm), but the state-input coupling is not small, and clipping a
+        block's eigenvalues turns it into input curvature of 1e-4 to 2e-3: a proximal term
+        that lets a bang-bang input move only a little per iteration.  The SQP then crawled
+        towards the switching structure, 70 to 320 iterations at ``t_f`` 1e-6 to 5e-6 above
+        IPOPT's when the stationarity test stopped it.  Without those rows the QP can move an
+        input from bound to bound: on the 200 (20) tasks of ``benchmarks/bench_random_tasks.py
+        --seed 1`` (from the rollout) median 8 SQP iterations instead of 14.5, IPOPT's t_f or
+        a lower one on 189 instead of 185.  With an input cost (the other problems) the
+        block is convexified whole, as before: dropping the coupling there stalled an
+        energy-time (22) task at step lengths 1/64 (task 26, ``max_iter``).
+        """
         Hs, Hf = lin.hessian  # Gauss-Newton blocks of the cost terms at z
         ms = self.ms
         if ms.nt:  # the convex terminal inequalities' curvature, in either Hessian
             Hf = Hf + ms.terminal_curvature(z, y_eq)
         if not self.exact:
             return (Hs, Hf), None
-        Hs = Hs + ms.constraint_hessian_blocks(z, ms.continuity_multipliers(y_eq), lin)
+        C = ms.constraint_hessian_blocks(z, ms.continuity_multipliers(y_eq), lin)
         # the final block (na <= nb) rides in the stage blocks' batch, padded with an
         # identity (one eigh call per iteration; the padding's eigenvalues 1 are its own)
         N, nb, na = ms.N, ms.nb, ms.na
         H = np.zeros((N + 1, nb, nb))
-        H[:N] = Hs
+        # the Newton polish's Hessian is all of it; the convexified QP's drops the input rows
+        # and columns of the dynamics' curvature where the costs give the inputs none (see
+        # _convexify)
+        if np.any(Hs[:, na:, na:]):
+            H[:N] = Hs + C
+        else:
+            H[:N, :na, :na] = C[:, :na, :na]
+            H[:N] += Hs
+        Hs = Hs + C
         H[N, :na, :na] = Hf
         H[N, na:, na:] = np.eye(nb - na)
         d = np.ones((N + 1, nb))

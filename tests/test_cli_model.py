@@ -94,6 +94,16 @@ def test_version_and_help(capsys):
     assert "--robot" in capsys.readouterr().out
 
 
+def test_python_m_arm_sqp_is_the_command() -> None:
+    """``python -m arm_sqp`` runs the same command line, exit codes included."""
+    run = [sys.executable, "-m", "arm_sqp"]
+    done = subprocess.run([*run, "--version"], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0 and done.stdout.strip().startswith(f"arm-sqp {__version__}")
+    bad = subprocess.run([*run, "solve", "--ocp", "bogus"], capture_output=True, text=True)
+    assert bad.returncode == 2 and "invalid choice: 'bogus'" in bad.stderr
+    assert "Traceback" not in bad.stderr and len(bad.stderr.strip().splitlines()) <= 2
+
+
 @pytest.mark.parametrize(
     ("text", "value"),
     [("pi/2", np.pi / 2), ("-pi", -np.pi), ("2*pi/3", 2 * np.pi / 3), ("-(1+2)*3", -9.0),

@@ -66,7 +66,10 @@ def test_demo_text_output_lists_the_tables_and_files(capsys, tmp_path):
         assert any(line.startswith(scenario + " ") for line in out.splitlines()), scenario
     assert "time to converge [s]" in out and "feedback median [ms]" in out
     assert "model path closed-form, QP solver piqp" in out.splitlines()[0]
-    assert "open loop (SQP from its default guess: the rollout; for (22) the best start)" in out
+    assert (
+        "open loop (SQP from its default guess: the rollout; (20) polished, long moves "
+        "also from the swings; (22) the best start)"
+    ) in out
     assert f"files in {tmp_path.resolve()}/" in out
     assert "closed_loop_nominal.html" in out and out.strip().splitlines()[-1].startswith("done")
 

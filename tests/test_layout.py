@@ -151,11 +151,12 @@ def test_no_import_cycle_at_import_time() -> None:
 
 def test_only_the_command_line_imports_the_command_line() -> None:
     """Anywhere in a module (imports inside functions too): ``cli/`` sits on top of the
-    library, which never reaches up to it."""
+    library, which never reaches up to it (``__main__.py``, ``python -m arm_sqp``, is the
+    command line too)."""
     mods = modules(PACKAGE, "arm_sqp")
     offenders = []
     for mod, (path, is_pkg) in mods.items():
-        if mod == "arm_sqp.cli" or mod.startswith("arm_sqp.cli."):
+        if mod in ("arm_sqp.cli", "arm_sqp.__main__") or mod.startswith("arm_sqp.cli."):
             continue
         nodes = [
             n

@@ -156,3 +156,11 @@ def test_qp_hessian_of_free_time(name) -> None:
     d = solver.D[: ms.N * ms.nb].reshape(ms.N, ms.nb)
     expected = clip_eigenvalues(model, d, solver.options.regularization)
     np.testing.assert_allclose(Hs, expected, rtol=1e-12, atol=1e-12 * np.abs(expected).max())
+
+
+def test_time_limit_bounds_the_whole_minimum_time_solve() -> None:
+    """No polish or swing starts after ``time_limit``: with 1 us the rollout's solve stops at
+    its first iteration and is the only one."""
+    res = solve(make_ocp("min-time", Arm.from_urdf()), time_limit=1e-6)
+    assert res.status == "time_limit" and res.iterations == 0
+    assert [s["guess"] for s in res.starts] == ["rollout"]

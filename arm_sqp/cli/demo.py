@@ -288,7 +288,10 @@ def run(args: argparse.Namespace) -> int:
         )
     else:
         print()
-        print("open loop (SQP from its default guess: the rollout; for (22) the best start)")
+        print(
+            "open loop (SQP from its default guess: the rollout; (20) polished, long moves "
+            "also from the swings; (22) the best start)"
+        )
         print(format_table(RESULT_HEADER, rows))
         print()
         print(

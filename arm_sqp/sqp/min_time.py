@@ -105,14 +105,18 @@ def solve_min_time(solver, callback, t_start: float) -> SQPResult:
     every solve (``guess`` the default guess's kind, ``smoothed``, ``polished``, then the
     swings' labels; ``chosen`` the one returned)."""
     opts = solver.options
+
+    def in_time() -> bool:  # (``time_limit`` bounds the whole call: no new solve after it)
+        return opts.time_limit is None or time.perf_counter() - t_start <= opts.time_limit
+
     first = solver._solve(None, None, None, callback, t_start)
     runs = [(guess_kind(solver.ocp, opts.initial_guess), first)]
     path, best = [first], first
-    if opts.min_time_smoothing > 0:
+    if opts.min_time_smoothing > 0 and in_time():
         R = smoothing_weights(solver.ocp, opts.min_time_smoothing)
         smoothed = _smoother(solver, R).solve(first.z, first.y_eq, first.y_box)
         runs.append(("smoothed", smoothed))
-        if smoothed.status == "converged":
+        if smoothed.status == "converged" and in_time():
             again = solver._solve(smoothed.z, smoothed.y_eq, smoothed.y_box, callback, t_start)
             runs.append(("polished", again))
             if _better(again, first):
@@ -120,7 +124,9 @@ def solve_min_time(solver, callback, t_start: float) -> SQPResult:
     period = swing_period(solver.ms) if opts.min_time_swings > 0 else None
     if period is not None and best.converged and best.t_final >= opts.min_time_swings * period:
         for label, z in swing_guesses(solver.ms):
-            res = solver._solve(z, None, None, callback, time.perf_counter())
+            if not in_time():
+                break
+            res = solver._solve(z, None, None, callback, t_start)
             runs.append((label, res))
             if _better(res, best):
                 path, best = [res], res

@@ -28,7 +28,9 @@ class SQPOptions:
         take 6-30.
     time_limit : float or None
         Wall-clock budget of one :meth:`SQPSolver.solve` [s]; when an iteration starts past
-        it, the solve stops with status ``time_limit`` (the iterate so far is returned).
+        it, the solve stops with status ``time_limit`` (the iterate so far is returned).  A
+        minimum-time solve's polish and swings (:mod:`arm_sqp.sqp.min_time`) start no solve
+        after it; with several starts (``"swing"``, ``"multistart"``) it applies to each.
         ``None`` (default): no limit.
     tol_primal : float
         Bound on ``max |c(z)|`` (continuity, initial and terminal constraints).

@@ -10,8 +10,8 @@ Which one an SQP ends at depends on the active sets its first steps pick; an int
 method's barrier smooths the inputs on its way and picks another.  So after the solve from the
 default guess (the rollout, :mod:`arm_sqp.ocp.guess`):
 
-1. **Smoothing polish.**  From that solution the OCP is solved with an input cost
-   ``sum_k u_k' R u_k`` added, ``R_jj = eps w_T / (N u_half_j^2)`` (``eps =
+1. **Smoothing polish.**  From that solution, when it converged, the OCP is solved with an
+   input cost ``sum_k u_k' R u_k`` added, ``R_jj = eps w_T / (N u_half_j^2)`` (``eps =
    SQPOptions.min_time_smoothing``, ``u_half`` half the input range: full torque on one
    input over the whole horizon costs ``eps w_T``, the price of ``eps`` seconds), whose
    minimiser has smoother inputs; the minimum-time problem is then solved again from the
@@ -112,7 +112,7 @@ def solve_min_time(solver, callback, t_start: float) -> SQPResult:
     first = solver._solve(None, None, None, callback, t_start)
     runs = [(guess_kind(solver.ocp, opts.initial_guess), first)]
     path, best = [first], first
-    if opts.min_time_smoothing > 0 and in_time():
+    if opts.min_time_smoothing > 0 and first.status == "converged" and in_time():
         R = smoothing_weights(solver.ocp, opts.min_time_smoothing)
         smoothed = _smoother(solver, R).solve(first.z, first.y_eq, first.y_box)
         runs.append(("smoothed", smoothed))

@@ -24,18 +24,17 @@ def build_patterns(ms) -> None:
     with the CSC orders of their values, on ``ms`` (:class:`MultipleShooting`)."""
     N, nx, nu, na, nb = ms.N, ms.nx, ms.nu, ms.na, ms.nb
     rows, cols, const = [], [], []
-    # variable entries first, stage by stage: -Fx, -Fu, -Ft (values change every iterate)
-    rr = nx + np.arange(N)[:, None] * na  # first continuity row of interval k
-    for k in range(N):
-        r = rr[k, 0] + np.arange(nx)
-        rows.append(np.repeat(r, nx))
-        cols.append(np.tile(ms.ix[k], nx))
-        rows.append(np.repeat(r, nu))
-        cols.append(np.tile(ms.iu[k], nx))
-        if ms.free_time:
-            rows.append(r)
-            cols.append(np.full(nx, ms.iT[k]))
-    ms.n_var_entries = int(sum(len(r) for r in rows))
+    # variable entries first, stage by stage: -Fx, -Fu, -Ft (values change every iterate);
+    # one row of these (N, .) arrays per interval, flattened in that order
+    R = nx + np.arange(N)[:, None] * na + np.arange(nx)  # continuity rows of interval k
+    r_blocks = [np.repeat(R, nx, axis=1), np.repeat(R, nu, axis=1)]
+    c_blocks = [np.tile(ms.ix[:N], (1, nx)), np.tile(ms.iu, (1, nx))]
+    if ms.free_time:
+        r_blocks.append(R)
+        c_blocks.append(np.repeat(ms.iT[:N, None], nx, axis=1))
+    rows.append(np.concatenate(r_blocks, axis=1).reshape(-1))
+    cols.append(np.concatenate(c_blocks, axis=1).reshape(-1))
+    ms.n_var_entries = len(rows[0])
 
     # constant entries: identity on x_0, +I on x_{k+1}, T rows, terminal identity
     def add_const(r, c, v):
@@ -44,12 +43,14 @@ def build_patterns(ms) -> None:
         const.append(np.broadcast_to(np.asarray(v, dtype=float), np.shape(r)))
 
     add_const(np.arange(nx), ms.ix[0], 1.0)
-    for k in range(N):
-        r = rr[k, 0] + np.arange(nx)
-        add_const(r, ms.ix[k + 1], 1.0)
-        if ms.free_time:
-            rt = rr[k, 0] + nx
-            add_const([rt, rt], [ms.iT[k], ms.iT[k + 1]], [-1.0, 1.0])
+    if ms.free_time:  # per interval: +I on x_{k+1}, then -1 on T_k and +1 on T_{k+1}
+        rt = R[:, -1:] + 1
+        r_k = np.concatenate([R, rt, rt], axis=1)
+        c_k = np.concatenate([ms.ix[1:], ms.iT[:N, None], ms.iT[1:, None]], axis=1)
+        v_k = np.concatenate([np.ones((N, nx)), -np.ones((N, 1)), np.ones((N, 1))], axis=1)
+        add_const(r_k.reshape(-1), c_k.reshape(-1), v_k.reshape(-1))
+    else:
+        add_const(R.reshape(-1), ms.ix[1:].reshape(-1), 1.0)
     if ms.ocp.terminal_constraint:
         r0 = nx + ms.n_cont
         add_const(r0 + np.arange(nx), ms.ix[N], 1.0)
@@ -77,15 +78,11 @@ def build_patterns(ms) -> None:
     ms._A_vals[ms.n_var_entries : ms.n_var_entries + n_const] = ms._A_const
 
     # Hessian: dense upper triangle of every stage block (x, T, u) and of the final node
-    prow, pcol = [], []
     iu_, ju_ = np.triu_indices(nb)
-    for k in range(N):
-        prow.append(k * nb + iu_)
-        pcol.append(k * nb + ju_)
     ia, ja = np.triu_indices(na)
-    prow.append(N * nb + ia)
-    pcol.append(N * nb + ja)
-    prow_a, pcol_a = np.concatenate(prow), np.concatenate(pcol)
+    base = np.arange(N)[:, None] * nb
+    prow_a = np.concatenate([(base + iu_).reshape(-1), N * nb + ia])
+    pcol_a = np.concatenate([(base + ju_).reshape(-1), N * nb + ja])
     ms.P, ms._P_perm = _csc_with_order(prow_a, pcol_a, (ms.nz, ms.nz))
     ms.P_rows = prow_a[ms._P_perm]
     ms.P_cols = pcol_a[ms._P_perm]

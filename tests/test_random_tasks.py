@@ -147,3 +147,15 @@ def test_newton_polish_stops_when_its_active_set_cycles(bench, monkeypatch) -> N
     # deterministic: the same call stops at the same correction
     assert backend.polish_with(Px, q, x, y_box, 500) is None
     assert backend._stage.last_failure == message
+
+
+def test_a_stalled_line_search_gets_the_watchdog(bench) -> None:
+    """(22) task 9 of seed 2: its line search cut every step to 1/16 - 1/64 for about 350
+    iterations and the solve ended ``max_iter``; with the watchdog's full steps it converges
+    (below IPOPT's objective: another, lower minimum)."""
+    arm = bench.load_arm("two-link")
+    tasks = bench.random_tasks(arm, "two-link", 10, 2)
+    (row,) = bench.run_problem("two-link", arm, "22", tasks[9:], indices=[9])
+    assert row.ipopt_success and row.sqp_status == "converged", row.sqp_status
+    assert row.sqp_iterations <= 120, row.sqp_iterations
+    assert row.rel_diff <= bench.MATCH_TOL, (row.sqp_value, row.ipopt_value)

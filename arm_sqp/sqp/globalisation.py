@@ -14,6 +14,9 @@ import numpy as np
 from ..ocp.transcription import Linearization
 from .elastic import ElasticStep, ElasticSubproblem, elastic_backend
 
+WATCHDOG_STALL = 5
+WATCHDOG_TRIAL = 5
+
 
 class Globalisation:
     """Line search and elastic steps (mixed into :class:`~arm_sqp.sqp.SQPSolver`)."""
@@ -190,6 +193,44 @@ class Globalisation:
             self._pending = (z, d, phi0, slope, nu)
             return 0.0, d
         return self._backtrack(z, d, phi0, slope, nu, 0.0), d
+
+    def _watchdog(self, it, point, alpha: float, d, y_qp):
+        """The watchdog of a stalled line search (Chamberlain et al.): the step to take now,
+        ``(point, alpha, d, y_qp)``, possibly not the line search's, or ``None`` to take that.
+
+        ``point`` is ``(z, y_eq, y_box, lin)``, ``y_qp`` the QP's multipliers
+        ``(y_eq_qp, y_box_qp)``.  After ``WATCHDOG_STALL`` iterations in a row whose step was
+        cut to ``alpha <= 1/16``, the full step is taken instead, whatever the merit function
+        says, and the point kept; if none of the next ``WATCHDOG_TRIAL`` iterates is below
+        the merit the cut step would have reached (at the kept penalty), the solve goes back
+        to the kept point and takes the cut step.
+
+        Why: energy-time (22) task 9 of ``bench_random_tasks.py --seed 2`` (from the folded
+        swing its screening picks) cut every step to 1/16 - 1/64 for about 350 iterations
+        (Newton steps rejected, penalty about 1.4e7) and ended ``max_iter`` 60 % below
+        IPOPT's objective; without any line search its full steps converged in 68.  With
+        the watchdog: converged in 54 iterations.  On the 200 tasks of seeds 1 and 2:
+        (20) 195 -> 196 and 194 -> 195 at IPOPT's ``t_f`` or lower, (22) the same 194 and
+        190 -> 191 with every task converged, no task lost.
+        """
+        z, y_eq, y_box, lin = point
+        watch = self._watch
+        if watch is not None:
+            nu, phi_cut, it0, kept = watch
+            if lin.objective + nu * float(np.sum(np.abs(lin.constraints))) <= phi_cut:
+                self._watch, self._short = None, 0  # the full steps paid: go on from here
+                return None
+            if it - it0 < WATCHDOG_TRIAL:
+                return None
+            self._watch, self._short = None, 0  # they did not: back, and the cut step
+            return kept
+        self._short = self._short + 1 if alpha <= 1 / 16 else 0
+        if self._short < WATCHDOG_STALL:
+            return None
+        nu = self._nu
+        phi_cut, _ = self._merit(z, alpha * d, nu)
+        self._watch = (nu, phi_cut, it, (point, alpha, d, y_qp))
+        return point, 1.0, d, y_qp
 
     def _merit(self, z, step, nu: float):
         """``(phi, c)`` at ``z + step`` (clipped into the bounds), penalty ``nu``."""

@@ -31,7 +31,8 @@ and 21 iterations; at ``eps = 0.03`` the input cost's gradient (6e-7) is below t
 stationarity tolerance and the polish does nothing.  The swings won on 3 tasks of seed 1 (2.6 %
 to 5.4 % lower ``t_f``, each to IPOPT's), all with ``t_f`` above 2.1 s (0.43 periods); 30
 tasks (15 %) have ``t_f`` above 0.4 periods, so they leave the median time nearly as it was.
-With both, seed 1: 195 of 200 at 0.70x IPOPT's median time.  Solving the smoothed problem
+With both, seed 1: 195 of 200 at 0.70x IPOPT's median time (196 with the line search's
+watchdog, :meth:`arm_sqp.sqp.globalisation.Globalisation._watchdog`).  Solving the smoothed problem
 first (from the rollout) instead of polishing gave as many on the random tasks, but ends the
 report's own task at ``t_f`` 2.2126 s instead of IPOPT's 2.1733 s: the polish keeps the
 better of both.

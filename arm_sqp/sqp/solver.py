@@ -26,42 +26,38 @@ Mathematical choices (the report leaves them open):
   again by Powell's rule, see :meth:`Globalisation._line_search`).  This keeps the default
   straight-line guess from being thrown to a poor local minimum by a full first step.  The
   Newton step of the unconvexified Hessian is kept only when the line search accepts it with
-  the full step
-  (``alpha = 1``, possibly after its second-order correction, which for a Newton step is
-  solved with the Newton step's own exact-Hessian system) and only when it is a descent
-  direction of the merit function; otherwise the convexified QP's own step is line-searched.
-  Far from a solution the indefinite Newton step is a poor direction that the line search cuts
-  to ``alpha ~ 1e-3`` iteration after iteration (energy-time tasks crawled to ``max_iter``
-  that way), and an ascent direction used to be taken whole, which cycled.  Measured on 30
-  random two-link tasks of (22) (``benchmarks/bench_random_tasks.py --seed 1``, 200
-  iterations at most): tasks that converge to IPOPT's objective or a lower one went from 21
-  to 25, those not converged from 6 to 3; (20) stayed at 29 of 30.  A Newton step that the
-  line search cuts short still competes with the convexified step: the longer accepted step
-  wins (at merit-noise level near a solution the convexified step's can be 1e-9).  Both rules
-  are for free time only: on fixed-time solves that switched to the exact Hessian, (12) of
-  ``--seed 1``, 21 of 200 tasks then ended ``line_search_failed`` at IPOPT's objective (from
-  the merit function's rounding level, stationarity 1e-4 to 1e-5), none with the earlier
-  rule (any accepted Newton step, ascent directions with no predicted decrease taken whole).
+  the full step (``alpha = 1``, possibly after its second-order correction, solved with the
+  Newton step's own exact-Hessian system) and only when it is a descent direction of the
+  merit function; otherwise the convexified QP's own step is line-searched.  Far from a
+  solution the indefinite Newton step is a poor direction that the line search cuts to
+  ``alpha ~ 1e-3`` iteration after iteration (energy-time tasks crawled to ``max_iter``), and
+  an ascent direction taken whole cycled.  On 30 random (22) tasks (``bench_random_tasks.py
+  --seed 1``, 200 iterations at most) tasks at IPOPT's objective or lower went from 21 to 25,
+  those not converged from 6 to 3; (20) stayed at 29 of 30.  A Newton step that the line
+  search cuts short competes with the convexified step: the longer accepted step wins.  Both
+  rules are for free time only: on fixed-time solves that switched to the exact Hessian, 21
+  of 200 (12) tasks then ended ``line_search_failed`` at IPOPT's objective, none with the
+  earlier rule.  A line search that stalls (five steps in a row cut to ``alpha <= 1/16``)
+  gets a watchdog: full steps, undone unless the merit function falls within five
+  iterations (:meth:`Globalisation._watchdog`).
   An iteration whose QP is infeasible (or failed, or whose unconverged step gives no
   descent) takes the step of the elastic QP instead (:mod:`arm_sqp.sqp.elastic`); the solve ends
   ``infeasible`` only where no step reduces the linearised constraint violation.
 * **First QP's active set.**  The QP polish guesses its active set from the warm start: the
   bounds the primal point sits on, or whose multipliers push on them.  At iteration 0 without
-  given multipliers (``y_box0``) that guess would be the bounds the initial guess touches
-  (the rollout's inputs clipped at their limits), which say nothing about the QP solution:
-  on (16) from the default guess the Riccati polish then needs 18 one-bound corrections,
-  from the empty set 4.  So the first QP's warm start is moved ``1e-6`` of the box width off
-  every bound it touches, and its active set is guessed empty.
+  given multipliers (``y_box0``) that would be the bounds the guess touches (the rollout's
+  clipped inputs), which say nothing about the QP solution: on (16) the Riccati polish then
+  needs 18 one-bound corrections, from the empty set 4.  So the first QP's warm start is
+  moved ``1e-6`` of the box width off every bound it touches, its active set guessed empty.
 * **Per-solve state.**  Penalty, Hessian choice and the QP backend's setup are made afresh by
   every :meth:`SQPSolver.solve`, so repeated solves equal a fresh solver's.
 * **Termination** on the KKT residuals at the iterate, with the QP multipliers: primal
   ``max |c|``; stationarity ``||grad f + J' y + y_box||_inf / max(1, ||grad f||_inf)``;
   complementarity ``max_j |y_box_j| * (distance of z_j to the bound y_box_j pushes on)``.
-  Bound multipliers are projected first: one whose bound is farther than ``active_tol`` (in
-  the scaled variables) is dropped, so stray duals of interior-point backends and wrong signs
-  show up as stationarity error instead of being hidden in a complementarity product.
-* **Scaling.**  QP variables are ``z / D`` with ``D`` = half the input range for inputs (so
-  torques are O(1)) and 1 otherwise; this is what lets OSQP converge on problem (16).
+  A bound multiplier whose bound is farther than ``active_tol`` (scaled) is dropped first:
+  stray duals and wrong signs show up as stationarity error, not in a complementarity product.
+* **Scaling.**  QP variables are ``z / D``, ``D`` half the input range for inputs (torques
+  O(1)) and 1 otherwise; this is what lets OSQP converge on problem (16).
 """
 
 from __future__ import annotations
@@ -137,6 +133,7 @@ class SQPSolver(SQPSteps, Globalisation):
         self._nu = 0.0
         self._nu_prev = 0.0  # last iteration's penalty (free time: it may decrease)
         self._pending = None  # a Newton step's rejected full step, to backtrack (_line_search)
+        self._short, self._watch = 0, None  # the watchdog's count and kept point
         self.subproblem.restart()  # the backend set up afresh: no stale P, no ADMM state
         self._elastic = None
         self._elastic_time = 0.0  # [s] in elastic and restoration QPs
@@ -179,8 +176,7 @@ class SQPSolver(SQPSteps, Globalisation):
         return self._solve(z0, y_eq0, y_box0, callback, t_start)
 
     def _solve(self, z0, y_eq0, y_box0, callback, t_start: float) -> SQPResult:
-        """One SQP run from ``z0`` (``None``: the default guess, with the softened first
-        stage where :meth:`solve` says)."""
+        """One SQP run from ``z0`` (``None``: the default guess; see :meth:`solve`)."""
         opts, ms = self.options, self.ms
         timings = dict(linearize=0.0, hessian=0.0, qp_update=0.0, qp_solve=0.0, line_search=0.0)
         self._reset()
@@ -338,6 +334,10 @@ class SQPSolver(SQPSteps, Globalisation):
             # (the linearisation at the full step, kept for the next iterate, is linearisation)
             timings["line_search"] += time.perf_counter() - t0 - ms.merit_linearize_s
             timings["linearize"] += ms.merit_linearize_s
+            if alpha > 0 and (
+                w := self._watchdog(it, (z, y_eq, y_box, lin), alpha, d, (y_eq_qp, y_box_qp))
+            ):
+                (z, y_eq, y_box, lin), alpha, d, (y_eq_qp, y_box_qp) = w  # (a stalled search)
             entry.step, entry.alpha = float(np.max(np.abs(d))), alpha
             if opts.verbose:
                 print(entry.line())

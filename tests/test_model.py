@@ -59,6 +59,25 @@ def test_pinocchio_equals_closed_form(pin_arm, exact):
     assert rel_err(pin_arm.dynamics(X, U), exact.dynamics(X, U)) < 1e-9
 
 
+def test_gravity_derivative(pin_arm, exact):
+    """``dG/dq``: Pinocchio's analytic derivative (Arm) against central differences of G
+    (test-side), and against the closed form's own differences (the base class); the UR5's
+    too."""
+    from arm_sqp.model.robots import load_robot
+
+    X, _ = random_states(20, seed=4)
+    for q in X[:, :2]:
+        K = pin_arm.gravity_derivative(q)
+        assert K.shape == (2, 2)
+        assert rel_err(K, central_difference(pin_arm.gravity, q)) < 1e-7
+        assert rel_err(exact.gravity_derivative(q), K) < 1e-7
+    ur5 = load_robot("ur5")
+    q = np.random.default_rng(5).uniform(-np.pi, np.pi, ur5.nq)
+    K = ur5.gravity_derivative(q)
+    assert rel_err(K, central_difference(ur5.gravity, q)) < 1e-7
+    assert np.allclose(K, K.T, atol=1e-9 * np.abs(K).max())  # a Hessian (of the potential)
+
+
 def test_table_i_differs_by_the_sign_of_c1(pin_arm):
     table = LagrangianArm.table_i()
     assert table.c1 == -25.0

@@ -98,6 +98,9 @@ class _Weightless:
     def gravity(self, q):
         return np.zeros(2)
 
+    def gravity_derivative(self, q):
+        return np.zeros((2, 2))
+
     def energy(self, x):
         return 0.0
 

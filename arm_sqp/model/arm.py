@@ -198,6 +198,10 @@ class Arm(ArmModel):
         q = as_vector(q, self.nq, "q")
         return pin.computeGeneralizedGravity(self.model, self.data, q).copy()
 
+    def gravity_derivative(self, q) -> np.ndarray:
+        q = as_vector(q, self.nq, "q")
+        return pin.computeGeneralizedGravityDerivatives(self.model, self.data, q).copy()
+
     def _inverse_dynamics(self, q: np.ndarray, v: np.ndarray, a: np.ndarray) -> np.ndarray:
         # one RNEA pass (Pinocchio adds armature * a, the armature on B's diagonal): 1 us
         # against 70 us for the three terms above from Python

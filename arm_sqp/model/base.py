@@ -145,6 +145,18 @@ class ArmModel(ABC):
     def gravity(self, q) -> np.ndarray:
         """Generalised gravity G(q), shape ``(nv,)``, in [Nm]."""
 
+    def gravity_derivative(self, q) -> np.ndarray:
+        """``dG/dq`` at ``q``, shape ``(nv, nq)`` [Nm/rad]: the Hessian of the potential
+        energy.  Here central differences of :meth:`gravity` (step 1e-6); :class:`Arm` has
+        Pinocchio's analytic derivative."""
+        q = as_vector(q, self.nq, "q")
+        eps = 1e-6
+        dG = [
+            (self.gravity(q + eps * e) - self.gravity(q - eps * e)) / (2 * eps)
+            for e in np.eye(self.nq)
+        ]
+        return np.column_stack(dG)
+
     def inverse_dynamics(self, q, v, a) -> np.ndarray:
         """Joint torques ``tau = B(q) a + C(q, dq) dq + G(q)`` [Nm or N] for one state, ``q``
         [rad or m], ``v`` [rad/s or m/s] and ``a`` [rad/s^2 or m/s^2] of shape ``(nq,)``."""

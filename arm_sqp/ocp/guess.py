@@ -118,22 +118,19 @@ def initial_guesses(ms: MultipleShooting, kind: str = "rollout") -> list[tuple[s
 
 
 def gravity_stiffness(model, q: np.ndarray) -> np.ndarray:
-    """``dG/dq`` at ``q`` by central differences (the Hessian of the potential energy)."""
-    eps = 1e-6
-    dG = [
-        (model.gravity(q + eps * e) - model.gravity(q - eps * e)) / (2 * eps)
-        for e in np.eye(len(q))
-    ]
-    return np.column_stack(dG)
+    """``dG/dq`` at ``q`` (the Hessian of the potential energy,
+    :meth:`~arm_sqp.model.base.ArmModel.gravity_derivative`: Pinocchio's analytic derivative
+    for an :class:`~arm_sqp.model.arm.Arm`)."""
+    return model.gravity_derivative(q)
 
 
 def low_poses(model, starts, lower, upper) -> list[np.ndarray]:
     """The distinct poses of least potential energy that a descent of the potential energy
     ``V(q)``, kept inside ``[lower, upper]``, reaches from each of ``starts``.
 
-    Each step is Newton's on ``V`` (gradient ``G``, Hessian ``dG/dq`` by central
-    differences) where that Hessian is positive definite, else the gravity flow's
-    ``-B^-1 G`` (steepest descent in the inertia metric); its length is halved until ``V``
+    Each step is Newton's on ``V`` (gradient ``G``, Hessian ``dG/dq``: :func:`gravity_stiffness`)
+    where that Hessian is positive definite, else the gravity flow's ``-B^-1 G`` (steepest
+    descent in the inertia metric); its length is halved until ``V``
     decreases.  A joint at a bound that gravity pushes against is held there and the step
     runs on the others (their blocks of the Hessian or of ``B``).  Steps are at most
     ``LOW_POSE_STEP`` long in every joint, so the descent ends at the low pose the flow
@@ -181,8 +178,8 @@ def low_poses(model, starts, lower, upper) -> list[np.ndarray]:
 
 def slowest_period(model, q: np.ndarray) -> float | None:
     """Period [s] of the slowest small oscillation about the pose ``q`` (``2 pi / omega``,
-    ``omega^2`` the least positive eigenvalue of ``B^-1 dG/dq``, ``dG/dq`` by central
-    differences); ``None`` when no mode oscillates (gravity does not restore the pose)."""
+    ``omega^2`` the least positive eigenvalue of ``B^-1 dG/dq``, :func:`gravity_stiffness`);
+    ``None`` when no mode oscillates (gravity does not restore the pose)."""
     K = gravity_stiffness(model, q)
     w2 = np.linalg.eigvals(np.linalg.solve(model.mass_matrix(q), K)).real
     w2 = w2[w2 > 1e-9]

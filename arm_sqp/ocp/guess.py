@@ -85,10 +85,14 @@ def guess_kind(ocp, kind: str) -> str:
     ``"rollout"`` otherwise (fixed time, and minimum time, where they do not pay)."""
     if kind != "auto":
         return kind
+    return "multistart" if ocp.free_time and has_input_cost(ocp) else "rollout"
+
+
+def has_input_cost(ocp) -> bool:
+    """Whether the objective of ``ocp`` has an input (energy) cost term."""
     from .terms import InputCost
 
-    energy = any(isinstance(term, InputCost) for term in ocp.cost_terms())
-    return "multistart" if ocp.free_time and energy else "rollout"
+    return any(isinstance(term, InputCost) for term in ocp.cost_terms())
 
 
 def initial_guess(ms: MultipleShooting, kind: str = "rollout") -> np.ndarray:
@@ -117,18 +121,11 @@ def initial_guesses(ms: MultipleShooting, kind: str = "rollout") -> list[tuple[s
     return rollout + [(label, z) for label, z in swings if label.startswith("fold")]
 
 
-def gravity_stiffness(model, q: np.ndarray) -> np.ndarray:
-    """``dG/dq`` at ``q`` (the Hessian of the potential energy,
-    :meth:`~arm_sqp.model.base.ArmModel.gravity_derivative`: Pinocchio's analytic derivative
-    for an :class:`~arm_sqp.model.arm.Arm`)."""
-    return model.gravity_derivative(q)
-
-
 def low_poses(model, starts, lower, upper) -> list[np.ndarray]:
     """The distinct poses of least potential energy that a descent of the potential energy
     ``V(q)``, kept inside ``[lower, upper]``, reaches from each of ``starts``.
 
-    Each step is Newton's on ``V`` (gradient ``G``, Hessian ``dG/dq``: :func:`gravity_stiffness`)
+    Each step is Newton's on ``V`` (gradient ``G``, Hessian ``dG/dq``: ``model.gravity_derivative``)
     where that Hessian is positive definite, else the gravity flow's ``-B^-1 G`` (steepest
     descent in the inertia metric); its length is halved until ``V``
     decreases.  A joint at a bound that gravity pushes against is held there and the step
@@ -154,7 +151,7 @@ def low_poses(model, starts, lower, upper) -> list[np.ndarray]:
             ix = np.ix_(free, free)
             d = np.zeros(nq)
             try:
-                L = np.linalg.cholesky(gravity_stiffness(model, q)[ix])
+                L = np.linalg.cholesky(model.gravity_derivative(q)[ix])
                 d[free] = -np.linalg.solve(L.T, np.linalg.solve(L, g[free]))
             except np.linalg.LinAlgError:  # not convex here: the gravity flow's direction
                 d[free] = -np.linalg.solve(model.mass_matrix(q)[ix], g[free])
@@ -178,9 +175,9 @@ def low_poses(model, starts, lower, upper) -> list[np.ndarray]:
 
 def slowest_period(model, q: np.ndarray) -> float | None:
     """Period [s] of the slowest small oscillation about the pose ``q`` (``2 pi / omega``,
-    ``omega^2`` the least positive eigenvalue of ``B^-1 dG/dq``, :func:`gravity_stiffness`);
+    ``omega^2`` the least positive eigenvalue of ``B^-1 dG/dq``, ``model.gravity_derivative``);
     ``None`` when no mode oscillates (gravity does not restore the pose)."""
-    K = gravity_stiffness(model, q)
+    K = model.gravity_derivative(q)
     w2 = np.linalg.eigvals(np.linalg.solve(model.mass_matrix(q), K)).real
     w2 = w2[w2 > 1e-9]
     return None if w2.size == 0 else float(2 * np.pi / np.sqrt(w2.min()))
@@ -207,19 +204,26 @@ def folded_pose(model, q_low: np.ndarray, q_start: np.ndarray, lower, upper):
     return best
 
 
-def swing_period(ms: MultipleShooting) -> float | None:
-    """The longest :func:`slowest_period` over the low poses of the start and the goal
-    (:func:`low_poses`); ``None`` when gravity restores none of them."""
+def low_pose_periods(ms: MultipleShooting) -> list[tuple[np.ndarray, float | None]]:
+    """``(pose, period)`` of every low pose of the start and the goal (:func:`low_poses`),
+    the period :func:`slowest_period` (``None``: gravity does not restore the pose)."""
     nq, ocp = ms.model.nq, ms.ocp
     lows = low_poses(ms.model, (ms.x0[:nq], ocp.x_goal[:nq]), ocp.x_lower[:nq], ocp.x_upper[:nq])
-    periods = [p for p in (slowest_period(ms.model, q) for q in lows) if p is not None]
+    return [(q, slowest_period(ms.model, q)) for q in lows]
+
+
+def swing_period(poses) -> float | None:
+    """The longest period of :func:`low_pose_periods` ``poses``; ``None`` when gravity
+    restores none of them."""
+    periods = [p for _, p in poses if p is not None]
     return max(periods) if periods else None
 
 
-def swing_guesses(ms: MultipleShooting) -> list[tuple[str, np.ndarray]]:
+def swing_guesses(ms: MultipleShooting, poses=None) -> list[tuple[str, np.ndarray]]:
     """The ``"swing"`` guesses (see the module docstring): per low pose of the start and the
     goal, the swing through it and, where there is one, the folded swing through
-    :func:`folded_pose`; an empty list when gravity restores none of the poses."""
+    :func:`folded_pose`; an empty list when gravity restores none of the poses.  ``poses``:
+    :func:`low_pose_periods` of ``ms`` when already made."""
     ocp, model, nq = ms.ocp, ms.model, ms.model.nq
     q0, qg = ms.x0[:nq], ocp.x_goal[:nq]
     lower, upper = ocp.x_lower[:nq], ocp.x_upper[:nq]
@@ -235,12 +239,11 @@ def swing_guesses(ms: MultipleShooting) -> list[tuple[str, np.ndarray]]:
         label = kind + "@(" + ", ".join(f"{v:.3f}" for v in q_via) + ")"
         out.append((label, tracking_rollout(ms, reference)))
 
-    lows = low_poses(model, (q0, qg), lower, upper)
-    periods = [slowest_period(model, q) for q in lows]
-    for q_low, period in zip(lows, periods, strict=True):
+    poses = low_pose_periods(ms) if poses is None else poses
+    for q_low, period in poses:
         if period is not None:
             through("swing", q_low, period)
-    for q_low, period in zip(lows, periods, strict=True):
+    for q_low, period in poses:
         q_fold = None if period is None else folded_pose(model, q_low, q0, lower, upper)
         if q_fold is not None:
             through("fold", q_fold, period)  # (the low pose's period: see the module doc)

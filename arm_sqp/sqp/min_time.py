@@ -45,17 +45,15 @@ from dataclasses import replace
 
 import numpy as np
 
-from ..ocp.guess import guess_kind, swing_guesses, swing_period
-from ..ocp.terms import InputCost
+from ..ocp.guess import guess_kind, has_input_cost, low_pose_periods, swing_guesses, swing_period
+from .multistart import chained, start_record, summed_timings
 from .result import SQPResult
 
 
 def is_min_time(ocp) -> bool:
     """Whether :func:`solve_min_time` is how ``ocp`` is solved from its default guess: free
     time with a final-time weight and no input cost (problem (20) and its variants)."""
-    if not (ocp.free_time and ocp.w_T > 0):
-        return False
-    return not any(isinstance(term, InputCost) for term in ocp.cost_terms())
+    return ocp.free_time and ocp.w_T > 0 and not has_input_cost(ocp)
 
 
 def smoothing_weights(ocp, eps: float) -> np.ndarray:
@@ -85,18 +83,6 @@ def _better(res: SQPResult, than: SQPResult) -> bool:
     )
 
 
-def _chain(results: list[SQPResult]) -> tuple[list, int]:
-    """One log and iteration count over solves that ran one from the other's end."""
-    log, its = [], 0
-    for res in results[:-1]:
-        log += res.log[:-1]
-        its += res.iterations
-    log += results[-1].log
-    for i, entry in enumerate(log):
-        entry.iteration = i
-    return log, its + results[-1].iterations
-
-
 def solve_min_time(solver, callback, t_start: float) -> SQPResult:
     """``solver`` (an :class:`~arm_sqp.sqp.SQPSolver` whose OCP is :func:`is_min_time`)
     solved from its default guess, then polished and, for a long move, solved from the swings
@@ -122,34 +108,20 @@ def solve_min_time(solver, callback, t_start: float) -> SQPResult:
             runs.append(("polished", again))
             if _better(again, first):
                 path, best = [first, smoothed, again], again
-    period = swing_period(solver.ms) if opts.min_time_swings > 0 else None
+    poses = low_pose_periods(solver.ms) if opts.min_time_swings > 0 else []
+    period = swing_period(poses)
     if period is not None and best.converged and best.t_final >= opts.min_time_swings * period:
-        for label, z in swing_guesses(solver.ms):
+        for label, z in swing_guesses(solver.ms, poses):
             if not in_time():
                 break
             res = solver._solve(z, None, None, callback, t_start)
             runs.append((label, res))
             if _better(res, best):
                 path, best = [res], res
-    starts = [
-        dict(
-            guess=label,
-            status=res.status,
-            objective=res.objective,
-            iterations=res.iterations,
-            time_s=res.timings["total"],
-            chosen=res is best,
-        )
-        for label, res in runs
-    ]
     out = best
-    out.log, out.iterations = _chain(path)
-    out.qp_iterations = sum(res.qp_iterations for res in path)
-    out.starts = starts
-    out.timings = {
-        key: sum(res.timings[key] for _, res in runs) for key in out.timings if key != "total"
-    }
-    out.timings["total"] = time.perf_counter() - t_start
+    out.starts = [start_record(label, res, res is best) for label, res in runs]
+    out.log, out.iterations, out.qp_iterations = chained(path)
+    out.timings = summed_timings([res for _, res in runs], t_start)
     if out.status == "converged":
         out.message = f"converged in {out.iterations} iterations"
     label = next(label for label, res in runs if res is best)

@@ -67,20 +67,10 @@ def solve_starts(solver, starts, y_eq0, y_box0, callback, t_start: float) -> SQP
         out = _resume(solver, results[best], k, callback)
         solves.append(out)
     out.starts = [
-        dict(
-            guess=label,
-            status="screened" if running else res.status,
-            objective=res.objective,
-            iterations=res.iterations,
-            time_s=res.timings["total"],
-            chosen=i == best,
-        )
+        start_record(label, res, i == best, "screened" if running else res.status)
         for i, ((label, _), res, running) in enumerate(zip(starts, results, screened, strict=True))
     ]
-    out.timings = {
-        key: sum(res.timings[key] for res in solves) for key in out.timings if key != "total"
-    }
-    out.timings["total"] = time.perf_counter() - t_start
+    out.timings = summed_timings(solves, t_start)
     out.message += f" (start {starts[best][0]}, the best of {len(starts)})"
     return out
 
@@ -94,11 +84,7 @@ def _resume(solver, screened: SQPResult, k: int, callback) -> SQPResult:
         out = solver.solve(screened.z, screened.y_eq, screened.y_box, callback=callback)
     finally:
         solver.options = opts
-    for entry in out.log:
-        entry.iteration += k
-    out.log = screened.log[:-1] + out.log
-    out.iterations += k
-    out.qp_iterations += screened.qp_iterations
+    out.log, out.iterations, out.qp_iterations = chained([screened, out])
     if out.status == "converged":
         out.message = f"converged in {out.iterations} iterations"
     elif out.status == "max_iter":
@@ -108,3 +94,33 @@ def _resume(solver, screened: SQPResult, k: int, callback) -> SQPResult:
             f"after {k} screening iterations and {out.iterations - k} more: " + out.message
         )
     return out
+
+
+def start_record(label: str, res: SQPResult, chosen: bool, status: str | None = None) -> dict:
+    """One entry of ``SQPResult.starts`` (``status`` default: the solve's own)."""
+    return dict(
+        guess=label,
+        status=res.status if status is None else status,
+        objective=res.objective,
+        iterations=res.iterations,
+        time_s=res.timings["total"],
+        chosen=chosen,
+    )
+
+
+def summed_timings(results: list[SQPResult], t_start: float) -> dict:
+    """The phases' timings summed over ``results``, ``total`` the time since ``t_start``."""
+    keys = [key for key in results[0].timings if key != "total"]
+    out = {key: sum(res.timings[key] for res in results) for key in keys}
+    out["total"] = time.perf_counter() - t_start
+    return out
+
+
+def chained(results: list[SQPResult]) -> tuple[list, int, int]:
+    """``(log, iterations, qp_iterations)`` of solves that each started where the one before
+    ended: one log, numbered on (each solve's last entry is the next one's first)."""
+    log = [entry for res in results[:-1] for entry in res.log[:-1]] + results[-1].log
+    for i, entry in enumerate(log):
+        entry.iteration = i
+    its = sum(res.iterations for res in results)
+    return log, its, sum(res.qp_iterations for res in results)

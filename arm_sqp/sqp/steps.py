@@ -57,12 +57,13 @@ class SQPSteps:
         # the Newton polish's Hessian is all of it; the convexified QP's drops the input rows
         # and columns of the dynamics' curvature where the costs give the inputs none (see
         # _convexify)
+        full = Hs + C
         if np.any(Hs[:, na:, na:]):
-            H[:N] = Hs + C
+            H[:N] = full
         else:
             H[:N, :na, :na] = C[:, :na, :na]
             H[:N] += Hs
-        Hs = Hs + C
+        Hs = full
         H[N, :na, :na] = Hf
         H[N, na:, na:] = np.eye(nb - na)
         d = np.ones((N + 1, nb))

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from arm_sqp import Arm, ModelError
+from arm_sqp import Arm, InputError, ModelError
 from arm_sqp.model.robots import ROBOTS, load_robot, robot_urdf
 from arm_sqp.mpc.closed_loop import ClosedLoopConfig, run_closed_loop
 from arm_sqp.ocp import make_ocp
@@ -271,6 +271,39 @@ def test_mimic_joints_are_refused_unless_locked(tmp_path):
     assert abs(g_grip[0]) > abs(g_plain[0])
     with pytest.raises(ModelError, match="'panda_finger_joint2' is a mimic joint"):
         load_robot("panda", locked_joints=["panda_finger_joint1"])
+
+
+def test_mismatch_model_of_an_arm_with_locked_mimic_joints(tmp_path):
+    """The mismatch scenario's controller model of an arm whose locked joints include a mimic
+    joint (the Panda's fingers): every inertia scaled, the locked fingers still locked."""
+    from arm_sqp.mpc.closed_loop import scenario_models
+
+    path = tmp_path / "gripper.urdf"
+    path.write_text(three_link_urdf(mimic_finger=True))
+    arm = Arm.from_urdf(path, locked_joints=["finger_left_joint", "finger_right_joint"])
+    config = ClosedLoopConfig(scenario="mismatch", mismatch_scale=0.8)
+    ctrl = scenario_models(config, arm)
+    assert ctrl.joint_names == arm.joint_names
+    q = np.array([0.4, -0.3, 0.7])
+    np.testing.assert_allclose(ctrl.mass_matrix(q), 0.8 * arm.mass_matrix(q), rtol=1e-12)
+    np.testing.assert_allclose(ctrl.gravity(q), 0.8 * arm.gravity(q), rtol=1e-12)
+
+
+def test_closed_loop_config_takes_the_arms_default_task(three_link_path):
+    """``ClosedLoopConfig()`` runs on any arm: the start and goal not given are the arm's
+    default rest task (the report's on the report's arm), and a wrong-sized one is refused."""
+    from arm_sqp.ocp.rest_task import default_rest_task
+
+    arm = Arm.from_urdf(three_link_path)
+    x0, xg = default_rest_task(arm)
+    assert x0.shape == xg.shape == (6,) and np.linalg.norm(xg - x0) > 0.1
+    res = run_closed_loop(ClosedLoopConfig(max_samples=3), arm)
+    assert res.config.x0 == tuple(x0) and res.config.x_goal == tuple(xg)
+    assert ClosedLoopConfig.for_model(arm).x_goal == tuple(xg)
+    report = ClosedLoopConfig.for_model(Arm.from_urdf())
+    assert report.x0 == (-5.0, -4.0, 0.0, 0.0) and report.x_goal[0] == pytest.approx(np.pi / 2)
+    with pytest.raises(InputError, match="x0 has 4 entries but the state .* has 6"):
+        run_closed_loop(ClosedLoopConfig(x0=(0.1, 0.2, 0.0, 0.0), max_samples=3), arm)
 
 
 @pytest.mark.parametrize("source", ["ur5", "urdf"])

@@ -82,7 +82,7 @@ def test_sqp_does_not_step_on_an_unfinished_qp(arm):
 
 @pytest.mark.parametrize("status", ["max_iter", "inaccurate"])
 def test_rti_does_not_apply_an_unreliable_qp_unflagged(arm, monkeypatch, status):
-    config = ClosedLoopConfig()
+    config = ClosedLoopConfig.for_model(arm)
     ctrl = RTIController(controller_ocp(config, arm))
     x0 = np.asarray(config.x0, float)
     ctrl.initialize(x0)

@@ -304,13 +304,12 @@ def test_no_compiler_falls_back_and_says_why(monkeypatch, tmp_path) -> None:
 
 def _shifted_rti_controller():
     """The report's RTI controller after its first sample and shift (the hot path ready)."""
-    cfg = ClosedLoopConfig()
     from arm_sqp.mpc.closed_loop import controller_ocp
     from arm_sqp.mpc.rti import RTIController
 
-    ctrl = RTIController(
-        controller_ocp(cfg, Arm.from_urdf()), RTIOptions(), sample_time=cfg.sample_time
-    )
+    arm = Arm.from_urdf()
+    cfg = ClosedLoopConfig.for_model(arm)
+    ctrl = RTIController(controller_ocp(cfg, arm), RTIOptions(), sample_time=cfg.sample_time)
     ctrl.initialize(np.asarray(cfg.x0))
     ctrl.feedback(np.asarray(cfg.x0))
     ctrl.shift()

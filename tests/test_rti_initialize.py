@@ -22,8 +22,11 @@ casadi_peer = pytest.importorskip("casadi_peer")
 @pytest.fixture(scope="module")
 def mismatch_ocp():
     # the 6 s-horizon controller (h = 0.1 s, two RK4 substeps), where the poor minimum was seen
-    config = ClosedLoopConfig(scenario="mismatch", h=0.1, sample_time=0.1, substeps=2)
-    model = scenario_models(config, LagrangianArm.exact())
+    plant = LagrangianArm.exact()
+    config = ClosedLoopConfig.for_model(
+        plant, scenario="mismatch", h=0.1, sample_time=0.1, substeps=2
+    )
+    model = scenario_models(config, plant)
     return config, model, controller_ocp(config, model)
 
 

@@ -11,7 +11,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..ocp.presets import FREE_TIME_OCPS, OCP_NAMES, REPORT_EQUATION, preset_value
-from ..ocp.problem import REPORT_GOAL, REPORT_X0
+from ..ocp.rest_task import default_rest_task
 from . import args as cli_args
 from .ee_task import constraint_terms, ee_defaults, ee_goal_ocp_of, refuse_with_ee_goal, task_of
 from .report import number_text
@@ -33,10 +33,6 @@ def by_problem(name: str, problems=OCP_NAMES, index: int | None = None) -> str:
     return ", ".join(f"{text} for {'/'.join(eqs)}" for text, eqs in groups.items())
 
 
-GOAL_STEP = 0.5
-"""Default goal offset of each joint from the start for arms other than the report's [rad/m]."""
-
-
 def _vector_bound(value: np.ndarray, n: int, option: str, what: str) -> np.ndarray:
     if value.size == 1:
         value = np.full(n, float(value[0]))
@@ -55,26 +51,9 @@ def _weight(value: np.ndarray | None):
 
 
 def default_start_goal(model, report_arm: bool) -> tuple[np.ndarray, np.ndarray]:
-    """The report's x0 and goal for its arm; otherwise neutral q0 and a nearby goal at rest."""
-    if report_arm:
-        return REPORT_X0.copy(), REPORT_GOAL.copy()
-    lo, hi = np.asarray(model.position_lower), np.asarray(model.position_upper)
-    pin_model = getattr(model, "model", None)
-    if pin_model is not None and hasattr(pin_model, "njoints"):
-        import pinocchio as pin
-
-        q0 = np.array(pin.neutral(pin_model), dtype=float)
-    else:
-        q0 = np.zeros(model.nq)
-    q0 = np.clip(q0, lo, hi)
-    bounded = np.isfinite(lo) & np.isfinite(hi)
-    span = np.where(bounded, hi - lo, np.inf)
-    step = np.minimum(GOAL_STEP, 0.25 * span)
-    mid = np.where(bounded, 0.5 * (np.where(bounded, lo, 0.0) + np.where(bounded, hi, 0.0)), np.inf)
-    direction = np.where(mid >= q0, 1.0, -1.0)
-    qg = np.clip(q0 + direction * step, lo, hi)
-    zeros = np.zeros(model.nq)
-    return np.concatenate([q0, zeros]), np.concatenate([qg, zeros])
+    """The report's x0 and goal for its arm; otherwise neutral q0 and a nearby goal at rest
+    (:func:`arm_sqp.ocp.rest_task.default_rest_task`)."""
+    return default_rest_task(model, report_arm)
 
 
 def _state(args, model, report_arm: bool) -> tuple[np.ndarray, np.ndarray]:

@@ -20,9 +20,10 @@ from ..ocp.presets import (
     REPORT_EQUATION,
     REPORT_TF,
 )
+from ..ocp.rest_task import GOAL_STEP
 from . import args as cli_args
 from .ee_task import add_task_options, task_rows, task_summary
-from .ocp_options import GOAL_STEP, build_ocp, by_problem, ee_help
+from .ocp_options import build_ocp, by_problem, ee_help
 from .report import _fail_line, json_line
 from .solve_options import (
     add_model_option,

@@ -21,6 +21,7 @@ def scale_inertia(
     *,
     links: Iterable[str] | None = None,
     scale_armature: bool = True,
+    locked: Iterable[str] = (),
 ) -> Path:
     """Write a copy of a URDF whose link masses and inertias are multiplied by ``factor``.
 
@@ -37,6 +38,8 @@ def scale_inertia(
     out : where to write; default a new temporary file.
     links : names of the links to scale (default all).
     scale_armature : scale the reflected rotor inertias as well.
+    locked : joints the model locks (mimic finger joints may be among them), as
+        ``Arm.from_urdf(locked_joints=)``; the file is checked as that call checks it.
 
     Returns
     -------
@@ -50,7 +53,7 @@ def scale_inertia(
         return factor if chosen is None or name in chosen else 1.0
 
     armature_factor = factor if scale_armature else 1.0
-    return _rewrite(path, out, scale, scale, armature_factor, chosen, f"x{factor:g}")
+    return _rewrite(path, out, scale, scale, armature_factor, chosen, f"x{factor:g}", locked)
 
 
 def scale_inertials(
@@ -59,6 +62,7 @@ def scale_inertials(
     mass: Mapping[str, float] | None = None,
     inertia: Mapping[str, float] | None = None,
     out: str | os.PathLike | None = None,
+    locked: Iterable[str] = (),
 ) -> Path:
     """Write a copy of a URDF with each link's mass and rotational inertia scaled separately.
 
@@ -68,6 +72,7 @@ def scale_inertials(
     mass : link name -> positive factor of its mass (missing links keep theirs).
     inertia : link name -> positive factor of its inertia tensor (about its centre of mass).
     out : where to write; default a new temporary file.
+    locked : joints the model locks, as for :func:`scale_inertia`.
 
     The ``<armature>`` elements are written back unchanged (``Arm.from_urdf(..., armature=)``
     overrides them).  Scaling the mass alone keeps the centre of mass and the tensor, so the
@@ -84,17 +89,25 @@ def scale_inertials(
                 raise InputError(f"{label} scale of link {name!r} must be positive, got {value}")
     named = set(mass) | set(inertia)
     return _rewrite(
-        path, out, lambda n: mass.get(n, 1.0), lambda n: inertia.get(n, 1.0), 1.0, named, "scaled"
+        path,
+        out,
+        lambda n: mass.get(n, 1.0),
+        lambda n: inertia.get(n, 1.0),
+        1.0,
+        named,
+        "scaled",
+        locked,
     )
 
 
-def _rewrite(path, out, mass_of, inertia_of, armature_factor, links, tag) -> Path:
+def _rewrite(path, out, mass_of, inertia_of, armature_factor, links, tag, locked=()) -> Path:
     """The URDF at ``path`` with link ``n``'s mass times ``mass_of(n)`` and its inertia times
-    ``inertia_of(n)``, armature times ``armature_factor``; written to ``out`` (or a temp file)."""
+    ``inertia_of(n)``, armature times ``armature_factor``; written to ``out`` (or a temp file).
+    ``locked`` joints may be mimic joints (checked as ``Arm.from_urdf`` checks them)."""
     import yourdfpy
 
     src = Path(path)
-    _, armature, _ = prepare_urdf(src)  # validates the file and reads <armature>
+    _, armature, _ = prepare_urdf(src, locked)  # validates the file and reads <armature>
     try:
         urdf = yourdfpy.URDF.load(str(src), build_scene_graph=False, load_meshes=False)
     except Exception as exc:  # yourdfpy raises various errors on bad files

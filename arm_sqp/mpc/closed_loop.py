@@ -31,189 +31,29 @@ report's b1, b2 for the packaged arm), written by :func:`arm_sqp.model.urdf_tool
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..dynamics.kernels import DYNAMICS
 from ..errors import InputError
 from ..model.arm import Arm
-from ..model.base import ArmModel, as_count, as_float_array, as_scalar
+from ..model.base import ArmModel
 from ..model.lagrangian import LagrangianArm
 from ..ocp.presets import terminal_penalty_ocp
-from ..ocp.problem import OCP, REPORT_GOAL, REPORT_X0
-from .goal_error import GOAL_ERRORS, goal_errors
+from ..ocp.problem import OCP
+from .config import (  # noqa: F401 (ClosedLoopConfig and its choices, re-exported)
+    APPLY_MODES,
+    CONVERGE_RULES,
+    SCENARIOS,
+    STOP_ON,
+    ClosedLoopConfig,
+)
+from .goal_error import goal_errors
 from .plant import Plant
 from .result import ClosedLoopResult
-from .rti import FeedbackResult, RTIController, RTIOptions, sample_multiple
+from .rti import FeedbackResult, RTIController
 
-SCENARIOS = ("nominal", "mismatch", "noise", "mismatch+noise")
-APPLY_MODES = ("plan", "hold")
-"""``plan``: the plan's first m inputs, each for h; ``hold``: the first input for m h."""
-STOP_ON = ("true", "measured")
-"""Which state's distance to the goal stops the loop."""
-CONVERGE_RULES = ("first", "stay")
-"""``first``: first sample within tol; ``stay``: within tol for ``stay_time`` seconds."""
 CONTROLLER_INTEGRATOR = "rk4"
 """The integrator of the controller's OCP (16), as the report's Table III."""
-
-
-def _choice(value, choices: tuple, name: str) -> None:
-    if not isinstance(value, str) or value not in choices:
-        raise InputError(f"unknown {name} {value!r}; choose one of {', '.join(choices)}")
-
-
-@dataclass(frozen=True)
-class ClosedLoopConfig:
-    """Settings of a closed-loop run (the report's Table III by default); plain frozen data.
-
-    Attributes
-    ----------
-    scenario : str
-        One of :data:`SCENARIOS`.
-    x0, x_goal : tuple of float
-        Start and goal state ``[q, dq]`` [rad, rad/s].
-    max_samples : int
-        Samples at most (the report's 150).
-    tol : float
-        Convergence tolerance on ``||x - x_goal||`` (the report's 1e-3).
-    stop_on : {"true", "measured"}
-        Whose error stops the loop: the true plant state's or the measurement's.
-    converge : {"first", "stay"}
-        ``first``: converged at the first sample within ``tol``; ``stay``: the error must stay
-        within ``tol`` for ``stay_time`` (the loop runs on that long, and the convergence time
-        is the first sample of the stretch).
-    stay_time : float
-        [s] for ``converge="stay"`` (default 1 s = 10 samples).
-    h : float
-        Controller interval [s] (Table III's integration step 0.05 s).
-    sample_time : float
-        Sampling time [s], a positive integer multiple ``m`` of ``h`` (Table III's 0.1 s).
-    N : int
-        Controller horizon [intervals] (60: 3 s at h = 0.05 s).
-    substeps : int
-        RK4 steps per controller interval (1).
-    apply : {"plan", "hold"}
-        ``plan``: the plan's first ``m`` inputs, each held for ``h``; ``hold``: the first input
-        held for the whole sample.
-    plant_substeps : int
-        RK4 steps of the plant per controller interval (10, i.e. 20 per 0.1 s sample).
-    plant_method : {"rk4", "adaptive"}
-        Fixed-step RK4 or scipy's DOP853 (rtol 1e-10).
-    noise_std : float
-        Measurement noise standard deviation of the noise scenarios (1e-3).
-    seed : int
-        Noise seed (an integer >= 0).
-    Q, R, P : float
-        Weights of OCP (16).
-    mismatch : dict
-        Closed-form parameters of the mismatched controller model.
-    mismatch_scale : float
-        Inertia scale of the mismatched URDF controller model.
-    max_fallbacks : int
-        Stop with status ``controller_failed`` after this many consecutive fallback samples
-        (the controller has no usable plan any more).
-    rti : RTIOptions
-    dynamics : "compiled" or "interpreted", the controller OCP's ``dynamics``
-    goal_error : {"state", "end-effector"}
-        What ``tol`` bounds (:data:`GOAL_ERRORS`): the state's distance to ``x_goal``, or
-        the end effector's distance to its position at ``x_goal`` (a rest goal) with its
-        speed (for an end-effector target, whose goal state is one of many rest poses with
-        the frame there).
-    """
-
-    scenario: str = "nominal"
-    x0: tuple = tuple(REPORT_X0)
-    x_goal: tuple = tuple(REPORT_GOAL)
-    max_samples: int = 150
-    tol: float = 1e-3
-    stop_on: str = "true"
-    converge: str = "stay"
-    stay_time: float = 1.0
-    h: float = 0.05
-    sample_time: float = 0.1
-    N: int = 60
-    substeps: int = 1
-    apply: str = "plan"
-    plant_substeps: int = 10
-    plant_method: str = "rk4"
-    noise_std: float = 1e-3
-    seed: int = 0
-    Q: float = 10.0
-    R: float = 0.1
-    P: float = 1e8
-    mismatch: dict = field(default_factory=lambda: {"b1": 180.0, "b2": 45.0})
-    mismatch_scale: float = 0.9
-    max_fallbacks: int = 10
-    rti: RTIOptions = field(default_factory=RTIOptions)
-    dynamics: str = "compiled"
-    goal_error: str = "state"
-
-    def __post_init__(self) -> None:
-        setv = object.__setattr__
-        _choice(self.scenario, SCENARIOS, "scenario")
-        _choice(self.goal_error, GOAL_ERRORS, "goal_error")
-        _choice(self.apply, APPLY_MODES, "apply mode")
-        _choice(self.stop_on, STOP_ON, "stop_on")
-        _choice(self.converge, CONVERGE_RULES, "converge rule")
-        for key in ("x0", "x_goal"):
-            arr = as_float_array(getattr(self, key), key)
-            if arr.ndim != 1 or arr.size < 2 or not np.all(np.isfinite(arr)):
-                raise InputError(
-                    f"{key} must be a finite state vector [q, dq], got {getattr(self, key)!r:.80}"
-                )
-            setv(self, key, tuple(float(v) for v in arr))
-        if len(self.x0) != len(self.x_goal):
-            raise InputError(
-                f"x0 has {len(self.x0)} entries but x_goal has {len(self.x_goal)}: both are "
-                "states [q, dq] of the same arm"
-            )
-        for name in ("max_samples", "N", "substeps", "plant_substeps", "max_fallbacks"):
-            setv(self, name, as_count(getattr(self, name), name))
-        setv(self, "seed", as_count(self.seed, "seed (of the measurement noise)", minimum=0))
-        floats = ("tol", "stay_time", "h", "sample_time", "noise_std", "Q", "R", "P")
-        for key in (*floats, "mismatch_scale"):
-            setv(self, key, as_scalar(getattr(self, key), key, finite=False))
-        _choice(self.dynamics, DYNAMICS, "dynamics")
-        if not (np.isfinite(self.tol) and self.tol > 0):
-            raise InputError(f"tol must be positive, got {self.tol}")
-        if not (np.isfinite(self.stay_time) and self.stay_time >= 0):
-            raise InputError(f"stay_time must be a non-negative time [s], got {self.stay_time}")
-        if not (np.isfinite(self.noise_std) and self.noise_std >= 0):
-            raise InputError(f"noise_std must be a non-negative number, got {self.noise_std}")
-        if not (np.isfinite(self.mismatch_scale) and self.mismatch_scale > 0):
-            raise InputError(f"mismatch_scale must be positive, got {self.mismatch_scale}")
-        _choice(self.plant_method, ("rk4", "adaptive"), "plant_method")
-        if not isinstance(self.mismatch, dict):
-            raise InputError(f"mismatch must be a dict of parameters, got {self.mismatch!r:.80}")
-        m = sample_multiple(self.h, self.sample_time)
-        if m > self.N:
-            raise InputError(
-                f"sampling time {self.sample_time:g} s spans {m} intervals of h = {self.h:g} s, "
-                f"more than the horizon N = {self.N}"
-            )
-        if not isinstance(self.rti, RTIOptions):
-            raise InputError(f"rti must be RTIOptions, got {type(self.rti).__name__}")
-
-    @property
-    def m(self) -> int:
-        """Controller intervals per sample, ``sample_time / h``."""
-        return sample_multiple(self.h, self.sample_time)
-
-    @property
-    def has_mismatch(self) -> bool:
-        return "mismatch" in self.scenario
-
-    @property
-    def has_noise(self) -> bool:
-        return "noise" in self.scenario
-
-    @property
-    def stay_samples(self) -> int:
-        """Samples after the first one within ``tol`` that must stay within it (0: first)."""
-        if self.converge == "first":
-            return 0
-        return int(np.ceil(self.stay_time / self.sample_time - 1e-9))
 
 
 def scenario_models(config: ClosedLoopConfig, plant_model: ArmModel) -> ArmModel:
@@ -225,7 +65,9 @@ def scenario_models(config: ClosedLoopConfig, plant_model: ArmModel) -> ArmModel
     if isinstance(plant_model, Arm):
         from ..model.urdf_tools import scale_inertia
 
-        path = scale_inertia(plant_model.urdf_path, config.mismatch_scale)
+        path = scale_inertia(
+            plant_model.urdf_path, config.mismatch_scale, locked=plant_model.locked_joints
+        )
         try:
             return Arm.from_urdf(
                 path,
@@ -245,7 +87,8 @@ def scenario_models(config: ClosedLoopConfig, plant_model: ArmModel) -> ArmModel
 
 def controller_ocp(config: ClosedLoopConfig, model: ArmModel, **overrides) -> OCP:
     """OCP (16) as the closed loop uses it (:data:`CONTROLLER_INTEGRATOR`; N, h, substeps and
-    weights from ``config``)."""
+    weights from ``config``; start and goal from ``config.resolved(model)``)."""
+    config = config.resolved(model)
     opts = dict(
         x0=np.asarray(config.x0, float),
         x_goal=np.asarray(config.x_goal, float),
@@ -271,6 +114,7 @@ def build_controller(
 ) -> RTIController:
     """The RTI controller of ``config``: on ``controller_model``, by default the scenario's
     model of ``plant_model`` (:func:`scenario_models`)."""
+    config = config.resolved(plant_model)  # the plant's default task, not the mismatched one's
     ctrl_model = controller_model or scenario_models(config, plant_model)
     ocp = controller_ocp(config, ctrl_model, **(ocp_overrides or {}))
     return RTIController(ocp, config.rti, sample_time=config.sample_time)
@@ -283,13 +127,17 @@ still a dynamically consistent warm start); any other status stops the loop at o
 
 def run_closed_loop(
     config: ClosedLoopConfig,
-    plant_model: ArmModel,
+    plant_model: ArmModel | None = None,
     controller_model: ArmModel | None = None,
     ocp_overrides: dict | None = None,
     on_sample: Callable[[int, FeedbackResult, np.ndarray], None] | None = None,
     controller: RTIController | None = None,
 ) -> ClosedLoopResult:
-    """Run the closed loop of ``config`` against a plant simulated with ``plant_model``.
+    """Run the closed loop of ``config`` against a plant simulated with ``plant_model``
+    (default the packaged two-link arm, ``Arm.from_urdf()``).
+
+    A start or goal that ``config`` leaves ``None`` is the plant model's default rest task
+    (:meth:`ClosedLoopConfig.resolved`); the result's ``config`` holds the values used.
 
     Per sample ``k`` (time ``k * sample_time``): measure, record the true and the measured
     error, check the stopping rule, run the RTI feedback, apply its inputs to the plant for one
@@ -310,7 +158,8 @@ def run_closed_loop(
     :class:`~arm_sqp.mpc.rti.FeedbackResult` and the plant's new true state ``x`` (progress
     displays use it).
     """
-    cfg = config
+    plant_model = Arm.from_urdf() if plant_model is None else plant_model
+    cfg = config.resolved(plant_model)
     m = cfg.m
     if controller is None:
         ctrl = build_controller(cfg, plant_model, controller_model, ocp_overrides)

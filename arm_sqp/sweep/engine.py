@@ -75,9 +75,9 @@ class PreparedSweep:
 
 def prepare_sweep(spec: SweepSpec) -> PreparedSweep:
     """Validate ``spec`` completely and draw its plan (nothing runs)."""
-    base = base_config(spec)
     arm = ArmSpec(spec.model, spec.robot, spec.urdf)
     model = arm.load()
+    base = base_config(spec).resolved(model)  # the arm's default start and goal
     check_names(spec, base, mismatch_names(model))
     plan = plan_runs(spec, base)
     types = {"run": "int"}

@@ -111,7 +111,7 @@ def _urdf_scaled_arm(arm, factors: dict):
             inertia[name] *= value
         if kind == "armature":
             armature[arm.joint_names.index(name)] *= value
-    path = scale_inertials(arm.urdf_path, mass=mass, inertia=inertia)
+    path = scale_inertials(arm.urdf_path, mass=mass, inertia=inertia, locked=arm.locked_joints)
     try:
         return Arm.from_urdf(
             path,

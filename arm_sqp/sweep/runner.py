@@ -250,7 +250,7 @@ def _execute(task: RunTask, cache: WorkerCache) -> tuple[dict, ClosedLoopResult 
     values = task.run.values
     res = None
     try:
-        config = apply_values(task.base, values)
+        config = apply_values(task.base, values).resolved(cache.plant(task.arm))
         ctrl = cache.controller(task.arm, config, values)
         dataclasses.replace(ctrl.ocp, x0=np.asarray(config.x0, float))  # x0 within bounds
         res = run_closed_loop(config, cache.plant(task.arm), controller=ctrl)

@@ -55,6 +55,7 @@ from .ee_task import (
     task_of,
     task_rows,
 )
+from .plant_options import add_plant_options
 from .report import json_line, number_text
 from .solve_options import (
     add_model_option,
@@ -229,6 +230,7 @@ def add_parser(subparsers) -> None:
     arm = p.add_argument_group("arm")
     cli._add_arm_options(arm)
     add_model_option(arm)
+    add_plant_options(p)
     out = p.add_argument_group("output")
     out.add_argument(
         "--json", action="store_true", help="last line of stdout: one JSON object with the result"

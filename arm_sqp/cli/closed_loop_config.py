@@ -14,6 +14,7 @@ from ..errors import InputError
 from . import args as cli_args
 from .ee_task import constraint_terms, distances, ee_goal_ocp_of, task_summary
 from .ocp_options import _state
+from .plant_options import check_plant, plant_of
 from .solve_options import dynamics_of
 
 if TYPE_CHECKING:
@@ -101,7 +102,9 @@ def build_config(args: argparse.Namespace, model: ArmModel, report_arm: bool) ->
     rti = RTIOptions(
         sqp_iterations=sqp_iterations, shift=args.shift, qp_solver=check_qp_solver(args.qp_solver)
     )
-    return ClosedLoopConfig(rti=rti, **kw)
+    config = ClosedLoopConfig(rti=rti, plant=plant_of(args), **kw)
+    check_plant(config, model)  # MuJoCo missing, a payload the arm cannot carry: before solving
+    return config
 
 
 EE_REFUSED = {"--qgoal": "qgoal", "--goal": "goal"}

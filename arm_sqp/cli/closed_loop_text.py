@@ -3,6 +3,7 @@ the text report of ``arm-sqp closed-loop`` and the rows of the demo's scenario t
 
 from __future__ import annotations
 
+import dataclasses
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -89,6 +90,7 @@ def closed_loop_summary(res: ClosedLoopResult, model: ArmModel) -> dict:
         x_goal=np.asarray(cfg.x_goal, float),
         x_final=res.X[-1],
         goal_error=cfg.goal_error,
+        plant=dataclasses.asdict(cfg.plant),
     )
     return out
 
@@ -176,7 +178,7 @@ def text_report(
     with np.printoptions(precision=6, suppress=True, linewidth=100):
         rows = [
             ("scenario", f"{cfg.scenario} ({SCENARIO_TEXT[cfg.scenario]}{noise})"),
-            ("plant", model_description(model)),
+            ("plant", f"{model_description(model)}; {cfg.plant.describe()}"),
             ("controller", describe_controller(cfg, model, problem)),
             ("dynamics", res.dynamics),
             ("status", status_text(res)),

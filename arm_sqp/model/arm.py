@@ -178,6 +178,19 @@ class Arm(ArmModel):
         bodies = [f.name for f in frames if f.parentJoint == last and f.type == pin.BODY]
         return bodies[-1] if bodies else frames[-1].name
 
+    def with_model(self, model: pin.Model, name: str) -> Arm:
+        """This arm (URDF, locked joints, end effector) on another Pinocchio model of the same
+        joints, such as a copy with edited inertias; named ``name``."""
+        return Arm(
+            model,
+            urdf_path=self.urdf_path,
+            package_dirs=self.package_dirs,
+            locked_joints=self.locked_joints,
+            reference_configuration=self.reference_configuration,
+            end_effector=self.ee_frame,
+            name=name,
+        )
+
     @property
     def armature(self) -> np.ndarray:
         """Reflected rotor inertia per joint [kg m^2] (added to the diagonal of B)."""

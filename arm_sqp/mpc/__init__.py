@@ -1,5 +1,5 @@
 """Model predictive control: the real-time-iteration controller, the separately simulated
-plant, the closed loop and its result."""
+plant (arm_sqp's own or MuJoCo) with its disturbances, the closed loop and its result."""
 
 from .closed_loop import (
     APPLY_MODES,
@@ -12,6 +12,8 @@ from .closed_loop import (
 )
 from .goal_error import GOAL_ERRORS, goal_errors
 from .plant import Plant
+from .plant_mujoco import MuJoCoPlant
+from .plant_options import PLANT_KINDS, PlantOptions, make_plant
 from .result import ClosedLoopResult
 from .rti import FeedbackResult, RTIController, RTIOptions, sample_multiple
 
@@ -19,16 +21,20 @@ __all__ = [
     "APPLY_MODES",
     "CONVERGE_RULES",
     "GOAL_ERRORS",
+    "PLANT_KINDS",
     "SCENARIOS",
     "STOP_ON",
     "ClosedLoopConfig",
     "ClosedLoopResult",
     "FeedbackResult",
+    "MuJoCoPlant",
     "Plant",
+    "PlantOptions",
     "RTIController",
     "RTIOptions",
     "build_controller",
     "goal_errors",
+    "make_plant",
     "run_closed_loop",
     "sample_multiple",
 ]

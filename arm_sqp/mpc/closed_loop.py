@@ -48,7 +48,7 @@ from .config import (  # noqa: F401 (ClosedLoopConfig and its choices, re-export
     ClosedLoopConfig,
 )
 from .goal_error import goal_errors
-from .plant import Plant
+from .plant_options import make_plant
 from .result import ClosedLoopResult
 from .rti import FeedbackResult, RTIController
 
@@ -161,21 +161,14 @@ def run_closed_loop(
     plant_model = Arm.from_urdf() if plant_model is None else plant_model
     cfg = config.resolved(plant_model)
     m = cfg.m
+    # the plant first: a plant option the arm cannot take stops the run before any solve
+    noise = cfg.noise_std if cfg.has_noise else 0.0
+    plant = make_plant(cfg, plant_model, np.asarray(cfg.x0, dtype=float), noise)
     if controller is None:
         ctrl = build_controller(cfg, plant_model, controller_model, ocp_overrides)
-        x_start = ctrl.ocp.x0
     else:
-        ctrl, x_start = controller, np.asarray(cfg.x0, dtype=float)
+        ctrl = controller
     ocp = ctrl.ocp
-    plant = Plant(
-        plant_model,
-        x_start,
-        dt=cfg.h,
-        substeps=cfg.plant_substeps,
-        method=cfg.plant_method,
-        noise_std=cfg.noise_std if cfg.has_noise else 0.0,
-        seed=cfg.seed,
-    )
     nx, nu, K = ocp.model.nx, ocp.model.nu, cfg.max_samples
     X = np.empty((K + 1, nx))
     Y = np.empty((K + 1, nx))

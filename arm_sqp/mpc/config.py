@@ -12,6 +12,7 @@ from ..errors import InputError
 from ..model.base import ArmModel, as_count, as_float_array, as_scalar
 from ..ocp.rest_task import default_rest_task
 from .goal_error import GOAL_ERRORS
+from .plant_options import PlantOptions
 from .rti import RTIOptions, sample_multiple
 
 SCENARIOS = ("nominal", "mismatch", "noise", "mismatch+noise")
@@ -67,6 +68,10 @@ class ClosedLoopConfig:
         RK4 steps of the plant per controller interval (10, i.e. 20 per 0.1 s sample).
     plant_method : {"rk4", "adaptive"}
         Fixed-step RK4 or scipy's DOP853 (rtol 1e-10).
+    plant : PlantOptions
+        Which simulator is the true arm (own or MuJoCo) and its plant-only disturbances
+        (payload, joint friction); default the own plant without any
+        (:mod:`arm_sqp.mpc.plant_options`).
     noise_std : float
         Measurement noise standard deviation of the noise scenarios (1e-3).
     seed : int
@@ -104,6 +109,7 @@ class ClosedLoopConfig:
     apply: str = "plan"
     plant_substeps: int = 10
     plant_method: str = "rk4"
+    plant: PlantOptions = field(default_factory=PlantOptions)
     noise_std: float = 1e-3
     seed: int = 0
     Q: float = 10.0
@@ -167,6 +173,8 @@ class ClosedLoopConfig:
             )
         if not isinstance(self.rti, RTIOptions):
             raise InputError(f"rti must be RTIOptions, got {type(self.rti).__name__}")
+        if not isinstance(self.plant, PlantOptions):
+            raise InputError(f"plant must be PlantOptions, got {type(self.plant).__name__}")
 
     @classmethod
     def for_model(cls, model: ArmModel, **settings) -> ClosedLoopConfig:

@@ -19,6 +19,7 @@ import numpy as np
 from ..dynamics.integrators import Integrator
 from ..errors import InputError
 from ..model.base import ArmModel, as_count, as_float_array, as_scalar, as_vector
+from .plant_disturbances import DampedDynamics, coulomb_velocity
 
 
 @dataclass
@@ -43,6 +44,10 @@ class Plant:
     seed : int or None
         Seed of the noise generator, an integer >= 0 (a fixed seed makes a run repeatable;
         None draws fresh entropy).
+    viscous, coulomb : array (nv,) or None
+        Joint viscous [Nm s/rad] and Coulomb [Nm] friction of the plant only (default none):
+        viscous in the integrated ODE, Coulomb exact (with stiction) by an implicit impulse in
+        each RK4 substep (:mod:`arm_sqp.mpc.plant_disturbances`; ``method="rk4"`` only).
     """
 
     model: ArmModel
@@ -52,6 +57,8 @@ class Plant:
     method: str = "rk4"
     noise_std: float = 0.0
     seed: int | None = 0
+    viscous: np.ndarray | None = None
+    coulomb: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         if not isinstance(self.model, ArmModel):
@@ -69,7 +76,23 @@ class Plant:
         if self.method not in ("rk4", "adaptive"):
             raise InputError(f"plant method must be rk4 or adaptive, got {self.method!r}")
         self._integrator = Integrator("rk4", self.substeps)
+        self._set_friction()
         self.reset()
+
+    def _set_friction(self) -> None:
+        nv = self.model.nv
+        for key in ("viscous", "coulomb"):
+            value = np.zeros(nv) if getattr(self, key) is None else getattr(self, key)
+            value = as_vector(value, nv, f"plant {key} friction")
+            if np.any(value < 0):
+                raise InputError(f"plant {key} friction must be >= 0, got {value.tolist()}")
+            setattr(self, key, value)
+        if np.any(self.coulomb > 0) and self.method != "rk4":
+            raise InputError(
+                "Coulomb friction is set-valued (stiction), which the adaptive ODE solver "
+                "cannot integrate: use plant method rk4"
+            )
+        self._dynamics = DampedDynamics(self.model, self.viscous) if self.viscous.any() else None
 
     def reset(self) -> None:
         """Back to ``x0`` with the noise generator re-seeded."""
@@ -115,9 +138,11 @@ class Plant:
         return self.x.copy()
 
     def _advance(self, u: np.ndarray) -> np.ndarray:
-        m = self.model
-        if self.method == "rk4":
+        m = self.model if self._dynamics is None else self._dynamics
+        if self.method == "rk4" and not self.coulomb.any():
             return self._integrator._step(m, self.x[None], u, np.array([self.dt]))[0]
+        if self.method == "rk4":
+            return self._advance_coulomb(m, u)
         from scipy.integrate import solve_ivp
 
         sol = solve_ivp(
@@ -129,3 +154,19 @@ class Plant:
             atol=1e-12,
         )
         return sol.y[:, -1]
+
+    def _advance_coulomb(self, m, u: np.ndarray) -> np.ndarray:
+        # per substep: predictor, the implicit dry-friction impulse, corrector with it as a
+        # constant torque, sticking joints at rest where they were (plant_disturbances)
+        nq, dt = self.model.nq, self.dt / self.substeps
+        one, x, h = Integrator("rk4", 1), self.x[None], np.array([self.dt / self.substeps])
+        for _ in range(self.substeps):
+            predicted = one._step(m, x, u, h)[0]
+            q, v = predicted[:nq], predicted[nq:]
+            w, z = coulomb_velocity(self.model.mass_matrix(q), v, dt * self.coulomb)
+            corrected = one._step(m, x, u - z / dt, h)[0]
+            stuck = (w == 0.0) & (self.coulomb > 0)
+            corrected[:nq][stuck] = x[0, :nq][stuck]
+            corrected[nq:][stuck] = 0.0
+            x = corrected[None]
+        return x[0]

@@ -37,6 +37,7 @@ LOOP_FIELDS = (
     "apply",
     "plant_substeps",
     "plant_method",
+    "plant",
     "noise_std",
     "seed",
     "max_fallbacks",

@@ -209,3 +209,12 @@ def test_replay_and_the_figure_of_both_plants(tmp_path):
     fig = plot_plants(own, sim, other, arm)
     assert sum(len(ax.lines) for ax in fig.axes) >= 12
     assert save(fig, tmp_path / "plants.png").stat().st_size > 10_000
+
+
+def test_sweep_without_mujoco_says_so_and_runs_nothing(capsys, monkeypatch, tmp_path):
+    monkeypatch.setitem(sys.modules, "mujoco", None)
+    code, out, err = run_main(
+        capsys, "sweep", "--set", "plant.kind=mujoco", "--out", str(tmp_path / "sweep")
+    )
+    assert code == 2 and err.count("\n") == 1 and "pip install 'arm-sqp[sim]'" in err
+    assert not (tmp_path / "sweep").exists()

@@ -97,11 +97,14 @@ def mujoco_urdf(arm: Arm) -> str:
 
 def _fix_joint(joint: ET.Element, value: float) -> None:
     """Make ``joint`` fixed at position ``value`` (its motion folded into its origin)."""
+
+    def numbers(element, key: str, default: str) -> np.ndarray:
+        text = default if element is None else element.get(key, default)
+        return np.array(text.split(), dtype=float)
+
     origin = joint.find("origin")
-    xyz = np.zeros(3) if origin is None else np.fromstring(origin.get("xyz", "0 0 0"), sep=" ")
-    rpy = np.zeros(3) if origin is None else np.fromstring(origin.get("rpy", "0 0 0"), sep=" ")
-    axis_el = joint.find("axis")
-    axis = np.array([1.0, 0, 0]) if axis_el is None else np.fromstring(axis_el.get("xyz"), sep=" ")
+    xyz, rpy = numbers(origin, "xyz", "0 0 0"), numbers(origin, "rpy", "0 0 0")
+    axis = numbers(joint.find("axis"), "xyz", "1 0 0")
     axis = axis / np.linalg.norm(axis)
     if joint.get("type") == "prismatic":
         motion = pin.SE3(np.eye(3), axis * value)

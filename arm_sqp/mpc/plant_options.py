@@ -88,6 +88,10 @@ class PlantOptions:
         ):
             if not isinstance(value, str) or value not in choices:
                 raise InputError(f"unknown {name} {value!r}; choose one of {', '.join(choices)}")
+        if self.kind == "mujoco":  # missing MuJoCo stops a run (or a sweep) before it starts
+            from ..model.mujoco_model import import_mujoco
+
+            import_mujoco()
         if self.timestep is not None:
             step = as_scalar(self.timestep, "plant timestep [s]")
             if not step > 0:

@@ -106,13 +106,17 @@ def test_friction_torques_in_mujoco():
 
 
 @pytest.mark.parametrize(
-    "load", [(50.0, -50.0), (150.0, -50.0), (150.0, 150.0)], ids=["stick", "mixed", "slide"]
-)
-def test_dry_friction_mujoco_against_the_own_plant(load):
-    """Stiction, breakaway of one joint and sliding: MuJoCo's RK4 against the own plant."""
+    "load, v0",
+    [((50.0, -50.0), (0, 0)), ((50.0, -50.0), (0.3, -0.4)), ((150.0, -50.0), (0, 0)),
+     ((150.0, 150.0), (0, 0))],
+    ids=["stick", "slide-then-stick", "one-breaks-away", "slide"],
+)  # fmt: skip
+def test_dry_friction_mujoco_against_the_own_plant(load, v0):
+    """Stiction, sliding to a stop, breakaway of one joint and sliding: MuJoCo's RK4 against
+    the own plant, 1 s on the report's arm with 100 Nm of friction on each joint."""
     arm = Arm.from_urdf()
     q0 = np.array([0.3, 0.5])
-    x0 = np.concatenate([q0, np.zeros(2)])
+    x0 = np.concatenate([q0, v0])
     u = arm.gravity(q0) - np.array(load)
     options = PlantOptions(kind="mujoco", integrator="rk4", coulomb_friction=100.0)
     sim = MuJoCoPlant(arm, x0, dt=0.05, options=options)
@@ -120,7 +124,9 @@ def test_dry_friction_mujoco_against_the_own_plant(load):
     X = np.array([own.step(u) for _ in range(20)])
     Y = np.array([sim.step(u) for _ in range(20)])
     assert np.abs(X - Y).max() < 1e-5  # MuJoCo's friction is a stiff soft constraint
-    assert np.abs(Y[-1, :2] - q0).max() < 3e-6 if load == (50.0, -50.0) else True
+    if load == (50.0, -50.0):  # held: the own plant exactly, MuJoCo creeping
+        np.testing.assert_array_equal(X[-1, 2:], 0.0)
+        assert np.abs(Y[-1, 2:]).max() < 3e-6
 
 
 def test_effort_limits_clamp_the_motors():

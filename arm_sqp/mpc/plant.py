@@ -157,7 +157,8 @@ class Plant:
 
     def _advance_coulomb(self, m, u: np.ndarray) -> np.ndarray:
         # per substep: predictor, the implicit dry-friction impulse, corrector with it as a
-        # constant torque, sticking joints at rest where they were (plant_disturbances)
+        # constant torque; a sticking joint ends at rest, having slowed down evenly from its
+        # velocity at the start of the substep (none: it stays put) (plant_disturbances)
         nq, dt = self.model.nq, self.dt / self.substeps
         one, x, h = Integrator("rk4", 1), self.x[None], np.array([self.dt / self.substeps])
         for _ in range(self.substeps):
@@ -166,7 +167,7 @@ class Plant:
             w, z = coulomb_velocity(self.model.mass_matrix(q), v, dt * self.coulomb)
             corrected = one._step(m, x, u - z / dt, h)[0]
             stuck = (w == 0.0) & (self.coulomb > 0)
-            corrected[:nq][stuck] = x[0, :nq][stuck]
+            corrected[:nq][stuck] = (x[0, :nq] + 0.5 * dt * x[0, nq:])[stuck]
             corrected[nq:][stuck] = 0.0
             x = corrected[None]
         return x[0]

@@ -24,8 +24,9 @@ and of MuJoCo for the friction, RK4 for the rest):
 
    i.e. ``M (dq+ - dq*) in -dt F_c Sign(dq+)``: a joint with ``dq+ = 0`` sticks, the others
    slide with ``z_i = dt F_c,i sign(dq+_i)``;
-2. RK4 again from ``(q, dq)`` with the constant torque ``-z / dt`` added; the joints that
-   stick are set back to rest where they were.
+2. RK4 again from ``(q, dq)`` with the constant torque ``-z / dt`` added; a joint that
+   sticks ends the step at rest, at ``q_i + dt dq_i / 2`` (slowed down evenly; a joint at
+   rest stays where it is).
 
 A sliding joint so gets the dry-friction torque as part of the integrated ODE (RK4 accurate
 while its direction does not change within the step), a sticking joint does not move, and a

@@ -5,7 +5,8 @@ Prints
 * forward dynamics: MuJoCo's ``qacc`` against Pinocchio's ABA (damping, friction zero) on
   random states of the report's arm, the UR5, the Panda and the 3-link arm;
 * integration: the state difference one controller interval (h = 0.05 s) of each plant makes
-  from the states of a nominal loop, against the own RK4 with 200 steps per interval;
+  from the states of a nominal loop, against the own RK4 with 200 steps per interval (every
+  plant with the URDF's ``<dynamics>``: the Panda's damping);
 * closed loops: the report's four scenarios and a UR5 rest-to-rest move against the own plant
   and against MuJoCo (its default Euler at 2 ms): status, convergence time, errors, wall time;
 * plant-only disturbances on the UR5 (2 kg on the tool, joint friction) against both plants,
@@ -68,14 +69,14 @@ def forward_dynamics(models: dict, samples: int) -> None:
 def integration(models: dict) -> None:
     print("one interval (h = 0.05 s) from the states of the nominal loop: max |q| and |dq| "
           "difference from the own RK4 x 200")  # fmt: skip
-    plants = [("own RK4 x 10 (default)", {})]
+    plants = [("own RK4 x 10 (default)", {})]  # all with the URDF's <dynamics> (the Panda's)
     for integrator in ("euler", "implicitfast", "rk4"):
         for step in (0.002, 0.0005):
             kind = PlantOptions(kind="mujoco", integrator=integrator, timestep=step)
             plants.append((f"MuJoCo {integrator} {1e3 * step:g} ms", {"plant": kind}))
     for name in ("two-link", "ur5", "panda"):
         arm = models[name]
-        cfg = ClosedLoopConfig().resolved(arm)
+        cfg = ClosedLoopConfig(plant=PlantOptions(urdf_dynamics=True)).resolved(arm)
         res = run_closed_loop(cfg, arm)
 
         def intervals(config, arm=arm, res=res):
@@ -108,6 +109,7 @@ def loops(models: dict, plot: Path | None) -> None:
     print("closed loops (report's Table III controller), own plant against MuJoCo")
     cases = [(s, models["two-link"], s) for s in ("nominal", "mismatch", "noise", "mismatch+noise")]
     cases.append(("UR5 nominal (default rest task)", models["ur5"], "nominal"))
+    cases.append(("Panda nominal (default rest task)", models["panda"], "nominal"))
     for label, arm, scenario in cases:
         runs = {}
         for plant in (PlantOptions(), MUJOCO):
@@ -121,7 +123,7 @@ def loops(models: dict, plot: Path | None) -> None:
             from arm_sqp.viz.plots_plant import plot_plants
 
             rep = replay(runs["mujoco"], arm, PlantOptions())
-            name = "ur5" if arm.nq == 6 else "two_link"
+            name = {2: "two_link", 6: "ur5", 7: "panda"}[arm.nq]
             path = save(
                 plot_plants(runs["own"], runs["mujoco"], rep, arm), plot / f"plants_{name}.png"
             )
@@ -152,7 +154,7 @@ def disturbances(ur5, samples: int) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="fewer states, no integration table")
-    ap.add_argument("--plot", metavar="DIR", help="write plants_two_link.png, plants_ur5.png")
+    ap.add_argument("--plot", metavar="DIR", help="write plants_<arm>.png for the nominal loops")
     args = ap.parse_args()
     import mujoco
 

@@ -85,9 +85,10 @@ def test_payload_plant_equals_pinocchio_with_the_payload_in_the_urdf(name, tmp_p
         assert np.abs(a_none - a_theirs).max() > 1e-4 * scale  # the payload matters
     # the own plant carries it: one interval of the plant against RK4 of the URDF model
     x0 = np.concatenate([q, v])
-    cfg = ClosedLoopConfig(plant=PlantOptions(payload_mass=2.0, payload_offset=OFFSET))
-    plant = make_plant(cfg, arm, x0)
-    # (with the URDF's <dynamics damping>, which make_plant adds: the Panda's 0.003)
+    plant_options = PlantOptions(payload_mass=2.0, payload_offset=OFFSET, urdf_dynamics=True)
+    plant = make_plant(ClosedLoopConfig(plant=plant_options), arm, x0)
+    cfg = ClosedLoopConfig()
+    # (with the URDF's <dynamics damping>, as urdf_dynamics asks: the Panda's 0.003)
     damping = np.asarray(theirs.model.damping)
     reference = Plant(theirs, x0, dt=cfg.h, substeps=cfg.plant_substeps, viscous=damping)
     u = arm.gravity(q)
@@ -204,6 +205,7 @@ def test_plant_options_are_checked():
         (dict(timestep=0.001), "plant timestep is MuJoCo's step"),
         (dict(kind="mujoco", timestep=0.0), "timestep must be positive"),
         (dict(integrator="rk4"), "is MuJoCo's"),
+        (dict(urdf_dynamics="yes"), "urdf_dynamics must be true, false or none"),
     ):
         with pytest.raises(InputError, match=match):
             PlantOptions(**bad)
@@ -215,11 +217,17 @@ def test_plant_options_are_checked():
         Plant(Arm.from_urdf(), np.zeros(4), method="adaptive", coulomb=np.ones(2))
 
 
-def test_the_urdf_dynamics_element_is_part_of_the_plant():
+def test_the_urdf_dynamics_element_where_the_plant_has_it():
     panda = load_robot("panda")  # <dynamics damping="0.003" friction="0.0"/> on each arm joint
-    viscous, coulomb = PlantOptions(viscous_friction=0.01).friction(panda)
-    np.testing.assert_allclose(viscous, 0.013)
-    np.testing.assert_allclose(coulomb, 0.0)
+    for options, damping in (
+        (PlantOptions(viscous_friction=0.01), 0.01),  # own: Pinocchio ignores <dynamics>
+        (PlantOptions(viscous_friction=0.01, urdf_dynamics=True), 0.013),
+        (PlantOptions(kind="mujoco", viscous_friction=0.01), 0.013),  # MuJoCo reads it
+        (PlantOptions(kind="mujoco", urdf_dynamics=False), 0.0),
+    ):
+        viscous, coulomb = options.friction(panda)
+        np.testing.assert_allclose(viscous, damping, err_msg=str(options))
+        np.testing.assert_allclose(coulomb, 0.0)
 
 
 def test_plant_options_are_sweep_inputs():

@@ -90,7 +90,7 @@ def closed_loop_summary(res: ClosedLoopResult, model: ArmModel) -> dict:
         x_goal=np.asarray(cfg.x_goal, float),
         x_final=res.X[-1],
         goal_error=cfg.goal_error,
-        plant=dataclasses.asdict(cfg.plant),
+        plant={**dataclasses.asdict(cfg.plant), "urdf_dynamics": cfg.plant.with_urdf_dynamics},
     )
     return out
 

@@ -52,13 +52,19 @@ def add_plant_options(parser: argparse.ArgumentParser) -> None:
     )  # fmt: skip
     cli_args.add_vector_argument(
         g, "--viscous-friction", metavar="D",
-        help="joint viscous friction of the plant [Nm s/rad], one value or one per joint, "
-        "added to the URDF's <dynamics damping> (default 0)",
+        help="joint viscous friction of the plant [Nm s/rad], one value or one per joint "
+        "(default 0)",
     )  # fmt: skip
     cli_args.add_vector_argument(
         g, "--coulomb-friction", metavar="F",
         help="joint Coulomb friction of the plant [Nm], exact with stiction, one value or "
-        "one per joint, added to the URDF's <dynamics friction> (default 0)",
+        "one per joint (default 0)",
+    )  # fmt: skip
+    g.add_argument(
+        "--urdf-dynamics", choices=("yes", "no"),
+        help="add the URDF's <dynamics damping friction> to the plant's friction (default: "
+        "yes with --plant mujoco, whose parser reads them; no with the own plant, whose "
+        "Pinocchio model ignores them as the controller's does)",
     )  # fmt: skip
 
 
@@ -79,6 +85,8 @@ def plant_of(args: argparse.Namespace) -> PlantOptions:
     ):
         if value is not None:
             kw[key] = value
+    if args.urdf_dynamics is not None:
+        kw["urdf_dynamics"] = args.urdf_dynamics == "yes"
     for key in ("viscous_friction", "coulomb_friction"):
         value = getattr(args, key)
         if value is not None:

@@ -65,11 +65,16 @@ class PlantOptions:
     payload_offset : tuple of 3 floats
         Where the payload sits, in the end-effector frame [m] (default its origin).
     viscous_friction : float or tuple
-        Joint viscous friction [Nm s/rad, N s/m], one value for every joint or one per joint,
-        added to the URDF's ``<dynamics damping>`` (default 0).
+        Joint viscous friction [Nm s/rad, N s/m], one value for every joint or one per joint
+        (default 0).
     coulomb_friction : float or tuple
-        Joint Coulomb (dry) friction [Nm, N], one value or one per joint, added to the URDF's
-        ``<dynamics friction>`` (default 0).  Exact (set-valued, with stiction) in both plants.
+        Joint Coulomb (dry) friction [Nm, N], one value or one per joint (default 0).  Exact
+        (set-valued, with stiction) in both plants.
+    urdf_dynamics : bool or None
+        Whether the URDF's ``<dynamics damping friction>`` are added to the two frictions.
+        None (default): as each simulator reads the URDF by itself, yes for MuJoCo (its
+        parser reads them), no for the own plant (Pinocchio's dynamics, the controller's too,
+        ignore them: the nominal scenario stays an exact model).
     """
 
     kind: Literal["own", "mujoco"] = "own"
@@ -79,6 +84,7 @@ class PlantOptions:
     payload_offset: tuple = (0.0, 0.0, 0.0)
     viscous_friction: float | tuple = 0.0
     coulomb_friction: float | tuple = 0.0
+    urdf_dynamics: bool | None = None
 
     def __post_init__(self) -> None:
         setv = object.__setattr__
@@ -120,16 +126,25 @@ class PlantOptions:
         setv(self, "payload_offset", tuple(float(v) for v in offset))
         setv(self, "viscous_friction", _friction(self.viscous_friction, "viscous friction"))
         setv(self, "coulomb_friction", _friction(self.coulomb_friction, "Coulomb friction"))
+        if self.urdf_dynamics not in (None, True, False):
+            raise InputError(
+                f"urdf_dynamics must be true, false or none, got {self.urdf_dynamics!r}"
+            )
 
     @property
     def has_payload(self) -> bool:
         return self.payload_mass > 0
 
+    @property
+    def with_urdf_dynamics(self) -> bool:
+        """Whether this plant has the URDF's ``<dynamics>`` (``urdf_dynamics`` resolved)."""
+        return self.kind == "mujoco" if self.urdf_dynamics is None else bool(self.urdf_dynamics)
+
     def friction(self, model: ArmModel) -> tuple[np.ndarray, np.ndarray]:
-        """``(viscous, coulomb)`` per joint of ``model``: these options plus the URDF's
+        """``(viscous, coulomb)`` per joint of ``model``: these options, plus the URDF's
         ``<dynamics damping friction>`` (Pinocchio's ``model.damping``, ``model.friction``;
-        zero for a closed-form model)."""
-        pin_model = getattr(model, "model", None)
+        zero for a closed-form model) when :attr:`with_urdf_dynamics`."""
+        pin_model = getattr(model, "model", None) if self.with_urdf_dynamics else None
         out = []
         for name, value, urdf in (
             ("viscous friction", self.viscous_friction, "damping"),

@@ -197,7 +197,9 @@ def test_solve_save_holds_nodes_inputs_and_rollout_with_units(capsys, tmp_path, 
         X = np.hstack([X, _columns(series, "dq_")[0]])
         U, unames = _columns(series, "tau_")
         U = U[:-1]  # the last row has no input
-        assert names[0] == "q_joint1 [rad]" and unames[0] == "tau_joint1 [Nm]"
+        assert names[0] == "q_joint1" and unames[0] == "tau_joint1"
+        units = meta["units"].split(",")  # the line after the header: one unit per column
+        assert units[1] == "rad" and units[-1] == "Nm" and len(units) == 11
         assert np.isnan(_columns(series, "tau_")[0][-1]).all()
         X_roll = np.hstack([_columns(series, "rollout_q_")[0], _columns(series, "rollout_dq_")[0]])
     else:
@@ -233,10 +235,10 @@ def test_closed_loop_save_holds_true_and_measured_states_inputs_timings(capsys, 
         Y = np.hstack([_columns(series, "measured_q_")[0], _columns(series, "measured_dq_")[0]])
         Y = Y[on_samples]
         fb, names = _columns(series, "feedback")
-        assert names == ["feedback [s]"]
+        assert names == ["feedback"]
         fb = fb[on_samples][:-1, 0]
         U, unames = _columns(series, "tau_")
-        assert unames[0] == "tau_joint1 [Nm]" and np.isnan(U[-1]).all()
+        assert unames[0] == "tau_joint1" and np.isnan(U[-1]).all()
         U = U[:-1]
         path_q = _columns(series, "path_q_")[0]
         assert not np.isnan(path_q).any()  # the path has a value at every controller interval

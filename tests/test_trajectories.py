@@ -14,6 +14,7 @@ from arm_sqp.model.lagrangian import LagrangianArm
 from arm_sqp.mpc.closed_loop import ClosedLoopConfig, run_closed_loop
 from arm_sqp.ocp import make_ocp
 from arm_sqp.sqp import SQPSolver
+from arm_sqp.trajectories.files import _plain
 from cli_helpers import last_json, run_main
 
 FORMATS = (".npz", ".csv", ".json")
@@ -55,7 +56,7 @@ def assert_same(loaded: trajectories.Trajectories, traj: trajectories.Trajectori
         np.testing.assert_array_equal(got.values, s.values)  # NaN where NaN, exact elsewhere
         assert loaded.is_node(got) == traj.is_node(s)
         np.testing.assert_array_equal(loaded.times(s.name), traj.times(s.name))
-    assert loaded.meta == json.loads(json.dumps(trajectories._plain(traj.meta)))
+    assert loaded.meta == json.loads(json.dumps(_plain(traj.meta)))
 
 
 @pytest.mark.parametrize("ext", FORMATS)

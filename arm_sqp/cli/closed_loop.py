@@ -46,6 +46,7 @@ from .closed_loop_outputs import (
 from .closed_loop_text import (
     EE_PROBLEM,
     closed_loop_summary,
+    offset_text,
     status_text,
     text_report,
 )
@@ -368,9 +369,11 @@ def run(args: argparse.Namespace) -> int:
         print(json_line(summary))
     delivered = artifacts.report()
     if not res.converged:
+        offset = f"; {offset_text(res, model, short=True)}" if res.off_target else ""
         print(
             f"arm-sqp: closed-loop did not converge: {status_text(res)}; true error "
-            f"{res.final_error:.3e}, measured {res.final_measured_error:.3e}, tol {config.tol:g}",
+            f"{res.final_error:.3e}, measured {res.final_measured_error:.3e}, tol {config.tol:g}"
+            f"{offset}",
             file=sys.stderr,
         )
         return cli.EXIT_FAILED

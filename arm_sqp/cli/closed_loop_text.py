@@ -149,6 +149,41 @@ def status_text(res: ClosedLoopResult) -> str:
     return text
 
 
+STEADY_CHANGE = 0.1
+"""An off-target loop counts as settled (a steady offset) when its state changed by less than
+this fraction of ``tol`` over the last sample."""
+
+
+def offset_text(res: ClosedLoopResult, model: ArmModel, short: bool = False) -> str:
+    """Where an off-target loop ended (:attr:`ClosedLoopResult.off_target`): each joint's
+    position offset ``q - q_goal`` and whether the state still moved.  ``short``: only the
+    largest offset (the one-line stderr message)."""
+    from ..trajectories import joint_units
+
+    cfg, off = res.config, res.final_offset
+    nq = off.size // 2
+    names = list(res.joint_names) or list(model.joint_names)
+    units = [u[0] for u in joint_units(model, nq)]
+    worst = int(np.argmax(np.abs(off[:nq])))
+    if short:
+        return (
+            f"off target by q - q_goal = {off[worst]:+.3g} {units[worst]} at {names[worst]} "
+            f"(largest of {nq} joints)"
+        )
+    joints = ", ".join(f"{n} {v:+.3g} {u}" for n, v, u in zip(names, off[:nq], units, strict=True))
+    change = res.last_sample_change
+    if res.samples_run and change < STEADY_CHANGE * cfg.tol:
+        motion = f"steady: the state changed by {change:.1e} over the last sample"
+    elif res.samples_run:
+        motion = f"still moving: the state changed by {change:.1e} over the last sample"
+    else:
+        motion = "no sample ran"
+    return (
+        f"true error {res.final_error:.3e} >= tol {cfg.tol:g} at the end; q - q_goal: "
+        f"{joints}; largest |dq| {np.max(np.abs(off[nq:])):.3g}; {motion}"
+    )
+
+
 def text_report(
     res: ClosedLoopResult,
     model: ArmModel,
@@ -189,6 +224,7 @@ def text_report(
             ("x0", str(np.asarray(cfg.x0))),
             ("x_final", str(res.X[-1])),
             ("goal", str(res.x_goal)),
+            *([("off target", offset_text(res, model))] if res.off_target else []),
             *(extra or []),
         ]
     if res.samples_run:

@@ -244,4 +244,5 @@ def run_closed_loop(
         dynamics=init.dynamics,
         errors_true=error(X[: k + 1]),
         errors_measured=error(Y[: k + 1]),
+        joint_names=tuple(plant_model.joint_names),
     )

@@ -55,6 +55,8 @@ class ClosedLoopResult:
         The loop's distance to the goal of the true state and of the measurement at each
         sample, as ``config.goal_error`` measures it (:func:`~arm_sqp.closed_loop.goal_errors`);
         None: ``||x - x_goal||``.
+    joint_names : tuple of str
+        The plant's joints (names of :attr:`final_offset`'s entries in :meth:`summary`).
     """
 
     config: ClosedLoopConfig
@@ -79,6 +81,7 @@ class ClosedLoopResult:
     dynamics: str = ""
     errors_true: np.ndarray | None = None
     errors_measured: np.ndarray | None = None
+    joint_names: tuple = ()
 
     @property
     def samples_run(self) -> int:
@@ -121,6 +124,27 @@ class ClosedLoopResult:
         return float(self.measured_errors[-1])
 
     @property
+    def off_target(self) -> bool:
+        """Whether the loop ended with the true state's error (:attr:`errors`) at or above
+        ``config.tol``: it did not converge, or it stopped on the measurement while the true
+        state stayed away.  :attr:`final_offset` says by how much, per joint."""
+        return bool(self.final_error >= self.config.tol)
+
+    @property
+    def final_offset(self) -> np.ndarray:
+        """``x - x_goal`` of the last true state, ``(nx,)``: the offset of each joint's
+        position [rad or m] and velocity [rad/s or m/s] from the goal."""
+        return np.asarray(self.X[-1], float) - np.asarray(self.x_goal, float)
+
+    @property
+    def last_sample_change(self) -> float:
+        """``||x_K - x_{K-1}||`` of the true state over the last sample (0 without one): near
+        zero when the loop has settled (a steady offset), large while it still moves."""
+        if self.X.shape[0] < 2:
+            return 0.0
+        return float(np.linalg.norm(self.X[-1] - self.X[-2]))
+
+    @property
     def step_s(self) -> np.ndarray:
         """RTI step per sample (preparation + feedback) [s]."""
         return self.prepare_s + self.feedback_s
@@ -153,6 +177,18 @@ class ClosedLoopResult:
         times = np.arange(self.X_path.shape[0]) * float(self.config.h)
         return Trajectory(times, self.X_path, self.U, f"closed loop ({self.config.scenario})")
 
+    def _offset_summary(self) -> dict:
+        """:attr:`final_offset` per joint, for :meth:`summary`."""
+        off = self.final_offset
+        nq = off.size // 2
+        names = list(self.joint_names) or [f"joint{i + 1}" for i in range(nq)]
+        return {
+            "joints": names,
+            "q": off[:nq].tolist(),
+            "dq": off[nq:].tolist(),
+            "last_sample_change": self.last_sample_change,
+        }
+
     def summary(self) -> dict:
         """JSON-ready summary (what ``arm-sqp closed-loop --json`` prints)."""
         cfg, n = self.config, self.samples_run
@@ -170,6 +206,8 @@ class ClosedLoopResult:
             "stay_time_s": cfg.stay_time if cfg.converge == "stay" else 0.0,
             "final_error": self.final_error,
             "final_measured_error": self.final_measured_error,
+            "off_target": self.off_target,
+            "final_offset": self._offset_summary(),
             "first_below_tol_s": {
                 "true": _first_below(e_true, cfg.tol, cfg.sample_time),
                 "measured": _first_below(e_meas, cfg.tol, cfg.sample_time),

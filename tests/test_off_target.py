@@ -101,3 +101,21 @@ def test_a_converged_loop_is_not_off_target(capsys):
     s = last_json(out)
     assert s["status"] == "converged" and s["off_target"] is False
     assert max(map(abs, s["final_offset"]["q"])) < s["tol"]
+
+
+def test_the_state_figure_draws_the_goal_so_the_offset_shows(arm, mismatch, tmp_path):
+    from arm_sqp.viz import plots
+    from arm_sqp.viz.plots_closed_loop import plot_scenarios
+
+    fig = plot_scenarios({"mismatch": mismatch}, arm)
+    axes = np.asarray(fig.axes).reshape(arm.nq, 3)
+    for i in range(arm.nq):
+        for col, value in ((0, mismatch.x_goal[i]), (1, mismatch.x_goal[arm.nq + i])):
+            flat = [ln for ln in axes[i, col].get_lines() if np.ptp(ln.get_ydata()) == 0]
+            goal = [ln for ln in flat if ln.get_ydata()[0] == value and ln.get_linestyle() == ":"]
+            assert len(goal) == 1, (i, col)
+        (run,) = [ln for ln in axes[i, 0].get_lines() if ln.get_label() == "mismatch"]
+        gap = run.get_ydata()[-1] - mismatch.x_goal[i]  # what the figure shows at the end
+        assert gap == pytest.approx(mismatch.final_offset[i], abs=1e-12)
+    assert "goal" in [t.get_text() for t in fig.legends[0].get_texts()]
+    assert plots.save(fig, tmp_path / "states.png").stat().st_size > 0

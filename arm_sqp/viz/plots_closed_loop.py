@@ -171,6 +171,9 @@ def plot_scenarios(
     title : str, optional
     prediction : bool
         Also draw the first run's open-loop prediction (black, dashed).
+
+    The goal state is drawn dotted in every position and velocity panel (when the runs share
+    it), so that an offset at the end shows.
     """
     if not results:
         raise InputError("plot_scenarios needs at least one closed-loop run")
@@ -182,9 +185,11 @@ def plot_scenarios(
         preds = {f"{PREDICTION_LABEL} ({next(iter(results))})": closed_loop_prediction(first)}
     vmax = np.asarray(model.velocity_limit, dtype=float)
     runs = {name: res.trajectory() for name, res in results.items()}
+    goals = [np.asarray(res.x_goal, dtype=float) for res in results.values()]
+    goal = goals[0] if all(np.array_equal(g, goals[0]) for g in goals) else None
     return plot_states_inputs(
         runs, model, title or _scenario_title(results, "states and inputs"), prediction=preds,
-        u_bounds=(first.u_lower, first.u_upper), dq_bounds=(-vmax, vmax),
+        u_bounds=(first.u_lower, first.u_upper), dq_bounds=(-vmax, vmax), goal=goal,
     )  # fmt: skip
 
 

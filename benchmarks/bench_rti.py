@@ -23,6 +23,11 @@ solve is for RTI.  The ratio ``ours / IPOPT`` compares median steps; ``ours / ac
 our median RTI step by the 0.25-0.4 ms that acados' RTI needs on this problem (N = 60; quoted in
 the issue, not measured here).
 
+Beside every ``osqp`` row a row ``osqp/backend`` runs the same loop with
+``RTIOptions(qp_mode="backend")``: OSQP solves every QP itself, warm-started, with no polish
+(the default answers every QP of this loop by the Riccati polish, without an ADMM iteration);
+a line per pair compares their outcomes (samples, convergence time, inputs) and times.
+
 For N = 60 it also runs the report's loop on the compiled path (stage-wise Riccati QP path,
 default dynamics) and on the interpreted path (band-LU polish, Pinocchio from Python), gives
 their ratios, the time per piece of the compiled step (``rti_profile.py``: linearise,
@@ -70,11 +75,11 @@ def stats_ms(seconds: np.ndarray) -> dict[str, float]:
     return {"median": float(np.median(ms)), "p99": float(np.percentile(ms, 99))}
 
 
-def bench_rti(model, N: int, qp_solver: str) -> dict:
+def bench_rti(model, N: int, qp_solver: str, qp_mode: str = "polish") -> dict:
     """One nominal closed loop; per-phase statistics of its RTI steps."""
     config = ClosedLoopConfig(
         scenario="nominal", N=N, max_samples=SAMPLES, tol=TOL, converge="first",
-        rti=RTIOptions(qp_solver=qp_solver),
+        rti=RTIOptions(qp_solver=qp_solver, qp_mode=qp_mode),
     )  # fmt: skip
     t0 = time.perf_counter()
     res = run_closed_loop(config, model)
@@ -89,6 +94,13 @@ def bench_rti(model, N: int, qp_solver: str) -> dict:
         "total": stats_ms(res.prepare_s + res.feedback_s),
         "fallbacks": int(sum(1 for f in res.fallback if f)),
         "wall_s": wall,
+        "qp_mode": qp_mode,
+        "convergence_time_s": res.convergence_time_s,
+        "admm_iterations": {
+            "median": float(np.median(res.qp_iterations)) if res.samples_run else 0.0,
+            "max": int(res.qp_iterations.max()) if res.samples_run else 0,
+        },
+        "U": res.U,
     }
 
 
@@ -161,13 +173,15 @@ def main() -> None:
         # the same stretch of a machine whose load changes
         before = bench_ipopt(N)
         for model_name, model in models.items():
-            for qp in backends:
-                r = bench_rti(model, N, qp)
-                r.update(N=N, model=model_name, qp_solver=qp)
+            for qp, mode in [(b, m) for b in backends for m in QP_MODE_ROWS.get(b, ["polish"])]:
+                r = bench_rti(model, N, qp, mode)
+                label = qp if mode == "polish" else f"{qp}/{mode}"
+                r.update(N=N, model=model_name, qp_solver=label)
                 results.append(r)
                 print(
-                    f"RTI N = {N:3d} {model_name:11s} {qp:8s}: {r['steps']} samples, "
-                    f"converged {r['converged']}, step median {r['total']['median']:.2f} ms "
+                    f"RTI N = {N:3d} {model_name:11s} {label:12s}: {r['steps']} samples, "
+                    f"converged {r['converged']}, step median {r['total']['median']:.2f} ms, "
+                    f"ADMM iterations median {r['admm_iterations']['median']:g} "
                     f"({r['wall_s']:.1f} s)",
                     flush=True,
                 )
@@ -223,6 +237,9 @@ def main() -> None:
         )
     print()
     print(table(rows, header))
+    print()
+    for line in qp_mode_lines(results):
+        print(line)
     if primal_only:
         for r in results:
             if r["N"] == 60 and r["qp_solver"] == "osqp":
@@ -237,9 +254,45 @@ def main() -> None:
         "NMPC, warm-started); ours/acados = median RTI step / (0.4 ... 0.25 ms), acados' RTI\n"
         "step on this problem at N = 60 as quoted in the issue (not measured here)."
     )
+    for r in results:
+        r.pop("U")
     if args.json:
         out = {"ipopt": ipopt, "rti": results, "paths": paths}
         Path(args.json).write_text(json.dumps(out, indent=1))
+
+
+def _time(t: float | None) -> str:
+    return "-" if t is None else f"{t:.1f}"
+
+
+QP_MODE_ROWS = {"osqp": ["polish", "backend"]}
+"""Backends run in more than the default ``qp_mode`` (:mod:`arm_sqp.mpc.qp_mode`)."""
+
+
+def qp_mode_lines(results: list[dict]) -> list[str]:
+    """One line per (model, N): OSQP solving every QP itself against the default polish."""
+    out = []
+    for b in (r for r in results if r["qp_mode"] == "backend"):
+        base = b["qp_solver"].split("/")[0]
+        (p,) = [
+            r for r in results if (r["model"], r["N"], r["qp_solver"]) == (b["model"], b["N"], base)
+        ]
+        same = p["U"].shape == b["U"].shape
+        du = float(np.max(np.abs(p["U"] - b["U"]))) if same and p["U"].size else float("nan")
+        rel = du / max(float(np.max(np.abs(p["U"]))), 1e-300) if same else float("nan")
+        ratio = b["total"]["median"] / p["total"]["median"]
+        out.append(
+            f"{base}, N = {b['N']} {b['model']}: backend / polish: {b['steps']} / {p['steps']} "
+            f"samples, converged {b['converged']} / {p['converged']} (first below {TOL:g} at "
+            f"{_time(b['convergence_time_s'])} / {_time(p['convergence_time_s'])} s), "
+            f"max |u_backend - u_polish| {du:.3g} Nm ({100 * rel:.2g} % of max |u|); ADMM "
+            f"iterations median "
+            f"{b['admm_iterations']['median']:g} (max {b['admm_iterations']['max']}) / "
+            f"{p['admm_iterations']['median']:g}; RTI step median {b['total']['median']:.3f} / "
+            f"{p['total']['median']:.3f} ms (ratio {ratio:.1f}), "
+            f"feedback {b['feedback']['median']:.3f} / {p['feedback']['median']:.3f} ms"
+        )
+    return out
 
 
 TARGETS_MS = {"step": 0.1, "feedback": 0.03, "panda N=40 step": 1.0}

@@ -27,6 +27,7 @@ from ..mpc.closed_loop import (
     STOP_ON,
     ClosedLoopConfig,
 )
+from ..mpc.qp_mode import QP_MODES
 from ..mpc.rti import SHIFT_STRATEGIES
 from . import args as cli_args
 from .closed_loop_config import (
@@ -219,6 +220,15 @@ def add_parser(subparsers) -> None:
         f"default {d.rti.shift}",
     )
     add_qp_solver_option(ctrl)
+    ctrl.add_argument(
+        "--qp-mode",
+        choices=QP_MODES,
+        default=d.rti.qp_mode,
+        help="polish: the warm start's active set is polished first (Riccati; the feedback is "
+        "mostly one back-substitution), the --qp-solver's own solver runs where that fails; "
+        "backend: the --qp-solver backend (OSQP's ADMM) solves every QP itself, warm-started, "
+        f"with no polish, as specified ('OSQP in RTI style'); default {d.rti.qp_mode}",
+    )
     add_task_options(p, "then they constrain the controller's OCP (16)")
     task = p.add_argument_group("start and goal")
     start = task.add_mutually_exclusive_group()

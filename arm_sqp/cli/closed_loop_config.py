@@ -99,7 +99,10 @@ def build_config(args: argparse.Namespace, model: ArmModel, report_arm: bool) ->
     kw["dynamics"] = dynamics_of(args)
     kw.update(apply=args.apply, stop_on=args.stop_on, converge=args.converge)
     rti = RTIOptions(
-        sqp_iterations=sqp_iterations, shift=args.shift, qp_solver=check_qp_solver(args.qp_solver)
+        sqp_iterations=sqp_iterations,
+        shift=args.shift,
+        qp_solver=check_qp_solver(args.qp_solver),
+        qp_mode=args.qp_mode,
     )
     return ClosedLoopConfig(rti=rti, **kw)
 

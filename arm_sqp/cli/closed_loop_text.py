@@ -20,6 +20,8 @@ SCENARIO_TEXT = {
     "mismatch+noise": "parametric error and measurement noise",
 }
 WARM_START = {"shift": "shifted plan", "none": "previous plan as is"}
+QP_MODE_TEXT = {"polish": "", "backend": " solving every QP itself (no polish)"}
+"""What :func:`describe_controller` adds for each ``qp_mode``."""
 SCENARIO_HEADER = (
     "scenario",
     "status",
@@ -58,7 +60,8 @@ def describe_controller(
     text = (
         f"{problem}, RK4 x {cfg.substeps}, N = {cfg.N}, h = {cfg.h:g} s "
         f"({cfg.N * cfg.h:g} s horizon), sample {cfg.sample_time:g} s ({applied}); {its} per "
-        f"sample, QP {rti.qp_solver}, warm start {WARM_START[rti.shift]}"
+        f"sample, QP {rti.qp_solver}{QP_MODE_TEXT[rti.qp_mode]}, warm start "
+        f"{WARM_START[rti.shift]}"
     )
     if cfg.has_mismatch:
         if model_kind(model) == "closed-form":
@@ -83,6 +86,7 @@ def closed_loop_summary(res: ClosedLoopResult, model: ArmModel) -> dict:
         substeps=cfg.substeps,
         tol=cfg.tol,
         qp_solver=cfg.rti.qp_solver,
+        qp_mode=cfg.rti.qp_mode,
         sqp_iterations=cfg.rti.sqp_iterations,
         shift=cfg.rti.shift,
         x0=np.asarray(cfg.x0, float),

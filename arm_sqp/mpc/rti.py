@@ -35,6 +35,7 @@ from ..errors import InputError, ProblemError
 from ..model.base import as_float_array
 from ..ocp.problem import OCP
 from ..sqp.solver import SQPOptions, SQPResult, SQPSolver
+from .qp_mode import QP_MODES, backend_settings
 
 SHIFT_STRATEGIES = ("shift", "none")
 SAMPLE_RTOL = 1e-9
@@ -98,6 +99,9 @@ class RTIOptions:
     init_iterations : int
         SQP iterations of the initial solve from the first measurement (done once, before the
         loop, as acados does with its first call).
+    qp_mode : {"polish", "backend"}
+        ``polish`` (default): the warm start's active set polished first (Riccati); ``backend``:
+        the backend solves every QP itself, warm-started, no polish (:mod:`arm_sqp.mpc.qp_mode`).
     """
 
     sqp_iterations: int = 1
@@ -105,6 +109,7 @@ class RTIOptions:
     qp_solver: str = "osqp"
     qp_settings: dict = field(default_factory=dict)
     init_iterations: int = 200
+    qp_mode: str = "polish"
 
     def __post_init__(self) -> None:
         if int(self.sqp_iterations) != self.sqp_iterations or self.sqp_iterations < 1:
@@ -113,6 +118,8 @@ class RTIOptions:
             )
         if self.shift not in SHIFT_STRATEGIES:
             raise InputError(f"shift must be one of {SHIFT_STRATEGIES}, got {self.shift!r}")
+        if self.qp_mode not in QP_MODES:
+            raise InputError(f"qp_mode must be one of {', '.join(QP_MODES)}, got {self.qp_mode!r}")
 
 
 @dataclass
@@ -202,12 +209,14 @@ class RTIController:
         report_like = all(t.linear for t in ocp.cost_terms()) and not ocp.path_constraints()
         self._init_options = SQPOptions(
             qp_solver=o.qp_solver,
-            qp_settings=o.qp_settings,
+            qp_settings=backend_settings(o.qp_mode, o.qp_solver, o.qp_settings, initial=True),
             hessian="exact" if report_like else "auto",
             max_iter=o.init_iterations,
             terminal_continuation=1e4,
             initial_guess="line" if report_like else "rollout",
         )
+        loop = backend_settings(o.qp_mode, o.qp_solver, o.qp_settings, initial=False)
+        self._loop_options = replace(self._init_options, qp_settings=loop)
         self.reset()
 
     # -- set-up -----------------------------------------------------------------------------
@@ -259,6 +268,10 @@ class RTIController:
         res = self.solver.solve()  # no z0: the default guess, with the continuation
         self.z, self.y_eq, self.y_box = res.z.copy(), res.y_eq.copy(), res.y_box.copy()
         self.initial_result = res
+        if self._loop_options.qp_settings != self._init_options.qp_settings:  # (qp_mode)
+            self.solver = SQPSolver(problem, self._loop_options)  # the loop's QPs, own backend
+            self.ms, self.subproblem = self.solver.ms, self.solver.subproblem
+            self.ms.set_initial_state(x0)
         self.prepare()
         return res
 
@@ -337,16 +350,8 @@ class RTIController:
     def _fallback(self, why: str, t0: float, status: str = "", iters: int = 0, message="", path=""):
         # the warm start already holds the previous plan shifted by one sample
         u_plan = self._first_inputs()
-        return FeedbackResult(
-            u_plan[0],
-            u_plan,
-            status or why,
-            iters,
-            time.perf_counter() - t0,
-            fallback=why,
-            message=message,
-            qp_path=path,
-        )
+        dt = time.perf_counter() - t0
+        return FeedbackResult(u_plan[0], u_plan, status or why, iters, dt, why, message, path)
 
     def shift(self) -> None:
         """Warm start for the next sample: move the plan (and multipliers) by ``m`` intervals.

@@ -11,7 +11,10 @@ inputs, 0.05 s each.  RTI takes one Gauss-Newton QP per sample, in two phases (a
 
 The plant is the packaged URDF arm through Pinocchio, integrated here by RK4 with 10 substeps
 per interval; the controller's model is the closed-form eq. 8, with the report's mismatch
-b1 = 180, b2 = 45 for ``--scenario mismatch``.  Writes a figure and an offline Meshcat page.
+b1 = 180, b2 = 45 for ``--scenario mismatch``.  The loop stops as ``arm-sqp closed-loop`` does
+(``ClosedLoopConfig``'s rule): once the true state has stayed within 1e-3 of the goal for 1 s,
+the convergence time being the first sample of that stretch, or after ``--max-samples``.
+Writes a figure and an offline Meshcat page.
 
     python examples/rti_closed_loop.py --scenario mismatch+noise
     python examples/rti_closed_loop.py --quick          # 40 samples (4 s)
@@ -55,14 +58,20 @@ viewer = ArmViewer(plant_arm) if args.meshcat else None
 if viewer:
     print("live view:", viewer.url)
 
+rule = arm_sqp.ClosedLoopConfig()  # the stopping rule of arm-sqp closed-loop
+tol, stay = rule.tol, rule.stay_samples  # 1e-3, for 1 s = 10 samples
 x = ocp.x0.copy()  # true plant state
 first = ctrl.initialize(x + noise_std * rng.standard_normal(x.size))  # SQP to convergence
 print(f"initial solve: {first.status}, {first.iterations} SQP iterations")
 X, Y, U, t_prep, t_fb, t_plant = [x], [], [], [ctrl.prepare_s], [], []
 fallbacks = []  # samples where the QP failed and the previous plan's inputs were used
-for k in range(samples):
-    if np.linalg.norm(x - ocp.x_goal) < 1e-3:  # stop on the true state
-        break
+entry, first_below = None, None  # first sample of the stretch within tol; first ever
+for k in range(samples + 1):
+    inside = np.linalg.norm(x - ocp.x_goal) < tol  # the true state's error
+    entry = (k if entry is None else entry) if inside else None
+    first_below = k if first_below is None and inside else first_below
+    if (entry is not None and k - entry >= stay) or k == samples:
+        break  # converged (stayed within tol for 1 s), or out of samples
     y = x + noise_std * rng.standard_normal(x.size)  # measurement = state + white noise
     fb = ctrl.feedback(y)  # x_0 = y, one QP -> the plan's first inputs
     if fb.fallback:
@@ -83,8 +92,16 @@ for k in range(samples):
 X, Y, U = np.array(X), np.array(Y), np.array(U)
 times = h * np.arange(len(X))  # X holds the state after every controller interval
 err = np.linalg.norm(X - ocp.x_goal, axis=1)
-print(f"{args.scenario}: {len(Y)} samples ({times[-1]:.1f} s), final error {err[-1]:.2e}, "
-      f"max |u| {np.abs(U).max():.1f} Nm")  # fmt: skip
+converged = entry is not None and k - entry >= stay
+if converged:
+    outcome = f"converged at {entry * sample_time:.1f} s (within {tol:g} for {rule.stay_time:g} s)"
+elif first_below is not None:
+    outcome = (f"not converged (below {tol:g} first at {first_below * sample_time:.1f} s, but "
+               f"never for {rule.stay_time:g} s)")  # fmt: skip
+else:
+    outcome = "not converged"
+print(f"{args.scenario}: {outcome}; {len(Y)} samples ({times[-1]:.1f} s), final error "
+      f"{err[-1]:.2e}, max |u| {np.abs(U).max():.1f} Nm")  # fmt: skip
 print(f"fallback samples (QP not used, previous plan applied): {len(fallbacks)}", *fallbacks)
 print(f"{'phase':<12}{'median ms':>11}{'p99 ms':>9}{'max ms':>9}")
 for name, t in (("prepare", t_prep[: len(Y)]), ("feedback", t_fb), ("plant step", t_plant)):
@@ -96,7 +113,7 @@ Xp, Up = first.X, first.U  # the first plan, drawn dashed against what happened
 fig = plots.plot_states_inputs(
     {"closed loop": plots.Trajectory(times, X, U)}, plant_arm, f"RTI, {args.scenario}",
     prediction={"first plan": plots.Trajectory(first.times, Xp, Up)},
-    u_bounds=(ocp.u_lower, ocp.u_upper),
+    u_bounds=(ocp.u_lower, ocp.u_upper), goal=ocp.x_goal,
 )  # fmt: skip
 plots.save(fig, args.out / "rti_closed_loop_states.png")
 fig = Figure(figsize=(11, 4), layout="constrained")
@@ -104,7 +121,7 @@ ax_e, ax_t = fig.subplots(1, 2)
 ax_e.semilogy(times, err, label="true state")
 t_y = sample_time * np.arange(len(Y))  # measurement times
 ax_e.semilogy(t_y, np.linalg.norm(Y - ocp.x_goal, axis=1), ":", label="measured")
-ax_e.axhline(1e-3, color="0.5", ls="--", label="tolerance")
+ax_e.axhline(tol, color="0.5", ls="--", label="tolerance")
 ax_e.set(xlabel="time [s]", ylabel="||x - x_goal||", title="Distance to the goal")
 for name, t in (("prepare", t_prep[: len(Y)]), ("feedback", t_fb)):
     ax_t.semilogy(1e3 * np.array(t), label=name)

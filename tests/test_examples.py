@@ -20,10 +20,10 @@ NUMBER = r"[-+]?\d+(?:\.\d*)?(?:e[-+]?\d+)?"
 pytestmark = pytest.mark.slow
 
 
-def run_example(name: str, tmp_path: Path, *args: str) -> str:
+def run_example(name: str, tmp_path: Path, *args: str, quick: bool = True) -> str:
     out = tmp_path / "out"
     proc = subprocess.run(
-        [sys.executable, str(EXAMPLES / name), "--quick", "--out", str(out), *args],
+        [sys.executable, str(EXAMPLES / name), *(["--quick"] * quick), "--out", str(out), *args],
         cwd=tmp_path, capture_output=True, text=True, timeout=900,
     )  # fmt: skip
     assert proc.returncode == 0, f"{name} failed:\n{proc.stdout[-3000:]}\n{proc.stderr[-3000:]}"
@@ -113,7 +113,7 @@ def test_rti_closed_loop(tmp_path):
         "rti_closed_loop.py", tmp_path, "--scenario", "mismatch+noise", "--max-samples", "30"
     )
     assert "initial solve: converged" in out
-    m = re.search(rf"mismatch\+noise: (\d+) samples .* final error ({NUMBER})", out)
+    m = re.search(rf"mismatch\+noise: not converged; (\d+) samples .* final error ({NUMBER})", out)
     assert int(m.group(1)) == 30  # --max-samples 30 (quick mode: at most 40), not at the goal
     assert float(m.group(2)) < 7.0  # closer than the start (|x0 - x_goal| = 7.6)
     assert "fallback samples (QP not used, previous plan applied): 0" in out
@@ -124,6 +124,28 @@ def test_rti_closed_loop(tmp_path):
     files = written_files(out, tmp_path, 3)
     page = next(f for f in files if f.suffix == ".html")
     assert page.stat().st_size > 500_000 and "<script" in page.read_text()  # self-contained
+
+
+def test_rti_closed_loop_stops_as_the_command_line_does(tmp_path):
+    """The stay rule of ``arm-sqp closed-loop`` (within 1e-3 for 1 s), not the first crossing:
+    the nominal loop ends where the library's does (the report's arm, the same controller),
+    and the noisy loop, whose error dips below 1e-3 without staying, runs all its samples."""
+    from arm_sqp.mpc import ClosedLoopConfig, run_closed_loop
+
+    out = run_example("rti_closed_loop.py", tmp_path, "--scenario", "nominal", quick=False)
+    m = re.search(
+        rf"nominal: converged at ({NUMBER}) s \(within 0.001 for 1 s\); (\d+) samples", out
+    )
+    assert m, out
+    ref = run_closed_loop(ClosedLoopConfig())  # what arm-sqp closed-loop runs
+    assert ref.converged and float(m.group(1)) == round(ref.convergence_time_s, 1)
+    assert int(m.group(2)) == ref.samples_run
+    out = run_example(
+        "rti_closed_loop.py", tmp_path, "--scenario", "mismatch+noise", "--max-samples", "100",
+        quick=False,
+    )  # fmt: skip
+    m = re.search(r"mismatch\+noise: not converged \(below 0.001 first at .*\); (\d+) samples", out)
+    assert m and int(m.group(1)) == 100, out
 
 
 def test_compare_closed_form(tmp_path):

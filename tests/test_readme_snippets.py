@@ -39,6 +39,18 @@ def test_tour_block_runs_and_prints_a_converged_solve(tmp_path):
     assert out[1] in ("compiled", "interpreted")
 
 
+def test_closed_loop_block_runs_on_the_ur5(tmp_path):
+    """Python defaults: the UR5's start and goal are its own; the nominal loop converges, the
+    mismatched one ends off target and says by how much."""
+    out = run_script(block_with("run_closed_loop(config, arm)"), tmp_path).splitlines()
+    nominal, mismatch = (line.split(maxsplit=4) for line in out)
+    assert nominal[:2] == ["nominal", "converged"] and 5 < float(nominal[2]) < 15
+    assert nominal[3] == "False"
+    assert mismatch[:4] == ["mismatch", "max_samples", "None", "True"]
+    offset = [float(v) for v in mismatch[4].strip("[]").split()]
+    assert len(offset) == 6 and max(map(abs, offset)) > 0.01
+
+
 def test_sweep_block_runs_as_a_script(tmp_path):
     pytest.importorskip("distributed")
     source = block_with("run_sweep(")

@@ -67,7 +67,7 @@ def check_ran(res, arm, scenario: str) -> None:
     assert res.off_target == (res.final_error >= cfg.tol)
     if FULL and scenario == "nominal":
         assert res.converged, (arm.name, res.final_error)
-    if FULL and "noise" in scenario:
+    if FULL and scenario == "noise":
         assert res.final_error < 0.1  # near the goal, at the noise's level
 
 
@@ -166,3 +166,31 @@ def test_the_issue_commands_with_the_default_controller(capsys, argv):
 def test_full_mode_is_on():
     """(Listed so that a full run shows it ran the long loops.)"""
     assert SETTINGS == {} and CLI == []
+
+
+@pytest.mark.parametrize("name", [n for n in robot_names() if n in ROBOTS])
+def test_make_ocp_takes_the_arms_rest_task(name):
+    """``make_ocp(problem, arm)`` without a start or goal: the arm's rest task, as the loop's
+    (it was the report's two-link start, of the wrong size, on every other arm)."""
+    from arm_sqp.ocp import OCP_NAMES, make_ocp
+
+    arm = robot(name)
+    x0, x_goal = default_rest_task(arm)
+    for problem in OCP_NAMES:
+        ocp = make_ocp(problem, arm)
+        np.testing.assert_array_equal(ocp.x0, x0)
+        np.testing.assert_array_equal(ocp.x_goal, x_goal)
+    given = make_ocp("terminal-penalty", arm, x_goal=x0)  # one given, the other the arm's
+    np.testing.assert_array_equal(given.x_goal, x0)
+    np.testing.assert_array_equal(given.x0, x0)
+
+
+def test_make_ocp_keeps_the_reports_task_on_the_reports_arm():
+    from arm_sqp import Arm, LagrangianArm
+    from arm_sqp.ocp import OCP, REPORT_GOAL, REPORT_X0, make_ocp
+
+    for model in (Arm.from_urdf(), LagrangianArm.exact()):
+        ocp = make_ocp("terminal-penalty", model)
+        np.testing.assert_array_equal(ocp.x0, REPORT_X0)
+        np.testing.assert_array_equal(ocp.x_goal, REPORT_GOAL)
+        np.testing.assert_array_equal(OCP(model).x0, [-5.0, -4.0, 0.0, 0.0])

@@ -29,7 +29,7 @@ off the goal.  The energy problem (22) keeps ``u_r = 0`` (its ``u'Ru`` is the ef
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -83,8 +83,10 @@ class OCP:
     ----------
     model : ArmModel
         The arm (Pinocchio :class:`~arm_sqp.Arm` or closed-form :class:`~arm_sqp.LagrangianArm`).
-    x0, x_goal : array (nx,)
-        Start and goal state ``[q, dq]`` [rad, rad/s].
+    x0, x_goal : array (nx,) or None
+        Start and goal state ``[q, dq]`` [rad, rad/s]; ``None`` (default): the arm's default
+        rest task (:func:`~arm_sqp.ocp.rest_task.default_rest_task`: the report's start and
+        goal on the report's arm), as the CLI and ``ClosedLoopConfig`` take it.
     N : int
         Number of shooting intervals.
     integrator : {"euler", "heun", "rk4"}
@@ -126,8 +128,8 @@ class OCP:
     """
 
     model: ArmModel
-    x0: np.ndarray = field(default_factory=lambda: REPORT_X0.copy())
-    x_goal: np.ndarray = field(default_factory=lambda: REPORT_GOAL.copy())
+    x0: np.ndarray | None = None
+    x_goal: np.ndarray | None = None
     N: int = 60
     integrator: str = "rk4"
     substeps: int = 1
@@ -158,6 +160,12 @@ class OCP:
             raise InputError(f"unknown dynamics {self.dynamics!r}; choose one of {DYNAMICS}")
         nx, nu = m.nx, m.nu
         setv = object.__setattr__
+        if self.x0 is None or self.x_goal is None:
+            from .rest_task import default_rest_task
+
+            x0, x_goal = default_rest_task(m)
+            setv(self, "x0", x0 if self.x0 is None else self.x0)
+            setv(self, "x_goal", x_goal if self.x_goal is None else self.x_goal)
         setv(self, "x0", as_vector(self.x0, nx, "x0"))
         setv(self, "x_goal", as_vector(self.x_goal, nx, "x_goal"))
         try:

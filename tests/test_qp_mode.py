@@ -56,14 +56,29 @@ def test_the_per_sample_backend_has_no_polish(arm):
     be = ctrl.solver.backend  # the backend of the loop's QPs
     assert be.refine is False and not be.has_stage_path
     assert be.settings["polishing"] is False and be.fallback_solver == ""
+    assert be.solver.settings.polishing == 0  # the OSQP object of the first solve, kept
     fb = ctrl.feedback(ctrl.ocp.x0)
     assert fb.qp_path == "osqp" and fb.qp_iterations > 0 and not fb.fallback
+    assert be.solver.settings.polishing == 0
+    again = ctrl.initialize(ctrl.ocp.x0)  # a new first solve: polished again, the same result
+    assert again.objective == first.objective and again.iterations == first.iterations
     # the default controller: polished, the feedback one back-substitution
     ctrl = build_controller(ClosedLoopConfig(), arm)
     ctrl.initialize(ctrl.ocp.x0)
     assert ctrl.solver.backend.refine and ctrl.solver.backend.has_stage_path
     fb = ctrl.feedback(ctrl.ocp.x0)
     assert fb.qp_path == "riccati" and fb.qp_iterations == 0
+
+
+def test_osqp_settings_change_on_a_live_backend():
+    from arm_sqp.errors import SolverError
+    from arm_sqp.qp import make_backend
+
+    with pytest.raises(SolverError, match="cannot change its solver's settings"):
+        make_backend("piqp").update_solver_settings(polishing=False)
+    be = make_backend("osqp")
+    be.update_solver_settings(polishing=False)  # before any OSQP object: kept for it
+    assert be.settings["polishing"] is False
 
 
 def test_settings_of_each_mode():

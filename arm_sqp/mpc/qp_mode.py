@@ -13,9 +13,10 @@
 With OSQP, ``"backend"`` keeps OSQP's own solution polishing for the first plan's SQP solve
 only (to convergence, once, before the loop): its termination (primal residual 1e-9) needs more
 than ADMM's accuracy (``eps_abs = 1e-6``); with plain ADMM its line search failed on the report's
-loop.  Every per-sample QP is plain ADMM (OSQP's ``polishing`` off, its default), and no second
-solver is asked (``fallback_solver=""``); a QP that ADMM does not solve falls back to the
-previous plan, as in the default mode.  The SQP's elastic QPs (an infeasible subproblem of the
+loop.  Then the same OSQP object (its step size and factorisation kept) solves every per-sample
+QP by plain ADMM (``polishing`` off, OSQP's default), and no second solver is asked
+(``fallback_solver=""``); a QP that ADMM does not solve falls back to the previous plan, as in
+the default mode.  The SQP's elastic QPs (an infeasible subproblem of the
 first solve) stay with their own solver (:mod:`arm_sqp.sqp.elastic`).  ``qp_settings`` override
 all of these (``{"polishing": True}`` polishes every QP in OSQP).
 """

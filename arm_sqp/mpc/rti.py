@@ -216,7 +216,8 @@ class RTIController:
             initial_guess="line" if report_like else "rollout",
         )
         loop = backend_settings(o.qp_mode, o.qp_solver, o.qp_settings, initial=False)
-        self._loop_options = replace(self._init_options, qp_settings=loop)
+        first = self._init_options.qp_settings
+        self._loop_qp = {k: v for k, v in loop.items() if first.get(k) != v}  # (qp_mode)
         self.reset()
 
     # -- set-up -----------------------------------------------------------------------------
@@ -268,10 +269,8 @@ class RTIController:
         res = self.solver.solve()  # no z0: the default guess, with the continuation
         self.z, self.y_eq, self.y_box = res.z.copy(), res.y_eq.copy(), res.y_box.copy()
         self.initial_result = res
-        if self._loop_options.qp_settings != self._init_options.qp_settings:  # (qp_mode)
-            self.solver = SQPSolver(problem, self._loop_options)  # the loop's QPs, own backend
-            self.ms, self.subproblem = self.solver.ms, self.solver.subproblem
-            self.ms.set_initial_state(x0)
+        if self._loop_qp:  # qp_mode="backend": the loop's QPs without OSQP's own polish
+            self.solver.backend.update_solver_settings(**self._loop_qp)
         self.prepare()
         return res
 

@@ -136,6 +136,17 @@ class QPBackend(ABC):
             b_eq is not None or lb is not None or ub is not None,
         )
 
+    def update_solver_settings(self, **settings) -> None:
+        """Change settings of the backend's own solver (OSQP's ``polishing``, ...) for the
+        solves that follow, keeping the loaded values and the solver's state (its iterate,
+        step size, factorisation).  A backend whose solver has none to change refuses."""
+        from ..errors import SolverError
+
+        raise SolverError(
+            f"the {self.name} backend cannot change its solver's settings "
+            f"({', '.join(settings)}) after it is made; make a new one"
+        )
+
     def update_rows(self, rows: slice, values) -> None:
         """Change a slice of ``b_eq`` only (the RTI feedback's ``x_0 = x`` rows); a prepared
         factorisation stays valid."""

@@ -127,6 +127,16 @@ class OSQPBackend(QPBackend):
         if kw:
             self.solver.update(**kw)
 
+    def update_solver_settings(self, **settings) -> None:
+        """OSQP's own settings for the solves that follow (``polishing=False``, ``eps_abs``,
+        ...: those OSQP's ``update_settings`` accepts), its iterate and step size kept."""
+        self.settings.update(settings)
+        if getattr(self, "solver", None) is not None:  # (made at the first ADMM run)
+            try:
+                self.solver.update_settings(**settings)
+            except Exception as exc:  # OSQP refuses a setting it cannot change after setup
+                raise SolverError(f"OSQP cannot change {', '.join(settings)}: {exc}") from None
+
     def _set_max_iter(self, k: int) -> None:
         if k != self._chunk:
             self.solver.update_settings(max_iter=k)

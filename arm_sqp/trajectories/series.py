@@ -1,40 +1,22 @@
-"""Trajectories of a solve or a closed-loop run as files: ``.npz``, ``.csv`` or ``.json``.
+"""The trajectories of a solve or a closed-loop run: time grids and named series with units
+(:class:`Trajectories`), and how a result becomes one (:func:`from_solve`,
+:func:`from_closed_loop`).
 
 A :class:`Trajectories` holds one or more time grids (``t``; a closed loop also ``t_h``, the
 controller's intervals inside each sample) and named series on them: *node* series have one
 row per time of their grid (states), *interval* series one row per interval, the row of
 interval ``k`` belonging to ``[t_k, t_{k+1})`` (piecewise-constant inputs, and the
 measurement-to-input timings of sample ``k``).  Every column carries its unit.
-
-File layouts (chosen by the extension of the path):
-
-* ``.npz``: one array per grid (``t``, ...) and per series (``X``, ``U``, ...), with
-  ``<name>_columns``, ``<name>_units`` and ``<name>_grid`` (strings) and ``meta`` (a JSON
-  string); loads with ``numpy.load(path)`` (no pickle).
-* ``.csv``: ``#`` comment lines with the metadata, then a header ``t [s],q_joint1 [rad],...``
-  and one row per time of all grids together; a column is empty on the rows that are not
-  times of its series (and on the last row for interval series).
-* ``.json``: ``{"meta", "grids": {name: times}, "series": {name: {"grid", "rows",
-  "columns", "units", "values"}}}`` with ``rows`` ``"node"`` or ``"interval"``; non-finite
-  numbers become ``null``.
 """
 
 from __future__ import annotations
 
-import csv
-import io
-import json
-import math
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from .errors import InputError
-
-SAVE_FORMATS = (".npz", ".csv", ".json")
-"""File extensions :func:`save` understands."""
+from ..errors import InputError
 
 
 @dataclass(frozen=True)
@@ -84,6 +66,24 @@ class Trajectories:
     def is_node(self, s: Series) -> bool:
         """True when ``s`` has one row per time of its grid (else one per interval)."""
         return s.values.shape[0] == len(self.grids[s.grid])
+
+    def __getitem__(self, name: str) -> Series:
+        """The series called ``name`` (``traj["X"].values``)."""
+        for s in self.series:
+            if s.name == name:
+                return s
+        raise KeyError(f"no series {name!r}; the series are {', '.join(self.names)}")
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        """The series' names, in order."""
+        return tuple(s.name for s in self.series)
+
+    def times(self, name: str) -> np.ndarray:
+        """Time [s] of each row of series ``name``: its grid, without the last time for an
+        interval series (the row of interval ``k`` starts at ``t_k``)."""
+        s = self[name]
+        return np.asarray(self.grids[s.grid], float)[: s.values.shape[0]]
 
 
 def joint_units(model: Any, nq: int | None = None) -> list[tuple[str, str, str]]:
@@ -201,110 +201,3 @@ def from_closed_loop(res: Any, model: Any, meta: dict | None = None) -> Trajecto
 
 def _columns(s: Series) -> tuple[np.ndarray, tuple[str, ...], tuple[str, ...]]:
     return s.values, s.columns, s.units
-
-
-def check_save_path(path: str | Path, option: str = "path") -> str:
-    """The extension of ``path`` after checking :func:`save` can write that format."""
-    suffix = Path(path).suffix.lower()
-    if suffix not in SAVE_FORMATS:
-        raise InputError(
-            f"{option} {path}: unknown file type {suffix or '(none)'!r}; use one of "
-            f"{', '.join(SAVE_FORMATS)}"
-        )
-    return suffix
-
-
-def save(traj: Trajectories, path: str | Path) -> Path:
-    """Write ``traj`` to ``path`` (missing folders created) in the format its extension names
-    (see the module doc)."""
-    path = Path(path)
-    suffix = check_save_path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    if suffix == ".npz":
-        arrays: dict[str, np.ndarray] = {k: np.asarray(v, float) for k, v in traj.grids.items()}
-        for s in traj.series:
-            arrays[s.name] = s.values
-            arrays[f"{s.name}_columns"] = np.array(s.columns, dtype=str)
-            arrays[f"{s.name}_units"] = np.array(s.units, dtype=str)
-            arrays[f"{s.name}_grid"] = np.array(s.grid, dtype=str)
-        arrays["meta"] = np.array(json.dumps(_plain(traj.meta)))
-        with path.open("wb") as fh:
-            np.savez(fh, **arrays)
-    elif suffix == ".json":
-        doc = {
-            "meta": _plain(traj.meta),
-            "grids": {k: _plain(v) for k, v in traj.grids.items()},
-            "time_unit": "s",
-            "series": {
-                s.name: {
-                    "grid": s.grid,
-                    "rows": "node" if traj.is_node(s) else "interval",
-                    "columns": list(s.columns),
-                    "units": list(s.units),
-                    "values": _plain(s.values),
-                }
-                for s in traj.series
-            },
-        }
-        path.write_text(json.dumps(doc, allow_nan=False), encoding="utf-8")
-    else:
-        path.write_text(_csv_text(traj), encoding="utf-8")
-    return path
-
-
-def _csv_text(traj: Trajectories) -> str:
-    """One row per time of all grids together (times within 1e-9 s are one row)."""
-    times = np.unique(np.concatenate([np.asarray(g, float) for g in traj.grids.values()]))
-    keep = np.concatenate([[True], np.diff(times) > 1e-9])
-    times = times[keep]
-    table = np.full((len(times), sum(len(s.columns) for s in traj.series)), np.nan)
-    filled = np.zeros(table.shape, dtype=bool)
-    col = 0
-    for s in traj.series:
-        grid = np.asarray(traj.grids[s.grid], float)[: s.values.shape[0]]
-        rows = np.clip(np.searchsorted(times, grid - 1e-9), 0, len(times) - 1)
-        table[rows, col : col + s.values.shape[1]] = s.values
-        filled[rows, col : col + s.values.shape[1]] = True
-        col += s.values.shape[1]
-    buf = io.StringIO()
-    for key, value in traj.meta.items():
-        buf.write(f"# {key}: {json.dumps(_plain(value), allow_nan=False)}\n")
-    buf.write("# interval columns (inputs, timings) hold for [t_k, t_k+1); empty: no value\n")
-    writer = csv.writer(buf, lineterminator="\n")
-    header = ["t [s]"]
-    for s in traj.series:
-        header += [f"{c} [{u}]" for c, u in zip(s.columns, s.units, strict=True)]
-    writer.writerow(header)
-    for t, row, has in zip(times, table, filled, strict=True):
-        cells = [repr(float(v)) if f else "" for v, f in zip(row, has, strict=True)]
-        writer.writerow([repr(float(t)), *cells])
-    return buf.getvalue()
-
-
-def _plain(value: Any) -> Any:
-    """numpy -> Python, non-finite floats -> None (strict JSON)."""
-    if isinstance(value, np.ndarray):
-        return _plain(value.tolist())
-    if isinstance(value, np.generic):
-        return _plain(value.item())
-    if isinstance(value, dict):
-        return {str(k): _plain(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_plain(v) for v in value]
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    return value
-
-
-__all__ = [
-    "SAVE_FORMATS",
-    "Series",
-    "Trajectories",
-    "check_save_path",
-    "from_closed_loop",
-    "from_solve",
-    "input_series",
-    "joint_units",
-    "save",
-    "state_series",
-]

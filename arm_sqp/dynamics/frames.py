@@ -202,9 +202,10 @@ class FrameTerms:
 
 
 class FrameKernel(FrameTerms):
-    """Compiled kinematics of a fixed list of frames of an :class:`~arm_sqp.Arm`.
+    """Compiled kinematics of a fixed list of frames of an :class:`~arm_sqp.Arm` (attributes
+    besides :class:`FrameTerms`' below).
 
-    Attributes (besides :class:`FrameTerms`')
+    Attributes
     ----------
     build : codegen.BuildInfo
         Where the library is and whether it was compiled or loaded from the cache.

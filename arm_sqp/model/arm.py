@@ -7,7 +7,7 @@ URDF has no tag for it, so arm_sqp reads an ``<armature value="..."/>`` child of
 Supported joints are 1-DoF (revolute, prismatic).  Continuous joints are loaded as revolute
 joints with unbounded angle (the angle is not wrapped, so a goal of ``2 pi`` is not ``0``);
 position limits with ``lower == upper`` (CAD exporters write ``0 0`` when none is set) count as
-unbounded too, and so do ``effort="0"`` / ``velocity="0"`` (with a :class:`ModelWarning`).
+unbounded too, and so do ``effort="0"`` / ``velocity="0"`` (with a :class:`.ModelWarning`).
 Every description is read by :mod:`arm_sqp.model.urdf_load`, checked by
 :mod:`arm_sqp.model.urdf_check` (sizes, numbers, physics, B positive
 definite) and refused with the file and the element when it fails.

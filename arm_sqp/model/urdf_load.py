@@ -25,7 +25,7 @@ from . import urdf_check
 from .base import as_vector
 
 UNBOUNDED = 1e9
-"""|position limit| at or beyond this [rad or m] counts as "no limit"."""
+"""``|position limit|`` at or beyond this [rad or m] counts as "no limit"."""
 
 
 @contextlib.contextmanager

@@ -53,7 +53,7 @@ class ClosedLoopResult:
     dynamics : what evaluated the controller's integrator steps (see ``SQPResult.dynamics``)
     errors_true, errors_measured : (K+1,), optional
         The loop's distance to the goal of the true state and of the measurement at each
-        sample, as ``config.goal_error`` measures it (:func:`~arm_sqp.closed_loop.goal_errors`);
+        sample, as ``config.goal_error`` measures it (:func:`~arm_sqp.mpc.goal_errors`);
         None: ``||x - x_goal||``.
     """
 

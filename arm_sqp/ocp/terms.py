@@ -10,7 +10,7 @@ Each least-squares term supplies its residual ``r`` and its Jacobian, batched ov
 nodes it is evaluated at; the transcription forms the gradient ``2 J' W r`` and the
 Gauss-Newton Hessian block ``2 J' W J`` per stage.  A term is ``linear`` when its residual is
 affine in ``(x, u)`` (constant Jacobian): only when every term is, is the Gauss-Newton
-Hessian constant (see :mod:`arm_sqp.objective`).
+Hessian constant (see :mod:`arm_sqp.ocp.evaluation`).
 
 Path constraints are inequalities ``g(x_k) <= 0`` at the nodes ``k = 1 .. N`` (node 0 is the
 measured start, which no controller can move); :meth:`PathConstraint.signed_distance` is
@@ -18,7 +18,7 @@ measured start, which no controller can move); :meth:`PathConstraint.signed_dist
 describe the OCP's box bounds and ``x_N = x_goal`` (:meth:`arm_sqp.ocp.OCP.constraint_terms`
 lists them); the transcription keeps them as box bounds and equality rows.
 
-A term is frozen data as the user wrote it; :meth:`bind` (called by the OCP) returns the
+A term is frozen data as the user wrote it; :meth:`CostTerm.bind` (called by the OCP) returns the
 validated copy with its weight as a matrix, its references and frame names resolved.  Frame
 terms call the model's kinematics (:meth:`~arm_sqp.model.ArmModel.frame_jacobian`,
 :meth:`~arm_sqp.model.ArmModel.frame_velocity_jacobian`): frames are the URDF's, ``None``

@@ -335,7 +335,7 @@ class MultipleShooting:
         return dynamics_curvature(self, z, y_cont, lin, rel_step, compiled=self.compiled_curvature)
 
     def hessian_values(self, H_stage: np.ndarray, H_final: np.ndarray) -> np.ndarray:
-        """Upper-triangular values of the block Hessian in the CSC order of :attr:`P`."""
+        """Upper-triangular values of the block Hessian in the CSC order of ``P``."""
         iu_, ju_ = self._triu_stage
         ia, ja = self._triu_final
         vals = np.concatenate([H_stage[:, iu_, ju_].reshape(-1), H_final[ia, ja]])

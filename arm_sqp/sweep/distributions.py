@@ -6,7 +6,7 @@
     grid(v1, v2, ...)   linspace(lo, hi, n)   choice(v1, v2, ...)  a plain value (fixed)
 
 A spec file may also write a distribution as a one-entry table, ``{uniform = [0.8, 1.2]}``.
-Numbers may use ``pi`` and ``+ - * /`` (:func:`arm_sqp.cli.parse_number`).
+Numbers may use ``pi`` and ``+ - * /`` (:func:`arm_sqp.expressions.parse_number`).
 """
 
 from __future__ import annotations

@@ -121,7 +121,7 @@ def plot_closed_loop(
         Joints of the joint-plane panels.
     geometry : TaskGeometry, optional
         End-effector target, obstacles and floor drawn on the end-effector panel (see
-        :func:`arm_sqp.plots.plot_ee_plane`).
+        :func:`arm_sqp.viz.plots.plot_ee_plane`).
 
     Returns
     -------

@@ -269,7 +269,9 @@ class APIPackage(SphinxDirective):
             obj = getattr(module, name)
             lines.append(f".. {KIND_DIRECTIVE[kind]}:: {modname}.{name}")
             if kind in ("class", "exception"):
-                lines += ["   :members:", "   :show-inheritance:"]
+                lines.append("   :members:")
+                if obj.__bases__ != (object,):  # "Bases: object" says nothing
+                    lines.append("   :show-inheritance:")
             elif kind == "data" and len(repr(obj)) > 120:
                 lines.append("   :no-value:")
             lines.append("")
@@ -380,13 +382,13 @@ def _factory_defaults(app, what, name, obj, options, signature, return_annotatio
     for field in dataclasses.fields(obj) if dataclasses.is_dataclass(obj) else ():
         if field.init and field.default_factory is not dataclasses.MISSING:
             try:
-                text = repr(field.default_factory())
+                text = " ".join(repr(field.default_factory()).split())
                 ast.parse(text, mode="eval")
             except Exception:  # noqa: BLE001 - no value to show
                 text = "..."
             values.append(text if len(text) <= 48 else "...")
     for text in values:
-        signature = signature.replace("<factory>", " ".join(text.split()), 1)
+        signature = signature.replace("<factory>", text, 1)
     return signature.replace("<factory>", "..."), return_annotation
 
 

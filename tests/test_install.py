@@ -98,7 +98,8 @@ def test_wheel_built_from_the_sdist_carries_every_package_file_and_entry_point(t
         top = members["urdf/two_link.urdf"]
         assert top.isfile(), "the sdist must store urdf/two_link.urdf as a file, not a link"
         assert tar.extractfile(top).read() == PACKAGED_URDF.read_bytes()
-        for needed in ("arm_sqp/data/two_link.urdf", "tests/conftest.py", "tests/fd.py"):
+        needed_files = ("arm_sqp/data/two_link.urdf", "tests/conftest.py", "tests/fd.py")
+        for needed in (*needed_files, "docs/index.md", "docs/conf.py"):
             assert needed in members, needed
         assert any(name.startswith("examples/") for name in members)
     package_files = {

@@ -77,13 +77,16 @@ def _kind(obj: object) -> str:
 def _exports(modname: str) -> list[str]:
     module = _import(modname)
     names = getattr(module, "__all__", None)
-    if names is None:  # a module without __all__: what it defines
+    if names is None:  # a module without __all__: what it defines, and documented constants
+        documented = ModuleAnalyzer.for_module(modname).find_attr_docs()
         names = [
             n
             for n, o in vars(module).items()
             if not n.startswith("_")
-            and (inspect.isclass(o) or inspect.isfunction(o))
-            and o.__module__ == modname
+            and (
+                ((inspect.isclass(o) or inspect.isfunction(o)) and o.__module__ == modname)
+                or ("", n) in documented
+            )
         ]
     return [n for n in names if not n.startswith("__")]
 
@@ -216,6 +219,7 @@ class APIPackage(SphinxDirective):
         home = _home_pages(pages)
         module = _import(modname)
         self.env.note_dependency(module.__file__)
+        self.env.note_dependency(__file__)  # this extension writes the page
         ours: dict[str, list[str]] = {kind: [] for kind in KIND_TITLE}
         elsewhere: list[tuple[str, str]] = []
         for name in _exports(modname):

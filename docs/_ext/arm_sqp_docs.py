@@ -601,6 +601,20 @@ def _forget(app, env, *args) -> None:
     _DOCUMENTED.clear()
 
 
+def _check_pages(app) -> None:
+    """Every subpackage of arm_sqp has a page: one without would be left out silently."""
+    root = _import(ROOT)
+    pages = set(app.config.arm_sqp_api_pages)
+    for info in pkgutil.iter_modules(root.__path__, ROOT + "."):
+        if info.ispkg and info.name not in pages:
+            logger.warning(
+                "package %s has no API page: add it to arm_sqp_api_pages in docs/conf.py "
+                "and a page with '.. api-package:: %s' to docs/api/",
+                info.name,
+                info.name,
+            )
+
+
 def setup(app):
     app.add_config_value("arm_sqp_api_pages", [], "env")
     app.add_directive("api-package", APIPackage)
@@ -609,4 +623,5 @@ def setup(app):
     app.connect("autodoc-process-signature", _factory_defaults)
     app.connect("missing-reference", _missing_reference)
     app.connect("env-updated", _forget)
+    app.connect("builder-inited", _check_pages)
     return {"version": "1", "parallel_read_safe": True, "parallel_write_safe": True}

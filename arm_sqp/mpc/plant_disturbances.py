@@ -18,7 +18,7 @@ each plant step of length ``dt`` is a predictor and a corrector (the time-steppi
 and of MuJoCo for the friction, RK4 for the rest):
 
 1. RK4 of everything else from ``(q, dq)`` gives ``(q*, dq*)``; the friction impulse over the
-   step is then found implicitly,
+   step is then found implicitly::
 
        dq+ = argmin_w  1/2 (w - dq*)' M(q*) (w - dq*) + dt F_c' |w|,   z = M(q*) (dq* - dq+),
 

@@ -2,7 +2,7 @@
 they give open loop, and the difference each controller interval makes on its own.
 
 Open loop, two plants drift apart wherever the arm is unstable (the report's arm ends upright:
-a small difference grows without feedback), so :func:`interval_differences` also restarts the
+a small difference grows without feedback), so :func:`replay` also restarts the
 other plant from every recorded state for one interval: the difference that one interval of the
 other plant's physics and integrator makes.
 """

@@ -16,11 +16,20 @@ variables  200,000      decision variables ``N (nx + nu) + nx`` of the transcrip
                         4.5 kB of memory each (traced: 2-link arm, N = 2,000 and 8,000),
                         so about 1 GB at the limit; ``--dt 1e-6`` on a 3 s problem asks
                         for 18,000,004 variables (about 80 GB)
+sweep_runs 100,000      runs in a sweep's plan (grid points x runs per point).  Every planned
+                        configuration is validated before anything runs, about 0.7 ms and
+                        0.4 kB each, so 70 s and 40 MB at the limit; the runs themselves
+                        take 0.2-2 s each per worker, hours to days at the limit
+samples    1,000,000    states a terminal-region certificate checks at once (``arm-sqp
+                        terminal --samples``): about 50 B per state dimension each (traced:
+                        250 B on the two-link arm, 610 B on the UR5), so 0.6 GB for the
+                        UR5 at the limit
 ========== ============ ====================================================================
 
 Raise a limit for one block of code with :func:`size_limits`, or for a process (the command
 line) with the environment variables ``ARM_SQP_MAX_URDF_BYTES``, ``ARM_SQP_MAX_LINKS``,
-``ARM_SQP_MAX_DOF`` and ``ARM_SQP_MAX_VARIABLES``.  :func:`size_limits` wins over the
+``ARM_SQP_MAX_DOF``, ``ARM_SQP_MAX_VARIABLES``, ``ARM_SQP_MAX_SWEEP_RUNS`` and
+``ARM_SQP_MAX_SAMPLES``.  :func:`size_limits` wins over the
 environment, which wins over the defaults.
 """
 
@@ -52,12 +61,18 @@ class SizeLimits:
         Moving joints of an arm after locking.
     variables : int
         Decision variables of a transcribed OCP.
+    sweep_runs : int
+        Runs in the plan of a sweep.
+    samples : int
+        States checked at once by a terminal-region certificate.
     """
 
     urdf_bytes: int = 10_000_000
     links: int = 2_000
     dof: int = 12
     variables: int = 200_000
+    sweep_runs: int = 100_000
+    samples: int = 1_000_000
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -72,6 +87,8 @@ ENVIRONMENT = {
     "links": "ARM_SQP_MAX_LINKS",
     "dof": "ARM_SQP_MAX_DOF",
     "variables": "ARM_SQP_MAX_VARIABLES",
+    "sweep_runs": "ARM_SQP_MAX_SWEEP_RUNS",
+    "samples": "ARM_SQP_MAX_SAMPLES",
 }
 """Environment variable that overrides each limit."""
 
@@ -114,6 +131,17 @@ def size_limits(**changes: int) -> Iterator[SizeLimits]:
 def how_to_raise(key: str) -> str:
     """The sentence every refusal ends with."""
     return f"raise it with {ENVIRONMENT[key]}=... or arm_sqp.limits.size_limits({key}=...)"
+
+
+def check_count(key: str, count: int, what: str) -> None:
+    """Refuse ``count`` above the limit ``key`` (``sweep_runs``, ``samples``) before anything
+    of that size is allocated; ``what`` says what is counted, e.g. ``"a plan of 10 x 10"``."""
+    limit = getattr(current_limits(), key)
+    if count > limit:
+        unit = {"sweep_runs": "runs", "samples": "samples"}.get(key, key)
+        raise InputError(
+            f"{what} has {count:,} {unit}; the limit is {limit:,} ({how_to_raise(key)})"
+        )
 
 
 def transcription_size(

@@ -123,7 +123,8 @@ def add_parser(subparsers) -> None:
         "--workers",
         type=integer,
         metavar="K",
-        help="worker processes of the embedded LocalCluster (default: CPU count)",
+        help="worker processes of the embedded LocalCluster (default and at most: the CPU "
+        "count; at most one per run)",
     )
     where = eng.add_mutually_exclusive_group()
     where.add_argument("--scheduler", metavar="ADDRESS", help="existing Dask scheduler")
@@ -188,12 +189,16 @@ def run(args: argparse.Namespace) -> int:
     from .report import json_line
 
     cli = _cli()
-    require_sweep_extra()
     if args.plot and args.run is None:
         raise InputError("--plot draws one run's closed loop: give --run ID too")
     if args.worst < 0:
         raise InputError(f"--worst must be >= 0, got {args.worst}")
-    prepared = prepare_sweep(load_spec(args))
+    if args.workers is not None and args.workers < 1:
+        raise InputError(f"--workers must be a positive integer, got {args.workers}")
+    spec = load_spec(args)
+    spec.check_plan_size()  # before anything else is imported or loaded
+    require_sweep_extra()
+    prepared = prepare_sweep(spec)
     if args.run is not None:
         return _one_run(prepared, args)
     from ..sweep.engine import run_sweep
@@ -201,16 +206,21 @@ def run(args: argparse.Namespace) -> int:
 
     talk = sys.stderr if args.json else sys.stdout
 
-    def started(dashboard: str | None) -> None:
+    def started(dashboard: str | None, workers: int | None) -> None:
         text = dashboard or "none (the scheduler runs no dashboard; pip install bokeh)"
         print(f"dashboard: {text}", file=talk, flush=True)
+        if workers is not None:
+            asked = "" if args.workers in (None, workers) else f" (--workers {args.workers} "
+            if asked:
+                asked += f"capped at the {os.cpu_count() or 1} CPUs and the runs to do)"
+            print(f"workers: {workers}{asked}", file=talk, flush=True)
 
     print(f"sweep of {len(prepared.plan)} runs into {args.out}", file=talk, flush=True)
     try:
         outcome = run_sweep(
             prepared,
             args.out,
-            workers=args.workers or (os.cpu_count() or 1),
+            workers=args.workers,
             scheduler=args.scheduler,
             scheduler_file=args.scheduler_file,
             resume=args.resume,

@@ -14,6 +14,7 @@ import numpy as np
 
 from ..dynamics.integrators import INTEGRATORS
 from ..errors import InputError
+from ..limits import check_count
 from ..ocp.terminal import DEFAULT_KAPPA, METHODS
 from .ocp_options import _weight, default_start_goal
 from .report import json_line
@@ -83,10 +84,6 @@ def goal_ocp(args: argparse.Namespace, model, report_arm: bool):
 
         xg = np.concatenate([_check_length(args.qgoal, list(model.joint_names), "--qgoal"),
                              np.zeros(model.nq)])  # fmt: skip
-    if args.samples < 1:
-        raise InputError(f"--samples must be a positive integer, got {args.samples}")
-    if args.seed < 0:
-        raise InputError(f"--seed must be a non-negative integer, got {args.seed}")
     return make_ocp(
         "terminal-penalty", model, x0=xg, x_goal=xg, N=10, h=args.dt,
         integrator=args.integrator, substeps=args.substeps, Q=_weight_or(args.Q, DEFAULTS["Q"]),
@@ -123,6 +120,11 @@ def run(args: argparse.Namespace) -> int:
 
     if args.plot is not None and not args.plot.endswith(".png"):
         raise InputError(f"--plot must name a .png file, got {args.plot!r}")
+    if args.samples < 1:
+        raise InputError(f"--samples must be a positive integer, got {args.samples}")
+    check_count("samples", args.samples, f"--samples {args.samples}")  # before the model
+    if args.seed < 0:
+        raise InputError(f"--seed must be a non-negative integer, got {args.seed}")
     model, report_arm = load_model(args)
     ocp = goal_ocp(args, model, report_arm)
     ing = terminal_ingredients(ocp, args.method, args.kappa, samples=args.samples, seed=args.seed)

@@ -51,6 +51,7 @@ import scipy.linalg as sla
 
 from ..dynamics.kernels import make_step_kernel
 from ..errors import InputError, ProblemError
+from ..limits import check_count
 from .terminal_check import _check_level, _Decrease, bound_level, check_decrease
 
 METHODS = ("lyapunov", "lqr")
@@ -273,6 +274,7 @@ def terminal_ingredients(
     for name, n in (("samples", samples), ("bisection_samples", bisection_samples)):
         if int(n) < 1:
             raise InputError(f"{name} must be a positive integer, got {n}")
+        check_count("samples", int(n), f"{name} = {n}")
     if ocp.free_time:
         raise ProblemError("terminal ingredients need a fixed interval h (free_time=False)")
     model, xg = ocp.model, np.asarray(ocp.x_goal, dtype=float)

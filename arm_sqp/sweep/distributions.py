@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import InputError
+from ..limits import current_limits, how_to_raise
 
 
 @dataclass(frozen=True)
@@ -48,9 +49,16 @@ class Distribution:
                 raise InputError(f"{k}() needs at least one value (empty range)")
             return
         if k == "linspace":
-            if len(a) != 3 or int(a[2]) != a[2] or a[2] < 1:
+            if len(a) != 3 or not is_count(a[2]):
                 raise InputError(f"linspace(lo, hi, n) needs n >= 1, got linspace{a}")
-            grid = tuple(float(v) for v in np.linspace(_num(a[0]), _num(a[1]), int(a[2])))
+            lo, hi, n = _num(a[0]), _num(a[1]), int(a[2])
+            limit = current_limits().sweep_runs
+            if n > limit:  # before the grid is allocated
+                raise InputError(
+                    f"linspace({lo:g}, {hi:g}, {n:g}) has {n:,} points, more than a plan may "
+                    f"have runs: the limit is {limit:,} ({how_to_raise('sweep_runs')})"
+                )
+            grid = tuple(float(v) for v in np.linspace(lo, hi, n))
             object.__setattr__(self, "kind", "grid")
             object.__setattr__(self, "args", grid)
             return
@@ -102,6 +110,13 @@ class Distribution:
 
     def text(self) -> str:
         return f"{self.kind}({', '.join(_fmt(v) for v in self.args)})"
+
+
+def is_count(value) -> bool:
+    """Whether ``value`` is a whole number >= 1 (an int, or a float such as ``1e3``)."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return False
+    return math.isfinite(value) and value >= 1 and int(value) == value
 
 
 def _num(value) -> float:

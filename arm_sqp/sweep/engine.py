@@ -21,19 +21,28 @@ so tables agree bit for bit whatever the number of workers, except the measured 
 from __future__ import annotations
 
 import contextlib
+import json
 import logging
+import os
 import sys
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TextIO
 
 from ..errors import DependencyError, InputError
 from .mismatch import mismatch_names
 from .progress import ProgressBar
-from .runner import METRIC_COLUMNS, ArmSpec, RunTask, execute_on_worker, failed_metrics
+from .runner import (
+    METRIC_COLUMNS,
+    ArmSpec,
+    RunTask,
+    execute_on_worker,
+    failed_metrics,
+    sweep_fingerprint,
+)
 from .spec import PlannedRun, SweepSpec, base_config, check_names, plan_runs
-from .table import METRIC_TYPES, ResultTable, refuse_existing, value_type
+from .table import META_NAME, METRIC_TYPES, ResultTable, refuse_existing, value_type
 
 EXTRA = "pip install 'arm-sqp[sweep]'"
 
@@ -51,13 +60,20 @@ def require_sweep_extra() -> None:
 
 @dataclass
 class PreparedSweep:
-    """A checked sweep: spec, base configuration, arm, plan, column types."""
+    """A checked sweep: spec, base configuration, arm (and what its model is made of,
+    :meth:`~arm_sqp.sweep.runner.ArmSpec.identity`), plan, column types."""
 
     spec: SweepSpec
     base: Any
     arm: ArmSpec
     plan: list[PlannedRun]
     types: dict
+    identity: dict = field(default_factory=dict)
+
+    @property
+    def fingerprint(self) -> str:
+        """Hash of the spec and the arm's identity (:func:`~arm_sqp.sweep.runner.sweep_fingerprint`)."""
+        return sweep_fingerprint(self.spec, self.identity)
 
     def task(self, run: int) -> RunTask:
         if not 0 <= run < len(self.plan):
@@ -66,8 +82,9 @@ class PreparedSweep:
 
     def meta(self) -> dict:
         return {
-            "fingerprint": self.spec.fingerprint(),
+            "fingerprint": self.fingerprint,
             "spec": self.spec.to_dict(),
+            "arm": self.identity,
             "runs": len(self.plan),
             "columns": self.types,
         }
@@ -75,8 +92,10 @@ class PreparedSweep:
 
 def prepare_sweep(spec: SweepSpec) -> PreparedSweep:
     """Validate ``spec`` completely and draw its plan (nothing runs)."""
+    spec.check_plan_size()  # first: before the arm is loaded
     base = base_config(spec)
     arm = ArmSpec(spec.model, spec.robot, spec.urdf)
+    identity = arm.identity()  # before loading: the bytes the model is built from
     model = arm.load()
     check_names(spec, base, mismatch_names(model))
     plan = plan_runs(spec, base)
@@ -84,7 +103,36 @@ def prepare_sweep(spec: SweepSpec) -> PreparedSweep:
     for name in spec.params:
         types[name] = value_type([r.values[name] for r in plan])
     types.update({c: METRIC_TYPES[c] for c in METRIC_COLUMNS})
-    return PreparedSweep(spec, base, arm, plan, types)
+    return PreparedSweep(spec, base, arm, plan, types, identity)
+
+
+def check_same_arm(directory: str | Path, prepared: PreparedSweep) -> None:
+    """Refuse to resume a sweep whose arm's model changed since it started (the same spec on
+    an edited URDF or another example-robot-data release): its table would mix two models."""
+    path = Path(directory) / META_NAME
+    try:
+        old = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return  # missing or unreadable: the table's own checks say so
+    if not isinstance(old, dict) or old.get("spec") != prepared.spec.to_dict():
+        return
+    before, now = old.get("arm") or {}, prepared.identity
+    if before == now:
+        return
+    if before.get("urdf_sha256") != now.get("urdf_sha256"):
+        sha = f"SHA-256 {str(before.get('urdf_sha256'))[:12]} then, {now['urdf_sha256'][:12]} now"
+        what = f"the URDF {now.get('urdf')} has changed since this sweep started ({sha})"
+    elif before.get("robot_package") != now.get("robot_package"):
+        what = (
+            f"example-robot-data is {now.get('robot_package')} now, "
+            f"{before.get('robot_package')} when this sweep started"
+        )
+    else:
+        what = "the arm's model has changed since this sweep started"
+    raise InputError(
+        f"cannot resume {directory}: {what}; its finished runs used the other model "
+        "(restore it, or start a new sweep with another --out)"
+    )
 
 
 @contextlib.contextmanager
@@ -107,14 +155,22 @@ def dask_client(
         finally:
             client.close()
         return
-    if workers is not None and workers < 1:
-        raise InputError(f"--workers must be a positive integer, got {workers}")
-    cluster = local_cluster(workers or 1)
+    cluster = local_cluster(worker_count(workers, 1) if workers is None else workers)
     try:
         with Client(cluster) as client:
             yield client
     finally:
         cluster.close()
+
+
+def worker_count(asked: int | None, runs: int) -> int:
+    """Worker processes of an embedded cluster for ``runs`` runs: ``asked`` (default the CPU
+    count), but never more than the runs (a worker without a run only costs its start) nor
+    than the CPUs (single-threaded workers beyond them only share the cores)."""
+    if asked is not None and (isinstance(asked, bool) or int(asked) != asked or asked < 1):
+        raise InputError(f"--workers must be a positive integer, got {asked}")
+    cpus = os.cpu_count() or 1
+    return max(1, min(cpus if asked is None else int(asked), cpus, runs))
 
 
 def local_cluster(workers: int):
@@ -157,31 +213,39 @@ def run_sweep(
     resume: bool = False,
     progress: TextIO | None = sys.stderr,
     on_row: Callable[[dict], None] | None = None,
-    on_start: Callable[[str | None], None] | None = None,
+    on_start: Callable[[str | None, int | None], None] | None = None,
     retries: int = 3,
 ) -> SweepOutcome:
     """Run every unfinished run of ``prepared`` on Dask, writing results into ``directory``.
 
     Parameters
     ----------
-    workers : worker processes of the embedded LocalCluster (default 1).
+    workers : worker processes of the embedded LocalCluster (default the CPU count); at
+        most one per unfinished run and one per CPU (:func:`worker_count`).
     scheduler, scheduler_file : an existing Dask scheduler instead.
     resume : continue the sweep already in ``directory`` (its finished runs are kept).
     progress : stream of the progress bar (None: none).
     on_row : called with each new row (after it is on disk).
-    on_start : called with the dashboard address (None if none) once the client is up.
+    on_start : called with the dashboard address (None if none) and the number of worker
+        processes of an embedded cluster (None on an existing scheduler) once the client is up.
     retries : resubmissions of a run whose worker was lost beyond the scheduler's own retries.
     """
     require_sweep_extra()
     table = None
     if resume:
-        table = ResultTable(directory, prepared.types, prepared.meta(), resume=True)
+        check_same_arm(directory, prepared)
+        table = ResultTable(directory, prepared.types, prepared.meta(), resume=True,
+                            plan=prepared.plan)  # fmt: skip
         todo = [r for r in prepared.plan if r.run not in table.done]
     else:
         refuse_existing(directory)  # before a cluster is started
         todo = list(prepared.plan)
+    if scheduler or scheduler_file:
+        workers = None
+    else:
+        workers = worker_count(workers, len(todo))
     bar = ProgressBar(len(prepared.plan), len(prepared.plan) - len(todo), progress)
-    fp = prepared.spec.fingerprint()
+    fp = prepared.fingerprint
     dashboard = None
     try:
         with contextlib.ExitStack() as stack:
@@ -191,11 +255,12 @@ def run_sweep(
                 else None
             )
             if table is None:  # the client is up: now the files are created
-                table = ResultTable(directory, prepared.types, prepared.meta(), resume=False)
+                table = ResultTable(directory, prepared.types, prepared.meta(), resume=False,
+                                    plan=prepared.plan)  # fmt: skip
             if client is not None:
                 dashboard = dashboard_address(client)
                 if on_start is not None:
-                    on_start(dashboard)
+                    on_start(dashboard, workers)
                 _collect(client, prepared, todo, table, bar, fp, retries, on_row)
     finally:
         bar.close()

@@ -30,6 +30,11 @@ def convergence_histogram(df) -> Figure:
         width = step * max(1, int(np.ceil((values[-1] - values[0]) / step / 30)))
         edges = np.arange(values[0] - width / 2, values[-1] + width, width)
         ax.hist(t, bins=edges, color="tab:blue", edgecolor="white")
+    else:  # say so rather than draw an empty axis
+        ax.text(0.5, 0.5, f"no run converged ({len(df)} runs):\nno convergence times to show",
+                ha="center", va="center", transform=ax.transAxes, fontsize="large")  # fmt: skip
+        ax.set_xticks([])
+        ax.set_yticks([])
     ax.yaxis.set_major_locator(MaxNLocator(integer=True))
     failed = int((~df["converged"]).sum())
     ax.set_xlabel("time to converge [s]")
@@ -40,26 +45,41 @@ def convergence_histogram(df) -> Figure:
 
 
 def mismatch_scatter(df) -> Figure | None:
-    """Each swept mismatch input against convergence time (runs that did not converge drawn
-    as red crosses on a band above); None when no mismatch input varies."""
+    """Each swept mismatch input against convergence time; the runs that did not converge,
+    which have no such time, as red crosses on a strip of their own above the axes.  When no run converged, the final true error against the
+    input instead, titled so.  None when no mismatch input varies."""
     cols = _varying(df, "mismatch.")[:4]
     if not cols:
         return None
     fig = Figure(figsize=(6.4 if len(cols) == 1 else 11, 4.0 if len(cols) <= 2 else 7.5))
     ok = df["converged"].to_numpy(bool)
     t = df["convergence_time_s"].to_numpy(float)
-    top = (np.nanmax(t) if ok.any() else 1.0) * 1.08
+    err = df["final_error_true"].to_numpy(float)
     ncol = 1 if len(cols) == 1 else 2
     for i, c in enumerate(cols):
         ax = fig.add_subplot((len(cols) + 1) // ncol if ncol > 1 else 1, ncol, i + 1)
         x = df[c].to_numpy(float)
-        ax.scatter(x[ok], t[ok], s=14, color="tab:blue", label="converged")
-        if (~ok).any():
-            ax.scatter(
-                x[~ok], np.full((~ok).sum(), top), marker="x", color="tab:red",
-                label="not converged",
-            )  # fmt: skip
         ax.set_xlabel(c)
+        if not ok.any():
+            ax.scatter(x, err, s=14, marker="x", color="tab:red", label="not converged")
+            if np.all(err[np.isfinite(err)] > 0) and np.isfinite(err).any():
+                ax.set_yscale("log")
+            ax.set_ylabel("final true error")
+            ax.set_title(f"none of the {len(df)} runs converged", fontsize="medium")
+            ax.legend(loc="best", fontsize="small")
+            continue
+        ax.scatter(x[ok], t[ok], s=14, color="tab:blue", label="converged")
+        if (~ok).any():  # no time to draw them at: a strip of their own above the axes
+            strip = ax.inset_axes((0.0, 1.02, 1.0, 0.09), sharex=ax)
+            strip.scatter(
+                x[~ok], np.zeros((~ok).sum()), marker="x", color="tab:red",
+                label=f"not converged ({int((~ok).sum())})",
+            )  # fmt: skip
+            strip.set_yticks([])
+            strip.tick_params(labelbottom=False)
+            n = int((~ok).sum())
+            strip.set_title(f"not converged ({n} run{'s' if n > 1 else ''})", fontsize="small",
+                            color="tab:red", loc="left")  # fmt: skip
         ax.set_ylabel("time to converge [s]")
         ax.legend(loc="best", fontsize="small")
     fig.tight_layout()

@@ -16,12 +16,17 @@ others).
 from __future__ import annotations
 
 import dataclasses
+import hashlib
+import json
 import time
+import zlib
 from collections import OrderedDict
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
+from ..errors import InputError
 from ..model.base import ArmModel
 from ..mpc.closed_loop import ClosedLoopConfig, ClosedLoopResult, build_controller, run_closed_loop
 from .mismatch import controller_model
@@ -76,6 +81,34 @@ class ArmSpec:
     robot: str | None = None
     urdf: str | None = None
 
+    def urdf_path(self) -> Path | None:
+        """The URDF the arm is read from (None for the closed form)."""
+        if self.kind == "closed-form":
+            return None
+        if self.robot:
+            from ..model.robots import robot_urdf
+
+            return robot_urdf(self.robot)
+        from ..model.arm import PACKAGED_URDF
+
+        return Path(self.urdf) if self.urdf else PACKAGED_URDF
+
+    def identity(self) -> dict:
+        """What the arm's model is made of, beyond its name: the SHA-256 of the URDF's bytes,
+        and for an example-robot-data arm the package's version (a resumed sweep must find
+        the same, or its table would mix two models)."""
+        path = self.urdf_path()
+        if path is None:
+            return {"model": "closed-form"}
+        try:
+            digest = hashlib.sha256(path.read_bytes()).hexdigest()
+        except OSError as exc:
+            raise InputError(f"cannot read the URDF {path}: {exc.strerror}") from None
+        out = {"urdf": str(path), "urdf_sha256": digest}
+        if self.robot:
+            out["robot_package"] = robot_package_version()
+        return out
+
     def load(self) -> ArmModel:
         if self.kind == "closed-form":
             from ..model.lagrangian import LagrangianArm
@@ -88,6 +121,23 @@ class ArmSpec:
         from ..model.arm import Arm
 
         return Arm.from_urdf(self.urdf)
+
+
+def robot_package_version() -> str:
+    """The installed example-robot-data's version ("unknown" when it does not say)."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("example-robot-data")
+    except PackageNotFoundError:
+        return "unknown"
+
+
+def sweep_fingerprint(spec, identity: dict) -> str:
+    """Short hash of the spec and of the arm's :meth:`ArmSpec.identity`: a resumed sweep must
+    have the same one."""
+    text = json.dumps({"spec": spec.to_dict(), "arm": identity}, sort_keys=True)
+    return f"{zlib.crc32(text.encode()):08x}"
 
 
 @dataclass(frozen=True)

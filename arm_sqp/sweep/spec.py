@@ -27,6 +27,7 @@ from __future__ import annotations
 import dataclasses
 import itertools
 import json
+import math
 import re
 import zlib
 from dataclasses import dataclass, field
@@ -35,8 +36,9 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
+from ..limits import check_count
 from ..mpc.closed_loop import ClosedLoopConfig
-from .distributions import Distribution, parse_distribution
+from .distributions import Distribution, is_count, parse_distribution
 
 MODEL_KINDS = ("pinocchio", "closed-form")
 RANDOM_RUNS = 100
@@ -83,10 +85,13 @@ class SweepSpec:
             raise InputError("model closed-form is the report's two-link arm: no robot or urdf")
         if self.robot and self.urdf:
             raise InputError("give either robot or urdf, not both")
-        if self.runs is not None and (int(self.runs) != self.runs or self.runs < 1):
-            raise InputError(f"runs must be a positive integer, got {self.runs}")
-        if int(self.seed) != self.seed:
-            raise InputError(f"seed must be an integer, got {self.seed}")
+        if self.runs is not None and not is_count(self.runs):
+            raise InputError(f"runs must be a positive integer, got {self.runs!r}")
+        if not (self.seed == 0 or is_count(self.seed)):
+            raise InputError(f"seed must be a non-negative integer, got {self.seed!r}")
+        if self.runs is not None:
+            object.__setattr__(self, "runs", int(self.runs))
+        object.__setattr__(self, "seed", int(self.seed))
         params = {}
         for name, value in self.params.items():
             dist = parse_distribution(value)
@@ -100,6 +105,18 @@ class SweepSpec:
         if self.runs is not None:
             return int(self.runs)
         return RANDOM_RUNS if any(d.random for d in self.params.values()) else 1
+
+    def plan_size(self) -> int:
+        """Runs in the plan: the grid points times :attr:`n_runs` (nothing is drawn)."""
+        return math.prod(len(d.args) for d in self.params.values() if not d.random) * self.n_runs
+
+    def check_plan_size(self) -> None:
+        """Refuse a plan beyond :attr:`~arm_sqp.limits.SizeLimits.sweep_runs`, before anything
+        of it is allocated."""
+        grids = [f"{len(d.args):,}" for d in self.params.values() if not d.random]
+        runs = f"{self.n_runs:,} run{'s' if self.n_runs > 1 else ''} each"
+        what = f"{' x '.join(grids)} grid points x {runs}" if grids else runs
+        check_count("sweep_runs", self.plan_size(), f"the plan ({what})")
 
     def to_dict(self) -> dict:
         """JSON-ready form that :func:`spec_from_dict` reads back (written next to results)."""
@@ -302,6 +319,7 @@ def check_names(spec: SweepSpec, base: ClosedLoopConfig, mismatch_names) -> None
 
 def plan_runs(spec: SweepSpec, base: ClosedLoopConfig) -> list[PlannedRun]:
     """The runs of ``spec``, each config built (hence validated) before anything runs."""
+    spec.check_plan_size()
     grid_names = [n for n, d in spec.params.items() if not d.random]
     rand_names = [n for n, d in spec.params.items() if d.random]
     grid_points = list(itertools.product(*(spec.params[n].args for n in grid_names)))

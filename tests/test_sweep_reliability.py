@@ -48,7 +48,8 @@ def _refused_quickly(capsys, *argv: str) -> str:
 @pytest.mark.parametrize(
     ("params", "runs", "what"),
     [
-        (["mismatch.scale=linspace(0.8,1.2,1e9)"], [], "linspace(0.8, 1.2, 1e+09) has 1,000,000,000 points"),
+        (["mismatch.scale=linspace(0.8,1.2,1e9)"], [],
+         "linspace(0.8, 1.2, 1e+09) has 1,000,000,000 points"),
         (["x0[0]=linspace(-5,-4,100000)", "x0[1]=linspace(-5,-4,100000)"], [],
          "10,000,000,000 runs"),
         (["seed=integers(0,5)"], ["--runs", "200000000"], "200,000,000 runs"),
@@ -68,7 +69,9 @@ def test_a_huge_plan_is_one_line_before_anything_is_allocated(capsys, tmp_path, 
 
 def test_a_huge_runs_key_in_a_spec_file_and_a_raised_limit(capsys, tmp_path):
     spec = tmp_path / "s.toml"
-    spec.write_text('runs = 1000000000000\nmodel = "closed-form"\n[params]\nseed = "integers(0, 9)"\n')
+    spec.write_text(
+        'runs = 1000000000000\nmodel = "closed-form"\n[params]\nseed = "integers(0, 9)"\n'
+    )
     err = _refused_quickly(capsys, "sweep", str(spec), "--out", str(tmp_path / "o"))
     assert "1,000,000,000,000 runs" in err
     # the limit is the plan's, not the spec's: raised, the same spec plans

@@ -72,7 +72,7 @@ class PreparedSweep:
 
     @property
     def fingerprint(self) -> str:
-        """Hash of the spec and the arm's identity (:func:`~arm_sqp.sweep.runner.sweep_fingerprint`)."""
+        """Hash of the spec and the arm's identity (:func:`.runner.sweep_fingerprint`)."""
         return sweep_fingerprint(self.spec, self.identity)
 
     def task(self, run: int) -> RunTask:
@@ -240,10 +240,7 @@ def run_sweep(
     else:
         refuse_existing(directory)  # before a cluster is started
         todo = list(prepared.plan)
-    if scheduler or scheduler_file:
-        workers = None
-    else:
-        workers = worker_count(workers, len(todo))
+    workers = None if scheduler or scheduler_file else worker_count(workers, len(todo))
     bar = ProgressBar(len(prepared.plan), len(prepared.plan) - len(todo), progress)
     fp = prepared.fingerprint
     dashboard = None

@@ -46,8 +46,9 @@ def convergence_histogram(df) -> Figure:
 
 def mismatch_scatter(df) -> Figure | None:
     """Each swept mismatch input against convergence time; the runs that did not converge,
-    which have no such time, as red crosses on a strip of their own above the axes.  When no run converged, the final true error against the
-    input instead, titled so.  None when no mismatch input varies."""
+    which have no such time, as red crosses on a strip of their own above the axes.  When no
+    run converged, the final true error against the input instead, titled so.  None when no
+    mismatch input varies."""
     cols = _varying(df, "mismatch.")[:4]
     if not cols:
         return None

@@ -138,6 +138,18 @@ def test_worker_count_is_capped_at_the_runs_and_the_cpus():
         worker_count(0, 10)
 
 
+def test_many_workers_are_capped_and_said_so(capsys, tmp_path):
+    pytest.importorskip("distributed")
+    code, out, err = run_main(
+        capsys, "sweep", "--model", "closed-form", "--param", "seed=grid(1, 2)", *SETS,
+        "--set", "scenario=noise", "--workers", "100000", "--out", str(tmp_path / "o"),
+        "--no-progress",
+    )  # fmt: skip
+    assert code == 0, err
+    assert "workers: " in out and "(--workers 100000 capped at the" in out
+    assert "Traceback" not in err and "RuntimeError" not in err
+
+
 # -- the journal and the model on resume ---------------------------------------------------------
 @pytest.fixture(scope="module")
 def finished(tmp_path_factory):
@@ -350,3 +362,44 @@ def test_mismatch_figure_puts_no_failed_run_on_the_time_axis():
     (strip,) = ax.child_axes
     assert strip.collections[0].get_offsets()[:, 0].tolist() == [df.loc[1, "mismatch.scale"]]
     assert "not converged (1 run)" in strip.get_title(loc="left")
+
+
+# -- a plan that cannot run ----------------------------------------------------------------------
+def test_a_first_run_that_cannot_run_is_refused_before_the_pool(capsys, tmp_path):
+    out = tmp_path / "never"
+    code, _, err = run_main(
+        capsys, "sweep", "--model", "closed-form", "--param", "x0[2]=grid(100.0, 0.0)", *SETS,
+        "--out", str(out),
+    )  # fmt: skip
+    assert code == 2 and err.count("\n") == 1, err
+    assert "run 0 (x0[2] = 100.0) cannot run" in err and "outside the state bounds" in err
+    assert not out.exists()
+
+
+def test_a_sweep_whose_runs_all_raise_exits_non_zero(capsys, tmp_path, monkeypatch):
+    """Runs that raise inside the loop (after the controller was built) on an in-process
+    cluster, so that the patched loop is the workers' too."""
+    distributed = pytest.importorskip("distributed")
+    from arm_sqp.sweep import runner
+
+    def broken(*args, **kwargs):
+        raise RuntimeError("the plant exploded")
+
+    monkeypatch.setattr(runner, "run_closed_loop", broken)
+    with distributed.LocalCluster(
+        n_workers=1, threads_per_worker=1, processes=False, dashboard_address=":0"
+    ) as cluster:
+        args = [
+            "sweep", "--model", "closed-form", "--param", "seed=grid(1, 2)", *SETS,
+            "--set", "scenario=noise", "--scheduler", cluster.scheduler_address,
+            "--no-progress",
+        ]  # fmt: skip
+        code, out, err = run_main(capsys, *args, "--out", str(tmp_path / "all"))
+        assert code == 1, err
+        assert err.count("\n") == 1
+        assert "all 2 runs raised (RuntimeError: the plant exploded)" in err
+        assert "status    error 2" in out  # the summary and the files are still written
+        assert (tmp_path / "all" / "summary.json").exists()
+        monkeypatch.undo()
+        code, _, err = run_main(capsys, *args, "--out", str(tmp_path / "fine"))
+        assert code == 0, err

@@ -73,8 +73,9 @@ def add_parser(subparsers) -> None:
             "cluster.  Writes runs.parquet, runs.csv, sweep.json, summary.json and figures\n"
             "into --out; prints the summary with a command to rerun each worst case.\n"
             "Needs the sweep extra: pip install 'arm-sqp[sweep]'.\n\n"
-            "Exit code: 0 when the sweep finished (whatever its runs did), 2 for bad input;\n"
-            "with --run, 0 when that loop converged and 1 when not."
+            "Exit code: 0 when the sweep finished (whatever its runs did, unless every run\n"
+            "raised: then 1), 2 for bad input; with --run, 0 when that loop converged and 1\n"
+            "when not."
         ),
         epilog=EPILOG,
     )
@@ -246,6 +247,15 @@ def run(args: argparse.Namespace) -> int:
             print(f"wrote {path}")
     else:
         print(json_line(summary))
+    errors = outcome.table["error"][outcome.table["status"] == "error"]
+    if len(outcome.table) and len(errors) == len(outcome.table):
+        common = errors.value_counts().index[0]
+        print(
+            f"arm-sqp: all {len(errors)} runs raised ({common}): nothing was measured; "
+            f"rerun one alone with --run 0 to see why",
+            file=sys.stderr,
+        )
+        return cli.EXIT_FAILED
     return cli.EXIT_OK
 
 

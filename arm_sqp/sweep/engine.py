@@ -1,8 +1,9 @@
 """Running a sweep on Dask: an embedded ``LocalCluster`` or an existing scheduler.
 
-:func:`prepare_sweep` checks everything (spec, names, every planned configuration) before
-anything runs.  :func:`run_sweep` submits one Dask task per unfinished run
-(:func:`~arm_sqp.sweep.runner.execute_on_worker`), records each row as it finishes
+:func:`prepare_sweep` checks everything (spec, names, every planned configuration, and that
+the first run's controller can be built) before anything runs.  :func:`run_sweep` submits one
+Dask task per unfinished run (:func:`~arm_sqp.sweep.runner.execute_on_worker`), records each
+row as it finishes
 (:class:`~arm_sqp.sweep.table.ResultTable`) and draws a progress bar.  Worker processes keep
 their models and controllers between runs (:class:`~arm_sqp.sweep.runner.WorkerCache`).
 
@@ -37,6 +38,7 @@ from .runner import (
     METRIC_COLUMNS,
     ArmSpec,
     RunTask,
+    check_runnable,
     execute_on_worker,
     failed_metrics,
     sweep_fingerprint,
@@ -103,7 +105,9 @@ def prepare_sweep(spec: SweepSpec) -> PreparedSweep:
     for name in spec.params:
         types[name] = value_type([r.values[name] for r in plan])
     types.update({c: METRIC_TYPES[c] for c in METRIC_COLUMNS})
-    return PreparedSweep(spec, base, arm, plan, types, identity)
+    prepared = PreparedSweep(spec, base, arm, plan, types, identity)
+    check_runnable(prepared.task(0), model)  # a plan that cannot start never reaches a pool
+    return prepared
 
 
 def check_same_arm(directory: str | Path, prepared: PreparedSweep) -> None:

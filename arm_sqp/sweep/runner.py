@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import InputError
+from ..errors import ArmSQPError, InputError
 from ..model.base import ArmModel
 from ..mpc.closed_loop import ClosedLoopConfig, ClosedLoopResult, build_controller, run_closed_loop
 from .mismatch import controller_model
@@ -290,6 +290,35 @@ def failed_metrics(exc: BaseException) -> dict:
     return row
 
 
+def check_runnable(task: RunTask, plant: ArmModel) -> None:
+    """Build ``task``'s controller as a worker would (its model, OCP and start), raising
+    InputError with the reason when it cannot run; the controller is kept for reuse in this
+    process."""
+    cache = WorkerCache()
+    cache.plants[task.arm] = plant
+    try:
+        _controller_for(task, cache)
+    except Exception as exc:
+        values = task.run.values
+        shown = ", ".join(f"{k} = {v!r}" for k, v in values.items()) or "the base configuration"
+        text = str(exc).strip().splitlines()
+        why = text[0] if text else type(exc).__name__
+        if not isinstance(exc, ArmSQPError):
+            why = f"{type(exc).__name__}: {why}"
+        raise InputError(
+            f"run {task.run.run} ({shown}) cannot run, so the sweep is refused before it "
+            f"starts: {why}"
+        ) from None
+
+
+def _controller_for(task: RunTask, cache: WorkerCache):
+    """``(config, controller)`` of ``task`` from ``cache``, its start checked in the bounds."""
+    config = apply_values(task.base, task.run.values)
+    ctrl = cache.controller(task.arm, config, task.run.values)
+    dataclasses.replace(ctrl.ocp, x0=np.asarray(config.x0, float))  # x0 within bounds
+    return config, ctrl
+
+
 def execute(task: RunTask, cache: WorkerCache | None = None) -> dict:
     """Run one planned closed loop; a row (never raises for a failing run)."""
     return _execute(task, _CACHE if cache is None else cache)[0]
@@ -300,9 +329,7 @@ def _execute(task: RunTask, cache: WorkerCache) -> tuple[dict, ClosedLoopResult 
     values = task.run.values
     res = None
     try:
-        config = apply_values(task.base, values)
-        ctrl = cache.controller(task.arm, config, values)
-        dataclasses.replace(ctrl.ocp, x0=np.asarray(config.x0, float))  # x0 within bounds
+        config, ctrl = _controller_for(task, cache)
         res = run_closed_loop(config, cache.plant(task.arm), controller=ctrl)
         metrics = run_metrics(res, cache.plant(task.arm))
     except Exception as exc:  # a failing run is a row with its error, not a crashed sweep

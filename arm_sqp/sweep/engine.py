@@ -95,10 +95,10 @@ class PreparedSweep:
 def prepare_sweep(spec: SweepSpec) -> PreparedSweep:
     """Validate ``spec`` completely and draw its plan (nothing runs)."""
     spec.check_plan_size()  # first: before the arm is loaded
-    base = base_config(spec)
     arm = ArmSpec(spec.model, spec.robot, spec.urdf)
     identity = arm.identity()  # before loading: the bytes the model is built from
     model = arm.load()
+    base = base_config(spec).resolved(model)  # the arm's default start and goal
     check_names(spec, base, mismatch_names(model))
     plan = plan_runs(spec, base)
     types = {"run": "int"}

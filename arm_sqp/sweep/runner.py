@@ -313,7 +313,7 @@ def check_runnable(task: RunTask, plant: ArmModel) -> None:
 
 def _controller_for(task: RunTask, cache: WorkerCache):
     """``(config, controller)`` of ``task`` from ``cache``, its start checked in the bounds."""
-    config = apply_values(task.base, task.run.values)
+    config = apply_values(task.base, task.run.values).resolved(cache.plant(task.arm))
     ctrl = cache.controller(task.arm, config, task.run.values)
     dataclasses.replace(ctrl.ocp, x0=np.asarray(config.x0, float))  # x0 within bounds
     return config, ctrl

@@ -403,3 +403,16 @@ def test_a_sweep_whose_runs_all_raise_exits_non_zero(capsys, tmp_path, monkeypat
         monkeypatch.undo()
         code, _, err = run_main(capsys, *args, "--out", str(tmp_path / "fine"))
         assert code == 0, err
+
+
+@pytest.mark.parametrize("robot", ["ur5", "panda"])
+def test_sweeps_on_other_robots_use_their_default_task(capsys, tmp_path, robot):
+    pytest.importorskip("distributed")
+    code, out, err = run_main(
+        capsys, "sweep", "--robot", robot, "--set", "max_samples=5", "--param", "seed=grid(1,2)",
+        "--workers", "1", "--out", str(tmp_path / "o"), "--no-progress", "--json",
+    )  # fmt: skip
+    assert code == 0, err
+    table = pd.read_parquet(tmp_path / "o" / "runs.parquet")
+    assert (table["status"] != "error").all(), table["error"].tolist()
+    assert (table["samples_run"] == 5).all()

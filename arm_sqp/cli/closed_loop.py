@@ -64,7 +64,7 @@ from .solve_options import (
     load_model,
     number,
 )
-from .terminal_options import add_terminal_options, terminal_controller
+from .terminal_options import add_terminal_options, check_terminal_options, terminal_controller
 
 if TYPE_CHECKING:
     from ..model.base import ArmModel
@@ -314,6 +314,7 @@ def run(args: argparse.Namespace) -> int:
     html_path = check_file(args.html, "--html")
     save_path = check_save(args.save)
     same_targets(**{"--html": html_path, "--save": save_path})
+    check_terminal_options(args)
     model, report_arm = load_model(args)
     task = task_of(args)
     if task.target is not None:

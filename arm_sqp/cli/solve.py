@@ -36,7 +36,7 @@ from .solve_options import (
     number,
     solver_options,
 )
-from .terminal_options import add_terminal_options, with_terminal
+from .terminal_options import add_terminal_options, check_terminal_options, with_terminal
 
 PLOT_FILES = ("states_inputs.png", "joint_plane.png", "ee_plane.png")
 
@@ -276,6 +276,20 @@ def solve_html(ocp, res, path: str | Path, title: str) -> Path:
     )
 
 
+def iterations_text(res, qp_solver: str) -> str:
+    """``"7 SQP iterations, 7 QPs solved (0 osqp ADMM iterations: ...)"``: the QPs the SQP
+    solved (one per iteration that has one in the log) and the backend's own iterations, which
+    are 0 when the warm-started active-set polish answered every QP without the backend."""
+    qps = sum(1 for entry in res.log if entry.qp_status == "solved")
+    unit = "ADMM iterations" if qp_solver == "osqp" else "iterations"
+    text = (
+        f"{res.iterations} SQP iterations, {qps} QPs solved ({res.qp_iterations} {qp_solver} {unit}"
+    )
+    if res.qp_iterations == 0 and qps:
+        text += ": answered by the warm-started active-set polish"
+    return text + ")"
+
+
 def run(args: argparse.Namespace) -> int:
     """Run ``arm-sqp solve``; 0 if the SQP converged, 1 if not (reason on stderr)."""
     from .. import trajectories
@@ -289,6 +303,7 @@ def run(args: argparse.Namespace) -> int:
     save_path = check_save(args.save)
     same_targets(**{"--html": html_path, "--save": save_path})
     options = solver_options(args)
+    check_terminal_options(args)
     model, report_arm = load_model(args)
     ocp, terminal_info = with_terminal(args, build_ocp(args, model, report_arm))
     progress = Progress()
@@ -335,7 +350,7 @@ def run(args: argparse.Namespace) -> int:
                 ("dynamics", res.dynamics),
                 ("QP solver", options.qp_solver),
                 ("status", f"{res.status} ({res.message})" if res.message else res.status),
-                ("iterations", f"{res.iterations} SQP, {res.qp_iterations} QP"),
+                ("iterations", iterations_text(res, options.qp_solver)),
                 ("objective", f"{res.objective:.10g}"),
                 ("t_f", f"{res.t_final:.6g} s"),
                 ("solve time", f"{1e3 * res.timings['total']:.1f} ms (solver only)"),

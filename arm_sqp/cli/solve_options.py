@@ -49,8 +49,9 @@ def add_model_option(parser: argparse.ArgumentParser) -> None:
         "--model",
         choices=tuple(MODEL_PATHS),
         default=default,
-        help="dynamics: the URDF's model as generated C (compiled; needs a C compiler, else "
-        "Pinocchio with a warning), Pinocchio called from Python, or the report's eq. 8 in "
+        help="dynamics: the URDF's model as generated C (compiled; needs a C compiler and a "
+        "writable kernel cache, ~/.cache/arm_sqp or $ARM_SQP_CACHE, else Pinocchio with a "
+        "warning), Pinocchio called from Python, or the report's eq. 8 in "
         "closed form with unrounded parameters (LagrangianArm.exact(), two-link arm only); "
         f"default {default}",
     )

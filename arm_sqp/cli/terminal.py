@@ -46,8 +46,8 @@ def add_parser(subparsers) -> None:
     p.add_argument(
         "--kappa",
         type=number,
-        default=DEFAULT_KAPPA,
-        help=f"Lyapunov margin (default {DEFAULT_KAPPA:g})",
+        default=None,
+        help=f"Lyapunov margin of --method lyapunov (default {DEFAULT_KAPPA:g})",
     )
     p.add_argument("--dt", type=number, default=DEFAULTS["h"], help="interval h [s] (0.05)")
     p.add_argument("--integrator", choices=INTEGRATORS, default=DEFAULTS["integrator"])
@@ -125,9 +125,15 @@ def run(args: argparse.Namespace) -> int:
     check_count("samples", args.samples, f"--samples {args.samples}")  # before the model
     if args.seed < 0:
         raise InputError(f"--seed must be a non-negative integer, got {args.seed}")
+    if args.kappa is not None and args.method != "lyapunov":
+        raise InputError(
+            f"--kappa is the margin of --method lyapunov; --method {args.method} uses the "
+            "Riccati P itself (kappa 0): leave --kappa out"
+        )
+    kappa = DEFAULT_KAPPA if args.kappa is None else args.kappa
     model, report_arm = load_model(args)
     ocp = goal_ocp(args, model, report_arm)
-    ing = terminal_ingredients(ocp, args.method, args.kappa, samples=args.samples, seed=args.seed)
+    ing = terminal_ingredients(ocp, args.method, kappa, samples=args.samples, seed=args.seed)
     for line in summary_lines(ing):
         print(line)
     if args.plot is not None:

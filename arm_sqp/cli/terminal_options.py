@@ -28,14 +28,31 @@ def add_terminal_options(parser) -> None:
     parser.add_argument(
         "--kappa",
         type=number,
-        default=DEFAULT_KAPPA,
-        help=f"Lyapunov margin of --terminal lqr (default {DEFAULT_KAPPA:g})",
+        default=None,
+        help=f"Lyapunov margin of --terminal lqr (default {DEFAULT_KAPPA:g}; only with "
+        "--terminal lqr)",
     )
+
+
+def check_terminal_options(args: argparse.Namespace) -> None:
+    """Refuse ``--kappa`` without ``--terminal lqr`` (nothing else reads it), before anything
+    is loaded."""
+    if getattr(args, "kappa", None) is not None and args.terminal != "lqr":
+        raise InputError(
+            f"--kappa is the Lyapunov margin of --terminal lqr, and --terminal is "
+            f"{args.terminal}: add --terminal lqr, or leave --kappa out"
+        )
+
+
+def kappa_of(args: argparse.Namespace) -> float:
+    """``--kappa``, or its default."""
+    return DEFAULT_KAPPA if args.kappa is None else args.kappa
 
 
 def with_terminal(args: argparse.Namespace, ocp):
     """``(ocp, info)``: ``ocp`` with the certified ingredients for ``--terminal lqr`` (info for
     the JSON output), unchanged with ``info = None`` for ``--terminal penalty``."""
+    check_terminal_options(args)
     if getattr(args, "terminal", DEFAULT_TERMINAL) != "lqr":
         return ocp, None
     from ..mpc.stability import terminal_fields
@@ -48,10 +65,10 @@ def with_terminal(args: argparse.Namespace, ocp):
             f"--terminal lqr replaces the terminal penalty of OCP (16); {ocp.name!r} has "
             + ("a free final time" if ocp.free_time else "a terminal equality constraint")
         )
-    ing = terminal_ingredients(ocp, "lyapunov", args.kappa)
+    ing = terminal_ingredients(ocp, "lyapunov", kappa_of(args))
     if ing.alpha <= 0:
         raise InputError(
-            f"--terminal lqr: no terminal region found at this goal (kappa {args.kappa:g})"
+            f"--terminal lqr: no terminal region found at this goal (kappa {ing.kappa:g})"
         )
     ocp = ocp.with_options(**terminal_fields(ing, ocp.constraints))
     info = {
@@ -80,4 +97,10 @@ def terminal_controller(args: argparse.Namespace, config, model, controller=None
     return RTIController(ocp, config.rti, sample_time=config.sample_time), info
 
 
-__all__ = ["add_terminal_options", "terminal_controller", "with_terminal"]
+__all__ = [
+    "add_terminal_options",
+    "check_terminal_options",
+    "kappa_of",
+    "terminal_controller",
+    "with_terminal",
+]

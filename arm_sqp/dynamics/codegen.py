@@ -9,15 +9,21 @@ and a caller-supplied key (model content, integrator, N, ...). A cache hit costs
   ``~/.cache/arm_sqp``.
 - Compiler: ``$CC`` if set, else ``cc``. Without a working compiler
   :class:`CompilerUnavailableError`
-  is raised with the reason; callers fall back to an interpreted path and say so once.
+  is raised with the reason; callers fall back to an interpreted path and say so once.  A
+  compiler is first given :data:`PROBE_TIMEOUT` seconds (``$ARM_SQP_CC_TIMEOUT``) to compile
+  an empty file, once per process: one that never returns is given up then, not after
+  :data:`COMPILE_TIMEOUT`.
 - Flags: :data:`CFLAGS`, plus :data:`NATIVE_FLAGS` (code for this machine's processor)
   unless ``$ARM_SQP_NATIVE`` is ``0``. A library built so runs only on a processor with the
   same instruction sets, so then the key also holds this processor's identity (model and
   feature flags from ``/proc/cpuinfo``, else :mod:`platform`'s): a cache directory shared by
   two machines keeps one library per processor. A compiler that refuses the native flags
   builds without them.
-- Each library is stored with the SHA-256 of its bytes beside it; a cache file whose bytes do not
-  match (corrupted, truncated) or that ``dlopen`` refuses is deleted and rebuilt.
+- Each library is stored with the SHA-256 of its bytes beside it, and holds its own cache key
+  as a string (``arm_sqp_cache_key``, compiled into it); a cache file whose bytes do not match
+  (corrupted, truncated), that is another library (copied over it, with its own stamp), or
+  that ``dlopen`` refuses is deleted and rebuilt.  Both are checked on the bytes, before
+  ``dlopen``: a process keeps the first library it loaded from a path.
 - Builds are written to a temporary file and renamed into place, so two processes building the
   same kernel never load a half-written library.
 """
@@ -30,6 +36,7 @@ import os
 import platform
 import shlex
 import shutil
+import signal
 import subprocess
 import tempfile
 import time
@@ -38,7 +45,7 @@ from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
 
-from ..errors import ArmSQPError
+from ..errors import ArmSQPError, InputError
 
 #: Flags for every kernel. ``-O3`` without ``-ffast-math``: results must match the interpreted
 #: path to rounding, so no reassociation.
@@ -55,11 +62,22 @@ CFLAGS = ("-O3", "-fPIC", "-shared", "-fno-math-errno")
 #: within one function.
 NATIVE_FLAGS = ("-march=native", "-ffp-contract=off")
 
-_FORMAT = "2"  # bump when the cache layout or the flags' meaning changes
+PROBE_TIMEOUT = 30.0
+"""Seconds a compiler gets to compile an empty file (``$ARM_SQP_CC_TIMEOUT`` overrides): one
+that does not answer is given up (the callers fall back) instead of blocking every build for
+:data:`COMPILE_TIMEOUT`.  A test compile takes 0.02-0.1 s here; 30 s leaves room for a
+loaded machine."""
+COMPILE_TIMEOUT = 600.0
+"""Seconds a kernel's build gets (the largest, the UR5's stage Hessian, takes about 3 minutes)."""
+
+_FORMAT = "3"  # bump when the cache layout or the flags' meaning changes
+_KEY_MARK = "arm_sqp-cache-key:"
+"""Prefix of the key string compiled into every library (:func:`_with_key`)."""
 
 
 class CompilerUnavailableError(ArmSQPError):
-    """No working C compiler: the compiled path cannot be built (the reason is the message)."""
+    """The compiled path cannot be built: no working C compiler, or a kernel cache that cannot
+    be written (the reason is the message)."""
 
 
 @dataclass(frozen=True)
@@ -168,33 +186,118 @@ def build_library(
     t0 = time.perf_counter()
     digest = source_key(source, key)
     folder = cache_dir()
-    folder.mkdir(parents=True, exist_ok=True)
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise _unusable_cache(folder, exc) from None
     path = folder / f"{name}-{digest}.so"
     stamp = path.with_suffix(".sha256")
-    if path.exists() and stamp.exists() and _digest(path) == stamp.read_text().strip():
+    if _is_cached(path, stamp, digest):
         try:
             lib = ctypes.CDLL(str(path))
             return lib, BuildInfo(path, True, time.perf_counter() - t0)
         except OSError:
             pass  # refused by dlopen: rebuild below
-    path.unlink(missing_ok=True)
-    stamp.unlink(missing_ok=True)
-    _compile(source() if callable(source) else source, path)
-    _write_atomic(stamp, _digest(path).encode())
+    try:
+        path.unlink(missing_ok=True)
+        stamp.unlink(missing_ok=True)
+        _compile(_with_key(source() if callable(source) else source, digest), path)
+        _write_atomic(stamp, _digest(path).encode())
+    except OSError as exc:
+        raise _unusable_cache(folder, exc) from None
     lib = ctypes.CDLL(str(path))
     return lib, BuildInfo(path, False, time.perf_counter() - t0)
 
 
+def _unusable_cache(folder: Path, exc: OSError) -> CompilerUnavailableError:
+    """The reason a cache folder cannot hold kernels (the callers fall back, as without a
+    compiler)."""
+    why = exc.strerror or str(exc)
+    where = (
+        f"ARM_SQP_CACHE={folder}"
+        if os.environ.get("ARM_SQP_CACHE")
+        else f"{folder} (set ARM_SQP_CACHE to another folder)"
+    )
+    return CompilerUnavailableError(f"the compiled-kernel cache {where} is not usable: {why}")
+
+
+def _with_key(source: str, digest: str) -> str:
+    """``source`` with the cache key compiled in as an exported string."""
+    return f'{source}\n\nconst char arm_sqp_cache_key[] = "{_KEY_MARK}{digest}";\n'
+
+
+def _is_cached(path: Path, stamp: Path, digest: str) -> bool:
+    """Whether ``path`` holds the intact library of key ``digest`` (its bytes match the stamp
+    and hold the key), judged without loading it."""
+    try:
+        data = path.read_bytes()
+        expected = stamp.read_text().strip()
+    except OSError:
+        return False
+    if hashlib.sha256(data).hexdigest() != expected:
+        return False
+    return f"{_KEY_MARK}{digest}".encode() in data
+
+
+def cc_timeout() -> float:
+    """Seconds the compiler gets for a test compile of an empty file
+    (``$ARM_SQP_CC_TIMEOUT``, default :data:`PROBE_TIMEOUT`)."""
+    text = os.environ.get("ARM_SQP_CC_TIMEOUT", "").strip()
+    if not text:
+        return PROBE_TIMEOUT
+    try:
+        value = float(text)
+    except ValueError:
+        value = float("nan")
+    if not value > 0 or value == float("inf"):
+        raise InputError(f"ARM_SQP_CC_TIMEOUT={text!r} must be a positive number of seconds")
+    return value
+
+
+_PROBED: dict[tuple, CompilerUnavailableError | None] = {}
+
+
+def _probe(cc: tuple[str, ...], timeout: float) -> None:
+    """Compile an empty file with ``cc`` (once per process and compiler, the verdict kept): a
+    compiler that does not answer within ``timeout`` seconds, or fails on it, is given up
+    before a real kernel waits :data:`COMPILE_TIMEOUT` for it."""
+    key = (cc, timeout)
+    if key not in _PROBED:
+        try:
+            _probe_once(cc, timeout)
+            _PROBED[key] = None
+        except CompilerUnavailableError as exc:
+            _PROBED[key] = exc
+    if _PROBED[key] is not None:
+        raise CompilerUnavailableError(str(_PROBED[key]))
+
+
+def _probe_once(cc: tuple[str, ...], timeout: float) -> None:
+    with tempfile.TemporaryDirectory(prefix="arm_sqp_cc_") as tmp:
+        src = Path(tmp) / "probe.c"
+        src.write_text("int arm_sqp_probe(void) { return 0; }\n")
+        what = "(a test compile of an empty file; ARM_SQP_CC_TIMEOUT sets the limit)"
+        proc = _run([*cc, "-c", "-o", str(Path(tmp) / "probe.o"), str(src)], timeout, what)
+        if proc.returncode != 0:
+            first = next((ln for ln in proc.stderr.splitlines() if ln.strip()), "no message")
+            raise CompilerUnavailableError(
+                f"C compiler {cc[0]!r} cannot compile an empty file (exit {proc.returncode}): "
+                f"{first.strip()[:300]}"
+            )
+
+
 def _compile(source: str, path: Path) -> None:
     cc = compiler()
+    _probe(tuple(cc), cc_timeout())
     with tempfile.TemporaryDirectory(prefix="arm_sqp_cc_") as tmp:
         src = Path(tmp) / "kernel.c"
         src.write_text(source)
         out = Path(tmp) / "kernel.so"
         used = flags()
-        proc = _run(cc, used, src, out)
+        proc = _run([*cc, *used, "-o", str(out), str(src), "-lm"], COMPILE_TIMEOUT)
         if proc.returncode != 0 and used != CFLAGS and "march" in proc.stderr:
-            proc = _run(cc, CFLAGS, src, out)  # a compiler that refuses the native flags
+            # a compiler that refuses the native flags
+            proc = _run([*cc, *CFLAGS, "-o", str(out), str(src), "-lm"], COMPILE_TIMEOUT)
         if proc.returncode != 0 or not out.exists():
             first = next((ln for ln in proc.stderr.splitlines() if "error" in ln), proc.stderr)
             raise CompilerUnavailableError(
@@ -203,16 +306,37 @@ def _compile(source: str, path: Path) -> None:
         _write_atomic(path, out.read_bytes())
 
 
-def _run(cc: list[str], used: tuple[str, ...], src: Path, out: Path):
+def _run(cmd: list[str], timeout: float, what: str = "") -> subprocess.CompletedProcess:
+    """Run the compiler ``cmd`` in a process group of its own; on a timeout (or an interrupt)
+    the whole group is killed, so that a wrapper script's children do not live on holding the
+    pipes open."""
     try:
-        return subprocess.run(
-            [*cc, *used, "-o", str(out), str(src), "-lm"],
-            capture_output=True,
-            text=True,
-            timeout=600,
-        )
-    except (OSError, subprocess.TimeoutExpired) as exc:
-        raise CompilerUnavailableError(f"C compiler {cc[0]!r} could not run: {exc}") from None
+        proc = subprocess.Popen(
+            cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+            start_new_session=True,
+        )  # fmt: skip
+    except OSError as exc:
+        raise CompilerUnavailableError(f"C compiler {cmd[0]!r} could not run: {exc}") from None
+    try:
+        out, err = proc.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        _kill_group(proc)
+        raise CompilerUnavailableError(
+            f"C compiler {cmd[0]!r} did not answer within {timeout:g} s {what}".strip()
+        ) from None
+    except BaseException:
+        _kill_group(proc)
+        raise
+    return subprocess.CompletedProcess(cmd, proc.returncode, out, err)
+
+
+def _kill_group(proc: subprocess.Popen) -> None:
+    """Kill ``proc`` and every process of its group, and reap it."""
+    try:
+        os.killpg(proc.pid, signal.SIGKILL)
+    except (AttributeError, OSError):  # no process groups (Windows), or already gone
+        proc.kill()
+    proc.communicate()
 
 
 def _digest(path: Path) -> str:

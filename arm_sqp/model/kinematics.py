@@ -14,6 +14,7 @@ limits, from ``q0`` and then from a fixed sequence of starts.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import numpy as np
@@ -144,7 +145,7 @@ def inverse_kinematics(
         q, dist = _solve(model, ids, target, np.clip(start, lo, hi), lo, hi, tol, max_iter)
         if dist <= tol:
             return q
-        if dist < best:
+        if best_q is None or dist < best:
             best_q, best = q, dist
     raise ProblemError(
         f"frame {name!r} of {model.name} cannot reach target {target.tolist()} [m] within the "
@@ -173,22 +174,32 @@ def _bounds(model: ArmModel, bounds) -> tuple[np.ndarray, np.ndarray]:
     return lo, hi
 
 
+def _distance(e: np.ndarray) -> float:
+    """``|e|`` without overflow (a target 1e300 m away is 1e300 m away, not inf)."""
+    with np.errstate(over="ignore"):
+        d = float(np.linalg.norm(e))
+    return d if math.isfinite(d) else math.hypot(*(float(v) for v in e))
+
+
 def _solve(model, ids, target, q, lo, hi, tol, max_iter) -> tuple[np.ndarray, float]:
     """Levenberg-Marquardt from ``q``: the last iterate and its distance to ``target`` [m]."""
     lam2 = 1e-4
     p, J = (a[0, 0] for a in model._frame_terms(q[None], ids, 1))
-    dist = float(np.linalg.norm(target - p))
+    dist = _distance(target - p)
     for _ in range(max_iter):
         if dist <= tol:
             break
         e = target - p
+        # the direction only matters beyond the longest step: scale e so that J'(JJ' + l I)^-1 e
+        # cannot overflow for a target far out of reach
+        e = e * min(1.0, 1e6 / dist)
         step = J.T @ np.linalg.solve(J @ J.T + lam2 * np.eye(3), e)
         size = float(np.linalg.norm(step))
         if size > _MAX_STEP:  # near a singularity the step is long: stay near the start
             step *= _MAX_STEP / size
         q_new = np.clip(q + step, lo, hi)
         p_new, J_new = (a[0, 0] for a in model._frame_terms(q_new[None], ids, 1))
-        dist_new = float(np.linalg.norm(target - p_new))
+        dist_new = _distance(target - p_new)
         if dist_new < dist:
             q, p, J, dist = q_new, p_new, J_new, dist_new
             lam2 = max(lam2 / 9.0, 1e-14)

@@ -43,6 +43,8 @@ from ..ocp.problem import OCP
 from .config import (  # noqa: F401 (ClosedLoopConfig and its choices, re-exported)
     APPLY_MODES,
     CONVERGE_RULES,
+    DEFAULT_MISMATCH,
+    DEFAULT_MISMATCH_SCALE,
     SCENARIOS,
     STOP_ON,
     ClosedLoopConfig,
@@ -61,8 +63,19 @@ def scenario_models(config: ClosedLoopConfig, plant_model: ArmModel) -> ArmModel
     if not config.has_mismatch:
         return plant_model
     if isinstance(plant_model, LagrangianArm):
+        if config.mismatch_scale != DEFAULT_MISMATCH_SCALE:
+            raise InputError(
+                f"mismatch_scale {config.mismatch_scale:g} scales the inertias of a URDF arm; "
+                "the closed-form arm's controller model is set by mismatch (b1, b2, ...)"
+            )
         return plant_model.with_parameters(**config.mismatch)
     if isinstance(plant_model, Arm):
+        if config.mismatch != DEFAULT_MISMATCH:
+            raise InputError(
+                f"mismatch {config.mismatch} sets parameters of the closed-form arm; the "
+                f"controller model of the URDF arm {plant_model.name} is set by mismatch_scale "
+                "(its inertias scaled)"
+            )
         from ..model.urdf_tools import scale_inertia
 
         path = scale_inertia(

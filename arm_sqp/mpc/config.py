@@ -3,13 +3,14 @@ Table III by default), and the choices its fields take."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field, fields, replace
 
 import numpy as np
 
 from ..dynamics.kernels import DYNAMICS
 from ..errors import InputError
 from ..model.base import ArmModel, as_count, as_float_array, as_scalar
+from ..model.lagrangian import LagrangianArm
 from ..ocp.rest_task import default_rest_task
 from .goal_error import GOAL_ERRORS
 from .rti import RTIOptions, sample_multiple
@@ -21,6 +22,17 @@ STOP_ON = ("true", "measured")
 """Which state's distance to the goal stops the loop."""
 CONVERGE_RULES = ("first", "stay")
 """``first``: first sample within tol; ``stay``: within tol for ``stay_time`` seconds."""
+
+
+DEFAULT_MISMATCH = {"b1": 180.0, "b2": 45.0}
+"""The report's mismatched controller model (closed-form arm): b1 = 180, b2 = 45."""
+DEFAULT_MISMATCH_SCALE = 0.9
+"""Inertia scale of the mismatched controller model of a URDF arm."""
+
+
+def closed_form_parameters() -> tuple[str, ...]:
+    """The parameters of :class:`~arm_sqp.LagrangianArm` that ``mismatch`` may set."""
+    return tuple(f.name for f in fields(LagrangianArm) if f.type in ("float", float))
 
 
 def _choice(value, choices: tuple, name: str) -> None:
@@ -74,9 +86,11 @@ class ClosedLoopConfig:
     Q, R, P : float
         Weights of OCP (16).
     mismatch : dict
-        Closed-form parameters of the mismatched controller model.
+        Closed-form parameters of the mismatched controller model (a
+        :class:`~arm_sqp.LagrangianArm` plant only; default :data:`DEFAULT_MISMATCH`).
     mismatch_scale : float
-        Inertia scale of the mismatched URDF controller model.
+        Inertia scale of the mismatched URDF controller model (an :class:`~arm_sqp.Arm`
+        plant only; default 0.9).
     max_fallbacks : int
         Stop with status ``controller_failed`` after this many consecutive fallback samples
         (the controller has no usable plan any more).
@@ -109,8 +123,8 @@ class ClosedLoopConfig:
     Q: float = 10.0
     R: float = 0.1
     P: float = 1e8
-    mismatch: dict = field(default_factory=lambda: {"b1": 180.0, "b2": 45.0})
-    mismatch_scale: float = 0.9
+    mismatch: dict = field(default_factory=lambda: dict(DEFAULT_MISMATCH))
+    mismatch_scale: float = DEFAULT_MISMATCH_SCALE
     max_fallbacks: int = 10
     rti: RTIOptions = field(default_factory=RTIOptions)
     dynamics: str = "compiled"
@@ -159,6 +173,16 @@ class ClosedLoopConfig:
         _choice(self.plant_method, ("rk4", "adaptive"), "plant_method")
         if not isinstance(self.mismatch, dict):
             raise InputError(f"mismatch must be a dict of parameters, got {self.mismatch!r:.80}")
+        known = closed_form_parameters()
+        for key, value in self.mismatch.items():
+            if key not in known:
+                raise InputError(
+                    f"unknown mismatch parameter {key!r}; mismatch sets parameters of the "
+                    f"closed-form arm (LagrangianArm): {', '.join(known)}"
+                )
+            number = isinstance(value, (int, float, np.number)) and not isinstance(value, bool)
+            if not (number and np.isfinite(value)):
+                raise InputError(f"mismatch {key} must be a finite number, got {value!r:.80}")
         m = sample_multiple(self.h, self.sample_time)
         if m > self.N:
             raise InputError(

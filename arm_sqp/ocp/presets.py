@@ -186,6 +186,27 @@ def _limit_scale(limit) -> np.ndarray:
     return np.where(np.isfinite(lim) & (lim > 0), 1.0 / np.maximum(lim, 1e-300) ** 2, 1.0)
 
 
+def _obstacle_list(obstacles) -> list:
+    """``obstacles`` as a list: one term or one ``(x, y, z, radius)`` is a list of one."""
+    if isinstance(obstacles, PathConstraint):
+        return [obstacles]
+    if isinstance(obstacles, (str, bytes)):
+        raise InputError(
+            "obstacles must be spheres (x, y, z, radius) [m] or PathConstraint terms, "
+            f"got {obstacles!r:.80}"
+        )
+    try:
+        items = list(obstacles)
+    except TypeError:
+        raise InputError(
+            f"obstacles must be a sequence of spheres (x, y, z, radius) [m] or PathConstraint "
+            f"terms, got {obstacles!r:.80}"
+        ) from None
+    if len(items) == 4 and all(isinstance(v, (int, float, np.number)) for v in items):
+        return [items]  # one sphere's four numbers
+    return items
+
+
 def _obstacle(spec, frame) -> PathConstraint:
     if isinstance(spec, PathConstraint):
         return spec
@@ -219,7 +240,8 @@ def ee_goal_ocp(
         URDF frame; None is the model's end effector.
     N, h, integrator : the horizon (N intervals of h [s]) and the integration scheme.
     obstacles : sequence of ``(x, y, z, radius)`` [m] or :class:`~arm_sqp.ocp.terms.PathConstraint`
-        Spheres the frame keeps out of (:class:`~arm_sqp.ocp.terms.KeepOutSphere`).
+        Spheres the frame keeps out of (:class:`~arm_sqp.ocp.terms.KeepOutSphere`); a single
+        term or a single ``(x, y, z, radius)`` need not be in a list.
     floor : float, optional
         Height [m] the frame stays above (:class:`~arm_sqp.ocp.terms.HalfSpace`).
     weights : EEGoalWeights, optional
@@ -248,7 +270,7 @@ def ee_goal_ocp(
     vel = _limit_scale(model.velocity_limit)
     eff = _limit_scale(model.effort_limit)
     zeros = np.zeros(nq)
-    constraints = [_obstacle(o, frame) for o in obstacles]
+    constraints = [_obstacle(o, frame) for o in _obstacle_list(obstacles)]
     if floor is not None:
         z = as_scalar(floor, "floor height [m]")
         constraints.append(HalfSpace((0.0, 0.0, 1.0), z, frames=frame, name="floor"))

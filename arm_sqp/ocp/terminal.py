@@ -215,6 +215,21 @@ def dlqr(A, B, Q, R) -> tuple[np.ndarray, np.ndarray]:
     return P, K
 
 
+def _require_positive_definite(P: np.ndarray, Q: np.ndarray) -> None:
+    """ProblemError when ``P`` is not (numerically) positive definite: then ``V_f`` bounds no
+    region of the state, which happens when ``Q`` leaves state directions unweighted."""
+    try:
+        np.linalg.cholesky(P)
+    except np.linalg.LinAlgError:
+        eig, q_eig = np.linalg.eigvalsh(P), np.linalg.eigvalsh(Q)
+        raise ProblemError(
+            f"the terminal weight P is not positive definite (eigenvalues {eig.min():.3g} to "
+            f"{eig.max():.3g}), so no terminal region can be certified: the state weight Q "
+            f"(eigenvalues {q_eig.min():.3g} to {q_eig.max():.3g}) leaves state directions "
+            "unweighted; give Q > 0"
+        ) from None
+
+
 def riccati_residual(A, B, Q, R, P) -> float:
     """Relative residual of the DARE ``A'PA - P - A'PB (R + B'PB)^-1 B'PA + Q = 0``."""
     G = R + B.T @ P @ B
@@ -265,7 +280,9 @@ def terminal_ingredients(
         For an unknown method, a negative ``kappa`` or non-positive sample counts.
     ProblemError
         For a free-time OCP, a goal that is not at rest or not held by ``u_ref``, a Riccati
-        equation without a stabilising solution, or a goal on its bounds.
+        equation without a stabilising solution, a terminal weight ``P`` that is not positive
+        definite (a state weight ``Q`` that leaves directions unweighted), or a goal on its
+        bounds.
     """
     if method not in METHODS:
         raise InputError(f"unknown terminal method {method!r}; choose one of {METHODS}")
@@ -295,6 +312,7 @@ def terminal_ingredients(
     P = P_r if method == "lqr" else lyapunov_weight(A, B, Q, R, K, kappa)
     if method == "lqr":
         kappa = 0.0
+    _require_positive_definite(P, Q)
     alpha_b = bound_level(P, K, xg, u_ref, ocp.x_lower, ocp.x_upper, ocp.u_lower, ocp.u_upper)
     dec = _Decrease(kernel, xg, u_ref, Q, R, P, K, ocp.h)
     rng = np.random.default_rng(seed)

@@ -133,8 +133,9 @@ class OSQPBackend(QPBackend):
             self._chunk = k
 
     def _second_opinion(self, t0: float, after: str) -> QPResult | None:
-        """``fallback_solver`` on the loaded QP, which ``after`` (the stage-wise interior point,
-        or ``fallback_after`` ADMM iterations) did not solve: its ``infeasible``, or its
+        """``fallback_solver`` on the loaded QP, which ``after`` says did not solve it (the
+        stage-wise interior point, or ``fallback_after`` ADMM iterations): its ``infeasible``
+        (its message names both, in the order they ran), or its
         solution polished on the active set (unpolished where the polish fails, as the
         interior point's own), or ``None`` (then ADMM runs on, as without it)."""
         if not self.fallback_solver:
@@ -150,12 +151,12 @@ class OSQPBackend(QPBackend):
         be, why, name = self._fallback, self._why, self.fallback_solver
         be.setup(self.P, self.q, self.A_eq, self.b_eq, self.lb, self.ub)
         res = be.solve()
-        if res.status == "infeasible":
-            out = QPResult.failure("infeasible", f"{res.message} (after {after})", t0)
+        if res.status == "infeasible":  # in the order they ran: what failed, then the verdict
+            out = QPResult.failure("infeasible", f"{after}, then {res.message}", t0)
             out.path, out.fallback_reason = name, why
             return out
         if res.status != "solved":
-            self._why = f"{why}; {name} after {after}: {res.describe()}"
+            self._why = f"{why}; {after}, then {name}: {res.describe()}"
             return None
         x, y_eq, y_box = res.x, res.y_eq, res.y_box
         polished, how = self._polish(x, y_box, self.stage_polish_steps)
@@ -215,7 +216,9 @@ class OSQPBackend(QPBackend):
                 break
             if not asked and iters >= self.fallback_after:
                 asked = True
-                other = self._second_opinion(t0, f"{iters} ADMM iterations")
+                other = self._second_opinion(
+                    t0, f"no solution after {iters} ADMM iterations of {self.name}"
+                )
                 if other is not None:
                     other.info["admm_iterations"] = iters
                     other.iterations += iters

@@ -97,13 +97,21 @@ class ArmSpec:
         """What the arm's model is made of, beyond its name: the SHA-256 of the URDF's bytes,
         and for an example-robot-data arm the package's version (a resumed sweep must find
         the same, or its table would mix two models)."""
+        from ..limits import current_limits
+        from ..model.urdf_check import check_file_size
+
         path = self.urdf_path()
         if path is None:
             return {"model": "closed-form"}
+        h = hashlib.sha256()
         try:
-            digest = hashlib.sha256(path.read_bytes()).hexdigest()
+            check_file_size(path, current_limits())  # as loading it would, before reading it
+            with path.open("rb") as f:
+                for chunk in iter(lambda: f.read(1 << 20), b""):
+                    h.update(chunk)
         except OSError as exc:
             raise InputError(f"cannot read the URDF {path}: {exc.strerror}") from None
+        digest = h.hexdigest()
         out = {"urdf": str(path), "urdf_sha256": digest}
         if self.robot:
             out["robot_package"] = robot_package_version()

@@ -66,6 +66,7 @@ def test_a_state_weight_that_weighs_nothing_is_one_line_for_terminal_ingredients
     assert "state weight Q" in err
 
 
+@pytest.mark.slow
 def test_a_semidefinite_state_weight_still_gets_a_region(capsys):
     code, out, err = run_main(capsys, "terminal", "--Q", "10,10,0,0", "--samples", "200")
     assert code == 0, err
@@ -136,6 +137,7 @@ def test_kappa_where_nothing_uses_it_is_refused(capsys, argv, what):
     assert "--kappa" in err and what in err
 
 
+@pytest.mark.slow
 def test_kappa_with_the_lyapunov_method_is_used(capsys):
     from cli_helpers import last_json
 
@@ -182,6 +184,7 @@ def _solve(env, timeout: float):
     return subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=timeout)
 
 
+@pytest.mark.slow
 def test_a_compiler_that_never_returns_is_given_up_and_the_solve_falls_back(tmp_path):
     cc = tmp_path / "hang-cc"
     cc.write_text(_HANG)

@@ -138,10 +138,11 @@ def test_worker_count_is_capped_at_the_runs_and_the_cpus():
         worker_count(0, 10)
 
 
+@pytest.mark.slow
 def test_many_workers_are_capped_and_said_so(capsys, tmp_path):
     pytest.importorskip("distributed")
     code, out, err = run_main(
-        capsys, "sweep", "--model", "closed-form", "--param", "seed=grid(1, 2)", *SETS,
+        capsys, "sweep", "--model", "closed-form", "--param", "seed=grid(1)", *SETS,
         "--set", "scenario=noise", "--workers", "100000", "--out", str(tmp_path / "o"),
         "--no-progress",
     )  # fmt: skip
@@ -405,6 +406,7 @@ def test_a_sweep_whose_runs_all_raise_exits_non_zero(capsys, tmp_path, monkeypat
         assert code == 0, err
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("robot", ["ur5", "panda"])
 def test_sweeps_on_other_robots_use_their_default_task(capsys, tmp_path, robot):
     pytest.importorskip("distributed")

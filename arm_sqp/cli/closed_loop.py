@@ -27,6 +27,7 @@ from ..mpc.closed_loop import (
     STOP_ON,
     ClosedLoopConfig,
 )
+from ..mpc.qp_mode import QP_MODES
 from ..mpc.rti import SHIFT_STRATEGIES
 from . import args as cli_args
 from .closed_loop_config import (
@@ -46,6 +47,7 @@ from .closed_loop_outputs import (
 from .closed_loop_text import (
     EE_PROBLEM,
     closed_loop_summary,
+    offset_text,
     status_text,
     text_report,
 )
@@ -55,6 +57,7 @@ from .ee_task import (
     task_of,
     task_rows,
 )
+from .plant_options import add_plant_options
 from .report import json_line, number_text
 from .solve_options import (
     add_model_option,
@@ -218,6 +221,15 @@ def add_parser(subparsers) -> None:
         f"default {d.rti.shift}",
     )
     add_qp_solver_option(ctrl)
+    ctrl.add_argument(
+        "--qp-mode",
+        choices=QP_MODES,
+        default=d.rti.qp_mode,
+        help="polish: the warm start's active set is polished first (Riccati; the feedback is "
+        "mostly one back-substitution), the --qp-solver's own solver runs where that fails; "
+        "backend: the --qp-solver backend (OSQP's ADMM) solves every QP itself, warm-started, "
+        f"with no polish, as specified ('OSQP in RTI style'); default {d.rti.qp_mode}",
+    )
     add_task_options(p, "then they constrain the controller's OCP (16)")
     task = p.add_argument_group("start and goal")
     start = task.add_mutually_exclusive_group()
@@ -229,6 +241,7 @@ def add_parser(subparsers) -> None:
     arm = p.add_argument_group("arm")
     cli._add_arm_options(arm)
     add_model_option(arm)
+    add_plant_options(p)
     out = p.add_argument_group("output")
     out.add_argument(
         "--json", action="store_true", help="last line of stdout: one JSON object with the result"
@@ -369,9 +382,11 @@ def run(args: argparse.Namespace) -> int:
         print(json_line(summary))
     delivered = artifacts.report()
     if not res.converged:
+        offset = f"; {offset_text(res, model, short=True)}" if res.off_target else ""
         print(
             f"arm-sqp: closed-loop did not converge: {status_text(res)}; true error "
-            f"{res.final_error:.3e}, measured {res.final_measured_error:.3e}, tol {config.tol:g}",
+            f"{res.final_error:.3e}, measured {res.final_measured_error:.3e}, tol {config.tol:g}"
+            f"{offset}",
             file=sys.stderr,
         )
         return cli.EXIT_FAILED

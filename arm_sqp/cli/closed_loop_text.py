@@ -3,6 +3,7 @@ the text report of ``arm-sqp closed-loop`` and the rows of the demo's scenario t
 
 from __future__ import annotations
 
+import dataclasses
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -20,6 +21,8 @@ SCENARIO_TEXT = {
     "mismatch+noise": "parametric error and measurement noise",
 }
 WARM_START = {"shift": "shifted plan", "none": "previous plan as is"}
+QP_MODE_TEXT = {"polish": "", "backend": " solving every QP itself (no polish)"}
+"""What :func:`describe_controller` adds for each ``qp_mode``."""
 SCENARIO_HEADER = (
     "scenario",
     "status",
@@ -58,7 +61,8 @@ def describe_controller(
     text = (
         f"{problem}, RK4 x {cfg.substeps}, N = {cfg.N}, h = {cfg.h:g} s "
         f"({cfg.N * cfg.h:g} s horizon), sample {cfg.sample_time:g} s ({applied}); {its} per "
-        f"sample, QP {rti.qp_solver}, warm start {WARM_START[rti.shift]}"
+        f"sample, QP {rti.qp_solver}{QP_MODE_TEXT[rti.qp_mode]}, warm start "
+        f"{WARM_START[rti.shift]}"
     )
     if cfg.has_mismatch:
         if model_kind(model) == "closed-form":
@@ -83,12 +87,14 @@ def closed_loop_summary(res: ClosedLoopResult, model: ArmModel) -> dict:
         substeps=cfg.substeps,
         tol=cfg.tol,
         qp_solver=cfg.rti.qp_solver,
+        qp_mode=cfg.rti.qp_mode,
         sqp_iterations=cfg.rti.sqp_iterations,
         shift=cfg.rti.shift,
         x0=np.asarray(cfg.x0, float),
         x_goal=np.asarray(cfg.x_goal, float),
         x_final=res.X[-1],
         goal_error=cfg.goal_error,
+        plant={**dataclasses.asdict(cfg.plant), "urdf_dynamics": cfg.plant.with_urdf_dynamics},
     )
     return out
 
@@ -149,6 +155,41 @@ def status_text(res: ClosedLoopResult) -> str:
     return text
 
 
+STEADY_CHANGE = 0.1
+"""An off-target loop counts as settled (a steady offset) when its state changed by less than
+this fraction of ``tol`` over the last sample."""
+
+
+def offset_text(res: ClosedLoopResult, model: ArmModel, short: bool = False) -> str:
+    """Where an off-target loop ended (:attr:`ClosedLoopResult.off_target`): each joint's
+    position offset ``q - q_goal`` and whether the state still moved.  ``short``: only the
+    largest offset (the one-line stderr message)."""
+    from ..trajectories import joint_units
+
+    cfg, off = res.config, res.final_offset
+    nq = off.size // 2
+    names = list(res.joint_names) or list(model.joint_names)
+    units = [u[0] for u in joint_units(model, nq)]
+    worst = int(np.argmax(np.abs(off[:nq])))
+    if short:
+        return (
+            f"off target by q - q_goal = {off[worst]:+.3g} {units[worst]} at {names[worst]} "
+            f"(largest of {nq} joints)"
+        )
+    joints = ", ".join(f"{n} {v:+.3g} {u}" for n, v, u in zip(names, off[:nq], units, strict=True))
+    change = res.last_sample_change
+    if res.samples_run and change < STEADY_CHANGE * cfg.tol:
+        motion = f"steady: the state changed by {change:.1e} over the last sample"
+    elif res.samples_run:
+        motion = f"still moving: the state changed by {change:.1e} over the last sample"
+    else:
+        motion = "no sample ran"
+    return (
+        f"true error {res.final_error:.3e} >= tol {cfg.tol:g} at the end; q - q_goal: "
+        f"{joints}; largest |dq| {np.max(np.abs(off[nq:])):.3g}; {motion}"
+    )
+
+
 def text_report(
     res: ClosedLoopResult,
     model: ArmModel,
@@ -176,7 +217,7 @@ def text_report(
     with np.printoptions(precision=6, suppress=True, linewidth=100):
         rows = [
             ("scenario", f"{cfg.scenario} ({SCENARIO_TEXT[cfg.scenario]}{noise})"),
-            ("plant", model_description(model)),
+            ("plant", f"{model_description(model)}; {cfg.plant.describe()}"),
             ("controller", describe_controller(cfg, model, problem)),
             ("dynamics", res.dynamics),
             ("status", status_text(res)),
@@ -189,6 +230,7 @@ def text_report(
             ("x0", str(np.asarray(cfg.x0))),
             ("x_final", str(res.X[-1])),
             ("goal", str(res.x_goal)),
+            *([("off target", offset_text(res, model))] if res.off_target else []),
             *(extra or []),
         ]
     if res.samples_run:

@@ -16,12 +16,17 @@ others).
 from __future__ import annotations
 
 import dataclasses
+import hashlib
+import json
 import time
+import zlib
 from collections import OrderedDict
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
+from ..errors import ArmSQPError, InputError
 from ..model.base import ArmModel
 from ..mpc.closed_loop import ClosedLoopConfig, ClosedLoopResult, build_controller, run_closed_loop
 from .mismatch import controller_model
@@ -77,6 +82,42 @@ class ArmSpec:
     robot: str | None = None
     urdf: str | None = None
 
+    def urdf_path(self) -> Path | None:
+        """The URDF the arm is read from (None for the closed form)."""
+        if self.kind == "closed-form":
+            return None
+        if self.robot:
+            from ..model.robots import robot_urdf
+
+            return robot_urdf(self.robot)
+        from ..model.arm import PACKAGED_URDF
+
+        return Path(self.urdf) if self.urdf else PACKAGED_URDF
+
+    def identity(self) -> dict:
+        """What the arm's model is made of, beyond its name: the SHA-256 of the URDF's bytes,
+        and for an example-robot-data arm the package's version (a resumed sweep must find
+        the same, or its table would mix two models)."""
+        from ..limits import current_limits
+        from ..model.urdf_check import check_file_size
+
+        path = self.urdf_path()
+        if path is None:
+            return {"model": "closed-form"}
+        h = hashlib.sha256()
+        try:
+            check_file_size(path, current_limits())  # as loading it would, before reading it
+            with path.open("rb") as f:
+                for chunk in iter(lambda: f.read(1 << 20), b""):
+                    h.update(chunk)
+        except OSError as exc:
+            raise InputError(f"cannot read the URDF {path}: {exc.strerror}") from None
+        digest = h.hexdigest()
+        out = {"urdf": str(path), "urdf_sha256": digest}
+        if self.robot:
+            out["robot_package"] = robot_package_version()
+        return out
+
     def load(self) -> ArmModel:
         if self.kind == "closed-form":
             from ..model.lagrangian import LagrangianArm
@@ -89,6 +130,23 @@ class ArmSpec:
         from ..model.arm import Arm
 
         return Arm.from_urdf(self.urdf)
+
+
+def robot_package_version() -> str:
+    """The installed example-robot-data's version ("unknown" when it does not say)."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("example-robot-data")
+    except PackageNotFoundError:
+        return "unknown"
+
+
+def sweep_fingerprint(spec, identity: dict) -> str:
+    """Short hash of the spec and of the arm's :meth:`ArmSpec.identity`: a resumed sweep must
+    have the same one."""
+    text = json.dumps({"spec": spec.to_dict(), "arm": identity}, sort_keys=True)
+    return f"{zlib.crc32(text.encode()):08x}"
 
 
 @dataclass(frozen=True)
@@ -241,6 +299,35 @@ def failed_metrics(exc: BaseException) -> dict:
     return row
 
 
+def check_runnable(task: RunTask, plant: ArmModel) -> None:
+    """Build ``task``'s controller as a worker would (its model, OCP and start), raising
+    InputError with the reason when it cannot run; the controller is kept for reuse in this
+    process."""
+    cache = WorkerCache()
+    cache.plants[task.arm] = plant
+    try:
+        _controller_for(task, cache)
+    except Exception as exc:
+        values = task.run.values
+        shown = ", ".join(f"{k} = {v!r}" for k, v in values.items()) or "the base configuration"
+        text = str(exc).strip().splitlines()
+        why = text[0] if text else type(exc).__name__
+        if not isinstance(exc, ArmSQPError):
+            why = f"{type(exc).__name__}: {why}"
+        raise InputError(
+            f"run {task.run.run} ({shown}) cannot run, so the sweep is refused before it "
+            f"starts: {why}"
+        ) from None
+
+
+def _controller_for(task: RunTask, cache: WorkerCache):
+    """``(config, controller)`` of ``task`` from ``cache``, its start checked in the bounds."""
+    config = apply_values(task.base, task.run.values).resolved(cache.plant(task.arm))
+    ctrl = cache.controller(task.arm, config, task.run.values)
+    dataclasses.replace(ctrl.ocp, x0=np.asarray(config.x0, float))  # x0 within bounds
+    return config, ctrl
+
+
 def execute(task: RunTask, cache: WorkerCache | None = None) -> dict:
     """Run one planned closed loop; a row (never raises for a failing run)."""
     return _execute(task, _CACHE if cache is None else cache)[0]
@@ -251,9 +338,7 @@ def _execute(task: RunTask, cache: WorkerCache) -> tuple[dict, ClosedLoopResult 
     values = task.run.values
     res = None
     try:
-        config = apply_values(task.base, values).resolved(cache.plant(task.arm))
-        ctrl = cache.controller(task.arm, config, values)
-        dataclasses.replace(ctrl.ocp, x0=np.asarray(config.x0, float))  # x0 within bounds
+        config, ctrl = _controller_for(task, cache)
         res = run_closed_loop(config, cache.plant(task.arm), controller=ctrl)
         metrics = run_metrics(res, cache.plant(task.arm))
     except Exception as exc:  # a failing run is a row with its error, not a crashed sweep

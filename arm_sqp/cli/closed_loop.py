@@ -55,6 +55,7 @@ from .ee_task import (
     task_of,
     task_rows,
 )
+from .estimator_options import add_estimator_options
 from .report import json_line, number_text
 from .solve_options import (
     add_model_option,
@@ -218,6 +219,7 @@ def add_parser(subparsers) -> None:
         f"default {d.rti.shift}",
     )
     add_qp_solver_option(ctrl)
+    add_estimator_options(p)
     add_task_options(p, "then they constrain the controller's OCP (16)")
     task = p.add_argument_group("start and goal")
     start = task.add_mutually_exclusive_group()

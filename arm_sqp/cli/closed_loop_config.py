@@ -13,6 +13,7 @@ import numpy as np
 from ..errors import InputError
 from . import args as cli_args
 from .ee_task import constraint_terms, distances, ee_goal_ocp_of, task_summary
+from .estimator_options import estimator_of
 from .ocp_options import _state
 from .solve_options import dynamics_of
 
@@ -101,7 +102,7 @@ def build_config(args: argparse.Namespace, model: ArmModel, report_arm: bool) ->
     rti = RTIOptions(
         sqp_iterations=sqp_iterations, shift=args.shift, qp_solver=check_qp_solver(args.qp_solver)
     )
-    return ClosedLoopConfig(rti=rti, **kw)
+    return ClosedLoopConfig(rti=rti, estimator=estimator_of(args), **kw)
 
 
 EE_REFUSED = {"--qgoal": "qgoal", "--goal": "goal"}

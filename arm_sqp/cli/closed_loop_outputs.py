@@ -24,6 +24,9 @@ if TYPE_CHECKING:
 PLOT_FILES = ("closed_loop.png", "states_inputs.png", "approach.png", "convergence.png")
 """Figures of ``--plot DIR``: planes against the prediction with the approach and the errors;
 states and inputs; the approach to the goal per state; errors and RTI time per sample."""
+ESTIMATION_PLOT_FILES = ("estimate.png", "disturbance.png")
+"""Figures added with an estimator: the estimate against the true state; with an input
+disturbance, the estimated disturbance against the true model error."""
 
 
 def display_arm(model: ArmModel) -> Arm:
@@ -42,7 +45,8 @@ def write_closed_loop_plots(
     artifacts=None,
     geometry=None,
 ) -> list[Path]:
-    """The four figures of :data:`PLOT_FILES` for one run, written into ``directory`` (each
+    """The four figures of :data:`PLOT_FILES` for one run (and, with an estimator, those of
+    :data:`ESTIMATION_PLOT_FILES`), written into ``directory`` (each
     on its own through ``artifacts`` when given); ``geometry`` (a
     :class:`~arm_sqp.viz.task_geometry.TaskGeometry`) is drawn on the end-effector panel."""
     from ..viz import plots
@@ -56,10 +60,23 @@ def write_closed_loop_plots(
         cl.plot_approach(runs, model),
         cl.plot_convergence(runs, f"Closed-loop NMPC (RTI), {res.config.scenario}"),
     )
-    pairs = zip(figures, names, strict=True)
+    pairs = list(zip(figures, names, strict=True))
+    pairs += _estimation_figures(res)
     if artifacts is None:
         return [plots.save(fig, directory / n) for fig, n in pairs]
     return [p for fig, n in pairs for p in artifacts.figure("--plot", fig, directory / n)]
+
+
+def _estimation_figures(res: ClosedLoopResult) -> list:
+    """``(figure, name)`` of :data:`ESTIMATION_PLOT_FILES` that the run has data for."""
+    from ..viz import plots_estimation as pe
+
+    out = []
+    if res.estimates is not None and len(res.estimates):
+        out.append((pe.plot_estimate(res), ESTIMATION_PLOT_FILES[0]))
+    if res.disturbance_estimates is not None and len(res.disturbance_estimates):
+        out.append((pe.plot_disturbance(res), ESTIMATION_PLOT_FILES[1]))
+    return out
 
 
 def closed_loop_html(

@@ -166,6 +166,11 @@ def run_closed_loop(
         x_start = ctrl.ocp.x0
     else:
         ctrl, x_start = controller, np.asarray(cfg.x0, dtype=float)
+    estimated = cfg.estimator.active  # the estimator in front (the report's loop: none)
+    if estimated:
+        from .offset_free import EstimatingController
+
+        ctrl = EstimatingController(ctrl, cfg.estimator, cfg.x0, cfg.noise_std)
     ocp = ctrl.ocp
     plant = Plant(
         plant_model,
@@ -209,8 +214,13 @@ def run_closed_loop(
         res = ctrl.feedback(Y[k])
         u = res.u_plan if cfg.apply == "plan" else np.repeat(res.u[None], m, axis=0)
         U[k * m : (k + 1) * m] = u
-        X[k + 1] = plant.step(u)
-        X_path[k * m + 1 : (k + 1) * m + 1] = plant.last_path
+        sent = ctrl.send(u) if estimated else None  # (with a delay: the pieces the plant gets)
+        if sent is None:
+            X[k + 1] = plant.step(u)
+            X_path[k * m + 1 : (k + 1) * m + 1] = plant.last_path
+        else:
+            X[k + 1] = plant.step(sent[0], durations=sent[1])
+            X_path[k * m + 1 : (k + 1) * m + 1] = plant.last_path[sent[2]]
         prep[k], fb[k], qpi[k] = prep_time, res.feedback_s, res.qp_iterations
         fallback.append(res.fallback)
         streak = streak + 1 if res.fallback else 0
@@ -244,4 +254,5 @@ def run_closed_loop(
         dynamics=init.dynamics,
         errors_true=error(X[: k + 1]),
         errors_measured=error(Y[: k + 1]),
+        **(ctrl.result_fields(plant_model, X[:k]) if estimated else {}),
     )

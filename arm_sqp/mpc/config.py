@@ -9,6 +9,7 @@ import numpy as np
 
 from ..dynamics.kernels import DYNAMICS
 from ..errors import InputError
+from ..estimation.options import EstimatorOptions
 from ..model.base import ArmModel, as_count, as_float_array, as_scalar
 from ..ocp.rest_task import default_rest_task
 from .goal_error import GOAL_ERRORS
@@ -81,6 +82,10 @@ class ClosedLoopConfig:
         Stop with status ``controller_failed`` after this many consecutive fallback samples
         (the controller has no usable plan any more).
     rti : RTIOptions
+    estimator : EstimatorOptions
+        The state estimator, disturbance model, measurement model and computation delay
+        (:class:`~arm_sqp.estimation.options.EstimatorOptions`; default none of them: the
+        controller sees the measured state, as in the report).
     dynamics : "compiled" or "interpreted", the controller OCP's ``dynamics``
     goal_error : {"state", "end-effector"}
         What ``tol`` bounds (:data:`GOAL_ERRORS`): the state's distance to ``x_goal``, or
@@ -113,6 +118,7 @@ class ClosedLoopConfig:
     mismatch_scale: float = 0.9
     max_fallbacks: int = 10
     rti: RTIOptions = field(default_factory=RTIOptions)
+    estimator: EstimatorOptions = field(default_factory=EstimatorOptions)
     dynamics: str = "compiled"
     goal_error: str = "state"
 
@@ -167,6 +173,10 @@ class ClosedLoopConfig:
             )
         if not isinstance(self.rti, RTIOptions):
             raise InputError(f"rti must be RTIOptions, got {type(self.rti).__name__}")
+        if not isinstance(self.estimator, EstimatorOptions):
+            raise InputError(
+                f"estimator must be EstimatorOptions, got {type(self.estimator).__name__}"
+            )
 
     @classmethod
     def for_model(cls, model: ArmModel, **settings) -> ClosedLoopConfig:

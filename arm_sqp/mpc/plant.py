@@ -83,7 +83,7 @@ class Plant:
             return self.x.copy()
         return self.x + self.noise_std * self.rng.standard_normal(self.x.shape)
 
-    def step(self, u: np.ndarray) -> np.ndarray:
+    def step(self, u: np.ndarray, durations: np.ndarray | None = None) -> np.ndarray:
         """Apply the inputs ``u`` in turn, each held for ``dt``; returns the new (true) state.
 
         The state after each input is kept in :attr:`last_path` ``(m, nx)``.
@@ -93,6 +93,10 @@ class Plant:
         u : array (nu,) or (m, nu)
             One input [Nm], or ``m`` inputs applied one after the other (one sample of ``m``
             controller intervals).
+        durations : array (m,), optional
+            How long each input is held [s] (default ``dt`` each; a computation delay cuts a
+            sample into other pieces).  RK4 takes ``ceil(substeps * duration / dt)`` equal
+            steps per piece.
 
         Raises InputError for a wrong shape or a non-finite input (a NaN torque would make
         the plant's state NaN silently).
@@ -107,22 +111,33 @@ class Plant:
             )
         if not np.all(np.isfinite(U)):
             raise InputError(f"plant input u [Nm] must be finite, got {U.tolist()}")
+        if durations is not None:
+            durations = as_float_array(durations, "plant input durations [s]").reshape(-1)
+            if durations.shape != (U.shape[0],) or not np.all(durations > 0):
+                raise InputError(
+                    f"plant input durations [s] must be {U.shape[0]} positive times, got "
+                    f"{durations.tolist()}"
+                )
         path = np.empty((U.shape[0], m.nx))
         for i, ui in enumerate(U):
-            self.x = self._advance(ui[None])
+            self.x = self._advance(ui[None], None if durations is None else float(durations[i]))
             path[i] = self.x
         self.last_path = path
         return self.x.copy()
 
-    def _advance(self, u: np.ndarray) -> np.ndarray:
+    def _advance(self, u: np.ndarray, dt: float | None = None) -> np.ndarray:
         m = self.model
         if self.method == "rk4":
-            return self._integrator._step(m, self.x[None], u, np.array([self.dt]))[0]
+            if dt is None or dt == self.dt:
+                return self._integrator._step(m, self.x[None], u, np.array([self.dt]))[0]
+            steps = max(1, int(np.ceil(self.substeps * dt / self.dt - 1e-9)))
+            return Integrator("rk4", steps)._step(m, self.x[None], u, np.array([dt]))[0]
+        dt = self.dt if dt is None else dt
         from scipy.integrate import solve_ivp
 
         sol = solve_ivp(
             lambda _t, x: m._f(x[None], u)[0],
-            (0.0, self.dt),
+            (0.0, dt),
             self.x,
             method="DOP853",
             rtol=1e-10,

@@ -55,6 +55,14 @@ class ClosedLoopResult:
         The loop's distance to the goal of the true state and of the measurement at each
         sample, as ``config.goal_error`` measures it (:func:`~arm_sqp.closed_loop.goal_errors`);
         None: ``||x - x_goal||``.
+    estimates : (K, nx), optional
+        With an estimator or a delay (``config.estimator``): the filter's posterior state at
+        samples 0..K-1 (the measurement itself without a filter).
+    disturbance_estimates, model_errors : (K, nq), optional
+        With an input disturbance: the filter's estimate ``d`` [Nm] at each sample and the
+        true model error there (:func:`arm_sqp.estimation.model_error.input_model_error`).
+    delays : (K,), optional
+        The computation delay of each sample [s] (with an estimator or a delay).
     """
 
     config: ClosedLoopConfig
@@ -79,6 +87,10 @@ class ClosedLoopResult:
     dynamics: str = ""
     errors_true: np.ndarray | None = None
     errors_measured: np.ndarray | None = None
+    estimates: np.ndarray | None = None
+    disturbance_estimates: np.ndarray | None = None
+    model_errors: np.ndarray | None = None
+    delays: np.ndarray | None = None
 
     @property
     def samples_run(self) -> int:

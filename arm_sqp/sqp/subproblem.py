@@ -69,6 +69,7 @@ class Subproblem:
         self._hot: dict | None = None
         self._hot_costs: HotCosts | None = None
         self._terms: TermKernel | None | bool = False  # (False: not made yet)
+        self._input_box: tuple | None = None  # (set_input_bounds: views of the input boxes)
         if ms.ng:  # where the path rows' g_r (source order (k, r, i)) sit in A's CSC data
             where = np.empty(len(ms._A_perm), dtype=np.int64)
             where[ms._A_perm] = np.arange(len(ms._A_perm))
@@ -145,6 +146,24 @@ class Subproblem:
         right-hand side is ``x`` itself whatever the linearisation point)."""
         self.ms.set_initial_state(x)
         self.backend.update_rows(slice(0, self._nx), x)
+
+    def set_input_bounds(self, lower: np.ndarray, upper: np.ndarray) -> None:
+        """Move the input box of every stage to ``[lower, upper]`` (unscaled, shape ``(nu,)``)
+        in the transcription, here and in the backend; the sparsity and a prepared
+        factorisation stay (only the box changed).  The offset-free controller moves the box
+        of its model input ``v = u + d`` by the disturbance estimate at every feedback
+        (:mod:`arm_sqp.mpc.offset_free`).  No checks (hot path)."""
+        views = self._input_box
+        if views is None:
+            ms = self.ms
+            stage = slice(ms.na, ms.na + ms.nu)
+            box = [a[: ms.N * ms.nb].reshape(ms.N, ms.nb)[:, stage]
+                   for a in (ms.lb, ms.ub, self.lb, self.ub)]  # fmt: skip
+            views = self._input_box = (*box, 1.0 / self.D[ms.iu[0]])
+        ms_lo, ms_hi, lo, hi, inv_D = views
+        ms_lo[:], ms_hi[:] = lower, upper
+        lo[:], hi[:] = lower * inv_D, upper * inv_D
+        self.backend.update(lb=self.lb, ub=self.ub)
 
     @property
     def gauss_newton_loaded(self) -> bool:

@@ -90,6 +90,10 @@ def closed_loop_summary(res: ClosedLoopResult, model: ArmModel) -> dict:
         x_final=res.X[-1],
         goal_error=cfg.goal_error,
     )
+    if cfg.estimator.active:
+        from ..mpc.offset_free import estimator_summary
+
+        out["estimator"] = estimator_summary(res)
     return out
 
 
@@ -189,6 +193,7 @@ def text_report(
             ("x0", str(np.asarray(cfg.x0))),
             ("x_final", str(res.X[-1])),
             ("goal", str(res.x_goal)),
+            *_estimator_rows(summary.get("estimator")),
             *(extra or []),
         ]
     if res.samples_run:
@@ -215,3 +220,19 @@ def text_report(
     )
     width = max(len(k) for k, _ in rows)
     return "\n".join(f"{k.ljust(width)}  {v}" for k, v in rows)
+
+
+def _estimator_rows(est: dict | None) -> list[tuple[str, str]]:
+    """The estimator's rows of :func:`text_report` (none without one)."""
+    if not est:
+        return []
+    delay = est["delay_s"]
+    delay = f", delay {delay}" + ("" if delay == "measured" else " s") if delay else ""
+    rows = [("estimator", f"{est['kind']}, disturbance {est['disturbance']}, measure "
+                          f"{est['measure']}{delay}")]  # fmt: skip
+    if est["final_estimate_error"] is not None:
+        rows.append(("estimate error", f"final |x_hat - x| {est['final_estimate_error']:.3e}"))
+    if "final_disturbance" in est:
+        d, m = np.asarray(est["final_disturbance"]), np.asarray(est["final_model_error"])
+        rows.append(("disturbance", f"final d_hat {d} Nm, true model error {m} Nm"))
+    return rows

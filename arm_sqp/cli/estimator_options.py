@@ -8,6 +8,7 @@ import argparse
 
 from ..errors import InputError
 from ..estimation.options import (
+    D_STD_DEFAULTS,
     DELAY_MEASURED,
     DISTURBANCES,
     ESTIMATORS,
@@ -57,7 +58,8 @@ def add_estimator_options(parser: argparse.ArgumentParser) -> None:
         g, "--process-std", metavar="Q,DQ,D",
         help="the filter's process noise per sample: positions [rad], velocities [rad/s], "
         "disturbance random walk [fraction of the effort limit] (default "
-        f"{d.q_std:g},{d.dq_std:g},{d.d_std:g})",
+        f"{d.q_std:g},{d.dq_std:g},{D_STD_DEFAULTS[0]:g}; the last {D_STD_DEFAULTS[1]:g} "
+        "when velocities are not measured)",
     )  # fmt: skip
     g.add_argument(
         "--measurement-std", type=number, metavar="S",

@@ -22,6 +22,8 @@ DISTURBANCES = ("none", "input")
 MEASUREMENTS = ("state", "position", "velocity")
 """Named measurement models; a comma list of state components (``q1,q2,dq1``) is one too."""
 DELAY_MEASURED = "measured"
+D_STD_DEFAULTS = (1e-4, 1e-3)
+"""``d_std`` when it is None: with every velocity measured, and without."""
 """``delay="measured"``: the input arrives after the measured feedback time of the sample."""
 
 
@@ -96,9 +98,13 @@ class EstimatorOptions:
         Process noise of the positions: standard deviation per sample [rad or m] (1e-5).
     dq_std : float
         Process noise of the velocities per sample [rad/s or m/s] (1e-4).
-    d_std : float
+    d_std : float or None
         Random walk of the disturbance per sample, as a fraction of each joint's effort limit
-        (1 Nm where unlimited): 1e-4, i.e. 0.1 Nm on the report's 1000 Nm joints.
+        (1 Nm where unlimited).  ``None`` (default): 1e-4 (0.1 Nm on the report's 1000 Nm
+        joints) when every velocity is measured, 1e-3 when not: then the velocities come from
+        the model, and its error while the arm moves (an inertia error times the
+        acceleration) must pass into ``d`` faster (:data:`D_STD_DEFAULTS`, measured in
+        ``docs/estimation.md``).
     r_std : float or None
         Measurement noise standard deviation [rad, rad/s]; ``None`` (default): the loop's
         ``noise_std`` (1e-3), also in the noise-free scenarios.
@@ -123,7 +129,7 @@ class EstimatorOptions:
     delay: float | str = 0.0
     q_std: float = 1e-5
     dq_std: float = 1e-4
-    d_std: float = 1e-4
+    d_std: float | None = None
     r_std: float | None = None
     x0_std: float = 1e-3
     d0_std: float = 0.1
@@ -147,9 +153,8 @@ class EstimatorOptions:
             setv(self, "delay", as_scalar(self.delay, "delay [s]", finite=False))
             if not (np.isfinite(self.delay) and self.delay >= 0):
                 raise InputError(f"delay must be a time [s] >= 0, got {self.delay:g}")
-        stds = ["q_std", "dq_std", "d_std", "x0_std", "d0_std"]
-        if self.r_std is not None:
-            stds.append("r_std")
+        stds = ["q_std", "dq_std", "x0_std", "d0_std"]
+        stds += [k for k in ("d_std", "r_std") if getattr(self, k) is not None]
         for key in stds:
             value = as_scalar(getattr(self, key), key, finite=False)
             if not (np.isfinite(value) and value > 0):
@@ -237,8 +242,12 @@ def covariances(
     n = 2 * nq + nd
     scale = np.where(np.isfinite(effort) & (effort > 0), effort, 1.0)[:nd]
     if opts.process_cov is None:
+        d_std = opts.d_std
+        if d_std is None:
+            velocities = set(range(nq, 2 * nq)) <= set(measured_indices(opts.measure, nq).tolist())
+            d_std = D_STD_DEFAULTS[0] if velocities else D_STD_DEFAULTS[1]
         std = np.concatenate([np.full(nq, opts.q_std), np.full(nq, opts.dq_std),
-                              opts.d_std * scale])  # fmt: skip
+                              d_std * scale])  # fmt: skip
         W = np.diag(std**2)
     else:
         W = _sized(opts.process_cov, n, "process_cov", "nx + nd")

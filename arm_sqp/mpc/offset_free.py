@@ -258,3 +258,22 @@ def split_at_grid(U: np.ndarray, durations: np.ndarray, h: float, m: int):
             marks.append(len(out) - 1)
         t = end
     return U[rows], np.array(out), np.array(marks, dtype=np.intp)
+
+
+def estimator_summary(res) -> dict | None:
+    """The estimator's part of a run's JSON (None without one): its settings, the last
+    estimate's error against the true state, and with a disturbance the last estimate ``d``
+    [Nm] beside the true model error there."""
+    est = res.config.estimator
+    if res.estimates is None:
+        return None
+    out = {"kind": est.kind, "disturbance": est.disturbance, "measure": est.measure,
+           "delay_s": est.delay}  # fmt: skip
+    K = len(res.estimates)
+    out["final_estimate_error"] = (
+        float(np.linalg.norm(res.estimates[-1] - res.X[K - 1])) if K else None
+    )
+    if res.disturbance_estimates is not None and K:
+        out["final_disturbance"] = res.disturbance_estimates[-1].tolist()
+        out["final_model_error"] = res.model_errors[-1].tolist()
+    return out

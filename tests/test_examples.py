@@ -12,6 +12,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
@@ -45,7 +46,7 @@ def written_files(stdout: str, tmp_path: Path, count: int) -> list[Path]:
 def test_every_example_is_tested():
     scripts = {p.name for p in EXAMPLES.glob("*.py")}
     tested = {"library_calls.py", "urdf_swap_in.py", "rti_closed_loop.py",
-              "compare_closed_form.py"}  # fmt: skip
+              "compare_closed_form.py", "offset_free.py"}  # fmt: skip
     assert scripts == tested
 
 
@@ -140,3 +141,21 @@ def test_compare_closed_form(tmp_path):
     assert float(drifts["Table I, c1 = -25"]) > 1e-3
     assert "sign of c1 that conserves energy: c1 = +25" in out
     written_files(out, tmp_path, 1)
+
+
+def test_offset_free(tmp_path):
+    """The 3-link arm with its inertias x0.9: no estimator stays off the goal, the EKF with the
+    input disturbance converges (positions only too) with the offset at the true model error."""
+    out = run_example("offset_free.py", tmp_path)
+    rows = {}
+    for line in out.splitlines():
+        m = re.match(r"\s*(.+?)\s+(converged|max_samples)\s+(\S+)\s+(" + NUMBER + ")", line)
+        if m:
+            rows[m[1].strip()] = (m[2], float(m[4]))
+    assert rows["no estimator"][0] == "max_samples" and rows["no estimator"][1] > 0.05
+    for label in ("ekf + input disturbance", "positions measured only"):
+        assert rows[label][0] == "converged" and rows[label][1] < 1e-3, rows
+    d_hat = re.search(r"d_hat = \[(.*?)\]", out)[1].split()
+    truth = re.search(r"true model error\s+= \[(.*?)\]", out)[1].split()
+    assert np.allclose([float(v) for v in d_hat], [float(v) for v in truth], atol=1e-3)
+    written_files(out, tmp_path, 2)

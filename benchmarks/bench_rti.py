@@ -26,7 +26,10 @@ the issue, not measured here).
 For N = 60 it also runs the report's loop on the compiled path (stage-wise Riccati QP path,
 default dynamics) and on the interpreted path (band-LU polish, Pinocchio from Python), gives
 their ratios, the time per piece of the compiled step (``rti_profile.py``: linearise,
-factorise, solve, Python glue), the panda (7 DoF) at N = 40, and issue 10's targets.
+factorise, solve, Python glue), the panda (7 DoF) at N = 40, and issue 10's targets; then the
+same loop without and with the state estimator (issue 24: EKF, input disturbance, positions
+only), alternating, and the target on the feedback with the EKF (``--estimator-only`` runs
+just that part).
 """
 
 from __future__ import annotations
@@ -50,6 +53,7 @@ import bench_scaling  # noqa: E402
 import casadi_peer  # noqa: E402
 import rti_profile  # noqa: E402
 from arm_sqp import Arm, LagrangianArm  # noqa: E402
+from arm_sqp.estimation import EstimatorOptions  # noqa: E402
 from arm_sqp.mpc.closed_loop import ClosedLoopConfig, run_closed_loop  # noqa: E402
 from arm_sqp.mpc.rti import RTIOptions  # noqa: E402
 from arm_sqp.qp import available_backends  # noqa: E402
@@ -135,7 +139,16 @@ def main() -> None:
     parser.add_argument("--N", default=None, help="comma-separated horizons (30,60,120)")
     parser.add_argument("--qp", default=None, help="comma-separated QP backends (all here)")
     parser.add_argument("--json", metavar="FILE", help="also write the numbers as JSON")
+    parser.add_argument(
+        "--estimator-only", action="store_true", help="only the loop with and without the EKF"
+    )
     args = parser.parse_args()
+    if args.estimator_only:
+        base = ClosedLoopConfig(max_samples=SAMPLES, tol=TOL, converge="first")
+        out = bench_estimator(base, Arm.from_urdf())
+        if args.json:
+            Path(args.json).write_text(json.dumps(out, indent=1))
+        return
     horizons = [60] if args.quick else [30, 60, 120]
     if args.N:
         horizons = [int(n) for n in args.N.split(",")]
@@ -294,7 +307,47 @@ def bench_paths(ipopt: dict | None) -> dict:
     )
     for r in (*runs.values(), *pruns.values()):
         r.pop("U")
-    return {"report_loop": runs, "profile_us": prof, "panda_N40": pruns, "reached_ms": reached}
+    estimator = bench_estimator(base, arm)
+    return {"report_loop": runs, "profile_us": prof, "panda_N40": pruns, "reached_ms": reached,
+            "estimator": estimator}  # fmt: skip
+
+
+ESTIMATORS = {
+    "none": EstimatorOptions(),
+    "ekf": EstimatorOptions(kind="ekf"),
+    "ekf+input": EstimatorOptions(kind="ekf", disturbance="input"),
+    "ekf+input, positions": EstimatorOptions(kind="ekf", disturbance="input", measure="position"),
+}
+"""The report's loop without and with the estimator (issue 24), timed in alternation."""
+EKF_FEEDBACK_TARGET_MS = 0.05
+
+
+def bench_estimator(base: ClosedLoopConfig, arm, rounds: int = 5) -> dict:
+    """The report's nominal loop with each of :data:`ESTIMATORS`, ``rounds`` times in
+    alternation (the machine's load changes): medians over the pooled samples [ms] of the
+    feedback (the filter's update, the input box moved by ``d``, the RTI feedback) and of the
+    preparation (the filter's prediction and gain, then the RTI's)."""
+    pooled = {k: {"feedback": [], "prepare": [], "samples": []} for k in ESTIMATORS}
+    for _ in range(rounds):
+        for name, est in ESTIMATORS.items():
+            res = run_closed_loop(replace(base, estimator=est), arm)
+            pooled[name]["feedback"].append(res.feedback_s)
+            pooled[name]["prepare"].append(res.prepare_s)
+            pooled[name]["samples"].append(res.samples_run)
+    out = {}
+    print(f"\nestimator on the report's loop ({rounds} alternating rounds, medians over samples):")
+    ref = float(np.median(np.concatenate(pooled["none"]["feedback"]))) * 1e3
+    for name, p in pooled.items():
+        fb = float(np.median(np.concatenate(p["feedback"]))) * 1e3
+        prep = float(np.median(np.concatenate(p["prepare"]))) * 1e3
+        out[name] = {"feedback_ms": fb, "prepare_ms": prep, "samples": p["samples"][0]}
+        print(f"  {name:21s}: feedback {fb:.4f} ms ({fb / ref:.2f}x none), prepare "
+              f"{prep:.4f} ms, {p['samples'][0]} samples")  # fmt: skip
+    ekf = out["ekf+input"]["feedback_ms"]
+    verdict = "met" if ekf <= EKF_FEEDBACK_TARGET_MS else "not met"
+    print(f"  target: feedback with the EKF {ekf:.4f} ms (<= {EKF_FEEDBACK_TARGET_MS} ms: "
+          f"{verdict})")  # fmt: skip
+    return out
 
 
 if __name__ == "__main__":

@@ -86,7 +86,9 @@ class ExtendedKalmanFilter:
         is skipped."""
         e = (y if self._all else y[self.idx]) - self._y_prior
         self._e = e
-        return self._a + self._M @ e
+        out = self._M @ e
+        out += self._a
+        return out
 
     def predict(self, U, durations, U_delay=None, durations_delay=None) -> None:
         """Commit the pending update, then prepare the next one: the prior after the pieces

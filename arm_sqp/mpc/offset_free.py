@@ -110,6 +110,7 @@ class EstimatingController:
 
     def _clear(self) -> None:
         self._d = np.zeros(self.nu)
+        self._iu_first = self.inner.ms.iu[: self.m].copy()
         self._sent = np.zeros((self.m, self.nu))
         self._rel = 0.0  # the current sample's time after the start of the sequence in effect
         self._tau = 0.0  # this sample's delay
@@ -146,6 +147,7 @@ class EstimatingController:
         first preparation (the plan's inputs run from ``t = 0``)."""
         xi = self.filter.update(np.asarray(y, dtype=float))
         res = self.inner.initialize(xi[: self.nx])  # (d is 0 here: the prior has no x-d link)
+        self._iu_first = self.inner.ms.iu[: self.m].copy()
         self._sent = self._first_inputs(self.inner.z)
         t0 = time.perf_counter()
         self.filter.predict(*_empty(self.nu), *pieces(self._sent, self.h, 0.0, self._tau_next()))
@@ -157,7 +159,7 @@ class EstimatingController:
         by the disturbance estimate, the RTI feedback; inputs returned as sent (``v - d``)."""
         t0 = time.perf_counter()
         xi = self.filter.update(y)
-        if self.nd and math.isfinite(xi.sum()):
+        if self.nd and math.isfinite(xi[-1]):  # (a non-finite y makes every entry NaN)
             d = self._d = xi[self.nx :]
             self.inner.subproblem.set_input_bounds(self._lo + d, self._hi + d)
         res = self.inner.feedback(xi[: self.nx])
@@ -167,7 +169,7 @@ class EstimatingController:
         return res
 
     def _first_inputs(self, z: np.ndarray) -> np.ndarray:
-        u = z[self.inner.ms.iu[: self.m]] - self._d
+        u = z[self._iu_first] - self._d
         return np.minimum(np.maximum(u, self._lo, out=u), self._hi, out=u)
 
     def send(self, u: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:

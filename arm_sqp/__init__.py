@@ -2,6 +2,7 @@
 
 from .dynamics import INTEGRATORS, Integrator, get_integrator
 from .errors import ArmSQPError, InputError, ModelError, ProblemError, SolverError
+from .estimation import EstimatorOptions
 from .model import PACKAGED_URDF, Arm, ArmModel, LagrangianArm, load_robot, robot_names
 from .mpc import (
     SCENARIOS,
@@ -44,6 +45,7 @@ __all__ = [
     "ClosedLoopConfig",
     "ClosedLoopResult",
     "EEGoalWeights",
+    "EstimatorOptions",
     "FinalTimeCost",
     "FramePositionCost",
     "FrameVelocityCost",

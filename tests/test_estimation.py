@@ -363,3 +363,26 @@ def test_figures_need_an_estimator():
     for plot in (plot_estimate, plot_disturbance):
         with pytest.raises(InputError, match="--estimator ekf"):
             plot(res)
+
+
+def test_sweep_inputs_by_dotted_name():
+    """``estimator.<field>`` is a sweep input like ``rti.<field>``: fixed in the base, drawn
+    as a parameter; a bad value is refused when the plan is made, before anything runs."""
+    from arm_sqp.sweep.spec import SweepSpec, apply_values, base_config, plan_runs
+
+    spec = SweepSpec(
+        base={"scenario": "mismatch", "estimator.kind": "ekf", "estimator.disturbance": "input"},
+        params={"estimator.d_std": "loguniform(1e-5, 1e-3)",
+                "estimator.measure": "choice(state, position)"},
+        runs=6,
+    )  # fmt: skip
+    base = base_config(spec)
+    assert base.estimator.kind == "ekf" and base.estimator.disturbance == "input"
+    for run in plan_runs(spec, base):
+        est = apply_values(base, run.values).estimator
+        assert est.kind == "ekf" and 1e-5 <= est.d_std <= 1e-3
+        assert est.d_std == run.values["estimator.d_std"]
+        assert est.measure == run.values["estimator.measure"] in ("state", "position")
+    bad = SweepSpec(base={"estimator.kind": "kalman"})
+    with pytest.raises(InputError, match="unknown estimator 'kalman'"):
+        base_config(bad)

@@ -1,5 +1,5 @@
-"""Model predictive control: the real-time-iteration controller, the separately simulated
-plant, the closed loop and its result."""
+"""Model predictive control: the real-time-iteration controller (and behind a state
+estimator), the separately simulated plant, the closed loop and its result."""
 
 from .closed_loop import (
     APPLY_MODES,
@@ -11,6 +11,7 @@ from .closed_loop import (
     run_closed_loop,
 )
 from .goal_error import GOAL_ERRORS, goal_errors
+from .offset_free import EstimatingController
 from .plant import Plant
 from .result import ClosedLoopResult
 from .rti import FeedbackResult, RTIController, RTIOptions, sample_multiple
@@ -23,6 +24,7 @@ __all__ = [
     "STOP_ON",
     "ClosedLoopConfig",
     "ClosedLoopResult",
+    "EstimatingController",
     "FeedbackResult",
     "Plant",
     "RTIController",

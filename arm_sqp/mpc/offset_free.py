@@ -91,6 +91,7 @@ class EstimatingController:
         else:
             self.filter = MeasurementPassThrough(kernel, x0)
         self._lo, self._hi = ocp.u_lower.copy(), ocp.u_upper.copy()
+        self._box = (np.empty(self.nu), np.empty(self.nu))  # (the moved box, written in place)
         self._clear()
 
     def goal_linearization(self, idx) -> tuple[np.ndarray, np.ndarray]:
@@ -159,9 +160,16 @@ class EstimatingController:
         by the disturbance estimate, the RTI feedback; inputs returned as sent (``v - d``)."""
         t0 = time.perf_counter()
         xi = self.filter.update(y)
-        if self.nd and math.isfinite(xi[-1]):  # (a non-finite y makes every entry NaN)
+        if not self.nd:  # (then v = u: the RTI's own inputs)
+            res = self.inner.feedback(xi)
+            res.feedback_s = self._feedback_s = time.perf_counter() - t0
+            return res
+        if math.isfinite(xi[-1]):  # (a non-finite y makes every entry NaN)
             d = self._d = xi[self.nx :]
-            self.inner.subproblem.set_input_bounds(self._lo + d, self._hi + d)
+            lower, upper = self._box
+            np.add(self._lo, d, out=lower)
+            np.add(self._hi, d, out=upper)
+            self.inner.subproblem.set_input_bounds(lower, upper)
         res = self.inner.feedback(xi[: self.nx])
         res.u_plan = self._first_inputs(self.inner.z)
         res.u = res.u_plan[0]

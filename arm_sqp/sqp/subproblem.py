@@ -153,17 +153,20 @@ class Subproblem:
         factorisation stay (only the box changed).  The offset-free controller moves the box
         of its model input ``v = u + d`` by the disturbance estimate at every feedback
         (:mod:`arm_sqp.mpc.offset_free`).  No checks (hot path)."""
+        ms, b = self.ms, self.backend
         views = self._input_box
-        if views is None:
-            ms = self.ms
+        if views is None or views[0] is not b.lb:  # (a setup gives the backend new arrays)
             stage = slice(ms.na, ms.na + ms.nu)
             box = [a[: ms.N * ms.nb].reshape(ms.N, ms.nb)[:, stage]
-                   for a in (ms.lb, ms.ub, self.lb, self.ub)]  # fmt: skip
-            views = self._input_box = (*box, 1.0 / self.D[ms.iu[0]])
-        ms_lo, ms_hi, lo, hi, inv_D = views
+                   for a in (ms.lb, ms.ub, self.lb, self.ub, b.lb, b.ub)]  # fmt: skip
+            inv_D = 1.0 / self.D[ms.iu[0]]
+            views = self._input_box = (b.lb, *box, inv_D, np.empty(ms.nu), np.empty(ms.nu))
+        _, ms_lo, ms_hi, lo, hi, b_lo, b_hi, inv_D, s_lo, s_hi = views
         ms_lo[:], ms_hi[:] = lower, upper
-        lo[:], hi[:] = lower * inv_D, upper * inv_D
-        self.backend.update(lb=self.lb, ub=self.ub)
+        np.multiply(lower, inv_D, out=s_lo)
+        np.multiply(upper, inv_D, out=s_hi)
+        lo[:], hi[:], b_lo[:], b_hi[:] = s_lo, s_hi, s_lo, s_hi
+        b.update(lb=b.lb)  # (marks the box changed: a solver that keeps its own copy reloads it)
 
     @property
     def gauss_newton_loaded(self) -> bool:

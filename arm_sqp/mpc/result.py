@@ -62,7 +62,9 @@ class ClosedLoopResult:
         With an input disturbance: the filter's estimate ``d`` [Nm] at each sample and the
         true model error there (:func:`arm_sqp.estimation.model_error.input_model_error`).
     delays : (K,), optional
-        The computation delay of each sample [s] (with an estimator or a delay).
+        The computation delay of each sample [s] (with an estimator or a delay): sample k's
+        inputs ``U[k m : (k + 1) m]`` reached the plant that long after ``times[k]`` (the
+        previous ones went on meanwhile); ``X_path`` stays on the grid ``times[k] + i h``.
     """
 
     config: ClosedLoopConfig

@@ -91,7 +91,9 @@ class EstimatingController:
         else:
             self.filter = MeasurementPassThrough(kernel, x0)
         self._lo, self._hi = ocp.u_lower.copy(), ocp.u_upper.copy()
-        self._box = (np.empty(self.nu), np.empty(self.nu))  # (the moved box, written in place)
+        self._bounds = np.array([self._lo, self._hi])  # (2, nu), and the moved box in place
+        self._box = np.empty_like(self._bounds)
+        self._box_rows = (self._box[0], self._box[1])  # (views made once)
         self._clear()
 
     def goal_linearization(self, idx) -> tuple[np.ndarray, np.ndarray]:
@@ -166,10 +168,8 @@ class EstimatingController:
             return res
         if math.isfinite(xi[-1]):  # (a non-finite y makes every entry NaN)
             d = self._d = xi[self.nx :]
-            lower, upper = self._box
-            np.add(self._lo, d, out=lower)
-            np.add(self._hi, d, out=upper)
-            self.inner.subproblem.set_input_bounds(lower, upper)
+            np.add(self._bounds, d, out=self._box)
+            self.inner.subproblem.set_input_bounds(*self._box_rows)
         res = self.inner.feedback(xi[: self.nx])
         res.u_plan = self._first_inputs(self.inner.z)
         res.u = res.u_plan[0]
@@ -177,7 +177,7 @@ class EstimatingController:
         return res
 
     def _first_inputs(self, z: np.ndarray) -> np.ndarray:
-        u = z[self._iu_first] - self._d
+        u = np.subtract(z[self._iu_first], self._d)
         return np.minimum(np.maximum(u, self._lo, out=u), self._hi, out=u)
 
     def send(self, u: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:

@@ -162,10 +162,12 @@ class Subproblem:
             inv_D = 1.0 / self.D[ms.iu[0]]
             views = self._input_box = (b.lb, *box, inv_D, np.empty(ms.nu), np.empty(ms.nu))
         _, ms_lo, ms_hi, lo, hi, b_lo, b_hi, inv_D, s_lo, s_hi = views
-        ms_lo[:], ms_hi[:] = lower, upper
+        ms_lo[:] = lower
+        ms_hi[:] = upper
         np.multiply(lower, inv_D, out=s_lo)
         np.multiply(upper, inv_D, out=s_hi)
-        lo[:], hi[:], b_lo[:], b_hi[:] = s_lo, s_hi, s_lo, s_hi
+        lo[:] = b_lo[:] = s_lo
+        hi[:] = b_hi[:] = s_hi
         b.update(lb=b.lb)  # (marks the box changed: a solver that keeps its own copy reloads it)
 
     @property

@@ -43,6 +43,7 @@ arm_sqp_api_pages = [
     "arm_sqp.qp",
     "arm_sqp.sqp",
     "arm_sqp.mpc",
+    "arm_sqp.estimation",
     "arm_sqp.viz",
     "arm_sqp.sweep",
     "arm_sqp.trajectories",

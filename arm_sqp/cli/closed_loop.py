@@ -57,6 +57,7 @@ from .ee_task import (
     task_of,
     task_rows,
 )
+from .estimator_options import add_estimator_options
 from .plant_options import add_plant_options
 from .report import json_line, number_text
 from .solve_options import (
@@ -230,6 +231,7 @@ def add_parser(subparsers) -> None:
         "backend: the --qp-solver backend (OSQP's ADMM) solves every QP itself, warm-started, "
         f"with no polish, as specified ('OSQP in RTI style'); default {d.rti.qp_mode}",
     )
+    add_estimator_options(p)
     add_task_options(p, "then they constrain the controller's OCP (16)")
     task = p.add_argument_group("start and goal")
     start = task.add_mutually_exclusive_group()

@@ -13,6 +13,7 @@ import numpy as np
 from ..errors import InputError
 from . import args as cli_args
 from .ee_task import constraint_terms, distances, ee_goal_ocp_of, task_summary
+from .estimator_options import estimator_of
 from .ocp_options import _state
 from .plant_options import check_plant, plant_of
 from .solve_options import dynamics_of
@@ -105,7 +106,7 @@ def build_config(args: argparse.Namespace, model: ArmModel, report_arm: bool) ->
         qp_solver=check_qp_solver(args.qp_solver),
         qp_mode=args.qp_mode,
     )
-    config = ClosedLoopConfig(rti=rti, plant=plant_of(args), **kw)
+    config = ClosedLoopConfig(rti=rti, plant=plant_of(args), estimator=estimator_of(args), **kw)
     check_plant(config, model)  # MuJoCo missing, a payload the arm cannot carry: before solving
     return config
 

@@ -96,6 +96,10 @@ def closed_loop_summary(res: ClosedLoopResult, model: ArmModel) -> dict:
         goal_error=cfg.goal_error,
         plant={**dataclasses.asdict(cfg.plant), "urdf_dynamics": cfg.plant.with_urdf_dynamics},
     )
+    if cfg.estimator.active:
+        from ..mpc.offset_free import estimator_summary
+
+        out["estimator"] = estimator_summary(res)
     return out
 
 
@@ -231,6 +235,7 @@ def text_report(
             ("x_final", str(res.X[-1])),
             ("goal", str(res.x_goal)),
             *([("off target", offset_text(res, model))] if res.off_target else []),
+            *_estimator_rows(summary.get("estimator")),
             *(extra or []),
         ]
     if res.samples_run:
@@ -257,3 +262,19 @@ def text_report(
     )
     width = max(len(k) for k, _ in rows)
     return "\n".join(f"{k.ljust(width)}  {v}" for k, v in rows)
+
+
+def _estimator_rows(est: dict | None) -> list[tuple[str, str]]:
+    """The estimator's rows of :func:`text_report` (none without one)."""
+    if not est:
+        return []
+    delay = est["delay_s"]
+    delay = f", delay {delay}" + ("" if delay == "measured" else " s") if delay else ""
+    rows = [("estimator", f"{est['kind']}, disturbance {est['disturbance']}, measure "
+                          f"{est['measure']}{delay}")]  # fmt: skip
+    if est["final_estimate_error"] is not None:
+        rows.append(("estimate error", f"final |x_hat - x| {est['final_estimate_error']:.3e}"))
+    if "final_disturbance" in est:
+        d, m = np.asarray(est["final_disturbance"]), np.asarray(est["final_model_error"])
+        rows.append(("disturbance", f"final d_hat {d} Nm, true model error {m} Nm"))
+    return rows

@@ -1,5 +1,6 @@
-"""Model predictive control: the real-time-iteration controller, the separately simulated
-plant (arm_sqp's own or MuJoCo) with its disturbances, the closed loop and its result."""
+"""Model predictive control: the real-time-iteration controller (behind a state estimator
+when asked), the separately simulated plant (arm_sqp's own or MuJoCo) with its disturbances,
+the closed loop and its result."""
 
 from .closed_loop import (
     APPLY_MODES,
@@ -11,6 +12,7 @@ from .closed_loop import (
     run_closed_loop,
 )
 from .goal_error import GOAL_ERRORS, goal_errors
+from .offset_free import EstimatingController
 from .plant import Plant
 from .plant_mujoco import MuJoCoPlant
 from .plant_options import PLANT_KINDS, PlantOptions, make_plant
@@ -26,6 +28,7 @@ __all__ = [
     "STOP_ON",
     "ClosedLoopConfig",
     "ClosedLoopResult",
+    "EstimatingController",
     "FeedbackResult",
     "MuJoCoPlant",
     "Plant",

@@ -94,6 +94,12 @@ class Plant:
             )
         self._dynamics = DampedDynamics(self.model, self.viscous) if self.viscous.any() else None
 
+    @property
+    def rigid_body_model(self) -> ArmModel:
+        """The arm the plant simulates, with its payload (its joint friction aside): what the
+        true model error of an estimator is measured against."""
+        return self.model
+
     def reset(self) -> None:
         """Back to ``x0`` with the noise generator re-seeded."""
         self.x = self.x0.copy()
@@ -106,7 +112,7 @@ class Plant:
             return self.x.copy()
         return self.x + self.noise_std * self.rng.standard_normal(self.x.shape)
 
-    def step(self, u: np.ndarray) -> np.ndarray:
+    def step(self, u: np.ndarray, durations: np.ndarray | None = None) -> np.ndarray:
         """Apply the inputs ``u`` in turn, each held for ``dt``; returns the new (true) state.
 
         The state after each input is kept in :attr:`last_path` ``(m, nx)``.
@@ -116,6 +122,10 @@ class Plant:
         u : array (nu,) or (m, nu)
             One input [Nm], or ``m`` inputs applied one after the other (one sample of ``m``
             controller intervals).
+        durations : array (m,), optional
+            How long each input is held [s] (default ``dt`` each; a computation delay cuts a
+            sample into other pieces).  RK4 takes ``ceil(substeps * duration / dt)`` equal
+            steps per piece.
 
         Raises InputError for a wrong shape or a non-finite input (a NaN torque would make
         the plant's state NaN silently).
@@ -130,24 +140,38 @@ class Plant:
             )
         if not np.all(np.isfinite(U)):
             raise InputError(f"plant input u [Nm] must be finite, got {U.tolist()}")
+        if durations is not None:
+            durations = as_float_array(durations, "plant input durations [s]").reshape(-1)
+            if durations.shape != (U.shape[0],) or not np.all(durations > 0):
+                raise InputError(
+                    f"plant input durations [s] must be {U.shape[0]} positive times, got "
+                    f"{durations.tolist()}"
+                )
         path = np.empty((U.shape[0], m.nx))
         for i, ui in enumerate(U):
-            self.x = self._advance(ui[None])
+            self.x = self._advance(ui[None], None if durations is None else float(durations[i]))
             path[i] = self.x
         self.last_path = path
         return self.x.copy()
 
-    def _advance(self, u: np.ndarray) -> np.ndarray:
+    def _advance(self, u: np.ndarray, dt: float | None = None) -> np.ndarray:
         m = self.model if self._dynamics is None else self._dynamics
-        if self.method == "rk4" and not self.coulomb.any():
-            return self._integrator._step(m, self.x[None], u, np.array([self.dt]))[0]
+        dt = self.dt if dt is None else dt
         if self.method == "rk4":
-            return self._advance_coulomb(m, u)
+            steps = (
+                self.substeps
+                if dt == self.dt
+                else max(1, int(np.ceil(self.substeps * dt / self.dt - 1e-9)))
+            )
+            if self.coulomb.any():
+                return self._advance_coulomb(m, u, dt, steps)
+            integrator = self._integrator if steps == self.substeps else Integrator("rk4", steps)
+            return integrator._step(m, self.x[None], u, np.array([dt]))[0]
         from scipy.integrate import solve_ivp
 
         sol = solve_ivp(
             lambda _t, x: m._f(x[None], u)[0],
-            (0.0, self.dt),
+            (0.0, dt),
             self.x,
             method="DOP853",
             rtol=1e-10,
@@ -155,13 +179,13 @@ class Plant:
         )
         return sol.y[:, -1]
 
-    def _advance_coulomb(self, m, u: np.ndarray) -> np.ndarray:
+    def _advance_coulomb(self, m, u: np.ndarray, duration: float, steps: int) -> np.ndarray:
         # per substep: predictor, the implicit dry-friction impulse, corrector with it as a
         # constant torque; a sticking joint ends at rest, having slowed down evenly from its
         # velocity at the start of the substep (none: it stays put) (plant_disturbances)
-        nq, dt = self.model.nq, self.dt / self.substeps
-        one, x, h = Integrator("rk4", 1), self.x[None], np.array([self.dt / self.substeps])
-        for _ in range(self.substeps):
+        nq, dt = self.model.nq, duration / steps
+        one, x, h = Integrator("rk4", 1), self.x[None], np.array([dt])
+        for _ in range(steps):
             predicted = one._step(m, x, u, h)[0]
             q, v = predicted[:nq], predicted[nq:]
             w, z = coulomb_velocity(self.model.mass_matrix(q), v, dt * self.coulomb)

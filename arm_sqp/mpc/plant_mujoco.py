@@ -17,6 +17,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..model.arm import Arm
+from ..model.base import ArmModel
 from ..model.mujoco_model import import_mujoco, mujoco_model
 from .plant import Plant
 from .plant_disturbances import with_payload
@@ -71,7 +72,13 @@ class MuJoCoPlant(Plant):
             reference=reference,
         )
         self._data = self._mj.MjData(self.mujoco.model)
+        self._rigid_body_model = reference
         self.reset()
+
+    @property
+    def rigid_body_model(self) -> ArmModel:
+        """The Pinocchio model of MuJoCo's arm with its payload (friction aside)."""
+        return self._rigid_body_model
 
     @property
     def timestep(self) -> float:
@@ -89,9 +96,16 @@ class MuJoCoPlant(Plant):
         data.qpos[self.mujoco.qpos] = self.x0[:nq]
         data.qvel[self.mujoco.dof] = self.x0[nq:]
 
-    def _advance(self, u: np.ndarray) -> np.ndarray:
+    def _advance(self, u: np.ndarray, dt: float | None = None) -> np.ndarray:
         model, data, step = self.mujoco.model, self._data, self._mj.mj_step
         data.ctrl[:] = u[0]
-        for _ in range(self.steps):
-            step(model, data)
+        steps, timestep = self.steps, self.dt / self.steps
+        if dt is not None and dt != self.dt:  # a piece of a delayed sample: steps that fit it
+            steps = max(1, math.ceil(dt / timestep - 1e-9))
+            model.opt.timestep = dt / steps
+        try:
+            for _ in range(steps):
+                step(model, data)
+        finally:
+            model.opt.timestep = timestep
         return np.concatenate([data.qpos[self.mujoco.qpos], data.qvel[self.mujoco.dof]])

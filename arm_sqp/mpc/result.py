@@ -57,6 +57,16 @@ class ClosedLoopResult:
         None: ``||x - x_goal||``.
     joint_names : tuple of str
         The plant's joints (names of :attr:`final_offset`'s entries in :meth:`summary`).
+    estimates : (K, nx), optional
+        With an estimator or a delay (``config.estimator``): the filter's posterior state at
+        samples 0..K-1 (the measurement itself without a filter).
+    disturbance_estimates, model_errors : (K, nq), optional
+        With an input disturbance: the filter's estimate ``d`` [Nm] at each sample and the
+        true model error there (:func:`arm_sqp.estimation.model_error.input_model_error`).
+    delays : (K,), optional
+        The computation delay of each sample [s] (with an estimator or a delay): sample k's
+        inputs ``U[k m : (k + 1) m]`` reached the plant that long after ``times[k]`` (the
+        previous ones went on meanwhile); ``X_path`` stays on the grid ``times[k] + i h``.
     """
 
     config: ClosedLoopConfig
@@ -82,6 +92,10 @@ class ClosedLoopResult:
     errors_true: np.ndarray | None = None
     errors_measured: np.ndarray | None = None
     joint_names: tuple = ()
+    estimates: np.ndarray | None = None
+    disturbance_estimates: np.ndarray | None = None
+    model_errors: np.ndarray | None = None
+    delays: np.ndarray | None = None
 
     @property
     def samples_run(self) -> int:

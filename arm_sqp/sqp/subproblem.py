@@ -69,6 +69,7 @@ class Subproblem:
         self._hot: dict | None = None
         self._hot_costs: HotCosts | None = None
         self._terms: TermKernel | None | bool = False  # (False: not made yet)
+        self._input_box: tuple | None = None  # (set_input_bounds: views of the input boxes)
         if ms.ng:  # where the path rows' g_r (source order (k, r, i)) sit in A's CSC data
             where = np.empty(len(ms._A_perm), dtype=np.int64)
             where[ms._A_perm] = np.arange(len(ms._A_perm))
@@ -145,6 +146,29 @@ class Subproblem:
         right-hand side is ``x`` itself whatever the linearisation point)."""
         self.ms.set_initial_state(x)
         self.backend.update_rows(slice(0, self._nx), x)
+
+    def set_input_bounds(self, lower: np.ndarray, upper: np.ndarray) -> None:
+        """Move the input box of every stage to ``[lower, upper]`` (unscaled, shape ``(nu,)``)
+        in the transcription, here and in the backend; the sparsity and a prepared
+        factorisation stay (only the box changed).  The offset-free controller moves the box
+        of its model input ``v = u + d`` by the disturbance estimate at every feedback
+        (:mod:`arm_sqp.mpc.offset_free`).  No checks (hot path)."""
+        ms, b = self.ms, self.backend
+        views = self._input_box
+        if views is None or views[0] is not b.lb:  # (a setup gives the backend new arrays)
+            stage = slice(ms.na, ms.na + ms.nu)
+            box = [a[: ms.N * ms.nb].reshape(ms.N, ms.nb)[:, stage]
+                   for a in (ms.lb, ms.ub, self.lb, self.ub, b.lb, b.ub)]  # fmt: skip
+            inv_D = 1.0 / self.D[ms.iu[0]]
+            views = self._input_box = (b.lb, *box, inv_D, np.empty(ms.nu), np.empty(ms.nu))
+        _, ms_lo, ms_hi, lo, hi, b_lo, b_hi, inv_D, s_lo, s_hi = views
+        ms_lo[:] = lower
+        ms_hi[:] = upper
+        np.multiply(lower, inv_D, out=s_lo)
+        np.multiply(upper, inv_D, out=s_hi)
+        lo[:] = b_lo[:] = s_lo
+        hi[:] = b_hi[:] = s_hi
+        b.update(lb=b.lb)  # (marks the box changed: a solver that keeps its own copy reloads it)
 
     @property
     def gauss_newton_loaded(self) -> bool:
